@@ -1,0 +1,127 @@
+"""CTTP: encoder(s) + shared projection head over K >= 2 paired tactile sensors.
+
+    model = CTTPModel(encoder={'name': 'resnet50'})
+    variables = model.init(rng, {'bubble': xb, 'gelslim': xg}, train=False)
+    out, updates = model.apply(variables, batch, train=True, mutable=['batch_stats'])
+    out['h'][sensor], out['z'][sensor], out['temperature']
+    h, z = model.apply(variables, x, 'bubble', method=CTTPModel.embed)
+"""
+
+from typing import Any, Mapping
+
+from flax.core import FrozenDict
+import flax.linen as nn
+import jax.numpy as jnp
+import numpy as np
+
+from cttp_jax.models.heads import ProjectionHead
+from cttp_jax.models.resnet import make_resnet
+
+BN_MODES = ('per_sensor', 'joint')
+
+
+class CTTPModel(nn.Module):
+  """Attributes:
+    encoder: kwargs of `make_resnet`, including its `name` ('resnet50', ...).
+    sensors: sensor keys, in the order used for stacking and BN updates.
+    share_encoder: one ResNet (param `encoder`) for all sensors, as the authors
+      did; else one per sensor (params `encoder_<sensor>`).
+    bn_mode: 'per_sensor' calls the encoder once per sensor batch, so in
+      training BatchNorm normalises each sensor with its own batch statistics
+      (the authors' code); 'joint' runs all sensors as one concatenated batch.
+    head_*: the projection head shared by all sensors.
+    learnable_temperature: learn log(t), with t clipped to [min, max]; else t
+      is the constant init_temperature.
+  """
+  encoder: Mapping[str, Any]
+  sensors: tuple[str, ...] = ('bubble', 'gelslim')
+  share_encoder: bool = True
+  bn_mode: str = 'per_sensor'
+  head_hidden_dim: int = 2048
+  head_out_dim: int = 64
+  head_use_bias: bool = False
+  learnable_temperature: bool = False
+  init_temperature: float = 0.5
+  min_temperature: float = 0.01
+  max_temperature: float = 1.0
+
+  def __post_init__(self):
+    # A dict or ConfigDict field would make the module unhashable (jax.jit
+    # static args, nn.jit); freeze it, with lists (stage_sizes) as tuples.
+    object.__setattr__(self, 'encoder', FrozenDict(
+        {k: tuple(v) if isinstance(v, list) else v for k, v in self.encoder.items()}))
+    super().__post_init__()
+
+  def setup(self):
+    self._check_config()
+    kwargs = dict(self.encoder.items())
+    arch = kwargs.pop('name')
+    if self.share_encoder:
+      shared = make_resnet(arch, **kwargs, name='encoder')
+      self._encoders = {s: shared for s in self.sensors}
+    else:
+      self._encoders = {s: make_resnet(arch, **kwargs, name=f'encoder_{s}')
+                        for s in self.sensors}
+    self.head = ProjectionHead(hidden_dim=self.head_hidden_dim, out_dim=self.head_out_dim,
+                               use_bias=self.head_use_bias,
+                               dtype=kwargs.get('dtype', jnp.float32))
+    if self.learnable_temperature:
+      self.log_temperature = self.param(
+          'log_temperature',
+          lambda _: jnp.log(jnp.asarray(self.init_temperature, jnp.float32)))
+
+  def _check_config(self):
+    if self.bn_mode not in BN_MODES:
+      raise ValueError(f'Unknown bn_mode {self.bn_mode!r}; expected one of {BN_MODES}.')
+    if self.bn_mode == 'joint' and not self.share_encoder:
+      raise ValueError("bn_mode='joint' needs share_encoder=True: separate encoders "
+                       'cannot run as one concatenated batch.')
+    if not self.sensors or len(set(self.sensors)) != len(self.sensors):
+      raise ValueError(f'sensors must be non-empty and unique, got {self.sensors!r}.')
+    if 'name' not in self.encoder:
+      raise ValueError(f"encoder config needs a 'name' (e.g. 'resnet50'), got {dict(self.encoder)!r}.")
+    if not 0 < self.min_temperature <= self.init_temperature <= self.max_temperature:
+      raise ValueError('Need 0 < min_temperature <= init_temperature <= max_temperature, got '
+                       f'{self.min_temperature}, {self.init_temperature}, {self.max_temperature}.')
+
+  def _check_sensor(self, sensor: str):
+    if sensor not in self.sensors:
+      raise ValueError(f'Unknown sensor {sensor!r}; this model has sensors {self.sensors}.')
+
+  def temperature(self):
+    """The softmax temperature as a float32 scalar."""
+    if not self.learnable_temperature:
+      return jnp.asarray(self.init_temperature, jnp.float32)
+    # Clipping (not a reparameterisation) so t can sit exactly at a bound.
+    return jnp.clip(jnp.exp(self.log_temperature), self.min_temperature, self.max_temperature)
+
+  def embed(self, x, sensor: str, train: bool = False):
+    """(h, z) of one sensor's batch; for evaluation and feature extraction."""
+    self._check_sensor(sensor)
+    h = self._encoders[sensor](x, train)
+    return h, self.head(h)
+
+  def __call__(self, inputs: Mapping[str, Any], train: bool):
+    for s in inputs:
+      self._check_sensor(s)
+    missing = [s for s in self.sensors if s not in inputs]
+    if missing:
+      raise ValueError(f'Missing inputs for sensors {missing}; got {sorted(inputs)}.')
+
+    if self.bn_mode == 'per_sensor':
+      h = {s: self._encoders[s](inputs[s], train) for s in self.sensors}
+    else:
+      xs = [inputs[s] for s in self.sensors]
+      shapes = {s: x.shape[1:] for s, x in zip(self.sensors, xs)}
+      if len(set(shapes.values())) > 1:
+        raise ValueError(f"bn_mode='joint' needs equal per-example shapes, got {shapes}.")
+      joint = self._encoders[self.sensors[0]](jnp.concatenate(xs, axis=0), train)
+      split_at = np.cumsum([x.shape[0] for x in xs])[:-1]
+      h = dict(zip(self.sensors, jnp.split(joint, split_at, axis=0)))
+    z = {s: self.head(h[s]) for s in self.sensors}
+    return {'h': h, 'z': z, 'temperature': self.temperature()}
+
+
+def stack_embeddings(z: Mapping[str, Any], sensors: tuple[str, ...]):
+  """Sensor-keyed [N, D] embeddings -> [N, K, D] in `sensors` order, as the losses take."""
+  return jnp.stack([z[s] for s in sensors], axis=1)

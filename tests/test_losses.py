@@ -1,0 +1,206 @@
+"""Losses against plain-numpy references written out with explicit loops."""
+
+import itertools
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+import pytest
+
+from cttp_jax import losses
+
+# Jitted once per shape: on CPU one XLA compile is much faster than compiling
+# every eager op of a loss.
+nt_xent = jax.jit(losses.nt_xent)
+clip_infonce = jax.jit(losses.clip_infonce)
+multi_sensor_nt_xent = jax.jit(losses.multi_sensor_nt_xent)
+multi_sensor_clip_infonce = jax.jit(losses.multi_sensor_clip_infonce)
+contrastive_loss = jax.jit(losses.contrastive_loss, static_argnums=0)
+similarity_stats = jax.jit(losses.similarity_stats)
+
+
+# ---- Plain numpy references (float64, loops; independent of cttp_jax) ----
+
+def _unit(x):
+  x = np.asarray(x, np.float64)
+  return x / np.linalg.norm(x, axis=-1, keepdims=True)
+
+
+def ref_nt_xent(z_a, z_b, t):
+  z = _unit(np.concatenate([z_a, z_b], axis=0))
+  two_n = len(z)
+  n = two_n // 2
+  total = 0.0
+  for i in range(two_n):
+    partner = (i + n) % two_n
+    denominator = sum(np.exp(z[i] @ z[j] / t) for j in range(two_n) if j != i)
+    total += -np.log(np.exp(z[i] @ z[partner] / t) / denominator)
+  return total / two_n
+
+
+def ref_clip_infonce(z_a, z_b, t):
+  a, b = _unit(z_a), _unit(z_b)
+  n = len(a)
+  a_to_b = b_to_a = 0.0
+  for i in range(n):
+    a_to_b += -np.log(np.exp(a[i] @ b[i] / t) / sum(np.exp(a[i] @ b[j] / t) for j in range(n)))
+    b_to_a += -np.log(np.exp(b[i] @ a[i] / t) / sum(np.exp(b[i] @ a[j] / t) for j in range(n)))
+  return 0.5 * (a_to_b / n + b_to_a / n)
+
+
+def ref_multi_nt_xent(z, t):
+  z = _unit(z)
+  n, k, _ = z.shape
+  anchors = []
+  for i, p in itertools.product(range(n), range(k)):
+    denominator = sum(np.exp(z[i, p] @ z[j, q] / t)
+                      for j in range(n) for q in range(k) if (j, q) != (i, p))
+    per_positive = [-np.log(np.exp(z[i, p] @ z[i, q] / t) / denominator)
+                    for q in range(k) if q != p]
+    anchors.append(np.mean(per_positive))
+  return np.mean(anchors)
+
+
+def ref_multi_clip(z, t):
+  z = _unit(z)
+  n, k, _ = z.shape
+  pair_losses = []
+  for p, q in itertools.product(range(k), range(k)):
+    if p == q:
+      continue
+    rows = [-np.log(np.exp(z[i, p] @ z[i, q] / t) /
+                    sum(np.exp(z[i, p] @ z[j, q] / t) for j in range(n)))
+            for i in range(n)]
+    pair_losses.append(np.mean(rows))
+  return np.mean(pair_losses)
+
+
+def ref_similarity_stats(z):
+  z = _unit(z)
+  n, k, _ = z.shape
+  pos, neg = [], []
+  for i, p, j, q in itertools.product(range(n), range(k), range(n), range(k)):
+    if i == j and p != q:
+      pos.append(z[i, p] @ z[j, q])
+    elif i != j:
+      neg.append(z[i, p] @ z[j, q])
+  return np.mean(pos), np.mean(neg)
+
+
+def _random(shape, seed):
+  return np.random.default_rng(seed).normal(size=shape).astype(np.float32)
+
+
+# ---- Tests ----
+
+PAIR_CASES = [(1, 3, 0.5), (4, 8, 0.5), (7, 5, 0.1), (16, 3, 1.0), (5, 16, 0.05)]
+
+
+@pytest.mark.parametrize('n,d,t', PAIR_CASES)
+def test_pairwise_losses_match_numpy(n, d, t):
+  z_a, z_b = _random((n, d), n), _random((n, d), n + 100)
+  np.testing.assert_allclose(nt_xent(z_a, z_b, t), ref_nt_xent(z_a, z_b, t), rtol=2e-5)
+  np.testing.assert_allclose(clip_infonce(z_a, z_b, t), ref_clip_infonce(z_a, z_b, t),
+                             rtol=2e-5, atol=1e-6)
+
+
+@pytest.mark.parametrize('n,k,d,t', [(1, 2, 3, 0.5), (4, 2, 6, 0.2), (3, 3, 4, 0.5),
+                                     (5, 4, 3, 1.0), (2, 5, 8, 0.1)])
+def test_multi_sensor_losses_match_numpy(n, k, d, t):
+  z = _random((n, k, d), 10 * n + k)
+  np.testing.assert_allclose(multi_sensor_nt_xent(z, t), ref_multi_nt_xent(z, t), rtol=2e-5)
+  np.testing.assert_allclose(multi_sensor_clip_infonce(z, t), ref_multi_clip(z, t),
+                             rtol=2e-5, atol=1e-6)
+
+
+@pytest.mark.parametrize('n,d,t', PAIR_CASES)
+def test_multi_sensor_reduces_to_pairwise_for_two_sensors(n, d, t):
+  z_a, z_b = _random((n, d), 1), _random((n, d), 2)
+  z = np.stack([z_a, z_b], axis=1)
+  np.testing.assert_allclose(multi_sensor_nt_xent(z, t), nt_xent(z_a, z_b, t),
+                             rtol=1e-6)
+  np.testing.assert_allclose(multi_sensor_clip_infonce(z, t),
+                             clip_infonce(z_a, z_b, t), rtol=1e-6)
+
+
+def test_dispatcher():
+  z = _random((4, 2, 3), 0)
+  assert contrastive_loss('nt_xent', z, 0.5) == multi_sensor_nt_xent(z, 0.5)
+  assert contrastive_loss('clip_infonce', z, 0.5) == multi_sensor_clip_infonce(z, 0.5)
+  with pytest.raises(ValueError, match='infonce_v2.*nt_xent'):
+    contrastive_loss('infonce_v2', z, 0.5)
+  with pytest.raises(ValueError, match='K>=2'):
+    multi_sensor_nt_xent(z[:, :1], 0.5)
+
+
+def test_nt_xent_gradient_matches_finite_differences():
+  z_a, z_b = _random((3, 4), 5).astype(np.float64), _random((3, 4), 6).astype(np.float64)
+  t, eps = 0.3, 1e-6
+  with jax.enable_x64(True):
+    grad_a, grad_b = jax.grad(nt_xent, argnums=(0, 1))(
+        jnp.asarray(z_a), jnp.asarray(z_b), t)
+    for z, grad, which in [(z_a, grad_a, 0), (z_b, grad_b, 1)]:
+      numeric = np.zeros_like(z)
+      for idx in np.ndindex(z.shape):
+        plus, minus = z.copy(), z.copy()
+        plus[idx] += eps
+        minus[idx] -= eps
+        args_plus = (plus, z_b) if which == 0 else (z_a, plus)
+        args_minus = (minus, z_b) if which == 0 else (z_a, minus)
+        numeric[idx] = (ref_nt_xent(*args_plus, t) - ref_nt_xent(*args_minus, t)) / (2 * eps)
+      assert grad.dtype == jnp.float64
+      np.testing.assert_allclose(grad, numeric, rtol=1e-5, atol=1e-8)
+
+
+def test_invariant_to_example_order():
+  z = _random((6, 3, 5), 7)
+  perm = np.random.default_rng(0).permutation(6)
+  for name in losses.LOSSES:
+    np.testing.assert_allclose(contrastive_loss(name, z[perm], 0.5),
+                               contrastive_loss(name, z, 0.5), rtol=1e-6)
+  z_a, z_b = z[:, 0], z[:, 1]
+  np.testing.assert_allclose(nt_xent(z_a[perm], z_b[perm], 0.5),
+                             nt_xent(z_a, z_b, 0.5), rtol=1e-6)
+  # Swapping the two sensors changes nothing either: both losses are symmetric.
+  np.testing.assert_allclose(clip_infonce(z_b, z_a, 0.5),
+                             clip_infonce(z_a, z_b, 0.5), rtol=1e-6)
+
+
+def test_perfect_alignment_closed_form_at_low_temperature():
+  # N orthonormal examples, identical across sensors: each row's partner has
+  # cosine 1 and its 2N-2 negatives cosine 0. exp(1/t) = e^100 must not overflow.
+  n, t = 4, 0.01
+  z = np.eye(n, dtype=np.float32)
+  expected = -np.log(np.exp(1 / t) / (np.exp(1 / t) + 2 * n - 2))
+  loss = nt_xent(z, z, t)
+  assert np.isfinite(loss)
+  np.testing.assert_allclose(loss, expected, atol=1e-6)
+
+
+def test_bf16_inputs_give_finite_float32_loss():
+  z = _random((8, 2, 16), 3)
+  z_bf16 = jnp.asarray(z, jnp.bfloat16)
+  for name in losses.LOSSES:
+    loss = contrastive_loss(name, z_bf16, 0.05)
+    assert loss.dtype == jnp.float32 and np.isfinite(loss)
+    np.testing.assert_allclose(loss, contrastive_loss(name, z, 0.05), rtol=0.05)
+  for fn in (nt_xent, clip_infonce):
+    loss = fn(z_bf16[:, 0], z_bf16[:, 1], 0.5)
+    assert loss.dtype == jnp.float32 and np.isfinite(loss)
+
+
+def test_zero_embedding_has_finite_gradient():
+  z = _random((3, 2, 4), 4)
+  z[0, 0] = 0.0
+  grad = jax.grad(multi_sensor_nt_xent)(jnp.asarray(z), 0.5)
+  assert np.all(np.isfinite(grad))
+
+
+def test_similarity_stats_match_numpy():
+  z = _random((5, 3, 4), 9)
+  stats = similarity_stats(z)
+  pos, neg = ref_similarity_stats(z)
+  np.testing.assert_allclose(stats['positive_cosine'], pos, rtol=1e-5, atol=1e-6)
+  np.testing.assert_allclose(stats['negative_cosine'], neg, rtol=1e-5, atol=1e-6)
+  same = np.repeat(_random((4, 1, 3), 1), 2, axis=1)
+  np.testing.assert_allclose(similarity_stats(same)['positive_cosine'], 1.0, rtol=1e-6)
