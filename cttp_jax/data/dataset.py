@@ -1,0 +1,103 @@
+"""Opening a built paired-touch dataset by its directory (no builder import)."""
+
+from __future__ import annotations
+
+import dataclasses
+import functools
+import json
+import os
+from typing import Any
+
+import tensorflow_datasets as tfds
+
+REQUIRED_FEATURES = ("bubble", "bubble_ref", "gelslim", "gelslim_ref", "tool", "finger",
+                     "grasp_id", "pose")
+
+
+class DatasetError(ValueError):
+  """A dataset directory is missing, incomplete or not a paired-touch dataset."""
+
+
+def resolve_dataset_dir(path: str) -> str:
+  """Accepts the version directory itself or any parent holding exactly one."""
+  path = os.path.abspath(os.path.expanduser(path))
+  if not os.path.isdir(path):
+    raise DatasetError(f"Dataset directory {path} does not exist")
+  if os.path.exists(os.path.join(path, "dataset_info.json")):
+    return path
+  found = []
+  for root, dirs, files in os.walk(path):
+    dirs[:] = [d for d in dirs if not d.startswith("incomplete.") and d != "downloads"]
+    if "dataset_info.json" in files:
+      found.append(root)
+  if not found:
+    raise DatasetError(f"No built dataset (dataset_info.json) under {path}")
+  if len(found) > 1:
+    raise DatasetError(f"Several datasets under {path}; pass one of: " + ", ".join(sorted(found)))
+  return found[0]
+
+
+@dataclasses.dataclass(frozen=True)
+class PairedDataset:
+  """A built dataset: its directory, TFDS info and random-access splits."""
+  directory: str
+
+  @functools.cached_property
+  def builder(self) -> tfds.core.DatasetBuilder:
+    try:
+      return tfds.builder_from_directory(self.directory)
+    except Exception as e:  # pylint: disable=broad-except
+      raise DatasetError(f"{self.directory}: cannot read dataset metadata ({e})") from e
+
+  @property
+  def info(self) -> tfds.core.DatasetInfo:
+    return self.builder.info
+
+  @property
+  def splits(self) -> tuple[str, ...]:
+    return tuple(self.info.splits.keys())
+
+  @property
+  def tool_names(self) -> tuple[str, ...]:
+    return tuple(self.info.features["tool"].names)
+
+  @property
+  def metadata(self) -> dict[str, Any]:
+    return dict(self.info.metadata or {})
+
+  @property
+  def bubble_shape(self) -> tuple[int, int]:
+    return tuple(self.info.features["bubble"].shape)
+
+  @property
+  def gelslim_shape(self) -> tuple[int, int]:
+    return tuple(self.info.features["gelslim"].shape[:2])
+
+  def num_examples(self, split: str) -> int:
+    self._check_split(split)
+    return self.info.splits[split].num_examples
+
+  def _check_split(self, split: str) -> None:
+    if split not in self.info.splits:
+      raise DatasetError(f"{self.directory}: dataset has no split {split!r}; "
+                         f"it has {', '.join(self.splits)}")
+
+  def source(self, split: str):
+    """A random-access source of decoded examples (numpy), as grain wants."""
+    self._check_split(split)
+    return self.builder.as_data_source(split=split)
+
+  def fingerprint(self) -> str:
+    """Identifies the dataset's content (name, config, version, split sizes)."""
+    sizes = {s: self.info.splits[s].num_examples for s in self.splits}
+    return json.dumps({"name": self.info.name, "config": self.info.config_name,
+                       "version": str(self.info.version), "splits": sizes}, sort_keys=True)
+
+
+def open_dataset(path: str) -> PairedDataset:
+  ds = PairedDataset(resolve_dataset_dir(path))
+  missing = [f for f in REQUIRED_FEATURES if f not in ds.info.features]
+  if missing:
+    raise DatasetError(f"{ds.directory}: not a paired-touch dataset, missing feature(s) "
+                       f"{', '.join(missing)}")
+  return ds

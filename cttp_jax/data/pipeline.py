@@ -1,0 +1,125 @@
+"""grain input pipelines over a built dataset.
+
+Training: source -> preprocess -> seeded shuffle (reshuffled every epoch) ->
+repeat -> optional paired augmentation -> shard by JAX process -> batch
+(drop_remainder) -> threaded prefetch. The returned grain iterator's state is
+checkpointable, so a resumed run sees exactly the batches it would have seen.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import functools
+from typing import Iterator, Sequence
+
+import grain
+import jax
+import numpy as np
+from tqdm import tqdm
+
+from cttp_jax.data import dataset as dataset_lib
+from cttp_jax.data import preprocess as preprocess_lib
+from cttp_jax.data import stats as stats_lib
+
+
+@dataclasses.dataclass(frozen=True)
+class InputConfig:
+  image_size: int
+  global_batch_size: int
+  seed: int = 42
+  augment: bool = False
+  cache: bool = True  # Preprocess each example once and keep it in memory.
+  num_threads: int = 2
+  prefetch: int = 4
+
+  def __post_init__(self):
+    for name in ("image_size", "global_batch_size", "num_threads", "prefetch"):
+      value = getattr(self, name)
+      if not isinstance(value, (int, np.integer)) or value <= 0:
+        raise ValueError(f"InputConfig.{name} must be a positive integer, got {value!r}")
+
+
+class _StackedExamples(Sequence):
+  """Preprocessed examples held as stacked arrays; indexable like a source."""
+
+  def __init__(self, arrays: dict[str, np.ndarray]):
+    self._arrays = arrays
+    self._len = len(next(iter(arrays.values())))
+
+  def __len__(self):
+    return self._len
+
+  def __getitem__(self, index):
+    return {k: v[index] for k, v in self._arrays.items()}
+
+
+def preprocessor(ds: dataset_lib.PairedDataset, image_size: int) -> preprocess_lib.Preprocess:
+  norm = preprocess_lib.Normalisation.from_stats(stats_lib.load_or_compute_stats(ds))
+  return preprocess_lib.Preprocess(image_size=image_size, norm=norm)
+
+
+@functools.lru_cache(maxsize=8)
+def _cached_split(ds: dataset_lib.PairedDataset, split: str, image_size: int) -> _StackedExamples:
+  source = ds.source(split)
+  fn = preprocessor(ds, image_size)
+  examples = [fn.map(source[i]) for i in tqdm(range(len(source)), desc=f"preprocess {split}",
+                                              leave=False)]
+  if not examples:
+    raise dataset_lib.DatasetError(f"{ds.directory}: split {split!r} is empty")
+  return _StackedExamples({k: np.stack([e[k] for e in examples]) for k in examples[0]})
+
+
+def preprocessed_split(ds: dataset_lib.PairedDataset, split: str, image_size: int,
+                       cache: bool = True) -> grain.MapDataset:
+  """A MapDataset of preprocessed examples of `split`, in dataset order."""
+  if cache:
+    return grain.MapDataset.source(_cached_split(ds, split, image_size))
+  return grain.MapDataset.source(ds.source(split)).map(preprocessor(ds, image_size))
+
+
+def _local_batch_size(global_batch_size: int, process_count: int) -> int:
+  if global_batch_size % process_count:
+    raise ValueError(f"global batch size {global_batch_size} is not divisible by the "
+                     f"number of JAX processes ({process_count})")
+  return global_batch_size // process_count
+
+
+def steps_per_epoch(num_examples: int, global_batch_size: int) -> int:
+  return num_examples // global_batch_size
+
+
+def train_dataset(ds: dataset_lib.PairedDataset, split: str, config: InputConfig,
+                  num_epochs: int | None = None, process_index: int | None = None,
+                  process_count: int | None = None) -> grain.IterDataset:
+  """The training pipeline; iterate it with `iter(...)` and checkpoint the iterator."""
+  process_index = jax.process_index() if process_index is None else process_index
+  process_count = jax.process_count() if process_count is None else process_count
+  local_batch = _local_batch_size(config.global_batch_size, process_count)
+  mds = preprocessed_split(ds, split, config.image_size, config.cache)
+  if len(mds) < config.global_batch_size:
+    raise ValueError(f"split {split!r} has {len(mds)} examples, fewer than one global "
+                     f"batch of {config.global_batch_size}")
+  mds = mds.seed(config.seed).shuffle().repeat(num_epochs)
+  if config.augment:
+    mds = mds.random_map(preprocess_lib.PairedAugment())
+  # Process p takes elements p, p + P, ...: the global batch is the same
+  # set of examples whatever the number of processes.
+  mds = mds[process_index::process_count]
+  mds = mds.batch(local_batch, drop_remainder=True)
+  return mds.to_iter_dataset(grain.ReadOptions(num_threads=config.num_threads,
+                                               prefetch_buffer_size=config.prefetch))
+
+
+def eval_batches(ds: dataset_lib.PairedDataset, split: str, image_size: int, batch_size: int,
+                 cache: bool = True) -> Iterator[tuple[dict[str, np.ndarray], int]]:
+  """Yields (batch, num_valid) over a whole split in order; the last batch is
+  padded by repeating its final example so every batch has one shape (no
+  recompiles)."""
+  mds = preprocessed_split(ds, split, image_size, cache)
+  n = len(mds)
+  for start in range(0, n, batch_size):
+    idx = list(range(start, min(start + batch_size, n)))
+    num_valid = len(idx)
+    idx += [idx[-1]] * (batch_size - num_valid)
+    examples = [mds[i] for i in idx]
+    yield {k: np.stack([e[k] for e in examples]) for k in examples[0]}, num_valid

@@ -1,0 +1,82 @@
+"""synthetic_touch: simulated paired GelSlim / Soft Bubble touches.
+
+Build without TensorFlow:   cttp-data build synthetic --config demo --data-dir DIR
+Build with the TFDS CLI:    tfds build data_prep/builders/synthetic_touch --config demo --data_dir DIR
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import os
+
+import tensorflow_datasets as tfds
+
+from data_prep import records
+from data_prep import schema
+from data_prep import splits as splits_lib
+from data_prep import synthetic_examples
+from data_prep.simulator import presets
+from data_prep.simulator import tools as tools_lib
+
+
+@dataclasses.dataclass
+class SyntheticTouchConfig(tfds.core.BuilderConfig):
+  """Names a simulator preset (data_prep/simulator/presets.py)."""
+  split_seed: int = 42
+
+
+class Builder(tfds.core.GeneratorBasedBuilder):
+  """Simulated paired touches, one example per finger of each grasp."""
+
+  VERSION = tfds.core.Version("1.0.0")
+  RELEASE_NOTES = {
+      "1.0.0": "Initial release: 12 tools, Bubble + GelSlim from one contact geometry.",
+  }
+  BUILDER_CONFIGS = [
+      SyntheticTouchConfig(name="demo", description="12 tools x 84 grasps, reduced resolution (CPU demo)."),
+      SyntheticTouchConfig(name="full", description="12 tools x 1344 grasps at the real sensors' resolution."),
+      SyntheticTouchConfig(name="tiny", description="12 tools x 42 grasps, small images (tests)."),
+  ]
+  DEFAULT_CONFIG_NAME = "demo"
+
+  def __init__(self, *, file_format=None, num_workers: int | None = None, **kwargs):
+    # array_record by default: the input pipeline needs random access.
+    super().__init__(file_format=file_format or "array_record", **kwargs)
+    self._num_workers = num_workers if num_workers is not None else (os.cpu_count() or 1)
+
+  @property
+  def sim_config(self):
+    return presets.get_preset(self.builder_config.name)
+
+  def _info(self) -> tfds.core.DatasetInfo:
+    sim = self.sim_config
+    return self.dataset_info_from_configs(
+        features=schema.features(tools_lib.TOOL_NAMES, sim.bubble.grid.shape,
+                                 sim.gelslim.grid.shape),
+        supervised_keys=None,
+        homepage="https://www.mmintlab.com/research/cttp/",
+        metadata=tfds.core.MetadataDict(
+            seen_tools=list(tools_lib.SEEN_TOOLS),
+            unseen_tools=list(tools_lib.UNSEEN_TOOLS),
+            bubble_pitch_mm=sim.bubble.grid.pitch_mm,
+            gelslim_pitch_mm=sim.gelslim.grid.pitch_mm,
+            num_grasps_per_tool=sim.num_grasps,
+            sim_seed=sim.seed,
+            source="simulator",
+        ),
+    )
+
+  def _split_generators(self, dl_manager: tfds.download.DownloadManager):
+    del dl_manager  # Nothing to download: everything is rendered.
+    grasps = range(self.sim_config.num_grasps)
+    assignment = splits_lib.assign_splits(
+        {tool: grasps for tool in tools_lib.TOOL_NAMES}, records.FINGER_NAMES,
+        tools_lib.UNSEEN_TOOLS, seed=self.builder_config.split_seed)
+    empty = [split for split, items in assignment.items() if not items]
+    if empty:
+      raise ValueError(f"Config {self.builder_config.name!r} has too few grasps: split(s) "
+                       f"{', '.join(empty)} would be empty")
+    return {split: self._generate_examples(items) for split, items in assignment.items()}
+
+  def _generate_examples(self, items):
+    yield from synthetic_examples.generate(self.builder_config.name, items, self._num_workers)

@@ -1,0 +1,169 @@
+"""cttp-data: simulate paired touches, build TFDS datasets, draw contact sheets.
+
+  cttp-data simulate --config full                # renders grasps, prints pairs/s
+  cttp-data build synthetic --config demo --data-dir DIR
+  cttp-data show --config demo --out sheet.png    # contact sheet PNG
+"""
+
+from __future__ import annotations
+
+import argparse
+import os
+import sys
+import time
+
+from tqdm import tqdm
+
+
+class CliError(SystemExit):
+  """Bad command-line input: printed as one clear line, exit status 2."""
+
+  def __init__(self, message: str):
+    super().__init__(f"cttp-data: error: {message}")
+
+
+def positive_int(text: str) -> int:
+  try:
+    value = int(text)
+  except ValueError:
+    raise argparse.ArgumentTypeError(f"expected a positive integer, got {text!r}") from None
+  if value <= 0:
+    raise argparse.ArgumentTypeError(f"expected a positive integer, got {value}")
+  return value
+
+
+def _tool_list(text: str | None) -> list[str]:
+  from data_prep.simulator import tools as tools_lib  # pylint: disable=g-import-not-at-top
+  if not text:
+    return list(tools_lib.TOOL_NAMES)
+  names = [t.strip() for t in text.split(",") if t.strip()]
+  for name in names:
+    try:
+      tools_lib.get_tool(name)
+    except ValueError as e:
+      raise CliError(str(e)) from None
+  return names
+
+
+def _sim_config(name: str):
+  from data_prep.simulator import presets  # pylint: disable=g-import-not-at-top
+  try:
+    return presets.get_preset(name)
+  except ValueError as e:
+    raise CliError(str(e)) from None
+
+
+def cmd_simulate(args) -> None:
+  import cv2  # pylint: disable=g-import-not-at-top
+  from data_prep.simulator import simulate  # pylint: disable=g-import-not-at-top
+  cv2.setNumThreads(1)  # Report a per-core figure.
+  config = _sim_config(args.config)
+  tools = _tool_list(args.tools)
+  grasps = min(args.grasps or config.num_grasps, config.num_grasps)
+  items = [(t, g) for g in range(grasps) for t in tools]
+  simulate.simulate_grasp(config, tools[0], 0)  # Warm the caches before timing.
+  start_wall, start_cpu = time.perf_counter(), time.process_time()
+  for tool, grasp in tqdm(items, desc="simulate"):
+    simulate.simulate_grasp(config, tool, grasp)
+  wall, cpu = time.perf_counter() - start_wall, time.process_time() - start_cpu
+  pairs = 2 * len(items)  # Each grasp gives one pair per finger.
+  print(f"config={args.config} bubble={config.bubble.grid.shape} "
+        f"gelslim={config.gelslim.grid.shape}: {pairs} pairs in {wall:.2f} s -> "
+        f"{pairs / wall:.0f} pairs/s wall, {pairs / cpu:.0f} pairs/s per core (CPU time)")
+
+
+def _print_summary(ds) -> None:
+  print(f"Built {ds.info.name}/{ds.info.config_name} {ds.info.version} at {ds.directory}")
+  print(f"{'split':<22}{'examples':>10}{'tools':>7}{'grasps':>8}")
+  for split in ds.splits:
+    source = ds.source(split)
+    tools, grasps = set(), set()
+    for i in range(len(source)):
+      # Reading only labels: random access decodes the whole example, so this
+      # is a cheap pass only relative to the build itself.
+      ex = source[i]
+      tools.add(int(ex["tool"]))
+      grasps.add((int(ex["tool"]), int(ex["grasp_id"])))
+    print(f"{split:<22}{len(source):>10}{len(tools):>7}{len(grasps):>8}")
+
+
+def _finish_build(builder) -> None:
+  from cttp_jax.data import dataset as dataset_lib  # pylint: disable=g-import-not-at-top
+  from cttp_jax.data import stats as stats_lib  # pylint: disable=g-import-not-at-top
+  ds = dataset_lib.open_dataset(str(builder.data_path))
+  stats = stats_lib.load_or_compute_stats(ds)
+  _print_summary(ds)
+  print("normalisation (train): bubble mean {bubble_mean:.5f} std {bubble_std:.5f}; "
+        "gelslim mean {gelslim_mean} std {gelslim_std}".format(**stats))
+
+
+def _prepare_data_dir(path: str) -> str:
+  path = os.path.abspath(os.path.expanduser(path))
+  if os.path.exists(path) and not os.path.isdir(path):
+    raise CliError(f"--data-dir {path} exists and is not a directory")
+  os.makedirs(path, exist_ok=True)
+  return path
+
+
+def cmd_build_synthetic(args) -> None:
+  _sim_config(args.config)  # Validates the name before anything is written.
+  from data_prep.builders.synthetic_touch import synthetic_touch_dataset_builder as b  # pylint: disable=g-import-not-at-top
+  data_dir = _prepare_data_dir(args.data_dir)
+  builder = b.Builder(config=args.config, data_dir=data_dir, num_workers=args.workers)
+  # TFDS writes into an `incomplete.*` folder and renames it only on success,
+  # so an interrupted build leaves no half-written dataset.
+  builder.download_and_prepare()
+  _finish_build(builder)
+
+
+def cmd_show(args) -> None:
+  from data_prep import contact_sheet  # pylint: disable=g-import-not-at-top
+  config = _sim_config(args.config)
+  grasps = [int(g) for g in args.grasps.split(",")] if args.grasps else [
+      config.num_grasps // 2 - 10, config.num_grasps - 1]
+  for g in grasps:
+    if not 0 <= g < config.num_grasps:
+      raise CliError(f"--grasps: grasp {g} is outside [0, {config.num_grasps}) for "
+                     f"config {args.config!r}")
+  path = contact_sheet.write_contact_sheet(args.out, config, _tool_list(args.tools), grasps,
+                                           finger=args.finger)
+  print(f"Wrote {path}")
+
+
+def build_parser() -> argparse.ArgumentParser:
+  parser = argparse.ArgumentParser(prog="cttp-data", description=__doc__,
+                                   formatter_class=argparse.RawDescriptionHelpFormatter)
+  sub = parser.add_subparsers(dest="command", required=True)
+
+  sim = sub.add_parser("simulate", help="render grasps and print the simulator's speed")
+  sim.add_argument("--config", default="full", help="simulator preset: tiny, demo or full")
+  sim.add_argument("--tools", help="comma-separated tool names (default: all 12)")
+  sim.add_argument("--grasps", type=positive_int, default=10, help="grasps per tool")
+  sim.set_defaults(fn=cmd_simulate)
+
+  build = sub.add_parser("build", help="build a TFDS dataset")
+  build_sub = build.add_subparsers(dest="dataset", required=True)
+  syn = build_sub.add_parser("synthetic", help="the simulated paired dataset")
+  syn.add_argument("--config", default="demo", help="tiny, demo or full")
+  syn.add_argument("--data-dir", required=True, help="TFDS data directory to write into")
+  syn.add_argument("--workers", type=positive_int, default=os.cpu_count() or 1,
+                   help="rendering processes")
+  syn.set_defaults(fn=cmd_build_synthetic)
+
+  show = sub.add_parser("show", help="write a contact sheet PNG of simulated touches")
+  show.add_argument("--config", default="full")
+  show.add_argument("--out", required=True, help="PNG path")
+  show.add_argument("--tools", help="comma-separated tool names (default: all 12)")
+  show.add_argument("--grasps", help="comma-separated grasp indices")
+  show.add_argument("--finger", type=int, choices=(0, 1), default=0)
+  show.set_defaults(fn=cmd_show)
+  return parser
+
+
+def main(argv=None) -> None:
+  args = build_parser().parse_args(argv)
+  args.fn(args)
+
+
+if __name__ == "__main__":
+  main(sys.argv[1:])

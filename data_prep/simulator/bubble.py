@@ -1,0 +1,93 @@
+"""Soft Bubble: a depth camera looking at an air-filled latex dome.
+
+The imprint is the reference depth minus the contact depth (metres), so
+positive means the membrane is pressed in. The model:
+  * The unpressed membrane is a dome; the tool's face is pushed `press_mm` into
+    it past the dome's apex, so the whole face plane flattens a broad patch.
+  * Membrane compliance: the thin latex cannot follow sharp relief, so the
+    penetration is heavily smoothed.
+  * The bubble holds a fixed amount of air: what is pressed in bulges out
+    elsewhere, giving slightly negative imprint away from the contact.
+  * Depth-camera noise, white and spatially correlated.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import functools
+
+import cv2
+import numpy as np
+
+from data_prep.simulator import contact as contact_lib
+from data_prep.simulator import tools as tools_lib
+
+
+@dataclasses.dataclass(frozen=True)
+class BubbleParams:
+  grid: contact_lib.SensorGrid = contact_lib.SensorGrid((140, 175), 0.5)
+  dome_height_mm: float = 22.0
+  dome_semi_axes_mm: tuple[float, float] = (70.0, 85.0)  # (rows / v, cols / u).
+  camera_to_rim_mm: float = 60.0  # The camera sits inside, behind the dome.
+  membrane_sigma_mm: float = 1.2
+  # A pressurised membrane also deflects well beyond the contact (tension).
+  deflection_share: float = 0.35
+  deflection_sigma_mm: float = 8.0
+  bulge_fraction: float = 0.06  # Share of pressed volume that bulges in view.
+  noise_mm: float = 0.45
+  correlated_noise_mm: float = 0.35
+  correlated_noise_sigma_mm: float = 2.5
+
+
+def dome_mm(params: BubbleParams) -> np.ndarray:
+  return _dome(params.grid, params.dome_height_mm, params.dome_semi_axes_mm)
+
+
+@functools.lru_cache(maxsize=8)
+def _dome(grid, height, semi_axes):
+  u, v = grid.coords()
+  r2 = (v / semi_axes[0]) ** 2 + (u / semi_axes[1]) ** 2
+  dome = height * np.sqrt(np.clip(1.0 - r2, 0.0, None))
+  dome.setflags(write=False)
+  return dome.astype(np.float32)
+
+
+def _blur(x: np.ndarray, sigma_px: float) -> np.ndarray:
+  return cv2.GaussianBlur(x, (0, 0), sigmaX=sigma_px, sigmaY=sigma_px,
+                          borderType=cv2.BORDER_REPLICATE)
+
+
+def penetration_mm(contact: contact_lib.Contact, press_mm: float,
+                   params: BubbleParams) -> np.ndarray:
+  """Noise-free membrane indentation (mm) before compliance smoothing."""
+  relief, inside = contact_lib.face_on_grid(contact, params.grid)
+  dome = dome_mm(params)
+  face_plane = params.dome_height_mm + tools_lib.max_relief(contact.tool) - press_mm
+  return np.where(inside, np.maximum(dome + relief - face_plane, 0.0), 0.0).astype(np.float32)
+
+
+def render(contact: contact_lib.Contact, press_mm: float, rng: np.random.Generator,
+           params: BubbleParams = BubbleParams()) -> tuple[np.ndarray, np.ndarray]:
+  """Returns (imprint, reference depth), both float32 metres of shape grid.shape."""
+  pitch = params.grid.pitch_mm
+  pen = penetration_mm(contact, press_mm, params)
+  share = params.deflection_share
+  imprint = ((1 - share) * _blur(pen, params.membrane_sigma_mm / pitch)
+             + share * _blur(pen, params.deflection_sigma_mm / pitch))
+  # Constant air volume: the displaced volume reappears as a gentle outward
+  # bulge over the free membrane, weighted by how far it can move (the dome).
+  dome = dome_mm(params)
+  free = np.clip(1.0 - imprint / 0.5, 0.0, 1.0) * dome
+  free_sum = float(free.sum())
+  if free_sum > 0:
+    imprint -= params.bulge_fraction * float(pen.sum()) / free_sum * free
+  noise = rng.standard_normal(imprint.shape, dtype=np.float32) * params.noise_mm
+  low = rng.standard_normal(imprint.shape, dtype=np.float32)
+  low = _blur(low, params.correlated_noise_sigma_mm / pitch)
+  low *= params.correlated_noise_mm / max(float(low.std()), 1e-6)
+  imprint = imprint + noise + low
+  # The dome bulges away from the camera, so its apex is the farthest point.
+  reference = params.camera_to_rim_mm + dome
+  reference = reference + rng.standard_normal(dome.shape, dtype=np.float32) * (
+      params.noise_mm / 4)  # The reference is an average of many frames.
+  return (imprint * 1e-3).astype(np.float32), (reference * 1e-3).astype(np.float32)

@@ -1,0 +1,203 @@
+"""GelSlim: an RGB camera looking at a lit elastomer pad with printed markers.
+
+Rendering follows the photometric model of GelSight simulators (Taxim, TACTO):
+  * Indentation: the gel is stiff and thin, so only the highest parts of the
+    tool face press in, by at most `press_mm`.
+  * Elastomer smoothing of the indented surface.
+  * Shading of the surface normals under three coloured LEDs from three sides
+    at low elevation (Lambertian), which paints edges in rainbow colours.
+  * An LED illumination gradient across the pad (each LED is brightest near its
+    own edge), plus vignetting.
+  * Black marker dots on a grid that move with the gel's lateral displacement:
+    outwards from pressed regions, plus a small shear from the tool's weight.
+  * Camera noise on both the contact frame and the reference frame.
+The output is rotated by 180 degrees relative to the Bubble, as on the real
+rig; the input pipeline rotates it back.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import functools
+
+import cv2
+import numpy as np
+
+from data_prep.simulator import contact as contact_lib
+from data_prep.simulator import tools as tools_lib
+
+
+@dataclasses.dataclass(frozen=True)
+class GelSlimParams:
+  # About a quarter of the Bubble's 70 x 87.5 mm field of view on each side.
+  grid: contact_lib.SensorGrid = contact_lib.SensorGrid((320, 427), 0.0547)
+  max_indent_mm: float = 1.2
+  gel_sigma_mm: float = 0.2
+  light_azimuths_deg: tuple[float, float, float] = (0.0, 120.0, 240.0)  # R, G, B.
+  light_elevation_deg: float = 30.0
+  ambient: float = 0.35
+  shading_gain: float = 0.3
+  base_rgb: tuple[float, float, float] = (165.0, 125.0, 150.0)
+  led_gradient: float = 0.22
+  vignetting: float = 0.18
+  marker_pitch_mm: float = 1.2
+  marker_radius_mm: float = 0.2
+  marker_darkness: float = 0.85
+  marker_displacement_gain: float = 0.15  # mm of travel per unit indentation slope.
+  displacement_sigma_mm: float = 0.6
+  shear_mm: float = 0.04
+  noise_dn: float = 1.6
+
+  @property
+  def shading_grid(self) -> contact_lib.SensorGrid:
+    """Half-resolution grid over the same field of view."""
+    rows, cols = self.grid.shape
+    return contact_lib.SensorGrid(((rows + 1) // 2, (cols + 1) // 2), self.grid.pitch_mm * 2)
+
+
+class _NoiseBank:
+  """Standard-normal camera noise drawn once, then read at random offsets.
+
+  Drawing ~400k normals per frame dominated rendering time; a random window
+  into a large fixed bank is statistically the same per frame and ~20x cheaper.
+  """
+
+  def __init__(self, size: int = 1 << 23, seed: int = 1234):
+    self._bank = np.random.default_rng(seed).standard_normal(size, dtype=np.float32)
+
+  def take_like(self, shape, rng: np.random.Generator) -> np.ndarray:
+    n = int(np.prod(shape))
+    start = int(rng.integers(0, self._bank.size - n))
+    return self._bank[start:start + n].reshape(shape)
+
+
+@functools.lru_cache(maxsize=1)
+def _noise_bank() -> _NoiseBank:
+  return _NoiseBank()
+
+
+def _blur(x, sigma_px):
+  return cv2.GaussianBlur(x, (0, 0), sigmaX=sigma_px, sigmaY=sigma_px,
+                          borderType=cv2.BORDER_REPLICATE)
+
+
+@functools.lru_cache(maxsize=8)
+def _illumination(params: GelSlimParams, finger: int) -> np.ndarray:
+  """Unpressed per-channel brightness (rows, cols, 3): LED gradient x vignetting."""
+  u, v = params.grid.coords()
+  half_diag = np.hypot(*params.grid.extent_mm) / 2
+  r2 = (u * u + v * v) / half_diag**2
+  # Each finger's pad is lit slightly differently (assembly tolerances).
+  tilt = 1.0 + 0.06 * (1 - 2 * finger)
+  channels = []
+  for base, az in zip(params.base_rgb, params.light_azimuths_deg):
+    a = np.radians(az)
+    toward_led = (u * np.cos(a) + v * np.sin(a)) / half_diag
+    channels.append(base * (1 + params.led_gradient * tilt * toward_led)
+                    * (1 - params.vignetting * r2))
+  out = np.stack(channels, axis=-1).astype(np.float32)
+  out.setflags(write=False)
+  return out
+
+
+@functools.lru_cache(maxsize=8)
+def _light_dirs(params: GelSlimParams) -> np.ndarray:
+  e = np.radians(params.light_elevation_deg)
+  az = np.radians(np.array(params.light_azimuths_deg))
+  return np.stack([np.cos(e) * np.cos(az), np.cos(e) * np.sin(az),
+                   np.full(3, np.sin(e))], axis=-1).astype(np.float32)
+
+
+def indentation_mm(contact: contact_lib.Contact, press_mm: float, params: GelSlimParams,
+                   grid: contact_lib.SensorGrid | None = None) -> np.ndarray:
+  """Gel indentation (mm) before smoothing: the face's top `press_mm`."""
+  relief, inside = contact_lib.face_on_grid(contact, grid or params.grid)
+  top = tools_lib.max_relief(contact.tool)
+  ind = np.clip(relief - (top - press_mm), 0.0, params.max_indent_mm)
+  return np.where(inside, ind, 0.0).astype(np.float32)
+
+
+def _marker_mask(u, v, params: GelSlimParams, finger: int) -> np.ndarray:
+  """Soft dark-dot mask for markers at material points (u, v) in mm."""
+  pitch = params.marker_pitch_mm
+  offset = 0.3 * finger  # In pitches: the two pads' grids are not aligned.
+  # Distance to the nearest grid node, in pitches (floor is much faster than mod).
+  du = u * np.float32(1 / pitch) + np.float32(offset)
+  du -= np.floor(du) + np.float32(0.5)
+  dv = v * np.float32(1 / pitch) + np.float32(offset)
+  dv -= np.floor(dv) + np.float32(0.5)
+  dist = np.sqrt(du * du + dv * dv)
+  edge = 0.5 * params.grid.pitch_mm / pitch
+  return np.clip((params.marker_radius_mm / pitch - dist) * np.float32(1 / edge) + 0.5,
+                 0.0, 1.0)
+
+
+@functools.lru_cache(maxsize=8)
+def _reference_frame(params: GelSlimParams, finger: int) -> np.ndarray:
+  """Noise-free unpressed frame: illumination times the undisplaced markers."""
+  u, v = params.grid.coords()
+  frame = _illumination(params, finger) * (
+      1 - params.marker_darkness * _marker_mask(u, v, params, finger))[..., None]
+  frame.setflags(write=False)
+  return frame
+
+
+def _displacement(ind: np.ndarray, pitch_mm: float,
+                  params: GelSlimParams) -> tuple[np.ndarray, np.ndarray]:
+  """Full-resolution lateral gel displacement (mm): outward from indentation,
+  plus shear. It is smooth, so it is computed on a coarse grid."""
+  rows, cols = ind.shape
+  small = cv2.resize(ind, (cols // 2, rows // 2), interpolation=cv2.INTER_AREA)
+  pitch = pitch_mm * 2
+  smooth = _blur(small, params.displacement_sigma_mm / pitch)
+  grad_v, grad_u = np.gradient(smooth, pitch)
+  contact_share = np.clip(smooth / 0.2, 0.0, 1.0)
+  disp_u = -params.marker_displacement_gain * grad_u
+  disp_v = -params.marker_displacement_gain * grad_v + params.shear_mm * contact_share
+  size = params.grid.shape[::-1]
+  return (cv2.resize(disp_u, size, interpolation=cv2.INTER_LINEAR),
+          cv2.resize(disp_v, size, interpolation=cv2.INTER_LINEAR))
+
+
+def _shade(height: np.ndarray, pitch_mm: float, params: GelSlimParams) -> np.ndarray:
+  """Relative brightness per light (rows, cols, 3 = R, G, B); 1 where flat."""
+  grad_v, grad_u = np.gradient(height, pitch_mm)
+  inv_norm = 1.0 / np.sqrt(1.0 + grad_u * grad_u + grad_v * grad_v)
+  lights = _light_dirs(params)
+  flat_terms = params.ambient + params.shading_gain * lights[:, 2]
+  shade = np.empty(height.shape + (3,), np.float32)
+  for c, ((lx, ly, lz), flat) in enumerate(zip(lights, flat_terms)):
+    # Lambertian term n . l with the normal n = (-grad_u, -grad_v, 1) / |.|.
+    lambert = np.maximum((lz - lx * grad_u - ly * grad_v) * inv_norm, 0.0)
+    shade[..., c] = (params.ambient + params.shading_gain * lambert) * np.float32(1 / flat)
+  return shade
+
+
+def _noisy_uint8(image: np.ndarray, noise_dn: float, rng: np.random.Generator) -> np.ndarray:
+  """Adds camera noise and quantises to uint8 (rounding, saturating)."""
+  noisy = cv2.scaleAdd(_noise_bank().take_like(image.shape, rng), noise_dn, image)
+  # Values stay far above 0 (markers are ~20 DN), so the abs() is a no-op.
+  return cv2.convertScaleAbs(noisy)
+
+
+def render(contact: contact_lib.Contact, press_mm: float, rng: np.random.Generator,
+           params: GelSlimParams = GelSlimParams()) -> tuple[np.ndarray, np.ndarray]:
+  """Returns (frame, reference): uint8 RGB (rows, cols, 3), rotated 180 degrees."""
+  rows, cols = params.grid.shape
+  # Geometry and shading are smooth at the gel's scale, so they are computed at
+  # half resolution and upsampled; markers and noise stay at full resolution.
+  coarse = params.shading_grid
+  ind = indentation_mm(contact, press_mm, params, coarse)
+  height = -_blur(ind, params.gel_sigma_mm / coarse.pitch_mm)  # Pressed is lower.
+  shade = cv2.resize(_shade(height, coarse.pitch_mm, params), (cols, rows),
+                     interpolation=cv2.INTER_LINEAR)
+  disp_u, disp_v = _displacement(ind, coarse.pitch_mm, params)
+  u, v = params.grid.coords()
+  markers = 1 - params.marker_darkness * _marker_mask(u - disp_u, v - disp_v, params,
+                                                       contact.finger)
+  frame = _illumination(params, contact.finger) * shade
+  frame *= markers[..., None]
+  frame = _noisy_uint8(frame, params.noise_dn, rng)
+  reference = _noisy_uint8(_reference_frame(params, contact.finger), params.noise_dn, rng)
+  # Mounted upside down relative to the Bubble.
+  return frame[::-1, ::-1], reference[::-1, ::-1]

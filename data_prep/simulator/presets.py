@@ -1,0 +1,45 @@
+"""Named simulator settings, one per dataset config.
+
+  full: the real sizes (12 tools x 1344 grasps x 2 fingers, full resolution).
+  demo: CPU-friendly (12 x 84 grasps, half-resolution Bubble, GelSlim at 3/8).
+  tiny: for tests (12 x 42 grasps, small images).
+Lower resolutions keep the same physical fields of view (larger pixels).
+"""
+
+from __future__ import annotations
+
+import dataclasses
+
+from data_prep.simulator import bubble as bubble_lib
+from data_prep.simulator import contact as contact_lib
+from data_prep.simulator import gelslim as gelslim_lib
+from data_prep.simulator import simulate
+
+_FULL_BUBBLE = bubble_lib.BubbleParams().grid
+_FULL_GELSLIM = gelslim_lib.GelSlimParams().grid
+
+
+def _scaled(grid: contact_lib.SensorGrid, rows: int, cols: int) -> contact_lib.SensorGrid:
+  return contact_lib.SensorGrid((rows, cols), grid.pitch_mm * grid.shape[0] / rows)
+
+
+def _preset(num_positions: int, bubble_shape, gelslim_shape, seed: int = 0) -> simulate.SimConfig:
+  return simulate.SimConfig(
+      num_positions=num_positions,
+      bubble=dataclasses.replace(bubble_lib.BubbleParams(), grid=_scaled(_FULL_BUBBLE, *bubble_shape)),
+      gelslim=dataclasses.replace(gelslim_lib.GelSlimParams(),
+                                  grid=_scaled(_FULL_GELSLIM, *gelslim_shape)),
+      seed=seed)
+
+
+PRESETS = {
+    "full": simulate.SimConfig(num_positions=64),
+    "demo": _preset(4, (70, 88), (120, 160)),
+    "tiny": _preset(2, (35, 44), (60, 80)),
+}
+
+
+def get_preset(name: str) -> simulate.SimConfig:
+  if name not in PRESETS:
+    raise ValueError(f"Unknown simulator config {name!r}; choose one of {', '.join(PRESETS)}")
+  return PRESETS[name]

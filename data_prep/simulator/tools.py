@@ -1,0 +1,140 @@
+"""The simulated tool set: 3D-printed pegs whose grasped faces carry patterns.
+
+Each tool is a peg of rectangular cross-section (or a round rod) whose two
+grasped side faces carry the same relief pattern. The names and the
+seen/unseen split follow the real Touch2Touch tools (DESIGN.md §1), so that
+split logic and reports are identical for both sources. Several tools share a
+family (2 lines at three angles; 3 lines at two angles) so that telling them
+apart needs the pattern's orientation relative to the peg outline, not just
+the presence of lines.
+
+Face coordinates (s, t) are in mm: s across the face, t along the peg axis,
+origin at the grasp centre. The peg's tip is at t = +TIP_T; the peg continues
+past the sensors' fields of view for t < 0.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+
+import numpy as np
+
+FACE_WIDTH = 48.0  # mm, across the grasped face of a rectangular peg.
+TIP_T = 24.0  # mm from the grasp centre to the peg's tip.
+TIP_ROUND = 2.0  # mm, rounding radius of the face's edges.
+RIDGE_HEIGHT = 2.0  # mm that a ridge stands proud of the face.
+RIDGE_HALF_WIDTH = 1.2  # mm.
+GROOVE_DEPTH = 1.5  # mm that a groove is cut into the face.
+ROD_RADIUS = 8.0  # mm, for the round rod.
+
+
+@dataclasses.dataclass(frozen=True)
+class Tool:
+  name: str
+  family: str  # "lines", "rod", "curve", "cross", "dots", "ring", "chevron".
+  kind: str = "ridge"  # "ridge" (protrudes) or "groove" (cut in).
+  num_lines: int = 0
+  angle_deg: float = 0.0  # Line angle relative to the peg axis.
+  spacing: float = 8.0  # mm between neighbouring lines.
+
+
+TOOLS: tuple[Tool, ...] = (
+    Tool("pattern_01_2_lines_angle_1", "lines", "ridge", 2, 0.0, 8.0),
+    Tool("pattern_02_2_lines_angle_2", "lines", "ridge", 2, 45.0, 8.0),
+    Tool("pattern_03_2_lines_angle_3", "lines", "ridge", 2, 90.0, 8.0),
+    Tool("pattern_04_3_lines_angle_1", "lines", "groove", 3, 0.0, 6.0),
+    Tool("pattern_05_3_lines_angle_2", "lines", "groove", 3, 45.0, 6.0),
+    Tool("pattern_06_5_lines_angle_1", "lines", "ridge", 5, 0.0, 4.5),
+    Tool("pattern_31_rod", "rod"),
+    Tool("pattern_32", "curve"),
+    Tool("pattern_33", "cross"),
+    Tool("pattern_35", "dots"),
+    Tool("pattern_36", "ring"),
+    Tool("pattern_37", "chevron"),
+)
+TOOL_NAMES: tuple[str, ...] = tuple(t.name for t in TOOLS)
+UNSEEN_TOOLS: tuple[str, ...] = (
+    "pattern_05_3_lines_angle_2", "pattern_35", "pattern_36")
+SEEN_TOOLS: tuple[str, ...] = tuple(
+    n for n in TOOL_NAMES if n not in UNSEEN_TOOLS)
+
+
+def get_tool(name: str) -> Tool:
+  for tool in TOOLS:
+    if tool.name == name:
+      return tool
+  raise ValueError(f"Unknown tool {name!r}; known tools: {', '.join(TOOL_NAMES)}")
+
+
+def _ridge_profile(dist: np.ndarray, half_width: float, height: float) -> np.ndarray:
+  """Rounded (half-cylinder) cross-section of a printed ridge."""
+  u = np.clip(dist / half_width, 0.0, 1.0)
+  return height * np.sqrt(1.0 - u * u)
+
+
+def _nearest_line_distance(q: np.ndarray, num_lines: int, spacing: float) -> np.ndarray:
+  """Distance from coordinate q to the nearest of `num_lines` centred lines."""
+  centre = (num_lines - 1) / 2.0
+  index = np.clip(np.rint(q / spacing + centre), 0, num_lines - 1)
+  return np.abs(q - (index - centre) * spacing)
+
+
+def _pattern_distance(tool: Tool, s: np.ndarray, t: np.ndarray) -> np.ndarray:
+  """Distance (mm) from each face point to the tool's pattern centre-lines."""
+  if tool.family == "lines":
+    a = np.radians(tool.angle_deg)
+    q = s * np.cos(a) - t * np.sin(a)  # Coordinate across the lines.
+    return _nearest_line_distance(q, tool.num_lines, tool.spacing)
+  if tool.family == "curve":
+    amplitude, wavelength = 3.0, 16.0
+    phase = 2 * np.pi * t / wavelength
+    q = s - amplitude * np.sin(phase)
+    slope = amplitude * 2 * np.pi / wavelength * np.cos(phase)
+    return np.abs(q) / np.sqrt(1.0 + slope * slope)
+  if tool.family == "cross":
+    return np.minimum(np.abs(s - 2.5), np.abs(t + 2.0))
+  if tool.family == "dots":
+    pitch = 5.0
+    ds = s - pitch * np.clip(np.rint(s / pitch), -2, 2)
+    dt = t - pitch * np.clip(np.rint(t / pitch), -2, 2)
+    return np.sqrt(ds * ds + dt * dt)
+  if tool.family == "ring":
+    return np.abs(np.sqrt(s * s + (t - 1.0) ** 2) - 6.0)
+  if tool.family == "chevron":
+    b = np.radians(35.0)
+    return np.abs(t - 3.0 - np.abs(s) * np.tan(b)) * np.cos(b)
+  raise ValueError(f"Tool {tool.name!r} has an unknown family {tool.family!r}")
+
+
+def face_relief(tool: Tool, s: np.ndarray, t: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+  """Height of the grasped face (mm, towards the sensor) and its footprint.
+
+  Returns (height, inside): `height` is relative to the flat face (ridges > 0,
+  grooves < 0, the rod's flanks < 0) and is only meaningful where `inside`.
+  """
+  s = np.asarray(s, np.float32)
+  t = np.asarray(t, np.float32)
+  if tool.family == "rod":
+    inside = (np.abs(s) < ROD_RADIUS) & (t < TIP_T)
+    ss = np.clip(np.abs(s) / ROD_RADIUS, 0.0, 1.0)
+    height = ROD_RADIUS * (np.sqrt(1.0 - ss * ss) - 1.0)
+  else:
+    half = FACE_WIDTH / 2
+    inside = (np.abs(s) < half) & (t < TIP_T)
+    # Rounded edges: the face falls away within TIP_ROUND of its outline.
+    edge = np.minimum(half - np.abs(s), TIP_T - t)
+    e = np.clip(1.0 - edge / TIP_ROUND, 0.0, 1.0)
+    height = -TIP_ROUND * (1.0 - np.sqrt(1.0 - e * e))
+    dist = _pattern_distance(tool, s, t)
+    if tool.kind == "ridge":
+      height = height + _ridge_profile(dist, RIDGE_HALF_WIDTH, RIDGE_HEIGHT)
+    else:
+      height = height - _ridge_profile(dist, RIDGE_HALF_WIDTH, GROOVE_DEPTH)
+  return height.astype(np.float32), inside
+
+
+def max_relief(tool: Tool) -> float:
+  """The face's highest point above the flat face (mm): where contact starts."""
+  if tool.family == "rod":
+    return 0.0
+  return RIDGE_HEIGHT if tool.kind == "ridge" else 0.0
