@@ -4,6 +4,7 @@ can run in a process pool whichever way the builder module was imported)."""
 from __future__ import annotations
 
 import functools
+import os
 from typing import Any, Iterable, Iterator
 
 import cv2
@@ -33,9 +34,12 @@ def _init_worker():
   cv2.setNumThreads(1)  # One render per process; avoid oversubscribing cores.
 
 
-def generate(preset: str, items: Iterable[tuple[str, str, int]], num_workers: int
+def generate(preset: str, items: Iterable[tuple[str, str, int]], num_workers: int | None
              ) -> Iterator[tuple[str, dict[str, Any]]]:
-  """Yields (key, example) in the order of `items`, rendering in `num_workers` processes."""
+  """Yields (key, example) in the order of `items`, rendering in `num_workers`
+  processes (None: one per core)."""
+  if num_workers is None:
+    num_workers = os.cpu_count() or 1
   fn = functools.partial(make_synthetic_example, preset)
   items = list(items)
   if num_workers <= 1:

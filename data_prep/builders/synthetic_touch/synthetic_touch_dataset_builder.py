@@ -7,7 +7,6 @@ Build with the TFDS CLI:    tfds build data_prep/builders/synthetic_touch --conf
 from __future__ import annotations
 
 import dataclasses
-import os
 
 import tensorflow_datasets as tfds
 
@@ -42,7 +41,7 @@ class Builder(tfds.core.GeneratorBasedBuilder):
   def __init__(self, *, file_format=None, num_workers: int | None = None, **kwargs):
     # array_record by default: the input pipeline needs random access.
     super().__init__(file_format=file_format or "array_record", **kwargs)
-    self._num_workers = num_workers if num_workers is not None else (os.cpu_count() or 1)
+    self._num_workers = num_workers  # None: one per core.
 
   @property
   def sim_config(self):

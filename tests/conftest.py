@@ -1,0 +1,21 @@
+"""Shared fixtures: one tiny simulated dataset built per test session."""
+
+from __future__ import annotations
+
+import os
+
+import pytest
+
+
+@pytest.fixture(scope="session")
+def tiny_dataset_dir(tmp_path_factory) -> str:
+  """The `tiny` synthetic dataset, built once through our own (no-TF) path."""
+  from data_prep.builders.synthetic_touch import synthetic_touch_dataset_builder as b
+  from cttp_jax.data import stats as stats_lib
+  from cttp_jax.data import dataset as dataset_lib
+  data_dir = str(tmp_path_factory.mktemp("tfds"))
+  builder = b.Builder(config="tiny", data_dir=data_dir, num_workers=min(2, os.cpu_count() or 1))
+  builder.download_and_prepare()
+  ds = dataset_lib.open_dataset(str(builder.data_path))
+  stats_lib.load_or_compute_stats(ds)
+  return ds.directory

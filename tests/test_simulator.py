@@ -1,0 +1,212 @@
+"""Simulator: determinism, physical sanity, and agreement between the sensors.
+
+The agreement tests compare each sensor's *measured* contact (centroid and
+orientation of the pressed region) with the commanded pose and with each
+other, using only the known mounting transform (180 degrees for the GelSlim)
+and the two fields of view.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+
+import numpy as np
+import pytest
+
+from data_prep import pose as pose_lib
+from data_prep.simulator import bubble as bubble_lib
+from data_prep.simulator import contact as contact_lib
+from data_prep.simulator import gelslim as gelslim_lib
+from data_prep.simulator import presets
+from data_prep.simulator import simulate
+from data_prep.simulator import tools as tools_lib
+
+FULL = presets.get_preset("full")
+ROD = tools_lib.get_tool("pattern_31_rod")
+
+
+def test_same_seed_same_bytes_and_order_independence():
+  a = simulate.simulate_grasp(FULL, "pattern_32", 5)
+  simulate.simulate_grasp(FULL, "pattern_33", 7)  # Interleave another grasp.
+  b = simulate.simulate_grasp(FULL, "pattern_32", 5)
+  for rec_a, rec_b in zip(a, b):
+    assert rec_a.keys() == rec_b.keys()
+    for key in rec_a:
+      assert rec_a[key].tobytes() == rec_b[key].tobytes(), key
+  other_seed = dataclasses.replace(FULL, seed=1)
+  c = simulate.simulate_grasp(other_seed, "pattern_32", 5)
+  assert a[0]["bubble_imprint"].tobytes() != c[0]["bubble_imprint"].tobytes()
+  # One finger renders the same whether or not the other one is rendered.
+  finger = simulate.render_finger(FULL, "pattern_32", 5, 1)
+  np.testing.assert_array_equal(finger["imprint"], a[0]["bubble_imprint"][1, 0])
+  np.testing.assert_array_equal(np.moveaxis(finger["frame"], -1, 0), a[1]["gelslim"][1])
+
+
+def test_records_have_the_real_format():
+  bubble, gelslim = simulate.simulate_grasp(FULL, "pattern_01_2_lines_angle_1", 0)
+  assert bubble["bubble_imprint"].shape == (2, 1, 140, 175)
+  assert bubble["bubble_depth_ref"].shape == (2, 1, 140, 175)
+  assert bubble["K"].shape == (2, 3, 3)
+  assert gelslim["gelslim"].shape == (2, 3, 320, 427)
+  assert gelslim["gelslim"].dtype == np.uint8
+  for rec in (bubble, gelslim):
+    assert rec["finger_tr_quat"].shape == (2, 7)
+    assert rec["tool_tr_quat"].shape == (7,)
+    for key in ("theta", "x", "y"):
+      assert np.ndim(rec[key]) == 0
+  np.testing.assert_allclose(np.linalg.norm(bubble["bubbles_tr_quat"][:, 3:], axis=1), 1, atol=1e-6)
+
+
+def test_statistics_close_to_the_real_data():
+  imprints, diffs = [], []
+  for tool in tools_lib.TOOL_NAMES:
+    for grasp in (3, 700, 1300):
+      b, g = simulate.simulate_grasp(FULL, tool, grasp)
+      imprints.append(b["bubble_imprint"])
+      diffs.append((g["gelslim"].astype(np.float32) - g["gelslim_ref"]) / 255)
+  imprint, diff = np.stack(imprints), np.stack(diffs)
+  # Real: mean 0.0048, std 0.0047 (DESIGN.md §1).
+  assert 0.0035 < imprint.mean() < 0.0065
+  assert 0.0035 < imprint.std() < 0.0070
+  # Real per-channel diff std 0.0687 / 0.0428 / 0.0576.
+  std = diff.std(axis=(0, 1, 3, 4))
+  assert np.all((std > 0.035) & (std < 0.085)), std
+  assert np.all(np.abs(diff.mean(axis=(0, 1, 3, 4))) < 0.02)
+
+
+def _contact(tool=ROD, y=0.0, z=0.0, theta=0.0, finger=0):
+  return contact_lib.Contact(tool=tool, y_mm=y, z_mm=z, theta_deg=theta, finger=finger)
+
+
+def test_bubble_imprint_zero_outside_contact_and_grows_with_press():
+  params = bubble_lib.BubbleParams()
+  c = _contact(y=2.0, theta=10.0)
+  rng = lambda: np.random.default_rng(0)
+  soft, _ = bubble_lib.render(c, 8.0, rng(), params)
+  hard, _ = bubble_lib.render(c, 14.0, rng(), params)
+  _, inside = contact_lib.face_on_grid(c, params.grid)
+  # Far from the rod (10 mm beyond its footprint): only bulge and noise.
+  u, v = params.grid.coords()
+  a = np.radians(c.theta_deg)
+  across = np.abs(np.cos(a) * (u - c.y_mm) + np.sin(a) * (-v - c.z_mm))
+  far = across > tools_lib.ROD_RADIUS + 10
+  assert np.abs(hard[far]).mean() < 1.5e-3
+  assert hard[inside].mean() > 5e-3
+  assert hard[inside].mean() > soft[inside].mean() + 2e-3
+
+
+def test_gelslim_diff_zero_away_from_contact():
+  params = gelslim_lib.GelSlimParams()
+  frame, ref = gelslim_lib.render(_contact(y=3.0), 0.8, np.random.default_rng(0), params)
+  diff = np.abs(frame.astype(np.float32) - ref).sum(-1)[::-1, ::-1] / 255
+  u, _ = params.grid.coords()
+  near = np.abs(u - 3.0) < 4.0
+  far = np.abs(u - 3.0) > 7.0
+  assert diff[far].mean() < 0.03
+  assert diff[near].mean() > 5 * diff[far].mean()
+
+
+def _moments(weight: np.ndarray, y: np.ndarray, z: np.ndarray):
+  """Centroid and principal-axis angle (deg, of the long axis) in grasp (y, z)."""
+  w = weight / weight.sum()
+  cy, cz = (w * y).sum(), (w * z).sum()
+  cov = np.array([[(w * (y - cy) ** 2).sum(), (w * (y - cy) * (z - cz)).sum()],
+                  [(w * (y - cy) * (z - cz)).sum(), (w * (z - cz) ** 2).sum()]])
+  evals, evecs = np.linalg.eigh(cov)
+  axis = evecs[:, np.argmax(evals)]
+  angle = np.degrees(np.arctan2(axis[1], axis[0]))
+  return np.array([cy, cz]), angle
+
+
+def _axis_angle_error(a, b):
+  """Difference of two undirected axis angles, in degrees, in [0, 90]."""
+  d = (a - b) % 180.0
+  return min(d, 180.0 - d)
+
+
+@pytest.mark.parametrize("y,z,theta,finger", [(0.0, 0.0, 0.0, 0), (3.0, -2.0, 20.0, 0),
+                                              (-4.0, 4.0, -25.0, 0), (2.5, 1.0, 12.0, 1)])
+def test_sensors_agree_on_contact_centroid_and_orientation(y, z, theta, finger):
+  config = FULL
+  c = _contact(y=y, z=z, theta=theta, finger=finger)
+  rng = np.random.default_rng(1)
+  imprint, _ = bubble_lib.render(c, config.bubble_press_mm, rng, config.bubble)
+  frame, ref = gelslim_lib.render(c, config.gelslim_press_mm, rng, config.gelslim)
+
+  def grasp_coords(grid):
+    u, v = grid.coords()
+    return (-u if finger == 1 else u), -v
+
+  # Bubble: the strongly pressed strip; GelSlim: the strip of large change,
+  # after undoing the known 180 degree mounting rotation. Orientation is
+  # measured in a disc around the shared sensor centre (isotropic clipping);
+  # the offset in the GelSlim's field of view, where clipping by the window's
+  # edges keeps the strip's cross-section symmetric.
+  half_rows, half_cols = np.array(config.gelslim.grid.extent_mm) / 2
+  def measure(weight, y, z):
+    disc = y**2 + z**2 < 8.0**2
+    window = (np.abs(z) < half_rows) & (np.abs(y) < half_cols)
+    _, angle = _moments(np.where(disc, weight, 0.0), y, z)
+    centre, _ = _moments(np.where(window, weight, 0.0), y, z)
+    return centre, angle
+
+  b_y, b_z = grasp_coords(config.bubble.grid)
+  b_window = (np.abs(b_z) < half_rows) & (np.abs(b_y) < half_cols)
+  strip = imprint > 0.6 * imprint[b_window].max()
+  b_centre, b_angle = measure(np.where(strip, imprint, 0.0), b_y, b_z)
+  g_y, g_z = grasp_coords(config.gelslim.grid)
+  diff = np.abs(frame.astype(np.float32) - ref).sum(-1)[::-1, ::-1] / 255
+  g_centre, g_angle = measure(np.where(diff > 0.15, diff, 0.0), g_y, g_z)
+
+  # Truth: the rod's axis is the face's t axis, rotated by theta about x.
+  axis_angle = 90.0 + theta
+  normal = np.array([np.cos(np.radians(theta)), np.sin(np.radians(theta))])
+  offset_true = normal @ np.array([y, z])
+  for centre, angle, tol_mm, tol_deg in ((b_centre, b_angle, 1.0, 3.0),
+                                          (g_centre, g_angle, 0.6, 3.0)):
+    assert _axis_angle_error(angle, axis_angle) < tol_deg
+    assert abs(normal @ centre - offset_true) < tol_mm
+  assert _axis_angle_error(b_angle, g_angle) < 4.0
+  assert abs(normal @ (b_centre - g_centre)) < 1.0
+
+
+def test_gelslim_field_of_view_is_a_quarter_of_the_bubble():
+  b, g = FULL.bubble.grid.extent_mm, FULL.gelslim.grid.extent_mm
+  ratios = np.array(g) / np.array(b)
+  assert np.all((ratios > 0.22) & (ratios < 0.30)), ratios
+
+
+def test_pose_conventions_against_explicit_matrices():
+  theta, x, y = 0.3, 0.004, -0.002
+  # Grasp-in-object as a homogeneous matrix, with y = -x, z = -y (DESIGN.md §1).
+  c, s = np.cos(theta), np.sin(theta)
+  grasp_in_object = np.array([[c, -s, -x], [s, c, -y], [0, 0, 1]])
+  object_in_grasp = np.linalg.inv(grasp_in_object)
+  expected = {"y_mm": object_in_grasp[0, 2] * 1e3, "z_mm": object_in_grasp[1, 2] * 1e3,
+              "theta_deg": np.degrees(np.arctan2(object_in_grasp[1, 0], object_in_grasp[0, 0]))}
+  got = pose_lib.inhand_pose_from_raw(theta, x, y)
+  for k in expected:
+    assert got[k] == pytest.approx(expected[k], abs=1e-9)
+  back = pose_lib.raw_from_inhand_pose(**got)
+  assert back == pytest.approx({"theta": theta, "x": x, "y": y}, abs=1e-12)
+
+
+def test_grasp_grid_like_the_real_one():
+  assert FULL.num_grasps == 1344
+  poses = [simulate.commanded_pose(FULL, i) for i in range(FULL.num_grasps)]
+  assert len({p["theta_deg"] for p in poses}) == 21
+  assert len({(p["y_mm"], p["z_mm"]) for p in poses}) == 64
+  with pytest.raises(ValueError, match="grasp_index"):
+    simulate.commanded_pose(FULL, 1344)
+  with pytest.raises(ValueError, match="num_positions"):
+    simulate.SimConfig(num_positions=0)
+  with pytest.raises(ValueError, match="Unknown tool"):
+    tools_lib.get_tool("pattern_99")
+
+
+def test_tools_share_families_and_split_like_the_real_set():
+  families = [t.family for t in tools_lib.TOOLS]
+  assert len(tools_lib.TOOLS) == 12 and families.count("lines") == 6
+  assert len(tools_lib.SEEN_TOOLS) == 9 and len(tools_lib.UNSEEN_TOOLS) == 3
+  two_lines = [t for t in tools_lib.TOOLS if t.family == "lines" and t.num_lines == 2]
+  assert len({t.angle_deg for t in two_lines}) == 3

@@ -1,0 +1,199 @@
+"""The synthetic_touch TFDS builder: splits, contents, no-TF and TF builds,
+clean failure, and the cttp-data CLI's handling of bad input."""
+
+from __future__ import annotations
+
+import os
+import subprocess
+import sys
+import textwrap
+
+import numpy as np
+import pytest
+
+from cttp_jax.data import dataset as dataset_lib
+from data_prep import cli
+from data_prep import records
+from data_prep import synthetic_examples
+from data_prep.builders.synthetic_touch import synthetic_touch_dataset_builder as builder_lib
+from data_prep.simulator import presets
+from data_prep.simulator import simulate
+from data_prep.simulator import tools as tools_lib
+
+TINY = presets.get_preset("tiny")
+SPLIT_NAMES = ("train", "unseen_grasps_val", "unseen_grasps_test", "unseen_tools_val",
+               "unseen_tools_test")
+
+
+def _expected_counts():
+  """Worked out from the recipe: 42 grasps per tool and finger."""
+  per_subset = TINY.num_grasps // 3  # 14 grasps in each interleaved subset.
+  train = round(0.8 * per_subset)  # 11
+  held_out = per_subset - train  # 3 -> 1 val, 2 test
+  seen = 9 * 2 * 3  # tools x fingers x subsets
+  return {"train": seen * train, "unseen_grasps_val": seen * (held_out // 2),
+          "unseen_grasps_test": seen * (held_out - held_out // 2),
+          "unseen_tools_val": 3 * 2 * (TINY.num_grasps // 2),
+          "unseen_tools_test": 3 * 2 * (TINY.num_grasps - TINY.num_grasps // 2)}
+
+
+def _keys(ds, split):
+  source = ds.source(split)
+  names = ds.tool_names
+  return [(names[int(source[i]["tool"])], int(source[i]["finger"]), int(source[i]["grasp_id"]))
+          for i in range(len(source))]
+
+
+def test_split_counts_and_disjointness(tiny_dataset_dir):
+  ds = dataset_lib.open_dataset(tiny_dataset_dir)
+  assert set(ds.splits) == set(SPLIT_NAMES)
+  expected = _expected_counts()
+  keys = {split: _keys(ds, split) for split in SPLIT_NAMES}
+  for split in SPLIT_NAMES:
+    assert len(keys[split]) == expected[split], split
+    assert len(set(keys[split])) == len(keys[split]), f"duplicates in {split}"
+  all_keys = [k for split in SPLIT_NAMES for k in keys[split]]
+  assert len(set(all_keys)) == len(all_keys) == 12 * 2 * TINY.num_grasps
+  unseen = set(tools_lib.UNSEEN_TOOLS)
+  for split in SPLIT_NAMES:
+    tools = {k[0] for k in keys[split]}
+    assert tools <= unseen if split.startswith("unseen_tools") else not tools & unseen
+
+
+def test_examples_hold_what_the_simulator_rendered(tiny_dataset_dir):
+  ds = dataset_lib.open_dataset(tiny_dataset_dir)
+  source = ds.source("unseen_tools_val")
+  for i in (0, len(source) - 1):
+    ex = source[i]
+    tool, finger, grasp = ds.tool_names[int(ex["tool"])], int(ex["finger"]), int(ex["grasp_id"])
+    capture = simulate.render_finger(TINY, tool, grasp, finger)
+    np.testing.assert_array_equal(ex["bubble"], capture["imprint"])
+    np.testing.assert_array_equal(ex["bubble_ref"], capture["depth_ref"])
+    np.testing.assert_array_equal(ex["gelslim"], capture["frame"])  # PNG is lossless.
+    np.testing.assert_array_equal(ex["gelslim_ref"], capture["frame_ref"])
+    pose = simulate.commanded_pose(TINY, grasp)
+    for key, value in pose.items():
+      assert float(ex["pose"][key]) == pytest.approx(value, abs=1e-4)
+    assert ex["raw_pose"]["bubble_tr_quat"].shape == (7,)
+    assert ex["bubble"].dtype == np.float32 and ex["gelslim"].dtype == np.uint8
+
+
+def test_same_seed_same_examples():
+  items = [("pattern_32", "left", 3), ("pattern_05_3_lines_angle_2", "right", 40)]
+  a = list(synthetic_examples.generate("tiny", items, num_workers=1))
+  b = list(synthetic_examples.generate("tiny", items, num_workers=2))
+  for (key_a, ex_a), (key_b, ex_b) in zip(a, b):
+    assert key_a == key_b
+    assert ex_a["gelslim"] == ex_b["gelslim"]  # Identical PNG bytes.
+    assert ex_a["bubble"].tobytes() == ex_b["bubble"].tobytes()
+
+
+_NO_TF_BUILD = textwrap.dedent("""
+    import sys
+    class _HideTensorFlow:
+      # Makes `import tensorflow` fail exactly as if it were not installed.
+      def __init__(self, finder): self.finder = finder
+      def find_spec(self, name, path=None, target=None):
+        if name.split('.')[0] == 'tensorflow': return None
+        return self.finder.find_spec(name, path, target)
+      def __getattr__(self, attr): return getattr(self.finder, attr)
+    sys.meta_path[:] = [_HideTensorFlow(f) for f in sys.meta_path]
+    try:
+      import tensorflow
+      raise SystemExit('tensorflow is still importable')
+    except ModuleNotFoundError:
+      pass
+    from data_prep import cli
+    cli.main(['build', 'synthetic', '--config', 'tiny', '--data-dir', sys.argv[1],
+              '--workers', '1'])
+    assert 'tensorflow' not in sys.modules, 'the build imported TensorFlow'
+    print('BUILT_WITHOUT_TF')
+""")
+
+
+@pytest.mark.slow
+def test_builds_without_tensorflow(tmp_path):
+  result = subprocess.run([sys.executable, "-c", _NO_TF_BUILD, str(tmp_path)],
+                          capture_output=True, text=True, timeout=600)
+  assert result.returncode == 0, result.stderr[-3000:]
+  assert "BUILT_WITHOUT_TF" in result.stdout
+  ds = dataset_lib.open_dataset(str(tmp_path))
+  assert ds.num_examples("train") == _expected_counts()["train"]
+  assert os.path.exists(os.path.join(ds.directory, "cttp_stats.json"))
+
+
+def test_failed_build_leaves_nothing(tmp_path, monkeypatch):
+  calls = {"n": 0}
+  real = synthetic_examples.make_synthetic_example
+
+  def flaky(preset, item):
+    calls["n"] += 1
+    if calls["n"] > 50:
+      raise RuntimeError("simulated crash mid-build")
+    return real(preset, item)
+
+  monkeypatch.setattr(synthetic_examples, "make_synthetic_example", flaky)
+  b = builder_lib.Builder(config="tiny", data_dir=str(tmp_path), num_workers=1)
+  with pytest.raises(Exception, match="simulated crash"):
+    b.download_and_prepare()
+  leftovers = [os.path.join(root, d) for root, dirs, _ in os.walk(tmp_path) for d in dirs
+               if d.startswith("incomplete") or d == "1.0.0"]
+  assert not leftovers, leftovers
+  with pytest.raises(dataset_lib.DatasetError, match="No built dataset"):
+    dataset_lib.open_dataset(str(tmp_path))
+
+
+def test_cli_rejects_bad_input(tmp_path, capsys):
+  with pytest.raises(SystemExit, match="Unknown simulator config 'huge'"):
+    cli.main(["build", "synthetic", "--config", "huge", "--data-dir", str(tmp_path)])
+  not_a_dir = tmp_path / "file"
+  not_a_dir.write_text("x")
+  with pytest.raises(SystemExit, match="is not a directory"):
+    cli.main(["build", "synthetic", "--config", "tiny", "--data-dir", str(not_a_dir)])
+  with pytest.raises(SystemExit) as e:
+    cli.main(["build", "synthetic", "--config", "tiny", "--data-dir", str(tmp_path),
+              "--workers", "0"])
+  assert e.value.code == 2 and "positive integer" in capsys.readouterr().err
+  with pytest.raises(SystemExit, match="Unknown tool 'pattern_99'"):
+    cli.main(["show", "--config", "tiny", "--out", str(tmp_path / "s.png"), "--tools",
+              "pattern_99"])
+  with pytest.raises(SystemExit, match="outside"):
+    cli.main(["show", "--config", "tiny", "--out", str(tmp_path / "s.png"), "--grasps", "999"])
+
+
+def test_cli_show_writes_a_contact_sheet(tmp_path):
+  out = tmp_path / "sheet.png"
+  cli.main(["show", "--config", "tiny", "--out", str(out), "--tools",
+            "pattern_31_rod,pattern_32", "--grasps", "0,30"])
+  assert out.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
+
+
+def test_records_validation_names_file_and_field():
+  bubble, gelslim = simulate.simulate_grasp(TINY, "pattern_32", 0)
+  spec = records.RecordSpec(bubble_shape=TINY.bubble.grid.shape,
+                            gelslim_shape=TINY.gelslim.grid.shape)
+  records.validate_record(bubble, spec.bubble_fields(), "b.pt")
+  bad = dict(bubble, bubble_imprint=bubble["bubble_imprint"].copy())
+  bad["bubble_imprint"][0, 0, 0, 0] = np.nan
+  with pytest.raises(records.RecordError, match=r"b\.pt: field 'bubble_imprint' has 1 NaN"):
+    records.validate_record(bad, spec.bubble_fields(), "b.pt")
+  with pytest.raises(records.RecordError, match=r"g\.pt: missing field\(s\) gelslim_ref"):
+    records.validate_record({k: v for k, v in gelslim.items() if k != "gelslim_ref"},
+                            spec.gelslim_fields(), "g.pt")
+  with pytest.raises(records.RecordError, match="field 'gelslim' has shape"):
+    records.validate_record(dict(gelslim, gelslim=gelslim["gelslim"][:, :, :-1]),
+                            spec.gelslim_fields(), "g.pt")
+  with pytest.raises(records.RecordError, match="field 'theta' disagrees"):
+    records.check_pair(bubble, dict(gelslim, theta=np.float32(1.0)), "b.pt", "g.pt", 1e-4)
+
+
+@pytest.mark.slow
+def test_tfds_dataset_builder_test_case():
+  """TFDS's own builder test, in its own process (it needs TensorFlow)."""
+  pytest.importorskip("tensorflow")
+  case = os.path.join(os.path.dirname(__file__), "tfds_cases", "synthetic_touch_case.py")
+  from tests.tfds_cases import synthetic_touch_case  # pylint: disable=g-import-not-at-top
+  assert synthetic_touch_case.SPLITS == _expected_counts()
+  result = subprocess.run([sys.executable, "-m", "pytest", case, "-q", "-p", "no:cacheprovider"],
+                          capture_output=True, text=True, timeout=900)
+  assert result.returncode == 0, result.stdout[-3000:] + result.stderr[-2000:]
