@@ -38,6 +38,7 @@ def main(argv):
       config.data.dir = os.path.abspath(_DATA_DIR.value)
   workdir = os.path.abspath(_WORKDIR.value)
   summary = train.train(config, workdir)
+  del summary["state"]
   if jax.process_index() == 0:
     summary["retrieval"] = evaluate_run.final_retrieval(config, workdir)
     print(json.dumps(summary, indent=2))

@@ -293,4 +293,4 @@ def train(config: ml_collections.ConfigDict, workdir: str) -> dict[str, Any]:
     manager.wait_until_finished()
     writer.close()
   return {"steps": steps, "start_step": start_step, "final_loss": writer.last.get("loss"),
-          "workdir": workdir}
+          "workdir": workdir, "state": state}

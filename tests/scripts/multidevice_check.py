@@ -1,0 +1,73 @@
+"""Run with XLA_FLAGS=--xla_force_host_platform_device_count=8 (by test_train.py).
+
+Compares one sharded train step (loss, gradients, updated parameters) on a
+mesh of 8 CPU devices with the same step on a mesh of 1 device, and checks
+that a global batch the device count does not divide is refused. Prints JSON.
+"""
+
+import json
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+
+from cttp_jax import train
+from cttp_jax.configs import tiny
+
+
+def main():
+  assert jax.device_count() == 8, jax.devices()
+  config = tiny.get_config()
+  model = train.create_model(config)
+  tx = train.make_optimizer(config, total_steps=10)
+  state0 = jax.device_get(train.init_state(model, tx, config))
+  rng = np.random.default_rng(0)
+  size = config.data.image_size
+  batch = {s: rng.normal(size=(16, size, size, 3)).astype(np.float32) for s in model.sensors}
+
+  def grads_fn(state, batch):
+    def loss(params):
+      out, _ = model.apply({"params": params, "batch_stats": state.batch_stats}, batch,
+                           train=True, mutable=["batch_stats"])
+      z = train.cttp_lib.stack_embeddings(out["z"], model.sensors)
+      return train.losses.contrastive_loss(config.loss.name, z, out["temperature"])
+    return jax.grad(loss)(state.params)
+
+  results = {}
+  for n in (1, 8):
+    mesh = train.make_mesh(jax.devices()[:n])
+    step = train.compile_step(model, tx, config.loss.name, mesh)
+    replicated = jax.sharding.NamedSharding(mesh, jax.sharding.PartitionSpec())
+    state = jax.device_put(state0, replicated)
+    sharded = train.shard_batch(batch, mesh, model.sensors)
+    grads = jax.jit(grads_fn, in_shardings=(replicated, sharded["bubble"].sharding))(
+        state, sharded)
+    new_state, metrics = step(state, sharded)
+    results[n] = {"loss": float(metrics["loss"]), "grads": jax.device_get(grads),
+                  "params": jax.device_get(new_state.params),
+                  "batch_stats": jax.device_get(new_state.batch_stats)}
+
+  def max_diff(a, b):
+    return max(float(np.max(np.abs(np.asarray(x) - np.asarray(y))))
+               for x, y in zip(jax.tree.leaves(a), jax.tree.leaves(b)))
+
+  def max_abs(a):
+    return max(float(np.max(np.abs(np.asarray(x)))) for x in jax.tree.leaves(a))
+
+  try:
+    train.check_batch_divides(12, train.make_mesh())
+    refused = None
+  except ValueError as e:
+    refused = str(e)
+  print(json.dumps({
+      "loss_1": results[1]["loss"], "loss_8": results[8]["loss"],
+      "grad_max_diff": max_diff(results[1]["grads"], results[8]["grads"]),
+      "grad_max_abs": max_abs(results[1]["grads"]),
+      "param_max_diff": max_diff(results[1]["params"], results[8]["params"]),
+      "batch_stats_max_diff": max_diff(results[1]["batch_stats"], results[8]["batch_stats"]),
+      "refused": refused,
+  }))
+
+
+if __name__ == "__main__":
+  main()

@@ -1,0 +1,261 @@
+"""CTTP training: the step, sharding over devices and processes, checkpoints,
+kill-and-resume, the NaN guard, and config validation."""
+
+from __future__ import annotations
+
+import json
+import os
+import signal
+import socket
+import subprocess
+import sys
+import time
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+import pytest
+
+from cttp_jax import checkpointing
+from cttp_jax import inference
+from cttp_jax import metrics_writer
+from cttp_jax import train
+from cttp_jax.configs import demo
+from cttp_jax.configs import paper
+from cttp_jax.configs import tiny
+
+SCRIPTS = os.path.join(os.path.dirname(__file__), "scripts")
+REPO = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
+
+
+def _tiny_config(data_dir, **train_overrides):
+  config = tiny.get_config()
+  config.data.dir = data_dir
+  for k, v in train_overrides.items():
+    setattr(config.train, k, v)
+  return config
+
+
+@pytest.fixture(scope="module")
+def compiled(tiny_dataset_dir):
+  config = _tiny_config(tiny_dataset_dir)
+  model = train.create_model(config)
+  tx = train.make_optimizer(config, total_steps=20)
+  mesh = train.make_mesh()
+  return config, model, tx, mesh, train.compile_step(model, tx, config.loss.name, mesh)
+
+
+def _batch(model, size, n=16, seed=0):
+  rng = np.random.default_rng(seed)
+  return {s: rng.normal(size=(n, size, size, 3)).astype(np.float32) for s in model.sensors}
+
+
+def test_step_is_pure_and_learns_on_a_fixed_batch(compiled):
+  config, model, tx, mesh, step = compiled
+  state = train.init_state(model, tx, config)
+  batch = train.shard_batch(_batch(model, config.data.image_size), mesh, model.sensors)
+  rng = jax.random.key(0)
+  a, ma = train.train_step(state, batch, rng, model=model, tx=tx, loss_name="nt_xent")
+  b, mb = train.train_step(state, batch, rng, model=model, tx=tx, loss_name="nt_xent")
+  assert float(ma["loss"]) == float(mb["loss"])
+  assert all(np.array_equal(x, y) for x, y in zip(jax.tree.leaves(a), jax.tree.leaves(b)))
+  # NT-Xent at initialisation is near log(2N - 1): the model knows nothing yet.
+  assert float(ma["loss"]) == pytest.approx(np.log(2 * 16 - 1), abs=0.5)
+  losses_seen = []
+  s = jax.device_put(state, jax.sharding.NamedSharding(mesh, jax.sharding.PartitionSpec()))
+  for _ in range(15):
+    s, m = step(s, batch)
+    losses_seen.append(float(m["loss"]))
+  assert losses_seen[-1] < losses_seen[0] - 0.05
+  assert int(s.step) == 15
+
+
+def test_nonfinite_batch_leaves_the_state_unchanged(compiled):
+  config, model, tx, mesh, _ = compiled
+  state = train.init_state(model, tx, config)
+  batch = _batch(model, config.data.image_size)
+  batch["bubble"][0, 0, 0, 0] = np.nan
+  new_state, metrics = train.train_step(state, batch, jax.random.key(0), model=model, tx=tx,
+                                        loss_name="nt_xent")
+  assert bool(metrics["nonfinite"])
+  for x, y in zip(jax.tree.leaves(state), jax.tree.leaves(new_state)):
+    np.testing.assert_array_equal(x, y)
+
+
+def test_nan_stops_training_and_keeps_the_last_good_checkpoint(tiny_dataset_dir, tmp_path,
+                                                               monkeypatch):
+  config = _tiny_config(tiny_dataset_dir, checkpoint_every_steps=5, log_every_steps=1)
+  real_shard = train.shard_batch
+  calls = {"n": 0}
+
+  def poisoned(batch, mesh, keys):
+    calls["n"] += 1
+    if calls["n"] == 8:  # Step 8: after the checkpoint at step 5.
+      batch = dict(batch, bubble=np.full_like(batch["bubble"], np.nan))
+    return real_shard(batch, mesh, keys)
+
+  monkeypatch.setattr(train, "shard_batch", poisoned)
+  with pytest.raises(train.TrainingDiverged, match=r"NaN/inf.*last good checkpoint \(step 5\)"):
+    train.train(config, str(tmp_path))
+  encoder = inference.load_run(str(tmp_path))
+  assert encoder.step == 5
+  assert all(np.all(np.isfinite(x)) for x in jax.tree.leaves(encoder.variables))
+
+
+def test_checkpoint_holds_state_data_and_config(tiny_dataset_dir, tmp_path):
+  config = _tiny_config(tiny_dataset_dir, keep_checkpoints=2, checkpoint_every_steps=5)
+  summary = train.train(config, str(tmp_path))
+  steps = sorted(int(d) for d in os.listdir(checkpointing.checkpoint_dir(str(tmp_path)))
+                 if d.isdigit())
+  assert steps == [15, 20]  # Every 5 steps, the last 2 kept.
+  items = set(os.listdir(os.path.join(checkpointing.checkpoint_dir(str(tmp_path)), "20")))
+  assert {"state", "data", "config"} <= items
+  metrics = metrics_writer.read_metrics(str(tmp_path))
+  assert [m["step"] for m in metrics] == [5, 10, 15, 20]
+  for key in ("loss", "temperature", "grad_norm", "positive_cosine", "negative_cosine",
+              "pairs_per_s"):
+    assert key in metrics[-1]
+  assert os.listdir(os.path.join(str(tmp_path), "tensorboard"))
+  with open(os.path.join(str(tmp_path), "config.json")) as f:
+    assert json.load(f)["train"]["global_batch_size"] == 16
+  # Rerunning a finished run restores it and trains nothing more.
+  again = train.train(config, str(tmp_path))
+  assert again["start_step"] == again["steps"] == summary["steps"]
+  other = _tiny_config(tiny_dataset_dir, keep_checkpoints=2, checkpoint_every_steps=5)
+  other.loss.temperature = 0.1
+  with pytest.raises(checkpointing.ConfigMismatch, match="loss.temperature: 0.5 -> 0.1"):
+    train.train(other, str(tmp_path))
+  embeddings = inference.load_run(str(tmp_path)).embed(
+      np.zeros((3, 16, 16, 3), np.float32), "gelslim", batch_size=2)
+  assert embeddings[0].shape == (3, 8) and embeddings[1].shape == (3, 8)  # h: 2 stages of width 4, 8.
+
+
+def _final_params(workdir):
+  params = inference.load_run(workdir).variables["params"]
+  return {jax.tree_util.keystr(k): np.asarray(v)
+          for k, v in jax.tree_util.tree_flatten_with_path(params)[0]}
+
+
+@pytest.mark.slow
+def test_killed_run_resumes_identically(tiny_dataset_dir, tmp_path):
+  steps, every = 120, 20
+  overrides = [f"--config.train.num_examples={16 * steps}",
+               f"--config.train.checkpoint_every_steps={every}",
+               "--config.train.log_every_steps=10"]
+  killed = str(tmp_path / "killed")
+  cmd = [sys.executable, "-m", "cttp_jax.main", f"--config={REPO}/cttp_jax/configs/tiny.py",
+         f"--data-dir={tiny_dataset_dir}", f"--workdir={killed}"] + overrides
+  proc = subprocess.Popen(cmd, cwd=REPO, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+  ckpt = os.path.join(killed, "checkpoints", str(2 * every))
+  deadline = time.time() + 300
+  while not os.path.isdir(ckpt) and time.time() < deadline and proc.poll() is None:
+    time.sleep(0.005)
+  proc.send_signal(signal.SIGKILL)
+  proc.wait()
+  saved = sorted(int(d) for d in os.listdir(os.path.join(killed, "checkpoints")) if d.isdigit())
+  assert saved and saved[-1] < steps, f"the run was not killed midway: {saved}"
+  subprocess.run(cmd, cwd=REPO, check=True, capture_output=True, timeout=600)
+
+  reference = str(tmp_path / "reference")
+  config = _tiny_config(tiny_dataset_dir, num_examples=16 * steps,
+                        checkpoint_every_steps=every, log_every_steps=10)
+  train.train(config, reference)
+  want, got = _final_params(reference), _final_params(killed)
+  assert want.keys() == got.keys()
+  for key in want:
+    np.testing.assert_array_equal(got[key], want[key], err_msg=key)
+  logged = [m["step"] for m in metrics_writer.read_metrics(killed)]
+  assert logged == list(range(10, steps + 1, 10))  # No duplicates from the killed part.
+
+
+@pytest.mark.slow
+def test_eight_devices_match_one_device():
+  env = dict(os.environ, XLA_FLAGS="--xla_force_host_platform_device_count=8",
+             JAX_PLATFORMS="cpu")
+  result = subprocess.run([sys.executable, os.path.join(SCRIPTS, "multidevice_check.py")],
+                          cwd=REPO, env=env, capture_output=True, text=True, timeout=600)
+  assert result.returncode == 0, result.stderr[-3000:]
+  out = json.loads(result.stdout.strip().splitlines()[-1])
+  assert out["loss_8"] == pytest.approx(out["loss_1"], rel=1e-5)
+  assert out["grad_max_diff"] < 1e-5 * max(1.0, out["grad_max_abs"])
+  assert out["param_max_diff"] < 1e-5
+  assert out["batch_stats_max_diff"] < 1e-5
+  assert "not divisible by the 8 devices" in out["refused"]
+
+
+def _free_port():
+  with socket.socket() as s:
+    s.bind(("localhost", 0))
+    return s.getsockname()[1]
+
+
+@pytest.mark.slow
+def test_two_processes_match_one_process(tiny_dataset_dir, tmp_path):
+  worker = os.path.join(SCRIPTS, "multiprocess_worker.py")
+  env = dict(os.environ, JAX_PLATFORMS="cpu")
+  env.pop("XLA_FLAGS", None)
+  port = _free_port()
+  multi = str(tmp_path / "multi")
+  procs = [subprocess.Popen([sys.executable, worker, str(i), "2", str(port), tiny_dataset_dir,
+                             multi], cwd=REPO, env=env, stdout=subprocess.PIPE,
+                            stderr=subprocess.PIPE, text=True) for i in range(2)]
+  outputs = [p.communicate(timeout=600) for p in procs]
+  for p, (_, err) in zip(procs, outputs):
+    assert p.returncode == 0, err[-3000:]
+  single = str(tmp_path / "single")
+  subprocess.run([sys.executable, worker, "0", "1", "0", tiny_dataset_dir, single], cwd=REPO,
+                 env=env, check=True, capture_output=True, timeout=600)
+  a = np.load(os.path.join(multi, "final_params.npz"))
+  b = np.load(os.path.join(single, "final_params.npz"))
+  assert float(a["loss"]) == pytest.approx(float(b["loss"]), rel=1e-5)
+  assert set(a.files) == set(b.files)
+  for key in a.files:
+    np.testing.assert_allclose(a[key], b[key], rtol=1e-5, atol=1e-6, err_msg=key)
+
+
+def test_config_validation(tiny_dataset_dir):
+  config = _tiny_config(tiny_dataset_dir)
+  config.train.num_epochs = 3  # Both set.
+  with pytest.raises(ValueError, match="exactly one of config.train.num_epochs"):
+    train.total_steps(config, 100)
+  config = _tiny_config(tiny_dataset_dir, num_examples=8)
+  with pytest.raises(ValueError, match="0 steps"):
+    train.total_steps(config, 100)
+  config = _tiny_config(tiny_dataset_dir)
+  config.optim.schedule = "linear"
+  with pytest.raises(ValueError, match="schedule must be 'constant' or 'cosine'"):
+    train.make_optimizer(config, 10)
+  config = _tiny_config(tiny_dataset_dir)
+  config.optim.learning_rate = -1.0
+  with pytest.raises(ValueError, match="learning_rate must be positive"):
+    train.make_optimizer(config, 10)
+  config = _tiny_config("")
+  with pytest.raises(ValueError, match="--data-dir"):
+    train.train(config, "/tmp/unused")
+  train.check_batch_divides(3, train.make_mesh(jax.devices()[:1]))  # 1 device divides all.
+
+
+def test_optimizer_options_follow_optax():
+  config = tiny.get_config()
+  config.optim.schedule, config.optim.warmup_steps = "cosine", 4
+  config.optim.weight_decay = 0.1
+  tx = train.make_optimizer(config, total_steps=20)
+  params = {"w": jnp.ones(3)}
+  grads = {"w": jnp.full(3, 0.5)}
+  ours = tx.update(grads, tx.init(params), params)[0]
+  ref_tx = __import__("optax").adamw(
+      __import__("optax").warmup_cosine_decay_schedule(0.0, 3e-4, 4, 20), weight_decay=0.1)
+  ref = ref_tx.update(grads, ref_tx.init(params), params)[0]
+  np.testing.assert_allclose(ours["w"], ref["w"])
+
+
+def test_paper_config_is_the_authors_setting():
+  c = paper.get_config()
+  assert c.model.encoder["name"] == "resnet50" and c.model.encoder["width"] == 64
+  assert (c.train.global_batch_size, c.train.num_epochs, c.seed) == (128, 100, 42)
+  assert (c.loss.name, c.loss.temperature) == ("nt_xent", 0.5)
+  assert c.optim.learning_rate == 3e-4 and c.optim.weight_decay == 0.0
+  assert c.data.image_size == 224 and not c.data.augment
+  assert c.model.share_encoder and c.model.bn_mode == "per_sensor"
+  assert (c.model.head_hidden_dim, c.model.head_out_dim) == (2048, 64)
+  assert demo.get_config().data.image_size < 224
