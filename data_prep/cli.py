@@ -2,6 +2,8 @@
 
   cttp-data simulate --config full                # renders grasps, prints pairs/s
   cttp-data build synthetic --config demo --data-dir DIR
+  cttp-data build touch2touch --manual-dir RAW --data-dir DIR   # the lab's .pt files
+  cttp-data simulate-raw --config full --out RAW  # simulated grasps in the real .pt layout
   cttp-data show --config demo --out sheet.png    # contact sheet PNG
 """
 
@@ -116,6 +118,86 @@ def cmd_build_synthetic(args) -> None:
   _finish_build(builder)
 
 
+def _record_spec(resolution: str):
+  """Image sizes the touch2touch builder expects: the real sensors', or a
+  simulator preset's (for trees written by `simulate-raw --config tiny|demo`)."""
+  from data_prep import records  # pylint: disable=g-import-not-at-top
+  if resolution in ("real", "full"):
+    return records.RecordSpec()
+  config = _sim_config(resolution)
+  return records.RecordSpec(bubble_shape=config.bubble.grid.shape,
+                            gelslim_shape=config.gelslim.grid.shape)
+
+
+def _require_torch() -> None:
+  from data_prep import touch2touch_layout as layout  # pylint: disable=g-import-not-at-top
+  try:
+    layout.require_torch()
+  except ImportError as e:
+    raise CliError(str(e)) from None
+
+
+def _print_raw_summary(tree) -> None:
+  from data_prep import touch2touch_layout as layout  # pylint: disable=g-import-not-at-top
+  unseen = [t for t in tree.tools if t in layout.UNSEEN_TOOLS]
+  print(f"Found {len(tree.tools)} tools in {tree.root} ({len(unseen)} unseen: "
+        f"{', '.join(unseen) or 'none'})")
+  for group in layout.GROUPS:
+    pairs = tree.pairs_in(group)
+    if pairs:
+      print(f"  {group:<11}{len(pairs):>7} grasps in {len({p.tool for p in pairs})} tools")
+  if tree.skipped:
+    print(f"  {len(tree.skipped)} file(s) cannot be paired and will be skipped")
+
+
+def cmd_build_touch2touch(args) -> None:
+  from data_prep import records  # pylint: disable=g-import-not-at-top
+  from data_prep import touch2touch_layout as layout  # pylint: disable=g-import-not-at-top
+  spec = _record_spec(args.resolution)
+  _require_torch()
+  try:
+    tree = layout.discover(args.manual_dir, skip_bad=args.skip_bad)
+  except layout.LayoutError as e:
+    raise CliError(str(e)) from None
+  _print_raw_summary(tree)
+  import tensorflow_datasets as tfds  # pylint: disable=g-import-not-at-top
+  from data_prep.builders.touch2touch import touch2touch_dataset_builder as b  # pylint: disable=g-import-not-at-top
+  data_dir = _prepare_data_dir(args.data_dir)
+  builder = b.Builder(data_dir=data_dir, tool_names=layout.tool_names(tree.tools),
+                      skip_bad=args.skip_bad, num_workers=args.workers, spec=spec)
+  try:
+    # As for `build synthetic`, a failed build leaves no dataset behind.
+    builder.download_and_prepare(
+        download_config=tfds.download.DownloadConfig(manual_dir=tree.root))
+  except (records.RecordError, layout.LayoutError) as e:
+    raise CliError(f"{e}\nNothing was written; fix the file or pass --skip-bad to leave "
+                   "unusable files out") from None
+  _finish_build(builder)
+  report = os.path.join(os.fspath(builder.data_path), b.SKIP_REPORT)
+  skipped = builder.info.metadata.get("num_skipped_files", 0)
+  if skipped:
+    print(f"Skipped {skipped} file(s); the list with reasons is in {report}")
+
+
+def cmd_simulate_raw(args) -> None:
+  from data_prep import touch2touch_layout as layout  # pylint: disable=g-import-not-at-top
+  from data_prep.simulator import simulate  # pylint: disable=g-import-not-at-top
+  config = _sim_config(args.config)
+  tools = _tool_list(args.tools)
+  _require_torch()
+  out = os.path.abspath(os.path.expanduser(args.out))
+  if os.path.exists(out) and (not os.path.isdir(out) or os.listdir(out)):
+    raise CliError(f"--out {out} exists and is not an empty directory")
+  grasps = min(args.grasps, config.num_grasps)
+  items = [(t, g) for t in tools for g in range(grasps)]
+  layout.write_raw_tree(
+      (layout.RawGrasp(t, *simulate.simulate_grasp(config, t, g), index=g)
+       for t, g in tqdm(items, desc="simulate-raw", unit=" grasps")), out)
+  print(f"Wrote {len(items)} grasps of {len(tools)} tools ({2 * len(items)} .pt files) to {out}")
+  flag = "" if args.config == "full" else f" --resolution {args.config}"
+  print(f"Build it: cttp-data build touch2touch --manual-dir {out} --data-dir DIR{flag}")
+
+
 def cmd_show(args) -> None:
   from data_prep import contact_sheet  # pylint: disable=g-import-not-at-top
   config = _sim_config(args.config)
@@ -149,6 +231,28 @@ def build_parser() -> argparse.ArgumentParser:
   syn.add_argument("--workers", type=positive_int, default=os.cpu_count() or 1,
                    help="rendering processes")
   syn.set_defaults(fn=cmd_build_synthetic)
+
+  t2t = build_sub.add_parser("touch2touch", help="the lab's raw .pt files (needs torch)")
+  t2t.add_argument("--manual-dir", required=True,
+                   help="folder holding train/bubbles/... and train/gelslims/... (DESIGN.md §1)")
+  t2t.add_argument("--data-dir", required=True, help="TFDS data directory to write into")
+  t2t.add_argument("--skip-bad", action="store_true",
+                   help="leave unusable files out and list them in skipped_files.json "
+                        "(default: stop at the first one)")
+  t2t.add_argument("--workers", type=positive_int, default=None,
+                   help="conversion processes (default: one per core, at most 4)")
+  t2t.add_argument("--resolution", default="real", choices=("real", "demo", "tiny"),
+                   help="image sizes to expect: the real sensors' (default) or a simulator "
+                        "preset's, for trees from `simulate-raw --config demo|tiny`")
+  t2t.set_defaults(fn=cmd_build_touch2touch)
+
+  raw = sub.add_parser("simulate-raw",
+                       help="write simulated grasps in the real Touch2Touch .pt layout (needs torch)")
+  raw.add_argument("--config", default="full", help="simulator preset: tiny, demo or full")
+  raw.add_argument("--out", required=True, help="folder to create (the manual dir to build from)")
+  raw.add_argument("--tools", help="comma-separated tool names (default: all 12)")
+  raw.add_argument("--grasps", type=positive_int, default=24, help="grasps per tool")
+  raw.set_defaults(fn=cmd_simulate_raw)
 
   show = sub.add_parser("show", help="write a contact sheet PNG of simulated touches")
   show.add_argument("--config", default="full")
