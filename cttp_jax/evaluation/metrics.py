@@ -1,0 +1,253 @@
+"""Alignment metrics between the two sensors' embeddings; pure numpy.
+
+They make the paper's eyeballed t-SNE claims ("tools cluster, sensors
+overlap") measurable. Inputs follow the feature contract: per sensor a dict
+{'h': [N, D], 'z': [N, d] (optional), 'tool', 'finger', 'pose', 'grasp_id'},
+and row i of the Bubble dict and row i of the GelSlim dict are one example,
+i.e. a positive pair.
+
+Conventions (see docs/decisions.md):
+  * Similarity is cosine everywhere; embeddings are L2-normalised first.
+  * Retrieval ranks are pessimistic under ties: rank = number of gallery items
+    at least as similar as the true partner, so a collapsed representation
+    gets rank = gallery size, never a lucky R@1.
+  * O(N^2) metrics (uniformity, mixing, purity) run on a seeded subsample of
+    at most `max_points` pairs, and in row blocks, so memory stays bounded.
+"""
+
+from __future__ import annotations
+
+from typing import Any, Mapping, Sequence
+
+import numpy as np
+
+_BLOCK = 1024  # Rows per block of a similarity matrix.
+
+
+def l2_normalize(x, eps: float = 1e-12) -> np.ndarray:
+  x = np.asarray(x, np.float64)
+  return x / np.maximum(np.linalg.norm(x, axis=-1, keepdims=True), eps)
+
+
+def cosine_similarity(a, b) -> np.ndarray:
+  """[Na, Nb] cosine similarities (float64)."""
+  return l2_normalize(a) @ l2_normalize(b).T
+
+
+def subsample_indices(n: int, size: int | None, seed: int = 0) -> np.ndarray:
+  """Sorted seeded subset of range(n) of `size` rows (all rows if n <= size)."""
+  if size is None or n <= size:
+    return np.arange(n)
+  return np.sort(np.random.default_rng(seed).choice(n, size, replace=False))
+
+
+def check_paired(bubble: Mapping[str, Any], gelslim: Mapping[str, Any], key: str = 'h') -> int:
+  """Raises unless the two sensors' feature dicts are row-aligned; returns N."""
+  for name, feats in (('bubble', bubble), ('gelslim', gelslim)):
+    if key not in feats:
+      raise KeyError(f'{name} features have no {key!r} (keys: {sorted(feats)})')
+  n_b, n_g = len(bubble[key]), len(gelslim[key])
+  if n_b != n_g:
+    raise ValueError(f'Bubble and GelSlim features are not paired: {n_b} vs {n_g} rows.')
+  for label in ('tool', 'finger', 'grasp_id'):
+    if label in bubble and label in gelslim and not np.array_equal(bubble[label], gelslim[label]):
+      raise ValueError(f'Bubble and GelSlim rows disagree on {label!r}: features are not row-aligned.')
+  return n_b
+
+
+# ---- Cross-sensor retrieval ----
+
+def retrieval_ranks(query, gallery) -> np.ndarray:
+  """1-based rank of gallery[i] among all gallery rows for query[i] (pessimistic ties)."""
+  sim = cosine_similarity(query, gallery)
+  positive = np.diag(sim)[:, None]
+  return np.sum(sim >= positive, axis=1)
+
+
+def rank_summary(ranks, ks: Sequence[int] = (1, 5, 10)) -> dict[str, float]:
+  ranks = np.asarray(ranks)
+  out = {f'R@{k}': float(np.mean(ranks <= k)) for k in ks}
+  out['median_rank'] = float(np.median(ranks))
+  out['mean_rank'] = float(np.mean(ranks))
+  return out
+
+
+def cross_sensor_retrieval(bubble, gelslim, *, gallery_size: int | None = 256, seed: int = 0,
+                           num_galleries: int = 1, ks: Sequence[int] = (1, 5, 10)) -> dict[str, Any]:
+  """Bubble->GelSlim and GelSlim->Bubble retrieval of the paired row.
+
+  A fixed-size gallery keeps R@k comparable across runs and splits (R@1 on
+  a gallery of 10k is not R@1 on 256). Each gallery is a seeded subsample of
+  paired rows; with num_galleries > 1 the figures are means over galleries
+  drawn with seeds seed, seed+1, ... (and `std` holds their spread). R@k are
+  fractions in [0, 1].
+  """
+  bubble, gelslim = np.asarray(bubble), np.asarray(gelslim)
+  n = len(bubble)
+  if n != len(gelslim):
+    raise ValueError(f'Retrieval needs paired rows: {n} vs {len(gelslim)}.')
+  size = n if gallery_size is None else min(gallery_size, n)
+  num_galleries = 1 if size == n else num_galleries  # Every gallery would be the same.
+  per_gallery = {'B->G': [], 'G->B': []}
+  for g in range(num_galleries):
+    idx = subsample_indices(n, size, seed + g)
+    per_gallery['B->G'].append(rank_summary(retrieval_ranks(bubble[idx], gelslim[idx]), ks))
+    per_gallery['G->B'].append(rank_summary(retrieval_ranks(gelslim[idx], bubble[idx]), ks))
+  out: dict[str, Any] = {'gallery_size': int(size), 'num_galleries': int(num_galleries)}
+  for direction, summaries in per_gallery.items():
+    out[direction] = {m: float(np.mean([s[m] for s in summaries])) for m in summaries[0]}
+    if num_galleries > 1:
+      out[direction]['std'] = {m: float(np.std([s[m] for s in summaries])) for m in summaries[0]}
+  return out
+
+
+# ---- Wang & Isola (2020) alignment / uniformity, modality gap ----
+
+def alignment(x, y, alpha: float = 2.0) -> float:
+  """E ||f(x) - f(y)||^alpha over positive pairs, on L2-normalised rows."""
+  d = np.linalg.norm(l2_normalize(x) - l2_normalize(y), axis=1)
+  return float(np.mean(d ** alpha))
+
+
+def uniformity(x, t: float = 2.0) -> float:
+  """log E exp(-t ||u - v||^2) over distinct pairs i < j (torch.pdist in W&I's code)."""
+  u = l2_normalize(x)
+  n = len(u)
+  if n < 2:
+    raise ValueError('Uniformity needs at least 2 points.')
+  terms = []
+  for start in range(0, n, _BLOCK):
+    # ||u - v||^2 = 2 - 2 u.v for unit vectors; keep only the upper triangle.
+    sq = np.maximum(2.0 - 2.0 * u[start:start + _BLOCK] @ u.T, 0.0)
+    rows, cols = np.nonzero(np.arange(start, min(start + _BLOCK, n))[:, None] < np.arange(n)[None])
+    terms.append(-t * sq[rows, cols])
+  logits = np.concatenate(terms)
+  top = logits.max()  # log-mean-exp, stable: exp(-t d^2) underflows for large t.
+  return float(top + np.log(np.mean(np.exp(logits - top))))
+
+
+def modality_gap(x, y) -> float:
+  """||mean(normalise(x)) - mean(normalise(y))||, Liang et al. (2022)."""
+  return float(np.linalg.norm(l2_normalize(x).mean(0) - l2_normalize(y).mean(0)))
+
+
+# ---- kNN on the pooled set: sensor mixing and tool purity ----
+
+def knn_indices(query, reference, k: int, exclude_self: bool = False) -> np.ndarray:
+  """[Nq, k] indices of the k most cosine-similar reference rows, nearest first.
+
+  With exclude_self, query and reference are the same set and row i never
+  lists itself. Ties go to the lower index (stable sort), so results are
+  deterministic.
+  """
+  q, r = l2_normalize(query), l2_normalize(reference)
+  n_ref = len(r) - (1 if exclude_self else 0)
+  if not 1 <= k <= n_ref:
+    raise ValueError(f'k={k} must be in [1, {n_ref}] for {len(r)} reference points.')
+  out = np.empty((len(q), k), np.int64)
+  for start in range(0, len(q), _BLOCK):
+    sim = q[start:start + _BLOCK] @ r.T
+    if exclude_self:
+      rows = np.arange(len(sim))
+      sim[rows, start + rows] = -np.inf
+    out[start:start + _BLOCK] = np.argsort(-sim, axis=1, kind='stable')[:, :k]
+  return out
+
+
+def sensor_mixing(x, y, k: int = 10) -> dict[str, float]:
+  """Share of each point's k nearest neighbours (pooled x and y, self excluded)
+  that come from the other sensor, averaged over all points.
+
+  `ideal` is the expected share if sensor identity were independent of the
+  embedding: n_other / (n_total - 1) per point, averaged (n / (2n - 1) for
+  paired sets). `normalised` = observed / ideal: 0 means fully separated,
+  1 means as mixed as chance.
+  """
+  n_x, n_y = len(x), len(y)
+  pooled = np.concatenate([np.asarray(x), np.asarray(y)])
+  sensor = np.r_[np.zeros(n_x, int), np.ones(n_y, int)]
+  nn = knn_indices(pooled, pooled, k, exclude_self=True)
+  observed = float(np.mean(sensor[nn] != sensor[:, None]))
+  n_other = np.where(sensor == 0, n_y, n_x)
+  ideal = float(np.mean(n_other / (n_x + n_y - 1)))
+  return {'mixing': observed, 'ideal': ideal, 'normalised': observed / ideal, 'k': int(k)}
+
+
+def _vote(neighbour_labels: np.ndarray) -> np.ndarray:
+  """Majority vote per row; a tie goes to the tied class of the nearest neighbour."""
+  out = np.empty(len(neighbour_labels), neighbour_labels.dtype)
+  for i, row in enumerate(neighbour_labels):
+    classes, counts = np.unique(row, return_counts=True)
+    tied = classes[counts == counts.max()]
+    out[i] = next(label for label in row if label in tied)  # row is nearest first.
+  return out
+
+
+def knn_accuracy(query, query_labels, reference=None, reference_labels=None, k: int = 10) -> float:
+  """kNN (cosine, majority vote) accuracy; leave-one-out when reference is None."""
+  query_labels = np.asarray(query_labels)
+  if reference is None:
+    nn = knn_indices(query, query, k, exclude_self=True)
+    predicted = _vote(query_labels[nn])
+  else:
+    nn = knn_indices(query, reference, k)
+    predicted = _vote(np.asarray(reference_labels)[nn])
+  return float(np.mean(predicted == query_labels))
+
+
+def tool_purity(x, y, tool, k: int = 10) -> dict[str, float]:
+  """Leave-one-out kNN tool accuracy: pooled (both sensors), per sensor, and
+  across (queries of one sensor, neighbours from the other only; mean of both
+  directions). `majority` is the share of the commonest tool, a chance level."""
+  tool = np.asarray(tool)
+  pooled = np.concatenate([np.asarray(x), np.asarray(y)])
+  b_to_g = knn_accuracy(x, tool, y, tool, k)
+  g_to_b = knn_accuracy(y, tool, x, tool, k)
+  return {
+      'pooled': knn_accuracy(pooled, np.r_[tool, tool], k=k),
+      'bubble': knn_accuracy(x, tool, k=k),
+      'gelslim': knn_accuracy(y, tool, k=k),
+      'across': 0.5 * (b_to_g + g_to_b),
+      'B->G': b_to_g,
+      'G->B': g_to_b,
+      'majority': float(np.max(np.unique(tool, return_counts=True)[1]) / len(tool)),
+      'k': int(k),
+  }
+
+
+def alignment_report(bubble_feats: Mapping[str, Any], gelslim_feats: Mapping[str, Any],
+                     key: str = 'h', *, gallery_size: int | None = 256, num_galleries: int = 1,
+                     max_points: int | None = 2048, k_mixing: int = 10, k_tool: int = 10,
+                     seed: int = 0) -> dict[str, Any]:
+  """All alignment metrics for one encoder, split and feature key; JSON-safe.
+
+  Retrieval uses its own fixed gallery; uniformity, mixing and purity use one
+  seeded subsample of at most `max_points` pairs (the same rows for both
+  sensors), recorded as `num_pairs_subsample`. Alignment and the modality gap
+  are cheap and use every pair. Uniformity is reported on the pooled set of
+  both sensors (the spread of the shared space) and per sensor.
+  """
+  n = check_paired(bubble_feats, gelslim_feats, key)
+  b = np.asarray(bubble_feats[key], np.float64)
+  g = np.asarray(gelslim_feats[key], np.float64)
+  idx = subsample_indices(n, max_points, seed)
+  b_sub, g_sub = b[idx], g[idx]
+  report: dict[str, Any] = {
+      'key': key,
+      'num_pairs': int(n),
+      'num_pairs_subsample': int(len(idx)),
+      'retrieval': cross_sensor_retrieval(b, g, gallery_size=gallery_size, seed=seed,
+                                          num_galleries=num_galleries),
+      'alignment': alignment(b, g),
+      'uniformity': {
+          'pooled': uniformity(np.concatenate([b_sub, g_sub])),
+          'bubble': uniformity(b_sub),
+          'gelslim': uniformity(g_sub),
+      },
+      'modality_gap': modality_gap(b, g),
+      'sensor_mixing': sensor_mixing(b_sub, g_sub, k=min(k_mixing, 2 * len(idx) - 1)),
+  }
+  if 'tool' in bubble_feats:
+    k = min(k_tool, len(idx) - 1)
+    report['tool_purity'] = tool_purity(b_sub, g_sub, np.asarray(bubble_feats['tool'])[idx], k=k)
+  return report
