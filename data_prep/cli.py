@@ -62,16 +62,18 @@ def cmd_simulate(args) -> None:
   config = _sim_config(args.config)
   tools = _tool_list(args.tools)
   grasps = min(args.grasps or config.num_grasps, config.num_grasps)
-  items = [(t, g) for g in range(grasps) for t in tools]
-  simulate.simulate_grasp(config, tools[0], 0)  # Warm the caches before timing.
+  # One pair = one finger of one grasp, both sensors: what the builder renders.
+  items = [(t, g, f) for g in range(grasps) for t in tools for f in (0, 1)]
+  for tool in tools:  # Warm the per-session caches (references) before timing.
+    simulate.render_finger(config, tool, 0, 0)
+    simulate.render_finger(config, tool, 0, 1)
   start_wall, start_cpu = time.perf_counter(), time.process_time()
-  for tool, grasp in tqdm(items, desc="simulate"):
-    simulate.simulate_grasp(config, tool, grasp)
+  for tool, grasp, finger in tqdm(items, desc="simulate"):
+    simulate.render_finger(config, tool, grasp, finger)
   wall, cpu = time.perf_counter() - start_wall, time.process_time() - start_cpu
-  pairs = 2 * len(items)  # Each grasp gives one pair per finger.
   print(f"config={args.config} bubble={config.bubble.grid.shape} "
-        f"gelslim={config.gelslim.grid.shape}: {pairs} pairs in {wall:.2f} s -> "
-        f"{pairs / wall:.0f} pairs/s wall, {pairs / cpu:.0f} pairs/s per core (CPU time)")
+        f"gelslim={config.gelslim.grid.shape}: {len(items)} pairs in {wall:.2f} s -> "
+        f"{len(items) / wall:.0f} pairs/s wall, {len(items) / cpu:.0f} pairs/s per core (CPU time)")
 
 
 def _print_summary(ds) -> None:

@@ -59,6 +59,6 @@ def write_contact_sheet(path: str, config: simulate.SimConfig, tool_names: Seque
   fig.suptitle("Simulated paired touches (right finger). GelSlim is mounted rotated "
                "180 degrees and sees the central quarter of the Bubble's view.", fontsize=8)
   os.makedirs(os.path.dirname(os.path.abspath(path)), exist_ok=True)
-  fig.savefig(path, dpi=110, bbox_inches="tight")
+  fig.savefig(path, dpi=80, bbox_inches="tight")
   plt.close(fig)
   return path

@@ -91,8 +91,9 @@ def test_gelslim_is_rotated_into_the_bubble_frame():
   contact = contact_lib.Contact(tool=tools_lib.get_tool("pattern_31_rod"), y_mm=5.0, z_mm=3.0,
                                 theta_deg=0.0, finger=0)
   rng = np.random.default_rng(0)
-  imprint, _ = bubble_lib.render(contact, full.bubble_press_mm, rng, full.bubble)
-  frame, ref = gelslim_lib.render(contact, full.gelslim_press_mm, rng, full.gelslim)
+  imprint = bubble_lib.render(contact, full.bubble_press_mm, rng, full.bubble)
+  frame = gelslim_lib.render(contact, full.gelslim_press_mm, rng, full.gelslim)
+  ref = gelslim_lib.reference(0, rng, full.gelslim)
   identity = preprocess.Normalisation(0.0, 1.0, (0.0, 0.0, 0.0), (1.0, 1.0, 1.0))
   size = 64
   b = preprocess.preprocess_bubble(imprint, size, identity)[..., 0]

@@ -82,8 +82,8 @@ def test_bubble_imprint_zero_outside_contact_and_grows_with_press():
   params = bubble_lib.BubbleParams()
   c = _contact(y=2.0, theta=10.0)
   rng = lambda: np.random.default_rng(0)
-  soft, _ = bubble_lib.render(c, 8.0, rng(), params)
-  hard, _ = bubble_lib.render(c, 14.0, rng(), params)
+  soft = bubble_lib.render(c, 8.0, rng(), params)
+  hard = bubble_lib.render(c, 14.0, rng(), params)
   _, inside = contact_lib.face_on_grid(c, params.grid)
   # Far from the rod (10 mm beyond its footprint): only bulge and noise.
   u, v = params.grid.coords()
@@ -97,7 +97,8 @@ def test_bubble_imprint_zero_outside_contact_and_grows_with_press():
 
 def test_gelslim_diff_zero_away_from_contact():
   params = gelslim_lib.GelSlimParams()
-  frame, ref = gelslim_lib.render(_contact(y=3.0), 0.8, np.random.default_rng(0), params)
+  frame = gelslim_lib.render(_contact(y=3.0), 0.8, np.random.default_rng(0), params)
+  ref = gelslim_lib.reference(0, np.random.default_rng(1), params)
   diff = np.abs(frame.astype(np.float32) - ref).sum(-1)[::-1, ::-1] / 255
   u, _ = params.grid.coords()
   near = np.abs(u - 3.0) < 4.0
@@ -130,8 +131,9 @@ def test_sensors_agree_on_contact_centroid_and_orientation(y, z, theta, finger):
   config = FULL
   c = _contact(y=y, z=z, theta=theta, finger=finger)
   rng = np.random.default_rng(1)
-  imprint, _ = bubble_lib.render(c, config.bubble_press_mm, rng, config.bubble)
-  frame, ref = gelslim_lib.render(c, config.gelslim_press_mm, rng, config.gelslim)
+  imprint = bubble_lib.render(c, config.bubble_press_mm, rng, config.bubble)
+  frame = gelslim_lib.render(c, config.gelslim_press_mm, rng, config.gelslim)
+  ref = gelslim_lib.reference(finger, rng, config.gelslim)
 
   def grasp_coords(grid):
     u, v = grid.coords()

@@ -57,6 +57,16 @@ def _blur(x: np.ndarray, sigma_px: float) -> np.ndarray:
                           borderType=cv2.BORDER_REPLICATE)
 
 
+def _wide_blur(x: np.ndarray, sigma_px: float, factor: int = 4) -> np.ndarray:
+  """A large-sigma blur computed on a coarse grid: the result is smooth at that
+  scale anyway, and a full-resolution kernel of ~6 sigma is the costliest step."""
+  rows, cols = x.shape
+  if sigma_px < 2 * factor or min(rows, cols) < 8 * factor:
+    return _blur(x, sigma_px)
+  small = cv2.resize(x, (cols // factor, rows // factor), interpolation=cv2.INTER_AREA)
+  return cv2.resize(_blur(small, sigma_px / factor), (cols, rows), interpolation=cv2.INTER_LINEAR)
+
+
 def penetration_mm(contact: contact_lib.Contact, press_mm: float,
                    params: BubbleParams) -> np.ndarray:
   """Noise-free membrane indentation (mm) before compliance smoothing."""
@@ -67,13 +77,13 @@ def penetration_mm(contact: contact_lib.Contact, press_mm: float,
 
 
 def render(contact: contact_lib.Contact, press_mm: float, rng: np.random.Generator,
-           params: BubbleParams = BubbleParams()) -> tuple[np.ndarray, np.ndarray]:
-  """Returns (imprint, reference depth), both float32 metres of shape grid.shape."""
+           params: BubbleParams = BubbleParams()) -> np.ndarray:
+  """Returns the imprint (reference minus contact depth), float32 metres."""
   pitch = params.grid.pitch_mm
   pen = penetration_mm(contact, press_mm, params)
   share = params.deflection_share
   imprint = ((1 - share) * _blur(pen, params.membrane_sigma_mm / pitch)
-             + share * _blur(pen, params.deflection_sigma_mm / pitch))
+             + share * _wide_blur(pen, params.deflection_sigma_mm / pitch))
   # Constant air volume: the displaced volume reappears as a gentle outward
   # bulge over the free membrane, weighted by how far it can move (the dome).
   dome = dome_mm(params)
@@ -86,8 +96,16 @@ def render(contact: contact_lib.Contact, press_mm: float, rng: np.random.Generat
   low = _blur(low, params.correlated_noise_sigma_mm / pitch)
   low *= params.correlated_noise_mm / max(float(low.std()), 1e-6)
   imprint = imprint + noise + low
-  # The dome bulges away from the camera, so its apex is the farthest point.
+  return (imprint * 1e-3).astype(np.float32)
+
+
+def reference_depth(rng: np.random.Generator, params: BubbleParams = BubbleParams()) -> np.ndarray:
+  """The unpressed membrane's depth (float32 metres), averaged over many frames.
+
+  Recorded once per session: the dome bulges away from the camera, so its
+  apex is the farthest point.
+  """
+  dome = dome_mm(params)
   reference = params.camera_to_rim_mm + dome
-  reference = reference + rng.standard_normal(dome.shape, dtype=np.float32) * (
-      params.noise_mm / 4)  # The reference is an average of many frames.
-  return (imprint * 1e-3).astype(np.float32), (reference * 1e-3).astype(np.float32)
+  reference = reference + rng.standard_normal(dome.shape, dtype=np.float32) * (params.noise_mm / 4)
+  return (reference * 1e-3).astype(np.float32)

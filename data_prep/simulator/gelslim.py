@@ -133,11 +133,36 @@ def _marker_mask(u, v, params: GelSlimParams, finger: int) -> np.ndarray:
 
 
 @functools.lru_cache(maxsize=8)
+@functools.lru_cache(maxsize=8)
+def _marker_shading(params: GelSlimParams, finger: int) -> np.ndarray:
+  """1 - darkness * undisplaced marker mask (rows, cols), cached per pad."""
+  u, v = params.grid.coords()
+  out = (1 - params.marker_darkness * _marker_mask(u, v, params, finger)).astype(np.float32)
+  out.setflags(write=False)
+  return out
+
+
+@functools.lru_cache(maxsize=8)
+def _pixel_grid(shape: tuple[int, int]) -> tuple[np.ndarray, np.ndarray]:
+  rows, cols = shape
+  return np.meshgrid(np.arange(cols, dtype=np.float32), np.arange(rows, dtype=np.float32))
+
+
+def _displaced_markers(params: GelSlimParams, finger: int, disp_u, disp_v) -> np.ndarray:
+  """Markers carried by the gel: the undisplaced pattern sampled at x - d(x).
+
+  A bilinear remap of the cached pattern is exact to first order in d and
+  about twice as fast as re-evaluating the dot lattice.
+  """
+  cols, rows = _pixel_grid(params.grid.shape)
+  scale = np.float32(1 / params.grid.pitch_mm)
+  return cv2.remap(_marker_shading(params, finger), cols - disp_u * scale, rows - disp_v * scale,
+                   interpolation=cv2.INTER_LINEAR, borderMode=cv2.BORDER_REPLICATE)
+
+
 def _reference_frame(params: GelSlimParams, finger: int) -> np.ndarray:
   """Noise-free unpressed frame: illumination times the undisplaced markers."""
-  u, v = params.grid.coords()
-  frame = _illumination(params, finger) * (
-      1 - params.marker_darkness * _marker_mask(u, v, params, finger))[..., None]
+  frame = _illumination(params, finger) * _marker_shading(params, finger)[..., None]
   frame.setflags(write=False)
   return frame
 
@@ -180,9 +205,15 @@ def _noisy_uint8(image: np.ndarray, noise_dn: float, rng: np.random.Generator) -
   return cv2.convertScaleAbs(noisy)
 
 
+def reference(finger: int, rng: np.random.Generator,
+              params: GelSlimParams = GelSlimParams()) -> np.ndarray:
+  """The unpressed frame, uint8 RGB rotated 180 degrees; one capture per session."""
+  return _noisy_uint8(_reference_frame(params, finger), params.noise_dn, rng)[::-1, ::-1]
+
+
 def render(contact: contact_lib.Contact, press_mm: float, rng: np.random.Generator,
-           params: GelSlimParams = GelSlimParams()) -> tuple[np.ndarray, np.ndarray]:
-  """Returns (frame, reference): uint8 RGB (rows, cols, 3), rotated 180 degrees."""
+           params: GelSlimParams = GelSlimParams()) -> np.ndarray:
+  """The frame in contact: uint8 RGB (rows, cols, 3), rotated 180 degrees."""
   rows, cols = params.grid.shape
   # Geometry and shading are smooth at the gel's scale, so they are computed at
   # half resolution and upsampled; markers and noise stay at full resolution.
@@ -192,12 +223,8 @@ def render(contact: contact_lib.Contact, press_mm: float, rng: np.random.Generat
   shade = cv2.resize(_shade(height, coarse.pitch_mm, params), (cols, rows),
                      interpolation=cv2.INTER_LINEAR)
   disp_u, disp_v = _displacement(ind, coarse.pitch_mm, params)
-  u, v = params.grid.coords()
-  markers = 1 - params.marker_darkness * _marker_mask(u - disp_u, v - disp_v, params,
-                                                       contact.finger)
+  markers = _displaced_markers(params, contact.finger, disp_u, disp_v)
   frame = _illumination(params, contact.finger) * shade
   frame *= markers[..., None]
-  frame = _noisy_uint8(frame, params.noise_dn, rng)
-  reference = _noisy_uint8(_reference_frame(params, contact.finger), params.noise_dn, rng)
   # Mounted upside down relative to the Bubble.
-  return frame[::-1, ::-1], reference[::-1, ::-1]
+  return _noisy_uint8(frame, params.noise_dn, rng)[::-1, ::-1]

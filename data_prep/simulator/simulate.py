@@ -13,6 +13,7 @@ own small pose error and its own squeeze depth.
 from __future__ import annotations
 
 import dataclasses
+import functools
 
 import numpy as np
 
@@ -119,6 +120,18 @@ def grasp_metadata(config: SimConfig, grasp_index: int) -> dict[str, np.ndarray]
   return meta
 
 
+@functools.lru_cache(maxsize=64)
+def _session_references(config: SimConfig, tool_index: int, finger: int):
+  """Each tool was recorded in one session per sensor, with one unpressed
+  reference capture per finger at its start (read-only, shared)."""
+  rng = np.random.default_rng([config.seed, tool_index, finger, 2])
+  depth_ref = bubble_lib.reference_depth(rng, config.bubble)
+  frame_ref = np.ascontiguousarray(gelslim_lib.reference(finger, rng, config.gelslim))
+  for array in (depth_ref, frame_ref):
+    array.setflags(write=False)
+  return depth_ref, frame_ref
+
+
 def render_finger(config: SimConfig, tool_name: str, grasp_index: int, finger: int
                   ) -> dict[str, np.ndarray]:
   """Renders both sensors' captures of one finger of one grasp.
@@ -127,20 +140,22 @@ def render_finger(config: SimConfig, tool_name: str, grasp_index: int, finger: i
   call order and of whether the other finger is rendered.
   Returns imprint and depth_ref (H, W) float32 metres; frame and frame_ref
   (H, W, 3) uint8 RGB as the GelSlim records them (rotated 180 degrees).
+  The references are the session's (shared, read-only arrays).
   """
   tool = tools_lib.get_tool(tool_name)
   tool_index = tools_lib.TOOL_NAMES.index(tool_name)
   pose = commanded_pose(config, grasp_index)
   out = {}
+  out["depth_ref"], out["frame_ref"] = _session_references(config, tool_index, finger)
   # The sensors were recorded in separate grasps: independent pose error and squeeze.
   rng = np.random.default_rng([config.seed, tool_index, grasp_index, finger, 0])
   c = _capture_contact(tool, pose, finger, rng, config)
   press = config.bubble_press_mm * (1 + config.bubble_press_jitter * rng.standard_normal())
-  out["imprint"], out["depth_ref"] = bubble_lib.render(c, press, rng, config.bubble)
+  out["imprint"] = bubble_lib.render(c, press, rng, config.bubble)
   rng = np.random.default_rng([config.seed, tool_index, grasp_index, finger, 1])
   c = _capture_contact(tool, pose, finger, rng, config)
   press = config.gelslim_press_mm * (1 + config.gelslim_press_jitter * rng.standard_normal())
-  out["frame"], out["frame_ref"] = gelslim_lib.render(c, max(press, 0.05), rng, config.gelslim)
+  out["frame"] = gelslim_lib.render(c, max(press, 0.05), rng, config.gelslim)
   return out
 
 
