@@ -35,7 +35,9 @@ class TrainedEncoder:
   def _embed_fn(self):
     @functools.partial(jax.jit, static_argnums=2)
     def embed(variables, x, sensor):
-      return self.model.apply(variables, x, sensor, method=cttp_lib.CTTPModel.embed)
+      sensor_vars = cttp_lib.sensor_variables(self.model, variables["params"],
+                                              variables["batch_stats"], sensor)
+      return self.model.apply(sensor_vars, x, sensor, method=cttp_lib.CTTPModel.embed)
     return embed
 
   def embed(self, images: np.ndarray, sensor: str, batch_size: int = 128

@@ -61,7 +61,8 @@ def create_model(config: ml_collections.ConfigDict) -> cttp_lib.CTTPModel:
   return cttp_lib.CTTPModel(
       encoder=encoder, sensors=tuple(m.sensors), share_encoder=m.share_encoder,
       bn_mode=m.bn_mode, head_hidden_dim=m.head_hidden_dim, head_out_dim=m.head_out_dim,
-      learnable_temperature=m.learnable_temperature, init_temperature=config.loss.temperature)
+      learnable_temperature=m.learnable_temperature, init_temperature=config.loss.temperature,
+      bn_running=m.bn_running)
 
 
 def make_optimizer(config: ml_collections.ConfigDict, total_steps: int) -> optax.GradientTransformation:
@@ -94,7 +95,8 @@ def init_state(model: cttp_lib.CTTPModel, tx: optax.GradientTransformation,
     variables = model.init(init_key, dummy, train=False)
     params = variables["params"]
     return TrainState(step=jnp.zeros((), jnp.int32), params=params,
-                      batch_stats=variables.get("batch_stats", {}), opt_state=tx.init(params),
+                      batch_stats=cttp_lib.init_batch_stats(model, variables.get("batch_stats", {})),
+                      opt_state=tx.init(params),
                       rng=jax.random.key_data(jax.random.key(config.seed + 1)))
 
   return _init()
@@ -110,12 +112,13 @@ def train_step(state: TrainState, batch: Mapping[str, jax.Array], rng: jax.Array
   """
   inputs = {s: batch[s] for s in model.sensors}
 
+  del rng  # Nothing in the model is stochastic; kept for augmentation or dropout.
+
   def loss_fn(params):
-    out, updates = model.apply({"params": params, "batch_stats": state.batch_stats}, inputs,
-                               train=True, mutable=["batch_stats"], rngs={"dropout": rng})
+    out, batch_stats = cttp_lib.apply_model(model, params, state.batch_stats, inputs, train=True)
     z = cttp_lib.stack_embeddings(out["z"], model.sensors)
     loss = losses.contrastive_loss(loss_name, z, out["temperature"])
-    return loss, (updates["batch_stats"], z, out["temperature"])
+    return loss, (batch_stats, z, out["temperature"])
 
   (loss, (batch_stats, z, temperature)), grads = jax.value_and_grad(loss_fn, has_aux=True)(
       state.params)

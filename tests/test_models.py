@@ -288,3 +288,30 @@ def test_model_with_dict_config_is_hashable():
   assert hash(model) == hash(CTTPModel({'name': 'resnet18', 'stage_sizes': (1, 1)}))
   with pytest.raises(ValueError, match="'name'"):
     shapes_of_init(CTTPModel({'width': 4}, **HEAD), INPUTS, train=False)
+
+
+def test_per_sensor_running_stats_are_kept_and_used_per_sensor():
+  """apply_model keeps one set of running statistics per sensor, and each
+  sensor is embedded with its own set at evaluation."""
+  from cttp_jax.models import cttp as cttp_lib
+  encoder = dict(name='resnet50', **TINY)
+  model = cttp_lib.CTTPModel(encoder=encoder, head_hidden_dim=8, head_out_dim=4,
+                             bn_running='per_sensor')
+  rng = np.random.default_rng(0)
+  inputs = {'bubble': jnp.asarray(rng.normal(size=(4, 16, 16, 3)), jnp.float32),
+            'gelslim': jnp.asarray(5 + 3 * rng.normal(size=(4, 16, 16, 3)), jnp.float32)}
+  variables = init(model, inputs, train=False)
+  stats = cttp_lib.init_batch_stats(model, variables['batch_stats'])
+  assert set(stats) == {'bubble', 'gelslim'}
+  _, new_stats = cttp_lib.apply_model(model, variables['params'], stats, inputs, train=True)
+  leaf = lambda s: jax.tree.leaves(new_stats[s])[0]
+  assert not np.allclose(leaf('bubble'), leaf('gelslim'))  # Different inputs, different stats.
+  # Each sensor's running mean only saw that sensor: same as a lone apply.
+  _, alone = model.apply({'params': variables['params'], 'batch_stats': variables['batch_stats']},
+                         inputs['gelslim'], 'gelslim', True, method=cttp_lib.CTTPModel.embed,
+                         mutable=['batch_stats'])
+  for a, b in zip(jax.tree.leaves(alone['batch_stats']), jax.tree.leaves(new_stats['gelslim'])):
+    np.testing.assert_allclose(a, b, rtol=1e-6)
+  with pytest.raises(ValueError, match="needs bn_mode='per_sensor'"):
+    shapes_of_init(cttp_lib.CTTPModel(encoder=encoder, bn_mode='joint', bn_running='per_sensor'),
+                   inputs, train=False)

@@ -21,6 +21,9 @@ def base_config() -> ml_collections.ConfigDict:
   c.model.sensors = ("bubble", "gelslim")
   c.model.share_encoder = True  # One ResNet for both sensors, as the authors.
   c.model.bn_mode = "per_sensor"  # Encoder called once per sensor batch.
+  # Running BatchNorm statistics per sensor, so evaluation normalises each
+  # sensor as training did; "shared" mixes them (a torch encoder called twice).
+  c.model.bn_running = "per_sensor"
   c.model.head_hidden_dim = 2048
   c.model.head_out_dim = 64
   c.model.learnable_temperature = False

@@ -18,6 +18,7 @@ from cttp_jax.models.heads import ProjectionHead
 from cttp_jax.models.resnet import make_resnet
 
 BN_MODES = ('per_sensor', 'joint')
+BN_RUNNING = ('per_sensor', 'shared')
 
 
 class CTTPModel(nn.Module):
@@ -32,6 +33,12 @@ class CTTPModel(nn.Module):
     head_*: the projection head shared by all sensors.
     learnable_temperature: learn log(t), with t clipped to [min, max]; else t
       is the constant init_temperature.
+    bn_running: where BatchNorm's running statistics live, read by `apply_model`
+      and `sensor_variables` (the module itself holds one set): 'per_sensor'
+      keeps one set per sensor, so at evaluation each sensor is normalised as
+      in training (only with bn_mode='per_sensor'); 'shared' keeps one set
+      updated by every sensor in turn, which is what calling one torch encoder
+      per sensor does, so evaluation uses statistics mixed across sensors.
   """
   encoder: Mapping[str, Any]
   sensors: tuple[str, ...] = ('bubble', 'gelslim')
@@ -44,6 +51,7 @@ class CTTPModel(nn.Module):
   init_temperature: float = 0.5
   min_temperature: float = 0.01
   max_temperature: float = 1.0
+  bn_running: str = 'shared'
 
   def __post_init__(self):
     # A dict or ConfigDict field would make the module unhashable (jax.jit
@@ -73,6 +81,11 @@ class CTTPModel(nn.Module):
   def _check_config(self):
     if self.bn_mode not in BN_MODES:
       raise ValueError(f'Unknown bn_mode {self.bn_mode!r}; expected one of {BN_MODES}.')
+    if self.bn_running not in BN_RUNNING:
+      raise ValueError(f'Unknown bn_running {self.bn_running!r}; expected one of {BN_RUNNING}.')
+    if self.bn_running == 'per_sensor' and self.bn_mode == 'joint':
+      raise ValueError("bn_running='per_sensor' needs bn_mode='per_sensor': a joint batch "
+                       "has one set of statistics.")
     if self.bn_mode == 'joint' and not self.share_encoder:
       raise ValueError("bn_mode='joint' needs share_encoder=True: separate encoders "
                        'cannot run as one concatenated batch.')
@@ -125,3 +138,50 @@ class CTTPModel(nn.Module):
 def stack_embeddings(z: Mapping[str, Any], sensors: tuple[str, ...]):
   """Sensor-keyed [N, D] embeddings -> [N, K, D] in `sensors` order, as the losses take."""
   return jnp.stack([z[s] for s in sensors], axis=1)
+
+
+def separate_running_stats(model: CTTPModel) -> bool:
+  return model.bn_running == 'per_sensor'
+
+
+def init_batch_stats(model: CTTPModel, batch_stats):
+  """The initial running statistics: one copy per sensor when they are separate."""
+  if separate_running_stats(model):
+    return {s: batch_stats for s in model.sensors}
+  return batch_stats
+
+
+def sensor_variables(model: CTTPModel, params, batch_stats, sensor: str):
+  """Variables for embedding `sensor` (its own running statistics if separate)."""
+  if separate_running_stats(model):
+    if sensor not in batch_stats:
+      raise ValueError(f'No running statistics for sensor {sensor!r}; have {sorted(batch_stats)}.')
+    batch_stats = batch_stats[sensor]
+  return {'params': params, 'batch_stats': batch_stats}
+
+
+def apply_model(model: CTTPModel, params, batch_stats, inputs: Mapping[str, Any], train: bool):
+  """Forward pass over all sensors -> (out, new_batch_stats); out as __call__'s.
+
+  With separate running statistics each sensor is its own apply with its own
+  statistics; the parameters (shared encoder, head) are the same tree, so
+  gradients from both sensors meet in it.
+  """
+  if not separate_running_stats(model):
+    out, updates = model.apply({'params': params, 'batch_stats': batch_stats}, inputs,
+                               train=train, mutable=['batch_stats'])
+    return out, updates['batch_stats']
+  unknown = [s for s in inputs if s not in model.sensors]
+  if unknown:
+    raise ValueError(f'Unknown sensor(s) {unknown}; this model has sensors {model.sensors}.')
+  h, z, new_stats = {}, {}, {}
+  for s in model.sensors:
+    if s not in inputs:
+      raise ValueError(f'Missing inputs for sensors {[x for x in model.sensors if x not in inputs]}; '
+                       f'got {sorted(inputs)}.')
+    (h[s], z[s]), updates = model.apply(sensor_variables(model, params, batch_stats, s),
+                                        inputs[s], s, train, method=CTTPModel.embed,
+                                        mutable=['batch_stats'])
+    new_stats[s] = updates['batch_stats']
+  temperature = model.apply({'params': params}, method=CTTPModel.temperature)
+  return {'h': h, 'z': z, 'temperature': temperature}, new_stats

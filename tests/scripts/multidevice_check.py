@@ -27,8 +27,7 @@ def main():
 
   def grads_fn(state, batch):
     def loss(params):
-      out, _ = model.apply({"params": params, "batch_stats": state.batch_stats}, batch,
-                           train=True, mutable=["batch_stats"])
+      out, _ = train.cttp_lib.apply_model(model, params, state.batch_stats, batch, train=True)
       z = train.cttp_lib.stack_embeddings(out["z"], model.sensors)
       return train.losses.contrastive_loss(config.loss.name, z, out["temperature"])
     return jax.grad(loss)(state.params)
