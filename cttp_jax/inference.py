@@ -11,6 +11,8 @@ from __future__ import annotations
 
 import dataclasses
 import functools
+import json
+import os
 from typing import Any
 
 import jax
@@ -30,6 +32,18 @@ class TrainedEncoder:
   config: ml_collections.ConfigDict
   step: int
   workdir: str
+
+  @property
+  def image_size(self) -> int:
+    return int(self.config.data.image_size)
+
+  def identity(self) -> dict[str, Any]:
+    """Names this encoder exactly: its training config and checkpoint step."""
+    from cttp_jax import metrics_writer  # pylint: disable=g-import-not-at-top
+    config = metrics_writer.config_to_dict(self.config)
+    config.pop("eval", None)  # Evaluation settings do not change the features.
+    return {"name": "cttp", "workdir": os.path.abspath(self.workdir), "step": self.step,
+            "config": config}
 
   @functools.cached_property
   def _embed_fn(self):
@@ -62,8 +76,6 @@ class TrainedEncoder:
 
 def load_run(workdir: str, step: int | None = None) -> TrainedEncoder:
   """The encoder of run `workdir` at `step` (default: its latest checkpoint)."""
-  import json  # pylint: disable=g-import-not-at-top
-  import os  # pylint: disable=g-import-not-at-top
   config_path = os.path.join(workdir, "config.json")
   if not os.path.exists(config_path):
     raise FileNotFoundError(f"{workdir}: not a training run (no config.json)")

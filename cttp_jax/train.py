@@ -62,7 +62,7 @@ def create_model(config: ml_collections.ConfigDict) -> cttp_lib.CTTPModel:
       encoder=encoder, sensors=tuple(m.sensors), share_encoder=m.share_encoder,
       bn_mode=m.bn_mode, head_hidden_dim=m.head_hidden_dim, head_out_dim=m.head_out_dim,
       learnable_temperature=m.learnable_temperature, init_temperature=config.loss.temperature,
-      bn_running=m.bn_running)
+      bn_running=m.get("bn_running", "shared"))  # Runs from before the option were shared.
 
 
 def make_optimizer(config: ml_collections.ConfigDict, total_steps: int) -> optax.GradientTransformation:

@@ -49,8 +49,23 @@ def base_config() -> ml_collections.ConfigDict:
   c.train.checkpoint_every_steps = 500
   c.train.keep_checkpoints = 2
 
-  c.eval = ml_collections.ConfigDict()
-  c.eval.retrieval_split = "unseen_grasps_test"
-  c.eval.gallery_size = 128
-  c.eval.batch_size = 128
+  c.eval = eval_config()
+  return c
+
+
+def eval_config() -> ml_collections.ConfigDict:
+  """Downstream evaluation: the authors' probe settings (DESIGN.md §2) and our
+  documented choices where they state none (pose head, metrics)."""
+  c = ml_collections.ConfigDict()
+  c.feature = "h"  # The 2048-d backbone feature, as the authors probe.
+  c.batch_size = 128
+  c.retrieval_split = "unseen_grasps_test"  # For the quick end-of-training check.
+  c.probe = ml_collections.ConfigDict({"learning_rate": 3e-4, "epochs": 20, "batch_size": 256})
+  c.pose = ml_collections.ConfigDict({"learning_rate": 1e-3, "epochs": 50, "batch_size": 256})
+  c.gallery_size = 128  # Fixed, so retrieval compares across runs.
+  c.knn_k = 10
+  c.tsne_max_points = 1000
+  c.insertion = ml_collections.ConfigDict({"num_trials": 30, "theta_tol_deg": 5.0,
+                                           "yz_tol_mm": 2.0})
+  c.seed = 0
   return c

@@ -1,0 +1,134 @@
+"""Embedding dataset splits with any encoder, cached on disk with their labels.
+
+An encoder is anything with
+  * `embed(images, sensor, batch_size) -> (h, z)` on preprocessed images,
+  * `image_size` (the input size it was trained at),
+  * `identity()`, a JSON-able dict naming it exactly (for a CTTP run: its
+    config and checkpoint step).
+A cache file is keyed by a hash of the encoder's identity, the dataset's
+fingerprint and the split. A cache made by another encoder (or for another
+dataset) is never reused: loading it is an error unless `refresh` asks for
+recomputation.
+"""
+
+from __future__ import annotations
+
+import hashlib
+import json
+import os
+import tempfile
+from typing import Any, Mapping, Protocol, Sequence
+
+import numpy as np
+
+from cttp_jax.data import dataset as dataset_lib
+from cttp_jax.data import pipeline
+from cttp_jax.data import stats as stats_lib
+
+SENSORS = ("bubble", "gelslim")
+LABELS = ("tool", "finger", "pose", "grasp_id")
+
+
+class Encoder(Protocol):
+  image_size: int
+
+  def identity(self) -> dict[str, Any]:
+    ...
+
+  def embed(self, images: np.ndarray, sensor: str, batch_size: int) -> tuple[np.ndarray, np.ndarray]:
+    ...
+
+
+class FeatureCacheMismatch(ValueError):
+  """A feature cache on disk was made by another encoder or for another dataset."""
+
+
+def cache_key(encoder: Encoder, ds: dataset_lib.PairedDataset, split: str) -> str:
+  payload = json.dumps({"encoder": encoder.identity(), "dataset": ds.fingerprint(),
+                        "split": split, "image_size": encoder.image_size}, sort_keys=True)
+  return hashlib.sha256(payload.encode()).hexdigest()[:16]
+
+
+def compute_features(encoder: Encoder, ds: dataset_lib.PairedDataset, split: str,
+                     batch_size: int = 128) -> dict[str, dict[str, np.ndarray]]:
+  """{sensor: {'h', 'z', 'tool', 'finger', 'pose', 'grasp_id'}}, rows paired."""
+  columns = {k: [] for k in SENSORS + LABELS}
+  for batch, valid in pipeline.eval_batches(ds, split, encoder.image_size, batch_size):
+    for k in columns:
+      columns[k].append(batch[k][:valid])
+  arrays = {k: np.concatenate(v) for k, v in columns.items()}
+  labels = {k: arrays[k] for k in LABELS}
+  out = {}
+  for sensor in SENSORS:
+    h, z = encoder.embed(arrays[sensor], sensor, batch_size)
+    out[sensor] = {"h": h, "z": z, **labels}
+  return out
+
+
+def _paths(cache_dir: str, split: str) -> tuple[str, str]:
+  return os.path.join(cache_dir, f"{split}.npz"), os.path.join(cache_dir, f"{split}.json")
+
+
+def _save(cache_dir: str, split: str, feats, meta) -> None:
+  os.makedirs(cache_dir, exist_ok=True)
+  npz, side = _paths(cache_dir, split)
+  flat = {f"{s}/{k}": v for s, d in feats.items() for k, v in d.items()}
+  fd, tmp = tempfile.mkstemp(dir=cache_dir, suffix=".npz")
+  os.close(fd)
+  try:
+    np.savez(tmp, **flat)
+    os.replace(tmp, npz)
+  finally:
+    if os.path.exists(tmp):
+      os.remove(tmp)
+  stats_lib.write_json_atomic(side, meta)  # Written last: it marks the cache complete.
+
+
+def load_cached(cache_dir: str, split: str) -> tuple[dict, dict]:
+  """(features, metadata) of a cache written by `split_features`."""
+  npz, side = _paths(cache_dir, split)
+  if not (os.path.exists(npz) and os.path.exists(side)):
+    raise FileNotFoundError(f"No cached features for split {split!r} in {cache_dir}")
+  with open(side) as f:
+    meta = json.load(f)
+  with np.load(npz) as data:
+    feats = {s: {} for s in SENSORS}
+    for name in data.files:
+      sensor, key = name.split("/", 1)
+      feats[sensor][key] = data[name]
+  return feats, meta
+
+
+def split_features(encoder: Encoder, ds: dataset_lib.PairedDataset, split: str, cache_dir: str,
+                   *, refresh: bool = False, batch_size: int = 128) -> dict:
+  """Features of `split`, from the cache when it was made by this very encoder."""
+  key = cache_key(encoder, ds, split)
+  npz, side = _paths(cache_dir, split)
+  if os.path.exists(side) and not refresh:
+    feats, meta = load_cached(cache_dir, split)
+    if meta.get("key") != key:
+      raise FeatureCacheMismatch(
+          f"{side}: features cached by another encoder or dataset (key {meta.get('key')}, "
+          f"this one {key}: encoder {meta.get('encoder_name')!r} at step {meta.get('step')}). "
+          "Refusing to reuse them; rerun with --refresh-features to recompute.")
+    return feats
+  feats = compute_features(encoder, ds, split, batch_size)
+  identity = encoder.identity()
+  _save(cache_dir, split, feats, {"key": key, "split": split, "encoder_name": identity.get("name"),
+                                  "step": identity.get("step"), "dataset": ds.fingerprint(),
+                                  "num_examples": int(len(feats["bubble"]["tool"]))})
+  return feats
+
+
+def all_features(encoder: Encoder, ds: dataset_lib.PairedDataset, splits: Sequence[str],
+                 cache_dir: str, *, refresh: bool = False, batch_size: int = 128
+                 ) -> dict[str, dict]:
+  for split in splits:  # Fail on a missing split before any embedding work.
+    ds.num_examples(split)
+  return {split: split_features(encoder, ds, split, cache_dir, refresh=refresh,
+                                batch_size=batch_size) for split in splits}
+
+
+def concat_features(parts: Sequence[Mapping[str, Mapping[str, np.ndarray]]]) -> dict:
+  """Row-wise concatenation of several splits' {sensor: {key: array}}."""
+  return {s: {k: np.concatenate([p[s][k] for p in parts]) for k in parts[0][s]} for s in SENSORS}
