@@ -29,9 +29,9 @@ class BubbleParams:
   dome_height_mm: float = 22.0
   dome_semi_axes_mm: tuple[float, float] = (70.0, 85.0)  # (rows / v, cols / u).
   camera_to_rim_mm: float = 60.0  # The camera sits inside, behind the dome.
-  membrane_sigma_mm: float = 1.2
+  membrane_sigma_mm: float = 1.0
   # A pressurised membrane also deflects well beyond the contact (tension).
-  deflection_share: float = 0.35
+  deflection_share: float = 0.3
   deflection_sigma_mm: float = 8.0
   bulge_fraction: float = 0.06  # Share of pressed volume that bulges in view.
   noise_mm: float = 0.45

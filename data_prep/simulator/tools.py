@@ -23,7 +23,7 @@ FACE_WIDTH = 48.0  # mm, across the grasped face of a rectangular peg.
 TIP_T = 24.0  # mm from the grasp centre to the peg's tip.
 TIP_ROUND = 2.0  # mm, rounding radius of the face's edges.
 RIDGE_HEIGHT = 2.0  # mm that a ridge stands proud of the face.
-RIDGE_HALF_WIDTH = 1.2  # mm.
+RIDGE_HALF_WIDTH = 1.6  # mm.
 GROOVE_DEPTH = 1.5  # mm that a groove is cut into the face.
 ROD_RADIUS = 8.0  # mm, for the round rod.
 
@@ -39,12 +39,12 @@ class Tool:
 
 
 TOOLS: tuple[Tool, ...] = (
-    Tool("pattern_01_2_lines_angle_1", "lines", "ridge", 2, 0.0, 8.0),
-    Tool("pattern_02_2_lines_angle_2", "lines", "ridge", 2, 45.0, 8.0),
-    Tool("pattern_03_2_lines_angle_3", "lines", "ridge", 2, 90.0, 8.0),
-    Tool("pattern_04_3_lines_angle_1", "lines", "groove", 3, 0.0, 6.0),
-    Tool("pattern_05_3_lines_angle_2", "lines", "groove", 3, 45.0, 6.0),
-    Tool("pattern_06_5_lines_angle_1", "lines", "ridge", 5, 0.0, 4.5),
+    Tool("pattern_01_2_lines_angle_1", "lines", "ridge", 2, 0.0, 9.0),
+    Tool("pattern_02_2_lines_angle_2", "lines", "ridge", 2, 45.0, 9.0),
+    Tool("pattern_03_2_lines_angle_3", "lines", "ridge", 2, 90.0, 9.0),
+    Tool("pattern_04_3_lines_angle_1", "lines", "groove", 3, 0.0, 7.0),
+    Tool("pattern_05_3_lines_angle_2", "lines", "groove", 3, 45.0, 7.0),
+    Tool("pattern_06_5_lines_angle_1", "lines", "ridge", 5, 0.0, 5.5),
     Tool("pattern_31_rod", "rod"),
     Tool("pattern_32", "curve"),
     Tool("pattern_33", "cross"),
