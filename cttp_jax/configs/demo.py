@@ -20,4 +20,10 @@ def get_config():
   c.train.num_epochs = 20
   c.train.log_every_steps = 20
   c.train.checkpoint_every_steps = 100
+  # The authors' probe (Adam 3e-4, 20 epochs of batch 256) takes ~1,500 steps on
+  # their train split; the demo split is 16x smaller, so the demo keeps the
+  # number of steps (300 epochs) and raises the rate to converge in them.
+  c.eval.probe.learning_rate = 3e-3
+  c.eval.probe.epochs = 300
+  c.eval.pose.epochs = 300
   return c

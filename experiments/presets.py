@@ -1,0 +1,48 @@
+"""Experiment presets: which dataset, which training config, how long.
+
+  demo:  simulate and build the demo dataset, CPU-sized CTTP, minutes per run.
+  tiny:  the same chain on the tiny dataset and model, seconds per run (tests).
+  paper: the authors' settings (configs/paper.py) on the full simulated or the
+         real dataset, for a GPU.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+
+import ml_collections
+
+from cttp_jax.configs import demo as demo_config
+from cttp_jax.configs import paper as paper_config
+from cttp_jax.configs import tiny as tiny_config
+
+_CONFIGS = {"demo": demo_config, "paper": paper_config, "tiny": tiny_config}
+
+
+@dataclasses.dataclass(frozen=True)
+class Preset:
+  name: str
+  dataset_config: str  # synthetic_touch config built when no --data-dir is given.
+  batch_sizes: tuple[int, ...]
+  # Every run of a sweep sees the same number of examples whatever its batch
+  # size: this many passes over the train split.
+  train_epochs: float
+  seeds: tuple[int, ...]
+
+  def training_config(self) -> ml_collections.ConfigDict:
+    return _CONFIGS[self.name].get_config()
+
+
+PRESETS = {
+    "demo": Preset("demo", "demo", (16, 32, 64, 128, 256), 16, (42,)),
+    # The authors' 100 epochs.
+    "paper": Preset("paper", "full", (16, 32, 64, 128, 256), 100, (42,)),
+    # Seconds per run, for tests: the whole chain on the tiny dataset.
+    "tiny": Preset("tiny", "tiny", (16, 32), 1, (42,)),
+}
+
+
+def get_preset(name: str) -> Preset:
+  if name not in PRESETS:
+    raise ValueError(f"Unknown preset {name!r}; choose one of {', '.join(PRESETS)}")
+  return PRESETS[name]
