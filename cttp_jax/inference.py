@@ -56,22 +56,28 @@ class TrainedEncoder:
 
   def embed(self, images: np.ndarray, sensor: str, batch_size: int = 128
             ) -> tuple[np.ndarray, np.ndarray]:
-    """(h, z) float32 numpy for preprocessed images [N, S, S, 3], in eval mode.
+    """(h, z) float32 numpy for preprocessed images [N, S, S, 3], in eval mode."""
+    return batched_embed(self._embed_fn, self.variables, images, sensor, batch_size)
 
-    Batches are padded to `batch_size`, so one compiled function serves all.
-    """
-    if images.ndim != 4 or images.shape[-1] != 3:
-      raise ValueError(f"embed expects [N, S, S, 3] images, got shape {images.shape}")
-    hs, zs = [], []
-    for start in range(0, len(images), batch_size):
-      chunk = images[start:start + batch_size]
-      pad = batch_size - len(chunk)
-      if pad:
-        chunk = np.concatenate([chunk, np.repeat(chunk[-1:], pad, axis=0)])
-      h, z = self._embed_fn(self.variables, jnp.asarray(chunk, jnp.float32), sensor)
-      hs.append(np.asarray(h[:batch_size - pad], np.float32))
-      zs.append(np.asarray(z[:batch_size - pad], np.float32))
-    return np.concatenate(hs), np.concatenate(zs)
+
+def batched_embed(fn, variables, images: np.ndarray, sensor: str, batch_size: int
+                  ) -> tuple[np.ndarray, np.ndarray]:
+  """Runs fn(variables, x, sensor) -> (h, z) over [N, S, S, 3] images in batches.
+
+  Batches are padded to `batch_size`, so one compiled function serves all.
+  """
+  if images.ndim != 4 or images.shape[-1] != 3:
+    raise ValueError(f"embed expects [N, S, S, 3] images, got shape {images.shape}")
+  hs, zs = [], []
+  for start in range(0, len(images), batch_size):
+    chunk = images[start:start + batch_size]
+    pad = batch_size - len(chunk)
+    if pad:
+      chunk = np.concatenate([chunk, np.repeat(chunk[-1:], pad, axis=0)])
+    h, z = fn(variables, jnp.asarray(chunk, jnp.float32), sensor)
+    hs.append(np.asarray(h[:batch_size - pad], np.float32))
+    zs.append(np.asarray(z[:batch_size - pad], np.float32))
+  return np.concatenate(hs), np.concatenate(zs)
 
 
 def load_run(workdir: str, step: int | None = None) -> TrainedEncoder:

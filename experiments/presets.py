@@ -15,8 +15,13 @@ import ml_collections
 from cttp_jax.configs import demo as demo_config
 from cttp_jax.configs import paper as paper_config
 from cttp_jax.configs import tiny as tiny_config
+from cttp_jax.models import t3 as t3_lib
 
 _CONFIGS = {"demo": demo_config, "paper": paper_config, "tiny": tiny_config}
+# A small T3 for CPU: one stem block per sensor and a 3-block trunk.
+_T3_DEMO = dict(patch_size=8, embed_dim=64, num_heads=4, encoder_depth=1, trunk_depth=3,
+                mlp_ratio=4.0, image_size=48, mask_ratio=0.4, decoder_dim=64,
+                decoder_depth=2, decoder_heads=4)
 
 
 @dataclasses.dataclass(frozen=True)
@@ -28,17 +33,25 @@ class Preset:
   # size: this many passes over the train split.
   train_epochs: float
   seeds: tuple[int, ...]
+  # T3 baselines: model settings, pretraining steps and batch.
+  t3: dict = dataclasses.field(default_factory=dict)
+  t3_steps: int = 0
+  t3_batch_size: int = 64
 
   def training_config(self) -> ml_collections.ConfigDict:
     return _CONFIGS[self.name].get_config()
 
 
 PRESETS = {
-    "demo": Preset("demo", "demo", (16, 32, 64, 128, 256), 16, (42,)),
-    # The authors' 100 epochs.
-    "paper": Preset("paper", "full", (16, 32, 64, 128, 256), 100, (42,)),
+    "demo": Preset("demo", "demo", (16, 32, 64, 128, 256), 16, (42,),
+                   t3=dict(_T3_DEMO), t3_steps=600, t3_batch_size=64),
+    # The authors' 100 epochs; T3 as DESIGN.md §2.
+    "paper": Preset("paper", "full", (16, 32, 64, 128, 256), 100, (42,),
+                    t3=t3_lib.t3_paper_config(), t3_steps=30_000, t3_batch_size=128),
     # Seconds per run, for tests: the whole chain on the tiny dataset.
-    "tiny": Preset("tiny", "tiny", (16, 32), 1, (42,)),
+    "tiny": Preset("tiny", "tiny", (16, 32), 1, (42,),
+                   t3=dict(t3_lib.t3_tiny_config(), image_size=16), t3_steps=10,
+                   t3_batch_size=16),
 }
 
 

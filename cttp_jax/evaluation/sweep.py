@@ -62,27 +62,37 @@ def _mean(agg, bs, key):
 
 def plot_accuracy_bars(agg: Mapping[int, Mapping[str, tuple]], path: str) -> str:
   """Grouped bars like the paper's batch-size figure, with chance as dotted lines."""
-  sizes = sorted(agg)
+  series = {f"batch {bs}": metrics for bs, metrics in sorted(agg.items())}
+  return grouped_accuracy_bars(series, path, "CTTP batch-size sweep: linear probe on h")
+
+
+def grouped_accuracy_bars(series: Mapping[str, Mapping[str, tuple]], path: str, title: str) -> str:
+  """Bars per series (batch size, method) in the paper's four groups.
+
+  `series[label]` maps 'unseen_grasps/within' etc. (and '<setting>/chance')
+  to (mean, std, n) in percent; std is drawn when n > 1.
+  """
+  labels = list(series)
   groups = [("Unseen grasps\nwithin sensor", "unseen_grasps/within", "unseen_grasps/chance"),
             ("Unseen grasps\nacross sensors", "unseen_grasps/across", "unseen_grasps/chance"),
             ("Unseen tools\nwithin sensor", "unseen_tools/within", "unseen_tools/chance"),
             ("Unseen tools\nacross sensors", "unseen_tools/across", "unseen_tools/chance")]
-  width = 0.8 / len(sizes)
-  colors = plt.cm.viridis(np.linspace(0.15, 0.85, len(sizes)))
+  width = 0.8 / len(labels)
+  colors = plt.cm.viridis(np.linspace(0.15, 0.85, len(labels)))
   fig, ax = plt.subplots(figsize=(9, 4.2))
   for g, (_, key, chance_key) in enumerate(groups):
-    for i, bs in enumerate(sizes):
-      mean, std, n = agg[bs][key]
-      ax.bar(g + (i - (len(sizes) - 1) / 2) * width, mean, width * 0.95, color=colors[i],
-             yerr=std if n > 1 else None, capsize=2, label=f"batch {bs}" if g == 0 else None)
-    chance = _mean(agg, sizes[0], chance_key)
+    for i, label in enumerate(labels):
+      mean, std, n = series[label][key]
+      ax.bar(g + (i - (len(labels) - 1) / 2) * width, mean, width * 0.95, color=colors[i],
+             yerr=std if n > 1 else None, capsize=2, label=label if g == 0 else None)
+    chance = series[labels[0]][chance_key][0]
     ax.hlines(chance, g - 0.45, g + 0.45, colors="k", linestyles=":", linewidth=1.2,
               label="chance" if g == 0 else None)
   ax.set_xticks(range(len(groups)), [g[0] for g in groups])
   ax.set_ylabel("tool classification top-1 (%)")
   ax.set_ylim(0, 100)
   ax.legend(ncol=3, fontsize=8, frameon=False)
-  ax.set_title("CTTP batch-size sweep: linear probe on h")
+  ax.set_title(title)
   fig.tight_layout()
   fig.savefig(path, dpi=120)
   plt.close(fig)
