@@ -25,4 +25,7 @@ def get_config():
   c.train.checkpoint_every_steps = 5
   c.eval.gallery_size = 32
   c.eval.batch_size = 32
+  c.eval.probe.epochs = 5
+  c.eval.pose.epochs = 5
+  c.eval.tsne_max_points = 150
   return c
