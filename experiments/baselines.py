@@ -16,13 +16,23 @@ Every step is resumable.
 
 from __future__ import annotations
 
-import argparse
 import os
 import sys
 import time
 
+import jax
+from flax import serialization
 import numpy as np
 
+from cttp_jax import inference
+from cttp_jax import t3_pretrain
+from cttp_jax.data import pipeline
+from cttp_jax.data import stats as stats_lib
+from cttp_jax.evaluation import encoders
+from cttp_jax.evaluation import evaluate
+from cttp_jax.evaluation import sweep
+from cttp_jax.evaluation import tables
+from cttp_jax.evaluation import tsne
 from experiments import common
 from experiments import presets
 
@@ -32,7 +42,6 @@ NOT_FOR_POSE = ("T3 Pose PT",)
 
 
 def _save_params(path: str, params) -> None:
-  from flax import serialization  # pylint: disable=g-import-not-at-top
   os.makedirs(os.path.dirname(path), exist_ok=True)
   tmp = path + ".tmp"
   with open(tmp, "wb") as f:
@@ -41,16 +50,12 @@ def _save_params(path: str, params) -> None:
 
 
 def _load_params(path: str):
-  from flax import serialization  # pylint: disable=g-import-not-at-top
   with open(path, "rb") as f:
     return serialization.msgpack_restore(f.read())
 
 
 def pretrained_t3(preset: presets.Preset, ds, mode: str, workdir: str, seed: int):
   """T3 backbone params for `mode`, pretrained once and kept in workdir."""
-  import jax  # pylint: disable=g-import-not-at-top
-  from cttp_jax import t3_pretrain  # pylint: disable=g-import-not-at-top
-  from cttp_jax.data import pipeline  # pylint: disable=g-import-not-at-top
   path = os.path.join(workdir, f"t3_{mode}", "params.msgpack")
   if os.path.exists(path):
     return _load_params(path)
@@ -69,26 +74,11 @@ def pretrained_t3(preset: presets.Preset, ds, mode: str, workdir: str, seed: int
 
 
 def main(argv=None) -> None:
-  parser = argparse.ArgumentParser(prog="cttp-baselines", description=__doc__,
-                                   formatter_class=argparse.RawDescriptionHelpFormatter)
-  parser.add_argument("--preset", default="demo", help="demo, paper or tiny")
-  parser.add_argument("--workdir", required=True)
-  parser.add_argument("--data-dir", help="a built dataset (default: build the preset's)")
+  parser = common.make_parser("cttp-baselines", __doc__)
   parser.add_argument("--cttp-run", help="an existing cttp-train run to evaluate as CTTP")
   parser.add_argument("--imagenet-weights", help="a cttp-convert-weights output directory")
   args = parser.parse_args(argv)
-  try:
-    preset = presets.get_preset(args.preset)
-  except ValueError as e:
-    raise SystemExit(f"cttp-baselines: error: {e}") from None
-  from cttp_jax.data import stats as stats_lib  # pylint: disable=g-import-not-at-top
-  from cttp_jax.evaluation import encoders  # pylint: disable=g-import-not-at-top
-  from cttp_jax.evaluation import evaluate  # pylint: disable=g-import-not-at-top
-  from cttp_jax.evaluation import features as features_lib  # pylint: disable=g-import-not-at-top
-  from cttp_jax.evaluation import sweep  # pylint: disable=g-import-not-at-top
-  from cttp_jax.evaluation import tables  # pylint: disable=g-import-not-at-top
-  from cttp_jax.evaluation import tsne  # pylint: disable=g-import-not-at-top
-  from cttp_jax import inference  # pylint: disable=g-import-not-at-top
+  preset = common.get_preset(args.preset, "cttp-baselines")
 
   start = time.perf_counter()
   workdir = os.path.abspath(args.workdir)
@@ -122,10 +112,7 @@ def main(argv=None) -> None:
     out = os.path.join(workdir, "eval", label.lower().replace(" ", "_"))
     results[label] = evaluate.evaluate_encoder(encoder, ds, out, config.eval, name=label,
                                                plots=False)
-    feats = {s: features_lib.load_cached(os.path.join(out, "features"), s)[0]
-             for s in ("unseen_grasps_test", "unseen_tools_test")}
-    both = features_lib.concat_features(list(feats.values()))
-    panels.append((label, both["bubble"], both["gelslim"]))
+    panels.append(common.tsne_panel(label, out))
     print(f"[baselines] {label}: {evaluate.summary_line(results[label])} "
           f"({time.perf_counter() - start:.0f} s)", flush=True)
 

@@ -20,6 +20,10 @@ import os
 import sys
 import time
 
+from cttp_jax.data import stats as stats_lib
+from cttp_jax.evaluation import evaluate
+from cttp_jax.evaluation import sweep
+from cttp_jax.evaluation import tsne
 from experiments import common
 from experiments import presets
 
@@ -50,23 +54,11 @@ def run_config(preset: presets.Preset, data_dir: str, batch_size: int, seed: int
 
 
 def main(argv=None) -> None:
-  parser = argparse.ArgumentParser(prog="cttp-sweep", description=__doc__,
-                                   formatter_class=argparse.RawDescriptionHelpFormatter)
-  parser.add_argument("--preset", default="demo", help="demo or paper")
-  parser.add_argument("--workdir", required=True)
-  parser.add_argument("--data-dir", help="a built dataset (default: build the preset's)")
+  parser = common.make_parser("cttp-sweep", __doc__)
   parser.add_argument("--batch-sizes", type=_sizes, help="e.g. 16,32,64,128,256")
   parser.add_argument("--seeds", type=_sizes, help="e.g. 42,43,44 for error bars")
   args = parser.parse_args(argv)
-  try:
-    preset = presets.get_preset(args.preset)
-  except ValueError as e:
-    raise SystemExit(f"cttp-sweep: error: {e}") from None
-  from cttp_jax.data import stats as stats_lib  # pylint: disable=g-import-not-at-top
-  from cttp_jax.evaluation import features as features_lib  # pylint: disable=g-import-not-at-top
-  from cttp_jax.evaluation import evaluate  # pylint: disable=g-import-not-at-top
-  from cttp_jax.evaluation import sweep  # pylint: disable=g-import-not-at-top
-  from cttp_jax.evaluation import tsne  # pylint: disable=g-import-not-at-top
+  preset = common.get_preset(args.preset, "cttp-sweep")
 
   start = time.perf_counter()
   workdir = os.path.abspath(args.workdir)
@@ -91,11 +83,7 @@ def main(argv=None) -> None:
       run_dirs.setdefault(bs, []).append(run_dir)
       print(f"[sweep] batch {bs} seed {seed}: {evaluate.summary_line(results)} "
             f"({time.perf_counter() - start:.0f} s)", flush=True)
-    feats = {split: features_lib.load_cached(os.path.join(run_dirs[bs][0], "eval", "features"),
-                                             split)[0]
-             for split in ("unseen_grasps_test", "unseen_tools_test")}
-    both = features_lib.concat_features(list(feats.values()))
-    tsne_panels.append((f"batch {bs}", both["bubble"], both["gelslim"]))
+    tsne_panels.append(common.tsne_panel(f"batch {bs}", os.path.join(run_dirs[bs][0], "eval")))
 
   agg = sweep.aggregate(summaries)
   plots = {

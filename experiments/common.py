@@ -7,6 +7,7 @@ run's results are read back instead of recomputed.
 
 from __future__ import annotations
 
+import argparse
 import os
 from typing import Any
 
@@ -17,6 +18,34 @@ from cttp_jax import train
 from cttp_jax.data import dataset as dataset_lib
 from cttp_jax.data import stats as stats_lib
 from cttp_jax.evaluation import evaluate
+from cttp_jax.evaluation import features as features_lib
+from experiments import presets
+
+TSNE_SPLITS = ("unseen_grasps_test", "unseen_tools_test")  # Seen and unseen tools.
+
+
+def make_parser(prog: str, doc: str) -> argparse.ArgumentParser:
+  """The arguments every experiment takes."""
+  parser = argparse.ArgumentParser(prog=prog, description=doc,
+                                   formatter_class=argparse.RawDescriptionHelpFormatter)
+  parser.add_argument("--preset", default="demo", help=", ".join(presets.PRESETS))
+  parser.add_argument("--workdir", required=True)
+  parser.add_argument("--data-dir", help="a built dataset (default: build the preset's)")
+  return parser
+
+
+def get_preset(name: str, prog: str) -> presets.Preset:
+  try:
+    return presets.get_preset(name)
+  except ValueError as e:
+    raise SystemExit(f"{prog}: error: {e}") from None
+
+
+def tsne_panel(title: str, eval_dir: str) -> tuple[str, dict, dict]:
+  """(title, Bubble features, GelSlim features) of the test splits cached in eval_dir."""
+  feats = [features_lib.load_cached(os.path.join(eval_dir, "features"), s)[0] for s in TSNE_SPLITS]
+  both = features_lib.concat_features(feats)
+  return title, both["bubble"], both["gelslim"]
 
 
 def ensure_dataset(data_dir: str | None, workdir: str, dataset_config: str,
