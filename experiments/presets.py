@@ -20,7 +20,7 @@ from cttp_jax.models import t3 as t3_lib
 _CONFIGS = {"demo": demo_config, "paper": paper_config, "tiny": tiny_config}
 # A small T3 for CPU: one stem block per sensor and a 3-block trunk.
 _T3_DEMO = dict(patch_size=8, embed_dim=64, num_heads=4, encoder_depth=1, trunk_depth=3,
-                mlp_ratio=4.0, image_size=48, mask_ratio=0.4, decoder_dim=64,
+                mlp_ratio=4.0, image_size=32, mask_ratio=0.4, decoder_dim=64,
                 decoder_depth=2, decoder_heads=4)
 
 
@@ -43,7 +43,7 @@ class Preset:
 
 
 PRESETS = {
-    "demo": Preset("demo", "demo", (16, 32, 64, 128, 256), 16, (42,),
+    "demo": Preset("demo", "demo", (16, 32, 64, 128, 256), 10, (42,),
                    t3=dict(_T3_DEMO), t3_steps=600, t3_batch_size=64),
     # The authors' 100 epochs; T3 as DESIGN.md §2.
     "paper": Preset("paper", "full", (16, 32, 64, 128, 256), 100, (42,),

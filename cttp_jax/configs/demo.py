@@ -3,9 +3,10 @@ r"""Demo: a small CTTP on the simulated demo dataset, minutes on a 2-core CPU.
   cttp-data build synthetic --config demo --data-dir data
   cttp-train --config cttp_jax/configs/demo.py --data-dir data --workdir runs/demo
 
-Expected: ResNet-18 (width 16) at 48x48, batch 64 for 20 epochs (~380 steps).
-The final cross-sensor retrieval on unseen_grasps_test (gallery 128) is far
-above chance (1/128); see docs/training.md for measured figures.
+Expected: ResNet-18 (width 16, 3x3 stem) at 32x32, batch 64 for 20 epochs
+(~370 steps, a few minutes on 2 cores). The final cross-sensor retrieval on
+unseen_grasps_test (gallery 128) is far above chance (1/128); see
+docs/training.md for measured figures.
 """
 
 from cttp_jax.configs import common
@@ -13,7 +14,7 @@ from cttp_jax.configs import common
 
 def get_config():
   c = common.base_config()
-  c.data.image_size = 48
+  c.data.image_size = 32
   c.model.encoder = {"name": "resnet18", "width": 16, "small_input_stem": True}
   c.model.head_hidden_dim = 256
   c.train.global_batch_size = 64
