@@ -55,6 +55,7 @@ def _agg(within, across):
     for setting in ("unseen_grasps", "unseen_tools"):
       m[f"{setting}/within"], m[f"{setting}/across"] = (w, 0, 1), (a, 0, 1)
     m["unseen_grasps/mixing_z"] = (0.9, 0, 1)
+    m["unseen_grasps/modality_gap_z"] = (0.1, 0, 1)
     m["unseen_grasps/tool_purity_h"] = (w, 0, 1)
     agg[bs] = m
   return agg
@@ -67,3 +68,8 @@ def test_verdict_reads_the_figures():
   flat = sweep.verdict(_agg([70, 70, 70, 70, 70], [60, 60, 60, 60, 61]))
   assert "does not clearly rise" in flat[0] and "does not fall" in flat[0]
   assert flat[-1] == "Verdict: the paper's trade-off does not appear on this data."
+  half = _agg([70, 68, 66, 64, 60], [60, 60, 60, 60, 50])
+  half[256]["unseen_grasps/mixing_z"] = (0.6, 0, 1)
+  lines = sweep.verdict(half)
+  assert "lose their alignment" in lines[2]
+  assert lines[-1].startswith("Verdict: only half of the paper's trade-off appears")

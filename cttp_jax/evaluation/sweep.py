@@ -154,16 +154,27 @@ def verdict(agg: Mapping[int, Mapping[str, tuple]]) -> list[str]:
         f"(paper: {PAPER_ACROSS_BAND[0]:.0f}-{PAPER_ACROSS_BAND[1]:.0f}% up to 128, "
         f"~{PAPER_ACROSS_AT[setting][256]:.0f}% at 256).")
   mixing = [_mean(agg, bs, "unseen_grasps/mixing_z") for bs in sizes]
+  gap = [_mean(agg, bs, "unseen_grasps/modality_gap_z") for bs in sizes]
   purity = [_mean(agg, bs, "unseen_grasps/tool_purity_h") for bs in sizes]
+  best_mixing = max(mixing[:-1]) if rest else mixing[-1]
+  least_gap = min(gap[:-1]) if rest else gap[-1]
+  alignment_breaks = bool(rest) and (mixing[-1] < best_mixing - 0.05 or gap[-1] > 1.5 * least_gap)
   lines.append(
-      f"Alignment metrics (unseen grasps): sensor mixing of z goes {mixing[0]:.2f} -> {mixing[-1]:.2f} "
-      f"and tool purity of h {purity[0]:.1f}% -> {purity[-1]:.1f}% from batch {sizes[0]} to {largest}.")
+      f"Alignment (unseen grasps, z): sensor mixing is {mixing[-1]:.2f} at batch {largest} against "
+      f"a best of {best_mixing:.2f} below it, and the modality gap {gap[-1]:.3f} against "
+      f"{least_gap:.3f}, so the sensors {'lose' if alignment_breaks else 'keep'} their alignment "
+      f"at the largest batch. Tool purity of h goes {purity[0]:.1f}% -> {purity[-1]:.1f}%.")
   both = [s for s, (r, f) in findings.items() if r and f]
+  rises = [s for s, (r, _) in findings.items() if r]
   if len(both) == 2:
     lines.append("Verdict: the paper's trade-off appears — larger batches discriminate tools better "
                  "within a sensor while cross-sensor transfer breaks at the largest batch.")
   elif both:
     lines.append(f"Verdict: the trade-off appears only for {both[0].replace('_', ' ')}.")
+  elif alignment_breaks and not rises:
+    lines.append("Verdict: only half of the paper's trade-off appears on this data: alignment "
+                 "between the sensors degrades at the largest batch, but within-sensor "
+                 "discrimination does not improve with batch size.")
   else:
     lines.append("Verdict: the paper's trade-off does not appear on this data.")
   return lines
