@@ -45,6 +45,8 @@ def main(argv):
 
 
 def run():
+  from cttp_jax import cpu_runtime  # pylint: disable=g-import-not-at-top
+  cpu_runtime.reexec_with_huge_pages()  # Before threads and JAX start; see its doc.
   app.run(main)
 
 

@@ -153,6 +153,24 @@ def test_batch_stats_update_in_train_mode_only(tiny_variables):
                          tiny_variables['batch_stats']['stage2_block1']['norm3']['var'])
 
 
+def test_materialized_conv_inputs_change_no_value_or_gradient(tiny_variables):
+  # `materialize` (a CPU speed-up) divides by a runtime 1: an exact identity.
+  def loss_and_grads(materialize):
+    model = make_resnet('resnet50', materialize_conv_inputs=materialize, **TINY)
+
+    def loss(params):
+      h, _ = model.apply({**tiny_variables, 'params': params}, X, train=True,
+                         mutable=['batch_stats'])
+      return jnp.sum(h ** 2)
+
+    return jax.jit(jax.value_and_grad(loss))(tiny_variables['params'])
+
+  (loss_on, grads_on), (loss_off, grads_off) = loss_and_grads(True), loss_and_grads(False)
+  np.testing.assert_allclose(loss_on, loss_off, rtol=1e-6)
+  jax.tree.map(lambda a, b: np.testing.assert_allclose(a, b, rtol=1e-5, atol=1e-7),
+               grads_on, grads_off)
+
+
 def test_zero_init_residual_zeroes_last_norm_scale():
   params = init(make_resnet('resnet50', zero_init_residual=True, stage_sizes=(1,), width=4),
                 X, train=False)['params']

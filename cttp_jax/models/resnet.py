@@ -89,6 +89,48 @@ class WSConv(nn.Module):
     return y
 
 
+def materialize(x, kernel):
+  """x unchanged, bit for bit, but computed once into its own buffer.
+
+  XLA CPU fuses the cheap BatchNorm/ReLU/residual-add chain that produces a
+  conv input into every consumer, and in the backward pass those consumers are
+  the transposes feeding the weight-gradient convs: each one then re-reads the
+  whole chain back to the last conv (up to 3 conv outputs) in transposed
+  order. A float divide counts as expensive, so XLA will not duplicate it;
+  dividing by a runtime 1 (derived from the finite kernel, so not
+  constant-folded away) stores x once. This cut the CPU train step by about a
+  fifth on the demo model and a third on ResNet-50 (docs/performance.md).
+  """
+  one = jnp.sign(jnp.abs(jax.lax.stop_gradient(kernel).ravel()[0]) + 1).astype(x.dtype)
+  return x / one
+
+
+class Conv(nn.Module):
+  """A bias-free conv with nn.Conv's parameter ('kernel', HWIO float32) and an
+  optional `materialize` of its input."""
+  features: int
+  kernel_size: tuple[int, int]
+  strides: tuple[int, int] = (1, 1)
+  padding: Any = 'VALID'
+  use_bias: bool = False  # ResNet convs have none; accepted for the shared partial.
+  dtype: Any = jnp.float32
+  kernel_init: Callable = conv_kernel_init
+  materialize_input: bool = False
+
+  @nn.compact
+  def __call__(self, x):
+    if self.use_bias:
+      raise ValueError('resnet.Conv has no bias.')
+    kernel = self.param('kernel', self.kernel_init,
+                        (*self.kernel_size, x.shape[-1], self.features), jnp.float32)
+    x = jnp.asarray(x, self.dtype)
+    if self.materialize_input:
+      x = materialize(x, kernel)
+    return jax.lax.conv_general_dilated(
+        x, kernel.astype(self.dtype), window_strides=self.strides, padding=self.padding,
+        dimension_numbers=('NHWC', 'HWIO', 'NHWC'))
+
+
 def _make_norm(features: int, *, name: str, kind: str, train: bool, groups: int,
                momentum: float, epsilon: float, dtype: Any,
                zero_init: bool = False) -> nn.Module:
@@ -167,6 +209,9 @@ class ResNet(nn.Module):
     small_input_stem: 3x3 stride-1 stem conv and no max-pool, for small inputs.
     zero_init_residual: zero-init the last norm scale of each block.
     dtype: compute dtype; parameters are always float32.
+    materialize_conv_inputs: store each conv input once (see `materialize`);
+      None turns it on where the default backend is the CPU. The values are
+      the same either way.
   """
   stage_sizes: Sequence[int]
   block: str = 'bottleneck'
@@ -179,6 +224,7 @@ class ResNet(nn.Module):
   bn_momentum: float = 0.9  # flax convention: torch momentum 0.1
   norm_epsilon: float = 1e-5
   dtype: Any = jnp.float32
+  materialize_conv_inputs: bool | None = None
 
   def feature_dim(self) -> int:
     """Size of h: 2048 for ResNet-50 and 512 for ResNet-18 at width 64."""
@@ -190,11 +236,13 @@ class ResNet(nn.Module):
     _check_choice('block', self.block, BLOCKS)
     _check_choice('norm', self.norm, NORMS)
     _check_choice('variant', self.variant, VARIANTS)
-    conv_cls = WSConv if self.norm == 'group' else nn.Conv
-    conv = functools.partial(conv_cls, use_bias=False, dtype=self.dtype,
-                             kernel_init=conv_kernel_init)
-    if conv_cls is nn.Conv:
-      conv = functools.partial(conv, param_dtype=jnp.float32)
+    conv = functools.partial(WSConv if self.norm == 'group' else Conv, use_bias=False,
+                             dtype=self.dtype, kernel_init=conv_kernel_init)
+    if self.norm != 'group':
+      materialize_inputs = self.materialize_conv_inputs
+      if materialize_inputs is None:
+        materialize_inputs = jax.default_backend() == 'cpu'
+      conv = functools.partial(conv, materialize_input=materialize_inputs)
     norm = functools.partial(_make_norm, kind=self.norm, train=train,
                              groups=self.groups, momentum=self.bn_momentum,
                              epsilon=self.norm_epsilon, dtype=self.dtype)
