@@ -144,7 +144,8 @@ def main(argv=None) -> None:
             "## Offline insertion proxy (Bubble-trained heads on GelSlim, unseen tools)", ""]
   for m, r in results.items():
     ins = r["insertion_proxy"]
-    report.append(f"- {m}: {ins['successes']}/{ins['num_trials']} ({ins['note']})")
+    report.append(f"- {m}: {ins['successes']}/{ins['num_trials']}")
+  report.append(f"\n({next(iter(results.values()))['insertion_proxy']['note']})")
   report += ["", f"![t-SNE per method]({os.path.basename(grid)})", "",
              "Fairness rule: T3 Class PT is shown only for pose and T3 Pose PT only for "
              "classification (each on the task it was not pretrained on)."]
