@@ -103,12 +103,16 @@ def nt_xent(za, zb, temperature=0.5):
   return F.cross_entropy(sim, targets)
 
 
-def make_step(model: CTTP, lr: float = 3e-4):
+def make_step(model: CTTP, lr: float = 3e-4, bf16: bool = False):
+  """One Adam step; bf16=True runs the forward under CPU autocast (bf16 convs
+  and matmuls, fp32 parameters), torch's mixed precision on AMX."""
   opt = torch.optim.Adam(model.parameters(), lr=lr)
 
   def step(bubble, gelslim):
     opt.zero_grad(set_to_none=True)
-    loss = nt_xent(*model(bubble, gelslim))
+    with torch.autocast("cpu", dtype=torch.bfloat16, enabled=bf16):
+      za, zb = model(bubble, gelslim)
+    loss = nt_xent(za.float(), zb.float())
     loss.backward()
     opt.step()
     return loss

@@ -1,13 +1,15 @@
 r"""Train-step benchmark: our jit step against a PyTorch reference, side by side.
 
   python benchmarks/train_step.py --model demo                 # demo config
-  python benchmarks/train_step.py --model resnet50 --image 128 --batch 32
-  python benchmarks/train_step.py --model demo --variants jax,jax-bf16,torch,torch-cl
+  python benchmarks/train_step.py --model resnet50 --image 128 --batch 16
+  python benchmarks/train_step.py --model demo --variants jax-before,jax,torch,torch-cl
 
 Every measurement runs in its own subprocess (clean peak memory, its own XLA
 flags), and the variants alternate over --repeats rounds so that machine load
-hits them alike. Prints one JSON line per run, then a table of medians with
-the ratio of each variant to the first torch variant. Not a test.
+hits them alike. A run times each step on its own and reports the median step
+(robust to a busy neighbour) and the process CPU time per step. Prints one
+JSON line per run, then a table of medians over the rounds with the ratio of
+each variant to the reference (torch-cl when it is run). Not a test.
 """
 
 from __future__ import annotations
@@ -15,20 +17,41 @@ from __future__ import annotations
 import argparse
 import json
 import os
-import resource
 import statistics
 import subprocess
 import sys
-import time
 
+sys.path.insert(0, os.path.dirname(os.path.abspath(__file__)))
+import bench_util  # pylint: disable=g-import-not-at-top
+import cttp_jax  # pylint: disable=g-import-not-at-top
+from cttp_jax import cpu_runtime  # pylint: disable=g-import-not-at-top
+
+# name: (framework, settings). "jax" is the project's default CPU path, as
+# cttp-train runs it: materialised conv inputs (resnet.materialize), the XLA
+# flags of cttp_jax/__init__.py and huge-page malloc (cttp_jax/cpu_runtime.py).
+# The other jax variants each change one thing, so the table says what each
+# choice is worth.
 VARIANTS = {
-    # name: (framework, settings)
+    # The step as it was before issue 8: none of the three.
+    "jax-before": ("jax", {"materialize": False, "xla_defaults": False, "thp": False}),
     "jax": ("jax", {}),
+    "jax-nothp": ("jax", {"thp": False}),
+    "jax-ynn": ("jax", {"xla_defaults": False}),  # YNNPACK convs (XLA's default)
+    "jax-nomat": ("jax", {"materialize": False}),
     "jax-bf16": ("jax", {"dtype": "bfloat16"}),
+    # One encoder pass over both sensors (2N, one set of BN statistics): the
+    # cost a fused per-sensor-group BatchNorm could reach at best.
+    "jax-joint": ("jax", {"bn_mode": "joint"}),
     "jax-onednn": ("jax", {"xla_flags": "--xla_cpu_experimental_onednn_custom_call=true"}),
-    "jax-nothunk": ("jax", {"xla_flags": "--xla_cpu_use_thunk_runtime=false"}),
+    "jax-fastmath": ("jax", {"xla_flags": "--xla_cpu_enable_fast_math=true"}),
+    "jax-xnn": ("jax", {"xla_flags": "--xla_cpu_experimental_xnn_fusion_type=dot,eltwise,reduce"}),
+    "jax-noynnreduce": ("jax", {"xla_flags": "--xla_cpu_experimental_ynn_fusion_type="
+                                             "-individual_convolution,-reduce"}),
+    "jax-1eigen": ("jax", {"xla_flags": "--xla_cpu_multi_thread_eigen=false"}),
     "torch": ("torch", {}),
     "torch-cl": ("torch", {"channels_last": True}),
+    "torch-cl-thp": ("torch", {"channels_last": True, "thp": True}),
+    "torch-cl-bf16": ("torch", {"channels_last": True, "bf16": True}),
 }
 
 
@@ -45,20 +68,20 @@ def model_spec(name: str, image: int | None, batch: int | None) -> dict:
   raise SystemExit(f"unknown --model {name!r}; use demo or resnet50")
 
 
-def _peak_rss_mb() -> float:
-  return resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024
-
-
-def run_jax(spec: dict, steps: int, warmup: int, dtype: str) -> dict:
+def run_jax(spec: dict, steps: int, warmup: int, settings: dict) -> dict:
   import jax  # pylint: disable=g-import-not-at-top
   import numpy as np  # pylint: disable=g-import-not-at-top
   from cttp_jax import train  # pylint: disable=g-import-not-at-top
   from cttp_jax.configs import common  # pylint: disable=g-import-not-at-top
   config = common.base_config()
-  config.model.encoder = spec["encoder"]
+  config.model.encoder = dict(spec["encoder"])
+  if "materialize" in settings:
+    config.model.encoder["materialize_conv_inputs"] = settings["materialize"]
   config.model.head_hidden_dim = spec["head_hidden_dim"]
   config.model.head_out_dim = spec["head_out_dim"]
-  config.model.dtype = dtype
+  config.model.dtype = settings.get("dtype", "float32")
+  if settings.get("bn_mode") == "joint":
+    config.model.bn_mode, config.model.bn_running = "joint", "shared"
   config.data.image_size = spec["image"]
   model = train.create_model(config)
   tx = train.make_optimizer(config, total_steps=1000)
@@ -67,29 +90,25 @@ def run_jax(spec: dict, steps: int, warmup: int, dtype: str) -> dict:
                          jax.sharding.NamedSharding(mesh, jax.sharding.PartitionSpec()))
   rng = np.random.default_rng(0)
   shape = (spec["batch"], spec["image"], spec["image"], 3)
+  # The batch is put on the device once: this times the step, not the copy.
   batch = train.shard_batch({s: rng.normal(size=shape).astype(np.float32)
                              for s in model.sensors}, mesh, model.sensors)
   step = train.compile_step(model, tx, config.loss.name, mesh)
-  t0 = time.perf_counter()
-  state, metrics = step(state, batch)
-  jax.block_until_ready(metrics)
-  compile_s = time.perf_counter() - t0
-  for _ in range(warmup):
-    state, metrics = step(state, batch)
-  jax.block_until_ready(metrics)
-  t0 = time.perf_counter()
-  for _ in range(steps):
-    state, metrics = step(state, batch)
-  jax.block_until_ready(metrics)
-  elapsed = time.perf_counter() - t0
-  return {"compile_s": compile_s, "step_ms": 1e3 * elapsed / steps,
-          "pairs_per_s": steps * spec["batch"] / elapsed, "loss": float(metrics["loss"]),
-          "versions": {"jax": jax.__version__}}
+  holder = {"state": state}
+
+  def one_step():
+    holder["state"], metrics = step(holder["state"], batch)
+    jax.block_until_ready(metrics)
+    return metrics
+
+  out = bench_util.time_steps(one_step, steps, warmup)
+  out["loss"] = float(out.pop("result")["loss"])
+  out["versions"] = {"jax": jax.__version__}
+  return out
 
 
-def run_torch(spec: dict, steps: int, warmup: int, channels_last: bool) -> dict:
+def run_torch(spec: dict, steps: int, warmup: int, settings: dict) -> dict:
   import torch  # pylint: disable=g-import-not-at-top
-  sys.path.insert(0, os.path.dirname(os.path.abspath(__file__)))
   import torch_reference  # pylint: disable=g-import-not-at-top
   torch.manual_seed(0)
   torch.set_num_threads(os.cpu_count() or 1)
@@ -98,87 +117,95 @@ def run_torch(spec: dict, steps: int, warmup: int, channels_last: bool) -> dict:
   model = torch_reference.CTTP(enc, spec["head_hidden_dim"], spec["head_out_dim"])
   shape = (spec["batch"], 3, spec["image"], spec["image"])
   bubble, gelslim = torch.randn(shape), torch.randn(shape)
-  if channels_last:
+  if settings.get("channels_last"):
     model = model.to(memory_format=torch.channels_last)
     bubble = bubble.contiguous(memory_format=torch.channels_last)
     gelslim = gelslim.contiguous(memory_format=torch.channels_last)
-  step = torch_reference.make_step(model)
-  t0 = time.perf_counter()
-  loss = step(bubble, gelslim)
-  first_s = time.perf_counter() - t0
-  for _ in range(warmup):
-    step(bubble, gelslim)
-  t0 = time.perf_counter()
-  for _ in range(steps):
-    loss = step(bubble, gelslim)
-  elapsed = time.perf_counter() - t0
-  return {"compile_s": first_s, "step_ms": 1e3 * elapsed / steps,
-          "pairs_per_s": steps * spec["batch"] / elapsed, "loss": float(loss),
-          "versions": {"torch": torch.__version__}}
+  step = torch_reference.make_step(model, bf16=settings.get("bf16", False))
+  out = bench_util.time_steps(lambda: step(bubble, gelslim), steps, warmup)
+  out["loss"] = float(out.pop("result"))
+  out["versions"] = {"torch": torch.__version__}
+  return out
 
 
 def worker(args) -> None:
   framework, settings = VARIANTS[args.worker]
   spec = model_spec(args.model, args.image, args.batch)
-  if framework == "jax":
-    out = run_jax(spec, args.steps, args.warmup, settings.get("dtype", "float32"))
-  else:
-    out = run_torch(spec, args.steps, args.warmup, settings.get("channels_last", False))
+  run = run_jax if framework == "jax" else run_torch
+  out = run(spec, args.steps, args.warmup, settings)
+  out["pairs_per_s"] = spec["batch"] / (out["step_ms"] / 1e3)
   out.update(variant=args.worker, model=args.model, image=spec["image"], batch=spec["batch"],
-             peak_rss_mb=_peak_rss_mb())
-  print("RESULT " + json.dumps(out))
+             peak_rss_mb=bench_util.peak_rss_mb(),
+             env={k: os.environ.get(k, "") for k in ("XLA_FLAGS", "GLIBC_TUNABLES")})
+  print("RESULT " + json.dumps(out), flush=True)
 
 
-def main() -> None:
+def child_env(name: str) -> dict:
+  framework, settings = VARIANTS[name]
+  env = dict(os.environ)
+  if settings.get("xla_defaults") is False:
+    env["CTTP_XLA_DEFAULTS"] = "0"
+    # This process imported cttp_jax, which already added them here.
+    env["XLA_FLAGS"] = " ".join(f for f in env.get("XLA_FLAGS", "").split()
+                                if f not in cttp_jax.CPU_XLA_FLAGS)
+  tunables = [t for t in env.get("GLIBC_TUNABLES", "").split(":")
+              if t and not t.startswith("glibc.malloc.hugetlb")]
+  if settings.get("thp", framework == "jax"):  # As cttp-train re-executes itself.
+    tunables.append(cpu_runtime.TUNABLE)
+  env["GLIBC_TUNABLES"] = ":".join(tunables)
+  if settings.get("xla_flags"):
+    env["XLA_FLAGS"] = (env.get("XLA_FLAGS", "") + " " + settings["xla_flags"]).strip()
+  return env
+
+
+def main(argv=None) -> dict:
   parser = argparse.ArgumentParser(description=__doc__,
                                    formatter_class=argparse.RawDescriptionHelpFormatter)
   parser.add_argument("--model", default="demo")
   parser.add_argument("--image", type=int)
   parser.add_argument("--batch", type=int)
-  parser.add_argument("--steps", type=int, default=10)
+  parser.add_argument("--steps", type=int, default=8)
   parser.add_argument("--warmup", type=int, default=2)
   parser.add_argument("--repeats", type=int, default=2)
-  parser.add_argument("--variants", default="jax,torch,torch-cl")
+  parser.add_argument("--variants", default="jax-before,jax,torch,torch-cl")
+  parser.add_argument("--reference", help="variant the ratio divides by (default torch-cl, "
+                      "else the first torch variant)")
   parser.add_argument("--worker", help=argparse.SUPPRESS)
-  args = parser.parse_args()
+  args = parser.parse_args(argv)
   if args.worker:
     worker(args)
-    return
+    return {}
   names = args.variants.split(",")
   unknown = [n for n in names if n not in VARIANTS]
   if unknown:
     raise SystemExit(f"unknown variant(s) {unknown}; choose from {', '.join(VARIANTS)}")
+  print(json.dumps({"machine": bench_util.machine_info(), "load_before": os.getloadavg()}))
   results = {n: [] for n in names}
   for r in range(args.repeats):
     for name in names:  # Alternate, so load drifts hit every variant alike.
-      env = dict(os.environ)
-      flags = VARIANTS[name][1].get("xla_flags")
-      if flags:
-        env["XLA_FLAGS"] = (env.get("XLA_FLAGS", "") + " " + flags).strip()
       cmd = [sys.executable, os.path.abspath(__file__), "--worker", name, "--model", args.model,
              "--steps", str(args.steps), "--warmup", str(args.warmup)]
       cmd += ["--image", str(args.image)] if args.image else []
       cmd += ["--batch", str(args.batch)] if args.batch else []
-      proc = subprocess.run(cmd, capture_output=True, text=True, env=env)
+      proc = subprocess.run(cmd, capture_output=True, text=True, env=child_env(name))
       line = [l for l in proc.stdout.splitlines() if l.startswith("RESULT ")]
       if proc.returncode or not line:
         print(f"[{name}] failed:\n{proc.stderr[-2000:]}", file=sys.stderr)
         continue
       out = json.loads(line[-1][len("RESULT "):])
-      out["round"] = r
+      out.update(round=r, load=os.getloadavg()[0])
       print(json.dumps(out), flush=True)
       results[name].append(out)
-  reference = next((n for n in names if VARIANTS[n][0] == "torch" and results[n]), None)
-  ref_rate = statistics.median(o["pairs_per_s"] for o in results[reference]) if reference else None
-  print(f"\n{'variant':<14}{'pairs/s':>10}{'step ms':>10}{'compile s':>11}{'peak MB':>10}"
-        f"{'ratio':>8}   (median of {args.repeats}; ratio vs {reference})")
-  for name in names:
-    if not results[name]:
-      continue
-    med = lambda k: statistics.median(o[k] for o in results[name])
-    ratio = f"{med('pairs_per_s') / ref_rate:.2f}" if ref_rate else "-"
-    print(f"{name:<14}{med('pairs_per_s'):>10.1f}{med('step_ms'):>10.1f}{med('compile_s'):>11.1f}"
-          f"{med('peak_rss_mb'):>10.0f}{ratio:>8}")
+  reference = args.reference or ("torch-cl" if results.get("torch-cl") else
+                                 next((n for n in names if VARIANTS[n][0] == "torch"
+                                       and results[n]), None))
+  table = bench_util.summarise(results, reference)
+  spec = model_spec(args.model, args.image, args.batch)
+  print(f"\n{args.model} {spec['image']}x{spec['image']}, batch {spec['batch']} per sensor; "
+        f"median of {args.repeats} runs x {args.steps} steps; ratio = pairs/s / {reference}'s; "
+        f"load average {os.getloadavg()[0]:.2f}")
+  print(bench_util.format_table(table))
+  return table
 
 
 if __name__ == "__main__":

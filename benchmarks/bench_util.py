@@ -1,0 +1,90 @@
+"""Timing, machine description and tables shared by the benchmark scripts."""
+
+from __future__ import annotations
+
+import os
+import platform
+import resource
+import statistics
+import subprocess
+import time
+from typing import Any, Callable
+
+
+def time_steps(step: Callable[[], Any], steps: int, warmup: int) -> dict:
+  """Times `step` (which must block until its work is done) one call at a time.
+
+  The first call (compilation, allocation) is reported apart as compile_s.
+  The median step is robust to a neighbour's burst of load; the process CPU
+  time per step shows the work done whatever the load (both threads counted).
+  """
+  t0 = time.perf_counter()
+  result = step()
+  compile_s = time.perf_counter() - t0
+  for _ in range(warmup):
+    step()
+  walls, cpus = [], []
+  for _ in range(steps):
+    w, c = time.perf_counter(), time.process_time()
+    result = step()
+    walls.append(time.perf_counter() - w)
+    cpus.append(time.process_time() - c)
+  return {"compile_s": compile_s, "step_ms": 1e3 * statistics.median(walls),
+          "step_ms_min": 1e3 * min(walls), "cpu_ms": 1e3 * statistics.median(cpus),
+          "result": result}
+
+
+def peak_rss_mb() -> float:
+  return resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024
+
+
+def machine_info() -> dict:
+  """CPU model, core count and library versions, for the docs."""
+  model = platform.processor()
+  try:
+    for line in subprocess.run(["lscpu"], capture_output=True, text=True).stdout.splitlines():
+      if line.startswith("Model name:"):
+        model = line.split(":", 1)[1].strip()
+  except OSError:
+    pass
+  versions = {}
+  for mod in ("jax", "jaxlib", "flax", "torch", "numpy"):
+    try:
+      versions[mod] = __import__(mod).__version__
+    except ImportError:
+      pass
+  return {"cpu": model, "cores": os.cpu_count(), "versions": versions}
+
+
+def summarise(results: dict[str, list[dict]], reference: str | None,
+              rate_key: str = "pairs_per_s") -> list[dict]:
+  """Medians over the runs of each variant, with the ratio to `reference`."""
+  ref = statistics.median(o[rate_key] for o in results[reference]) if reference else None
+  rows = []
+  for name, runs in results.items():
+    if not runs:
+      continue
+    med = lambda k: statistics.median(o[k] for o in runs if k in o)
+    row = {"variant": name, "runs": len(runs)}
+    for k in (rate_key, "step_ms", "cpu_ms", "compile_s", "peak_rss_mb"):
+      if any(k in o for o in runs):
+        row[k] = med(k)
+    row["ratio"] = row[rate_key] / ref if ref else None
+    rows.append(row)
+  return rows
+
+
+def format_table(rows: list[dict]) -> str:
+  if not rows:
+    return "(no results)"
+  keys = [k for k in rows[0] if k != "runs"]
+  lines = ["  ".join(f"{k:>12}" for k in keys)]
+  for row in rows:
+    cells = []
+    for k in keys:
+      v = row.get(k)
+      cells.append(f"{v:>12}" if isinstance(v, str) else
+                   f"{'-':>12}" if v is None else f"{v:>12.2f}" if k == "ratio" else
+                   f"{v:>12.1f}")
+    lines.append("  ".join(cells))
+  return "\n".join(lines)
