@@ -16,7 +16,8 @@ def time_steps(step: Callable[[], Any], steps: int, warmup: int) -> dict:
 
   The first call (compilation, allocation) is reported apart as compile_s.
   The median step is robust to a neighbour's burst of load; the process CPU
-  time per step shows the work done whatever the load (both threads counted).
+  time per step shows the work done whatever the load (both threads counted);
+  page faults and system time per step show what memory mapping costs.
   """
   t0 = time.perf_counter()
   result = step()
@@ -24,13 +25,17 @@ def time_steps(step: Callable[[], Any], steps: int, warmup: int) -> dict:
   for _ in range(warmup):
     step()
   walls, cpus = [], []
+  usage = resource.getrusage(resource.RUSAGE_SELF)
   for _ in range(steps):
     w, c = time.perf_counter(), time.process_time()
     result = step()
     walls.append(time.perf_counter() - w)
     cpus.append(time.process_time() - c)
+  after = resource.getrusage(resource.RUSAGE_SELF)
   return {"compile_s": compile_s, "step_ms": 1e3 * statistics.median(walls),
           "step_ms_min": 1e3 * min(walls), "cpu_ms": 1e3 * statistics.median(cpus),
+          "sys_ms": 1e3 * (after.ru_stime - usage.ru_stime) / steps,
+          "page_faults": (after.ru_minflt - usage.ru_minflt) / steps,
           "result": result}
 
 
@@ -66,7 +71,7 @@ def summarise(results: dict[str, list[dict]], reference: str | None,
       continue
     med = lambda k: statistics.median(o[k] for o in runs if k in o)
     row = {"variant": name, "runs": len(runs)}
-    for k in (rate_key, "step_ms", "cpu_ms", "compile_s", "peak_rss_mb"):
+    for k in (rate_key, "step_ms", "cpu_ms", "sys_ms", "page_faults", "compile_s", "peak_rss_mb"):
       if any(k in o for o in runs):
         row[k] = med(k)
     row["ratio"] = row[rate_key] / ref if ref else None

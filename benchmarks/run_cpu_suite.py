@@ -22,6 +22,7 @@ import subprocess
 import sys
 import time
 
+os.environ.setdefault("TQDM_DISABLE", "1")  # No progress bars in the report.
 HERE = os.path.dirname(os.path.abspath(__file__))
 sys.path.insert(0, HERE)
 import bench_util  # pylint: disable=g-import-not-at-top

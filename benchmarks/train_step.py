@@ -44,9 +44,14 @@ VARIANTS = {
     "jax-joint": ("jax", {"bn_mode": "joint"}),
     "jax-onednn": ("jax", {"xla_flags": "--xla_cpu_experimental_onednn_custom_call=true"}),
     "jax-fastmath": ("jax", {"xla_flags": "--xla_cpu_enable_fast_math=true"}),
+    "jax-onednn-fastmath": ("jax", {"xla_flags": "--xla_cpu_experimental_onednn_custom_call=true "
+                                                 "--xla_cpu_enable_fast_math=true"}),
     "jax-xnn": ("jax", {"xla_flags": "--xla_cpu_experimental_xnn_fusion_type=dot,eltwise,reduce"}),
     "jax-noynnreduce": ("jax", {"xla_flags": "--xla_cpu_experimental_ynn_fusion_type="
                                              "-individual_convolution,-reduce"}),
+    "jax-vec512": ("jax", {"xla_flags": "--xla_cpu_prefer_vector_width=512"}),
+    "jax-oldemitters": ("jax", {"xla_flags": "--xla_cpu_use_fusion_emitters=false"}),
+    "jax-concsched": ("jax", {"xla_flags": "--xla_cpu_enable_concurrency_optimized_scheduler=true"}),
     "jax-1eigen": ("jax", {"xla_flags": "--xla_cpu_multi_thread_eigen=false"}),
     "torch": ("torch", {}),
     "torch-cl": ("torch", {"channels_last": True}),

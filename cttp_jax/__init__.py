@@ -9,7 +9,7 @@ already set. They only take effect if the JAX backend has not started yet
 import os
 
 # Convolutions through XLA's Eigen runtime instead of YNNPACK: the weight-
-# gradient convs of the step run 2-4x faster, the whole step ~1.3x.
+# gradient convs run faster, the whole step 1.15-1.5x (docs/performance.md).
 CPU_XLA_FLAGS = ("--xla_cpu_experimental_ynn_fusion_type=-individual_convolution",)
 
 

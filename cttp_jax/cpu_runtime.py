@@ -2,7 +2,7 @@
 
 XLA CPU mmaps its per-step temporary buffer (hundreds of MB) and Eigen its
 conv packing buffers afresh on every step, and the kernel then faults each
-4 KiB page in on first touch: ~1e5 page faults per demo step on a 2-core VM.
+4 KiB page in on first touch: ~65,000 page faults per demo step on a 2-core VM.
 glibc >= 2.35 can ask for transparent huge pages (2 MiB) on those mmaps,
 which removes almost all of them (docs/performance.md). The tunable must be
 in the environment when the process starts, so the CLI re-executes itself

@@ -36,3 +36,18 @@ def test_huge_page_env_is_added_once_and_keeps_other_tunables(monkeypatch):
   assert cpu_runtime.huge_page_env({"CTTP_XLA_DEFAULTS": "0"}) is None
   monkeypatch.setattr(cpu_runtime, "_thp_available", lambda: False)
   assert cpu_runtime.huge_page_env({}) is None
+
+
+def test_console_entry_points_reexecute_before_importing_the_experiment(monkeypatch):
+  from cttp_jax import cli  # pylint: disable=g-import-not-at-top
+  events = []
+  monkeypatch.setattr(cpu_runtime, "reexec_with_huge_pages", lambda: events.append("reexec"))
+
+  class FakeModule:
+    main = staticmethod(lambda argv: events.append(("main", argv)))
+
+  monkeypatch.setattr(cli.importlib, "import_module",
+                      lambda name: events.append(name) or FakeModule)
+  monkeypatch.setattr(sys, "argv", ["cttp-sweep", "--preset", "tiny"])
+  cli.sweep()
+  assert events == ["reexec", "experiments.batch_size_sweep", ("main", ["--preset", "tiny"])]

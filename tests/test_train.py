@@ -68,6 +68,7 @@ def test_step_is_pure_and_learns_on_a_fixed_batch(compiled):
     losses_seen.append(float(m["loss"]))
   assert losses_seen[-1] < losses_seen[0] - 0.05
   assert int(s.step) == 15
+  assert step._cache_size() == 1  # pylint: disable=protected-access  # One compile, 15 steps.
 
 
 def test_nonfinite_batch_leaves_the_state_unchanged(compiled):

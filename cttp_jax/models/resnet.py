@@ -98,8 +98,8 @@ def materialize(x, kernel):
   whole chain back to the last conv (up to 3 conv outputs) in transposed
   order. A float divide counts as expensive, so XLA will not duplicate it;
   dividing by a runtime 1 (derived from the finite kernel, so not
-  constant-folded away) stores x once. This cut the CPU train step by about a
-  fifth on the demo model and a third on ResNet-50 (docs/performance.md).
+  constant-folded away) stores x once. This made the CPU train step 1.1-1.25x
+  faster on the demo model and 1.3x on ResNet-50 (docs/performance.md).
   """
   one = jnp.sign(jnp.abs(jax.lax.stop_gradient(kernel).ravel()[0]) + 1).astype(x.dtype)
   return x / one
