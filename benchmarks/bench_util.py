@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import argparse
 import os
 import platform
 import resource
@@ -37,6 +38,19 @@ def time_steps(step: Callable[[], Any], steps: int, warmup: int) -> dict:
           "sys_ms": 1e3 * (after.ru_stime - usage.ru_stime) / steps,
           "page_faults": (after.ru_minflt - usage.ru_minflt) / steps,
           "result": result}
+
+
+def model_parser(doc: str, steps: int, repeats: int) -> argparse.ArgumentParser:
+  """The options the step benchmarks share: which model, how many steps, rounds."""
+  parser = argparse.ArgumentParser(description=doc,
+                                   formatter_class=argparse.RawDescriptionHelpFormatter)
+  parser.add_argument("--model", default="demo", help="demo or resnet50")
+  parser.add_argument("--image", type=int, help="input size (default: the model's)")
+  parser.add_argument("--batch", type=int, help="pairs per step (default: the model's)")
+  parser.add_argument("--steps", type=int, default=steps)
+  parser.add_argument("--repeats", type=int, default=repeats)
+  parser.add_argument("--worker", help=argparse.SUPPRESS)
+  return parser
 
 
 def peak_rss_mb() -> float:

@@ -22,7 +22,6 @@ Each framework runs in its own subprocess, alternating over --repeats.
 
 from __future__ import annotations
 
-import argparse
 import json
 import os
 import statistics
@@ -81,11 +80,7 @@ def profile_jax_step(spec: dict) -> dict:
   import numpy as np  # pylint: disable=g-import-not-at-top
   import xla_profile  # pylint: disable=g-import-not-at-top
   from cttp_jax import train  # pylint: disable=g-import-not-at-top
-  from cttp_jax.configs import common  # pylint: disable=g-import-not-at-top
-  config = common.base_config()
-  config.model.encoder = dict(spec["encoder"])
-  config.model.head_hidden_dim = spec["head_hidden_dim"]
-  config.data.image_size = spec["image"]
+  config = train_step.jax_config(spec, {})
   model = train.create_model(config)
   tx = train.make_optimizer(config, total_steps=1000)
   mesh = train.make_mesh()
@@ -164,15 +159,8 @@ def worker(framework: str, args) -> None:
 
 
 def main(argv=None) -> None:
-  parser = argparse.ArgumentParser(description=__doc__,
-                                   formatter_class=argparse.RawDescriptionHelpFormatter)
-  parser.add_argument("--model", default="demo")
-  parser.add_argument("--image", type=int)
-  parser.add_argument("--batch", type=int)
-  parser.add_argument("--steps", type=int, default=5)
-  parser.add_argument("--repeats", type=int, default=1)
+  parser = bench_util.model_parser(__doc__, steps=5, repeats=1)
   parser.add_argument("--profile", action="store_true")
-  parser.add_argument("--worker", help=argparse.SUPPRESS)
   args = parser.parse_args(argv)
   if args.worker:
     worker(args.worker, args)

@@ -14,7 +14,6 @@ each variant to the reference (torch-cl when it is run). Not a test.
 
 from __future__ import annotations
 
-import argparse
 import json
 import os
 import statistics
@@ -73,10 +72,8 @@ def model_spec(name: str, image: int | None, batch: int | None) -> dict:
   raise SystemExit(f"unknown --model {name!r}; use demo or resnet50")
 
 
-def run_jax(spec: dict, steps: int, warmup: int, settings: dict) -> dict:
-  import jax  # pylint: disable=g-import-not-at-top
-  import numpy as np  # pylint: disable=g-import-not-at-top
-  from cttp_jax import train  # pylint: disable=g-import-not-at-top
+def jax_config(spec: dict, settings: dict):
+  """The cttp_jax config of a model spec and a jax variant's settings."""
   from cttp_jax.configs import common  # pylint: disable=g-import-not-at-top
   config = common.base_config()
   config.model.encoder = dict(spec["encoder"])
@@ -88,6 +85,14 @@ def run_jax(spec: dict, steps: int, warmup: int, settings: dict) -> dict:
   if settings.get("bn_mode") == "joint":
     config.model.bn_mode, config.model.bn_running = "joint", "shared"
   config.data.image_size = spec["image"]
+  return config
+
+
+def run_jax(spec: dict, steps: int, warmup: int, settings: dict) -> dict:
+  import jax  # pylint: disable=g-import-not-at-top
+  import numpy as np  # pylint: disable=g-import-not-at-top
+  from cttp_jax import train  # pylint: disable=g-import-not-at-top
+  config = jax_config(spec, settings)
   model = train.create_model(config)
   tx = train.make_optimizer(config, total_steps=1000)
   mesh = train.make_mesh()
@@ -164,18 +169,11 @@ def child_env(name: str) -> dict:
 
 
 def main(argv=None) -> dict:
-  parser = argparse.ArgumentParser(description=__doc__,
-                                   formatter_class=argparse.RawDescriptionHelpFormatter)
-  parser.add_argument("--model", default="demo")
-  parser.add_argument("--image", type=int)
-  parser.add_argument("--batch", type=int)
-  parser.add_argument("--steps", type=int, default=8)
+  parser = bench_util.model_parser(__doc__, steps=8, repeats=2)
   parser.add_argument("--warmup", type=int, default=2)
-  parser.add_argument("--repeats", type=int, default=2)
   parser.add_argument("--variants", default="jax-before,jax,torch,torch-cl")
   parser.add_argument("--reference", help="variant the ratio divides by (default torch-cl, "
                       "else the first torch variant)")
-  parser.add_argument("--worker", help=argparse.SUPPRESS)
   args = parser.parse_args(argv)
   if args.worker:
     worker(args)
