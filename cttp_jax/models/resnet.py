@@ -153,14 +153,18 @@ def _shortcut(x, out_features: int, strides: int, conv: ModuleDef, norm: ModuleD
   return norm(out_features, name='proj_norm')(x)
 
 
-class BasicBlock(nn.Module):
-  """Two 3x3 convs (ResNet-18/34). `variant` does not apply here."""
+class _ResidualBlock(nn.Module):
+  """The fields both residual blocks take from ResNet."""
   features: int
   strides: int
   conv: ModuleDef
   norm: ModuleDef
   variant: str = 'v1.5'
   zero_init_residual: bool = False
+
+
+class BasicBlock(_ResidualBlock):
+  """Two 3x3 convs (ResNet-18/34). `variant` does not apply here."""
 
   @nn.compact
   def __call__(self, x):
@@ -172,15 +176,9 @@ class BasicBlock(nn.Module):
     return nn.relu(y + _shortcut(x, self.features, self.strides, self.conv, self.norm))
 
 
-class BottleneckBlock(nn.Module):
+class BottleneckBlock(_ResidualBlock):
   """1x1 -> 3x3 -> 1x1 (x4). v1.5 strides the 3x3 (torchvision), v1 the first
   1x1 (Keras); the parameter shapes are the same."""
-  features: int
-  strides: int
-  conv: ModuleDef
-  norm: ModuleDef
-  variant: str = 'v1.5'
-  zero_init_residual: bool = False
 
   @nn.compact
   def __call__(self, x):
