@@ -4,12 +4,14 @@ r"""The CPU benchmark suite in one command (a few minutes on 2 cores).
   python benchmarks/run_cpu_suite.py --quick         # one round per variant
   python benchmarks/run_cpu_suite.py --json out.json
 
-1. train step, demo config (ResNet-18 w16, 48x48, batch 64): the step before
-   issue 8 (jax-before), the default (jax), PyTorch NCHW and channels_last;
-2. train step, ResNet-50 at 128x128, batch 16: jax and torch-cl;
+1. train step, demo config (ResNet-18 w16, 32x32, batch 64): the step before
+   issue 8 (jax-before), the default (jax), PyTorch NCHW and channels_last, and
+   channels_last with our allocator (mimalloc);
+2. train step, ResNet-50 at 128x128, batch 16: jax, torch-cl and torch-cl with mimalloc;
 3. input pipeline (demo dataset, cache on and off) against the demo step rate;
 4. simulator: `cttp-data simulate --config full --grasps 10`.
-Ends with the JAX-to-PyTorch ratios (pairs/s over torch channels_last's).
+Ends with the JAX-to-PyTorch ratios (pairs/s over torch channels_last's, as
+PyTorch ships, and with mimalloc preloaded as we run).
 """
 
 from __future__ import annotations
@@ -59,11 +61,11 @@ def main(argv=None) -> dict:
 
   print("== 1. train step, demo", flush=True)
   report["demo"] = train_step.main(["--model", "demo", "--repeats", repeats, "--steps", "6",
-                                    "--variants", "jax-before,jax,torch,torch-cl"])
+                                    "--variants", "jax-before,jax,torch,torch-cl,torch-cl-mimalloc"])
   print("\n== 2. train step, ResNet-50 128x128 batch 16", flush=True)
   report["resnet50"] = train_step.main(["--model", "resnet50", "--image", "128", "--batch", "16",
                                         "--repeats", repeats, "--steps", "3", "--warmup", "1",
-                                        "--variants", "jax,torch-cl"])
+                                        "--variants", "jax,torch-cl,torch-cl-mimalloc"])
   print("\n== 3. input pipeline", flush=True)
   step_rate = rate(report["demo"], "jax")
   pipe_args = ["--data-dir", args.data_dir, "--build"]
@@ -80,9 +82,11 @@ def main(argv=None) -> dict:
         f"{report['minutes']:.1f} min)")
   for name in ("demo", "resnet50"):
     jax_rate, torch_rate = rate(report[name], "jax"), rate(report[name], "torch-cl")
+    tuned = rate(report[name], "torch-cl-mimalloc")
     if jax_rate and torch_rate:
       print(f"  {name:<9} jax {jax_rate:7.1f} pairs/s  torch-cl {torch_rate:7.1f}  "
-            f"JAX/PyTorch = {jax_rate / torch_rate:.2f}")
+            f"JAX/PyTorch = {jax_rate / torch_rate:.2f}"
+            + (f"  (torch-cl with mimalloc {tuned:.1f}: {jax_rate / tuned:.2f})" if tuned else ""))
   for row in report["input_pipeline"]:
     print(f"  pipeline cache={row['cache']!s:<5} {row['pairs_per_s']:7.0f} pairs/s "
           f"({row.get('headroom_vs_step', float('nan')):.1f}x the jax step)")

@@ -27,19 +27,24 @@ from cttp_jax import cpu_runtime  # pylint: disable=g-import-not-at-top
 
 # name: (framework, settings). "jax" is the project's default CPU path, as
 # cttp-train runs it: materialised conv inputs (resnet.materialize), the XLA
-# flags of cttp_jax/__init__.py and huge-page malloc (cttp_jax/cpu_runtime.py).
+# flags of cttp_jax/__init__.py, and mimalloc plus huge pages
+# (cttp_jax/cpu_runtime.py).
 # The other jax variants each change one thing, so the table says what each
 # choice is worth.
 VARIANTS = {
-    # The step as it was before issue 8: none of the three.
-    "jax-before": ("jax", {"materialize": False, "xla_defaults": False, "thp": False}),
+    # The step as it was before issue 8: none of these.
+    "jax-before": ("jax", {"materialize": False, "xla_defaults": False, "thp": False,
+                           "mimalloc": False}),
     "jax": ("jax", {}),
     "jax-nothp": ("jax", {"thp": False}),
+    "jax-nomimalloc": ("jax", {"mimalloc": False}),  # The default before mimalloc.
     "jax-ynn": ("jax", {"xla_defaults": False}),  # YNNPACK convs (XLA's default)
     "jax-nomat": ("jax", {"materialize": False}),
     "jax-bf16": ("jax", {"dtype": "bfloat16"}),
     # One encoder pass over both sensors (2N, one set of BN statistics): the
     # cost a fused per-sensor-group BatchNorm could reach at best.
+    "jax-bf16-onednn": ("jax", {"dtype": "bfloat16",
+                                "xla_flags": "--xla_cpu_experimental_onednn_custom_call=true"}),
     "jax-joint": ("jax", {"bn_mode": "joint"}),
     "jax-onednn": ("jax", {"xla_flags": "--xla_cpu_experimental_onednn_custom_call=true"}),
     "jax-fastmath": ("jax", {"xla_flags": "--xla_cpu_enable_fast_math=true"}),
@@ -55,6 +60,7 @@ VARIANTS = {
     "torch": ("torch", {}),
     "torch-cl": ("torch", {"channels_last": True}),
     "torch-cl-thp": ("torch", {"channels_last": True, "thp": True}),
+    "torch-cl-mimalloc": ("torch", {"channels_last": True, "mimalloc": True}),
     "torch-cl-bf16": ("torch", {"channels_last": True, "bf16": True}),
 }
 
@@ -146,7 +152,7 @@ def worker(args) -> None:
   out["pairs_per_s"] = spec["batch"] / (out["step_ms"] / 1e3)
   out.update(variant=args.worker, model=args.model, image=spec["image"], batch=spec["batch"],
              peak_rss_mb=bench_util.peak_rss_mb(),
-             env={k: os.environ.get(k, "") for k in ("XLA_FLAGS", "GLIBC_TUNABLES")})
+             env={k: os.environ.get(k, "") for k in ("XLA_FLAGS", "GLIBC_TUNABLES", "LD_PRELOAD")})
   print("RESULT " + json.dumps(out), flush=True)
 
 
@@ -158,11 +164,14 @@ def child_env(name: str) -> dict:
     # This process imported cttp_jax, which already added them here.
     env["XLA_FLAGS"] = " ".join(f for f in env.get("XLA_FLAGS", "").split()
                                 if f not in cttp_jax.CPU_XLA_FLAGS)
-  tunables = [t for t in env.get("GLIBC_TUNABLES", "").split(":")
-              if t and not t.startswith("glibc.malloc.hugetlb")]
-  if settings.get("thp", framework == "jax"):  # As cttp-train re-executes itself.
-    tunables.append(cpu_runtime.TUNABLE)
-  env["GLIBC_TUNABLES"] = ":".join(tunables)
+  # As the CLI re-executes itself (cttp_jax/cpu_runtime.py); torch runs without.
+  env["GLIBC_TUNABLES"] = ":".join(t for t in env.get("GLIBC_TUNABLES", "").split(":")
+                                   if t and not t.startswith("glibc.malloc.hugetlb"))
+  if settings.get("thp", framework == "jax"):
+    env = cpu_runtime.with_huge_pages(env)
+  library = cpu_runtime.mimalloc_path()
+  if settings.get("mimalloc", framework == "jax") and library:
+    env = cpu_runtime.with_mimalloc(env, library)
   if settings.get("xla_flags"):
     env["XLA_FLAGS"] = (env.get("XLA_FLAGS", "") + " " + settings["xla_flags"]).strip()
   return env

@@ -1,6 +1,6 @@
 """Console entry points of the experiment scripts (see pyproject.toml).
 
-Each one re-executes itself with huge-page malloc first (cttp_jax/cpu_runtime.py),
+Each one re-executes itself with the fast CPU allocator first (cttp_jax/cpu_runtime.py),
 before the experiment module and JAX are imported, as cttp-train does; their
 `main(argv)` functions stay free of it, so tests call them in-process.
 """
@@ -14,7 +14,7 @@ from cttp_jax import cpu_runtime
 
 
 def _launch(module: str) -> None:
-  cpu_runtime.reexec_with_huge_pages()
+  cpu_runtime.reexec_with_fast_allocator()
   importlib.import_module(module).main(sys.argv[1:])
 
 

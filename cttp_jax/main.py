@@ -46,7 +46,7 @@ def main(argv):
 
 def run():
   from cttp_jax import cpu_runtime  # pylint: disable=g-import-not-at-top
-  cpu_runtime.reexec_with_huge_pages()  # Before threads and JAX start; see its doc.
+  cpu_runtime.reexec_with_fast_allocator()  # Before threads and JAX start; see its doc.
   app.run(main)
 
 

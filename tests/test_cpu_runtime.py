@@ -24,24 +24,49 @@ def test_import_adds_cpu_xla_flags_unless_opted_out_or_set():
   assert _flags_after_import({**env, "XLA_FLAGS": mine}) == mine
 
 
-def test_huge_page_env_is_added_once_and_keeps_other_tunables(monkeypatch):
+def test_allocator_env_is_added_once_and_keeps_the_users_settings(monkeypatch):
+  if sys.platform != "linux":
+    pytest.skip("LD_PRELOAD and glibc tunables are Linux-only")
   monkeypatch.setattr(cpu_runtime, "_thp_available", lambda: True)
   monkeypatch.setattr(cpu_runtime.platform, "libc_ver", lambda: ("glibc", "2.36"))
-  if sys.platform != "linux":
-    pytest.skip("glibc tunables are Linux-only")
-  env = cpu_runtime.huge_page_env({"GLIBC_TUNABLES": "glibc.malloc.arena_max=2"})
+  monkeypatch.setattr(cpu_runtime, "mimalloc_path", lambda: "/lib/libmimalloc.so")
+  env = cpu_runtime.allocator_env({"GLIBC_TUNABLES": "glibc.malloc.arena_max=2",
+                                   "LD_PRELOAD": "/lib/libmine.so"})
   assert env["GLIBC_TUNABLES"] == "glibc.malloc.arena_max=2:" + cpu_runtime.TUNABLE
-  assert cpu_runtime.huge_page_env(env) is None  # Re-executed already: never loops.
-  assert cpu_runtime.huge_page_env({"GLIBC_TUNABLES": cpu_runtime.TUNABLE}) is None
-  assert cpu_runtime.huge_page_env({"CTTP_XLA_DEFAULTS": "0"}) is None
+  assert env["LD_PRELOAD"] == "/lib/libmimalloc.so:/lib/libmine.so"
+  assert env["MIMALLOC_PURGE_DELAY"] == "-1"
+  assert cpu_runtime.allocator_env(env) is None  # Re-executed already: never loops.
+  assert cpu_runtime.allocator_env({"CTTP_XLA_DEFAULTS": "0"}) is None
+  mine = cpu_runtime.allocator_env({"MIMALLOC_PURGE_DELAY": "10"})
+  assert mine["MIMALLOC_PURGE_DELAY"] == "10"
+  done = {"GLIBC_TUNABLES": cpu_runtime.TUNABLE, "LD_PRELOAD": "/lib/libmimalloc.so",
+          "MIMALLOC_PURGE_DELAY": "-1"}
+  assert cpu_runtime.allocator_env(done) is None  # Nothing to change: no re-exec.
   monkeypatch.setattr(cpu_runtime, "_thp_available", lambda: False)
-  assert cpu_runtime.huge_page_env({}) is None
+  monkeypatch.setattr(cpu_runtime, "mimalloc_path", lambda: None)
+  assert cpu_runtime.allocator_env({}) is None
+
+
+def test_mimalloc_is_found_and_preloaded_by_the_reexecution():
+  library = cpu_runtime.mimalloc_path()
+  if library is None:
+    pytest.skip("cmeel-mimalloc is a dependency on Linux x86_64 only")
+  assert os.path.basename(library) == "libmimalloc.so" and os.path.exists(library)
+  # A real re-execution: the child reports which allocator its process mapped.
+  code = ("import sys; sys.argv = ['x']; from cttp_jax import cpu_runtime; "
+          "cpu_runtime.reexec_with_fast_allocator(); "
+          "print(any('libmimalloc' in line for line in open('/proc/self/maps')))")
+  env = {k: v for k, v in os.environ.items()
+         if k not in ("LD_PRELOAD", "_CTTP_REEXECUTED", "CTTP_XLA_DEFAULTS")}
+  out = subprocess.run([sys.executable, "-c", code], env=env, capture_output=True, text=True,
+                       check=True).stdout.split()
+  assert out == ["True"]
 
 
 def test_console_entry_points_reexecute_before_importing_the_experiment(monkeypatch):
   from cttp_jax import cli  # pylint: disable=g-import-not-at-top
   events = []
-  monkeypatch.setattr(cpu_runtime, "reexec_with_huge_pages", lambda: events.append("reexec"))
+  monkeypatch.setattr(cpu_runtime, "reexec_with_fast_allocator", lambda: events.append("reexec"))
 
   class FakeModule:
     main = staticmethod(lambda argv: events.append(("main", argv)))
