@@ -1,4 +1,4 @@
-"""The CPU defaults: XLA flags added on import, huge-page malloc for the CLI."""
+"""The CPU defaults: XLA flags added on import, mimalloc and huge pages for the CLI."""
 
 import os
 import subprocess
