@@ -10,7 +10,7 @@ WORKDIR/sweep_results.json, WORKDIR/sweep_report.md and the plots:
 accuracy bars, the alignment-vs-discrimination chart and a t-SNE grid.
 Resumable: finished runs are not retrained; an interrupted one resumes from
 its checkpoint. Without --data-dir the preset's simulated dataset is built
-into WORKDIR/data first. The demo preset takes about 8 minutes on a quiet
+into WORKDIR/data first. The demo preset takes about 7 minutes on a quiet
 2-core CPU and should reproduce docs/sweep_demo_report.md exactly.
 """
 
