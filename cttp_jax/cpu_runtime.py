@@ -8,8 +8,9 @@ ResNet-50 step, on a 2-core VM (docs/performance.md). Two fixes, both applied
 when the CLI re-executes itself once at start:
 
 - mimalloc (the cmeel-mimalloc wheel, a dependency on Linux) preloaded with
-  MIMALLOC_PURGE_DELAY=-1, so freed memory is kept and reused: the step's
-  system time goes to ~0 and ResNet-50 steps 1.1-1.2x faster;
+  MIMALLOC_PURGE_DELAY=-1, so freed memory is kept and reused: at 128x128 the
+  ResNet-50 step's system time falls ~10x and the step runs 1.1-1.2x faster
+  (at 224x224 ~0.35 s of system time per step remains, not yet explained);
 - glibc huge pages (glibc >= 2.35, GLIBC_TUNABLES=glibc.malloc.hugetlb=1), for
   what glibc still allocates, and where mimalloc is not installed.
 

@@ -19,9 +19,10 @@ from cttp_jax.models import t3 as t3_lib
 
 _CONFIGS = {"demo": demo_config, "paper": paper_config, "tiny": tiny_config}
 # A small T3 for CPU: one stem block per sensor and a 3-block trunk.
+# Its image size follows the demo config, so both see the same inputs.
 _T3_DEMO = dict(patch_size=8, embed_dim=64, num_heads=4, encoder_depth=1, trunk_depth=3,
-                mlp_ratio=4.0, image_size=32, mask_ratio=0.4, decoder_dim=64,
-                decoder_depth=2, decoder_heads=4)
+                mlp_ratio=4.0, image_size=demo_config.get_config().data.image_size,
+                mask_ratio=0.4, decoder_dim=64, decoder_depth=2, decoder_heads=4)
 
 
 @dataclasses.dataclass(frozen=True)

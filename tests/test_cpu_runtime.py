@@ -53,7 +53,7 @@ def test_mimalloc_is_found_and_preloaded_by_the_reexecution():
     pytest.skip("cmeel-mimalloc is a dependency on Linux x86_64 only")
   assert os.path.basename(library) == "libmimalloc.so" and os.path.exists(library)
   # A real re-execution: the child reports which allocator its process mapped.
-  code = ("import sys; sys.argv = ['x']; from cttp_jax import cpu_runtime; "
+  code = ("from cttp_jax import cpu_runtime; "
           "cpu_runtime.reexec_with_fast_allocator(); "
           "print(any('libmimalloc' in line for line in open('/proc/self/maps')))")
   env = {k: v for k, v in os.environ.items()
