@@ -236,7 +236,7 @@ def build_parser() -> argparse.ArgumentParser:
 
   t2t = build_sub.add_parser("touch2touch", help="the lab's raw .pt files (needs torch)")
   t2t.add_argument("--manual-dir", required=True,
-                   help="folder holding train/bubbles/... and train/gelslims/... (DESIGN.md §1)")
+                   help="folder holding train/bubbles/... and train/gelslims/... (docs/paper_settings.md §1)")
   t2t.add_argument("--data-dir", required=True, help="TFDS data directory to write into")
   t2t.add_argument("--skip-bad", action="store_true",
                    help="leave unusable files out and list them in skipped_files.json "

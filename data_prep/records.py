@@ -1,6 +1,6 @@
 """Validating raw grasp records and turning a pair into per-finger examples.
 
-A *record* is the dict one Touch2Touch `.pt` file holds (DESIGN.md §1); the
+A *record* is the dict one Touch2Touch `.pt` file holds (docs/paper_settings.md §1); the
 simulator produces the same dicts. Both builders go through this module, so a
 simulated and a real dataset are written by one code path.
 """

@@ -1,4 +1,4 @@
-"""The authors' split recipe (DESIGN.md §1), shared by both builders.
+"""The authors' split recipe (docs/paper_settings.md §1), shared by both builders.
 
 Seen tools, for each tool and finger separately: take every 3rd grasp in
 sorted order (3 interleaved subsets), split each subset 80/20 at random with a

@@ -1,4 +1,4 @@
-"""The raw Touch2Touch file tree (DESIGN.md §1): paths, listing, pairing, reading, writing.
+"""The raw Touch2Touch file tree (docs/paper_settings.md §1): paths, listing, pairing, reading, writing.
 
   train/bubbles/data/bubble_style_transfer_dataset_bubbles_<tool>/data_<i>.pt
   train/gelslims/data/gelslim_style_transfer_dataset_gelslim_<tool>/data_<i>.pt
@@ -25,7 +25,7 @@ import numpy as np
 from data_prep import records
 from data_prep.simulator import tools as tools_lib
 
-# The real tool list and its seen/unseen split (DESIGN.md §1); the simulator
+# The real tool list and its seen/unseen split (docs/paper_settings.md §1); the simulator
 # uses the same names, so both datasets share tool labels.
 KNOWN_TOOLS = tools_lib.TOOL_NAMES
 UNSEEN_TOOLS = tools_lib.UNSEEN_TOOLS
@@ -251,7 +251,7 @@ def discover(root: str, skip_bad: bool = False) -> RawTree:
     raise LayoutError(f"{root}: no usable Bubble/GelSlim file pairs")
   unknown = sorted({p.tool for p in pairs} - set(KNOWN_TOOLS))
   if unknown:
-    logging.warning("Tool(s) %s are not among DESIGN.md's 12; treating them as seen tools",
+    logging.warning("Tool(s) %s are not among the 12 real tools (docs/paper_settings.md §1); treating them as seen tools",
                     ", ".join(unknown))
   return RawTree(root, pairs, problems.skipped)
 

@@ -46,7 +46,7 @@ class Preset:
 PRESETS = {
     "demo": Preset("demo", "demo", (16, 32, 64, 128, 256), 10, (42,),
                    t3=dict(_T3_DEMO), t3_steps=600, t3_batch_size=64),
-    # The authors' 100 epochs; T3 as DESIGN.md §2.
+    # The authors' 100 epochs; T3 as docs/paper_settings.md §2.
     "paper": Preset("paper", "full", (16, 32, 64, 128, 256), 100, (42,),
                     t3=t3_lib.t3_paper_config(), t3_steps=30_000, t3_batch_size=128),
     # Seconds per run, for tests: the whole chain on the tiny dataset.

@@ -65,7 +65,7 @@ def test_statistics_close_to_the_real_data():
       imprints.append(b["bubble_imprint"])
       diffs.append((g["gelslim"].astype(np.float32) - g["gelslim_ref"]) / 255)
   imprint, diff = np.stack(imprints), np.stack(diffs)
-  # Real: mean 0.0048, std 0.0047 (DESIGN.md §1).
+  # Real: mean 0.0048, std 0.0047 (docs/paper_settings.md §1).
   assert 0.0035 < imprint.mean() < 0.0065
   assert 0.0035 < imprint.std() < 0.0070
   # Real per-channel diff std 0.0687 / 0.0428 / 0.0576.
@@ -180,7 +180,7 @@ def test_gelslim_field_of_view_is_a_quarter_of_the_bubble():
 
 def test_pose_conventions_against_explicit_matrices():
   theta, x, y = 0.3, 0.004, -0.002
-  # Grasp-in-object as a homogeneous matrix, with y = -x, z = -y (DESIGN.md §1).
+  # Grasp-in-object as a homogeneous matrix, with y = -x, z = -y (docs/paper_settings.md §1).
   c, s = np.cos(theta), np.sin(theta)
   grasp_in_object = np.array([[c, -s, -x], [s, c, -y], [0, 0, 1]])
   object_in_grasp = np.linalg.inv(grasp_in_object)

@@ -54,7 +54,7 @@ def base_config() -> ml_collections.ConfigDict:
 
 
 def eval_config() -> ml_collections.ConfigDict:
-  """Downstream evaluation: the authors' probe settings (DESIGN.md §2) and our
+  """Downstream evaluation: the authors' probe settings (docs/paper_settings.md §2) and our
   documented choices where they state none (pose head, metrics)."""
   c = ml_collections.ConfigDict()
   c.feature = "h"  # The 2048-d backbone feature, as the authors probe.

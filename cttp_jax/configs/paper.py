@@ -1,4 +1,4 @@
-r"""Paper: the authors' CTTP settings (DESIGN.md §2), for a GPU.
+r"""Paper: the authors' CTTP settings (docs/paper_settings.md §2), for a GPU.
 
   cttp-data build synthetic --config full --data-dir data    # or the real data
   cttp-train --config cttp_jax/configs/paper.py --data-dir data --workdir runs/paper

@@ -1,4 +1,4 @@
-"""Per-example preprocessing, exactly as the authors did (DESIGN.md §2).
+"""Per-example preprocessing, exactly as the authors did (docs/paper_settings.md §2).
 
   * Bubble: imprint, resized, normalised with the train split's mean/std, then
     repeated to 3 channels (so one encoder can take both sensors).

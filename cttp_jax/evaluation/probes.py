@@ -1,6 +1,6 @@
 """Downstream heads on frozen features: tool-classification probe and pose MLP.
 
-As the authors did (DESIGN.md §2): the probe is logistic regression (one
+As the authors did (docs/paper_settings.md §2): the probe is logistic regression (one
 linear layer, cross-entropy) trained with Adam 3e-4, batch 256, 20 epochs on
 unstandardised features; the pose head is an MLP D -> 256 -> 256 -> 3
 (y, z, theta) trained with MSE on standardised targets, one per finger.

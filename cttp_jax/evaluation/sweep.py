@@ -1,6 +1,6 @@
 """Batch-size sweep analysis: per-run summaries, aggregation, plots, report.
 
-The paper's finding (DESIGN.md §2): within-sensor accuracy rises with batch
+The paper's finding (docs/paper_settings.md §3): within-sensor accuracy rises with batch
 size while cross-sensor accuracy holds at 80-85% up to 128 and falls to about
 57% (unseen grasps) and 73% (unseen tools) at 256. Here each figure is
 measured, and the report says in words whether the same trade-off appears.
@@ -17,7 +17,7 @@ matplotlib.use("Agg")
 import matplotlib.pyplot as plt  # pylint: disable=g-import-not-at-top
 import numpy as np
 
-# The paper's batch-size figure as DESIGN.md §2 reports it (top-1 %).
+# The paper's batch-size figure as docs/paper_settings.md §3 reports it (top-1 %).
 PAPER_ACROSS_AT = {"unseen_grasps": {256: 57.0}, "unseen_tools": {256: 73.0}}
 PAPER_ACROSS_BAND = (80.0, 85.0)  # Up to batch 128.
 
@@ -206,7 +206,7 @@ def markdown_report(agg: Mapping[int, Mapping[str, tuple]], meta: Mapping[str, A
   chance = agg[sizes[0]]
   lines += ["", f"Chance: {chance['unseen_grasps/chance'][0]:.1f}% (9 tools), "
             f"{chance['unseen_tools/chance'][0]:.1f}% (3 tools). The paper reports within-sensor "
-            "accuracy rising with batch size; DESIGN.md §2 gives its across-sensor figures.", "",
+            "accuracy rising with batch size; docs/paper_settings.md §3 gives its across-sensor figures.", "",
             "## Alignment and discrimination (unseen grasps test, z unless noted)", "",
             "| batch | retrieval R@1 (%) | sensor mixing (z) | sensor mixing (h) | tool purity h (%) "
             "| alignment | modality gap | insertion proxy /30 |", "|---|---|---|---|---|---|---|---|"]

@@ -7,7 +7,7 @@ and 'unseen_tools':
   * pose: the dict of `probes.cross_sensor_pose` ('within'/'across' ->
     axis -> {'mean', 'std'}, plus 'theta_within_5' / 'theta_within_10').
 Accuracies print as top-1 % with one decimal, pose cells as `mean ± std`
-with two. The paper's own numbers (DESIGN.md §2 chart readings and the
+with two. The paper's own numbers (docs/paper_settings.md §3 chart readings and the
 paper's pose tables) can be appended as rows labelled "(paper)".
 The LaTeX follows the paper: booktabs inside tabularx with centred `Y`
 columns, which need \\usepackage{tabularx,booktabs} and
@@ -25,7 +25,7 @@ POSE_AXES = ('y_mm', 'z_mm', 'theta_deg')
 LATEX_PREAMBLE = ('% Needs \\usepackage{tabularx,booktabs} and '
                   '\\newcolumntype{Y}{>{\\centering\\arraybackslash}X}')
 
-# Top-1 % read off the authors' chart (DESIGN.md §2).
+# Top-1 % read off the authors' chart (docs/paper_settings.md §3).
 PAPER_CLASSIFICATION = {
     'CTTP': {'unseen_grasps': (93.0, 85.0), 'unseen_tools': (99.5, 94.0)},
     'T3 Pose PT': {'unseen_grasps': (89.0, 12.0), 'unseen_tools': (88.0, 33.0)},

@@ -34,7 +34,7 @@ POSEMBS = ('sincos2d', 'learn')
 
 
 def t3_paper_config() -> dict[str, Any]:
-  """The authors' T3 settings (DESIGN §2): ViT-S-like widths at 224 px."""
+  """The authors' T3 settings (docs/paper_settings.md §2): ViT-S-like widths at 224 px."""
   return dict(patch_size=16, embed_dim=384, num_heads=6, encoder_depth=3, trunk_depth=9,
               mlp_ratio=4.0, image_size=224, mask_ratio=0.4,
               decoder_dim=512, decoder_depth=8, decoder_heads=16)

@@ -1,7 +1,7 @@
 """Simulated grasps, written in exactly the real Touch2Touch record format.
 
 `simulate_grasp` returns the same two dicts that the lab's Bubble and GelSlim
-`.pt` files hold (DESIGN.md §1: keys, shapes (finger, channel, H, W), units),
+`.pt` files hold (docs/paper_settings.md §1: keys, shapes (finger, channel, H, W), units),
 so one conversion path (`data_prep/records.py`) serves real and simulated data.
 
 Each grasp is a pose on a grid like the real one: `NUM_ANGLES` angles times

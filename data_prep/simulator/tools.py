@@ -2,7 +2,7 @@
 
 Each tool is a peg of rectangular cross-section (or a round rod) whose two
 grasped side faces carry the same relief pattern. The names and the
-seen/unseen split follow the real Touch2Touch tools (DESIGN.md §1), so that
+seen/unseen split follow the real Touch2Touch tools (docs/paper_settings.md §1), so that
 split logic and reports are identical for both sources. Several tools share a
 family (2 lines at three angles; 3 lines at two angles) so that telling them
 apart needs the pattern's orientation relative to the peg outline, not just

@@ -55,7 +55,7 @@ class Builder(tfds.core.GeneratorBasedBuilder):
   def __init__(self, *, tool_names: Sequence[str] | None = None, skip_bad: bool = False,
                num_workers: int | None = None, spec: records.RecordSpec | None = None,
                file_format=None, **kwargs):
-    """`tool_names`: label names (default: DESIGN.md's 12; the CLI adds any other
+    """`tool_names`: label names (default: the 12 of docs/paper_settings.md §1; the CLI adds any other
     tool folders it finds). `skip_bad`: leave out unusable files and list them
     in skipped_files.json instead of failing. `num_workers`: conversion
     processes (default: up to 4). `spec`: expected image sizes (default: the
