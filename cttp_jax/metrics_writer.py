@@ -8,7 +8,7 @@ from typing import Any, Mapping
 
 import ml_collections
 
-from cttp_jax.data import stats as stats_lib
+from cttp_jax import io_util
 
 METRICS_FILE = "metrics.jsonl"
 CONFIG_FILE = "config.json"
@@ -20,7 +20,7 @@ def config_to_dict(config: ml_collections.ConfigDict) -> dict[str, Any]:
 
 
 def write_config(workdir: str, config: ml_collections.ConfigDict) -> None:
-  stats_lib.write_json_atomic(os.path.join(workdir, CONFIG_FILE), config_to_dict(config))
+  io_util.write_json_atomic(os.path.join(workdir, CONFIG_FILE), config_to_dict(config))
 
 
 def read_metrics(workdir: str) -> list[dict[str, Any]]:

@@ -27,7 +27,7 @@ import numpy as np
 from cttp_jax import inference
 from cttp_jax import t3_pretrain
 from cttp_jax.data import pipeline
-from cttp_jax.data import stats as stats_lib
+from cttp_jax import io_util
 from cttp_jax.evaluation import encoders
 from cttp_jax.evaluation import evaluate
 from cttp_jax.evaluation import sweep
@@ -130,7 +130,7 @@ def main(argv=None) -> None:
       f"CTTP vs baselines ({ds.metadata.get('source', 'real')} data, {preset.name} preset)")
   grid = tsne.tsne_grid(panels, os.path.join(workdir, "baselines_tsne.png"), key="h",
                         tool_names=ds.tool_names, max_points=400, max_iter=750)
-  stats_lib.write_json_atomic(os.path.join(workdir, "baselines_results.json"),
+  io_util.write_json_atomic(os.path.join(workdir, "baselines_results.json"),
                               {"results": results, "skipped": skipped})
   source = ds.metadata.get("source", "real")
   report = [f"# CTTP vs baselines ({preset.name} preset, {source} data)", "",

@@ -21,7 +21,7 @@ import os
 import sys
 import time
 
-from cttp_jax.data import stats as stats_lib
+from cttp_jax import io_util
 from cttp_jax.evaluation import evaluate
 from cttp_jax.evaluation import sweep
 from cttp_jax.evaluation import tsne
@@ -102,7 +102,7 @@ def main(argv=None) -> None:
           "examples_per_run": int(round(preset.train_epochs * num_train)), "steps": steps,
           "seeds": list(seeds), "batch_sizes": list(batch_sizes),
           "probe": dict(eval_config.probe), "runs": run_dirs}
-  stats_lib.write_json_atomic(os.path.join(workdir, "sweep_results.json"), {
+  io_util.write_json_atomic(os.path.join(workdir, "sweep_results.json"), {
       "meta": meta, "per_run": {str(bs): s for bs, s in summaries.items()},
       "aggregate": {str(bs): {k: list(v) for k, v in m.items()} for bs, m in agg.items()},
       "verdict": sweep.verdict(agg)})

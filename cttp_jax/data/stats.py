@@ -10,11 +10,11 @@ from __future__ import annotations
 
 import json
 import os
-import tempfile
 
 import numpy as np
 from tqdm import tqdm
 
+from cttp_jax import io_util
 from cttp_jax.data import dataset as dataset_lib
 
 STATS_FILE = "cttp_stats.json"
@@ -77,20 +77,6 @@ def _validate(stats: dict, path: str) -> dict:
   return stats
 
 
-def write_json_atomic(path: str, payload: dict) -> None:
-  """Writes JSON via a temporary file and a rename, so no reader sees half a file."""
-  directory = os.path.dirname(path)
-  fd, tmp = tempfile.mkstemp(dir=directory, prefix=".tmp_", suffix=".json")
-  try:
-    with os.fdopen(fd, "w") as f:
-      json.dump(payload, f, indent=2, sort_keys=True)
-    os.replace(tmp, path)
-  except BaseException:
-    if os.path.exists(tmp):
-      os.remove(tmp)
-    raise
-
-
 def load_or_compute_stats(ds: dataset_lib.PairedDataset) -> dict:
   """Reads `cttp_stats.json` beside the dataset, computing it on first use."""
   path = os.path.join(ds.directory, STATS_FILE)
@@ -102,5 +88,5 @@ def load_or_compute_stats(ds: dataset_lib.PairedDataset) -> dict:
       raise dataset_lib.DatasetError(f"{path}: corrupt statistics file ({e})") from e
     return _validate(stats, path)
   stats = _validate(compute_stats(ds), path)
-  write_json_atomic(path, stats)
+  io_util.write_json_atomic(path, stats)
   return stats

@@ -19,7 +19,7 @@ import ml_collections
 
 from cttp_jax.configs import common
 from cttp_jax.data import dataset as dataset_lib
-from cttp_jax.data import stats as stats_lib
+from cttp_jax import io_util
 from cttp_jax.evaluation import features as features_lib
 from cttp_jax.evaluation import insertion
 from cttp_jax.evaluation import metrics
@@ -71,7 +71,7 @@ def tsne_features(feats: Mapping[str, Mapping]) -> dict:
 def write_report(results_by_method: Mapping[str, Mapping[str, Any]], out_dir: str) -> dict[str, str]:
   """results.json plus paper-format tables (Markdown and LaTeX) in `out_dir`."""
   os.makedirs(out_dir, exist_ok=True)
-  stats_lib.write_json_atomic(os.path.join(out_dir, "results.json"), dict(results_by_method))
+  io_util.write_json_atomic(os.path.join(out_dir, "results.json"), dict(results_by_method))
   written = tables.all_tables({m: r["classification"] for m, r in results_by_method.items()},
                               {m: r["pose"] for m, r in results_by_method.items()}, paper=True)
   paths = {}

@@ -23,7 +23,7 @@ import numpy as np
 
 from cttp_jax.data import dataset as dataset_lib
 from cttp_jax.data import pipeline
-from cttp_jax.data import stats as stats_lib
+from cttp_jax import io_util
 
 SENSORS = ("bubble", "gelslim")
 LABELS = ("tool", "finger", "pose", "grasp_id")
@@ -81,7 +81,7 @@ def _save(cache_dir: str, split: str, feats, meta) -> None:
   finally:
     if os.path.exists(tmp):
       os.remove(tmp)
-  stats_lib.write_json_atomic(side, meta)  # Written last: it marks the cache complete.
+  io_util.write_json_atomic(side, meta)  # Written last: it marks the cache complete.
 
 
 def load_cached(cache_dir: str, split: str) -> tuple[dict, dict]:

@@ -1,0 +1,121 @@
+"""Config files as data: `path/to/config.py[:arg]` plus `a.b=value` overrides.
+
+Every run of the project (CTTP, T3, sweep and baseline presets) is an
+ml_collections ConfigDict returned by a config file's `get_config(arg)`, as in
+big_vision. `arg` is a comma-separated list of `key=value` pairs that the file
+reads with `parse_arg` (for example `cttp_jax/configs/demo.py:batch_size=256`);
+overrides then set single fields (`train.num_epochs=50`). Both parse values by
+the type of the field they replace, so `"256"` becomes an int where the
+default is an int.
+"""
+
+from __future__ import annotations
+
+import ast
+import importlib.util
+import os
+from typing import Any, Sequence
+
+import ml_collections
+
+
+class ConfigError(ValueError):
+  """A config file, argument or override that cannot be used; says which."""
+
+
+def _parse_value(text: str, like: Any, where: str) -> Any:
+  """`text` as a value of the type of `like` (the default it replaces)."""
+  if isinstance(like, bool):
+    lowered = text.strip().lower()
+    if lowered in ("true", "1", "yes"):
+      return True
+    if lowered in ("false", "0", "no"):
+      return False
+    raise ConfigError(f"{where}: expected true or false, got {text!r}")
+  if isinstance(like, str) or like is None and not text:
+    return text
+  try:
+    value = ast.literal_eval(text)
+  except (ValueError, SyntaxError):
+    if like is None:
+      return text
+    raise ConfigError(f"{where}: expected a {type(like).__name__}, got {text!r}") from None
+  if isinstance(like, (tuple, list)) and not isinstance(value, (tuple, list)):
+    value = (value,)
+  if isinstance(like, tuple):
+    value = tuple(value)
+  if isinstance(like, float) and isinstance(value, int) and not isinstance(value, bool):
+    value = float(value)
+  if like is not None and not isinstance(value, type(like)):
+    raise ConfigError(f"{where}: expected a {type(like).__name__}, got {text!r}")
+  return value
+
+
+def parse_arg(arg: str | None, **defaults) -> ml_collections.ConfigDict:
+  """`"batch_size=256,seed=43"` -> ConfigDict over `defaults`, typed like them.
+
+  An unknown key is an error that lists the known ones.
+  """
+  out = ml_collections.ConfigDict(dict(defaults))
+  for item in (arg or "").split(","):
+    if not item.strip():
+      continue
+    key, sep, text = item.partition("=")
+    key = key.strip()
+    if not sep:
+      raise ConfigError(f"config argument {item!r}: expected key=value")
+    if key not in defaults:
+      raise ConfigError(f"config argument {key!r} is not known; known: {', '.join(sorted(defaults))}")
+    out[key] = _parse_value(text.strip(), defaults[key], f"config argument {key!r}")
+  return out
+
+
+def _import_file(path: str):
+  if not os.path.isfile(path):
+    raise ConfigError(f"config file {path!r} does not exist")
+  name = "cttp_config_" + os.path.splitext(os.path.basename(path))[0]
+  spec = importlib.util.spec_from_file_location(name, path)
+  module = importlib.util.module_from_spec(spec)
+  spec.loader.exec_module(module)
+  if not hasattr(module, "get_config"):
+    raise ConfigError(f"config file {path!r} has no get_config()")
+  return module
+
+
+def override(config: ml_collections.ConfigDict, assignment: str) -> None:
+  """Applies `a.b=value` to config in place, typed like the field it replaces."""
+  key, sep, text = assignment.partition("=")
+  if not sep:
+    raise ConfigError(f"config override {assignment!r}: expected field=value")
+  *parents, leaf = key.strip().split(".")
+  node = config
+  for i, part in enumerate(parents):
+    if part not in node or not isinstance(node[part], (ml_collections.ConfigDict, dict)):
+      raise ConfigError(f"config override {key!r}: no field {'.'.join(parents[:i + 1])!r}")
+    node = node[part]
+  if leaf not in node:
+    known = ", ".join(sorted(node.keys()))
+    raise ConfigError(f"config override {key!r}: no field {leaf!r} here; known: {known}")
+  value = _parse_value(text, node[leaf], f"config field {key.strip()!r}")
+  with config.unlocked():
+    node[leaf] = value
+
+
+def load_config(spec: str, overrides: Sequence[str] = ()) -> ml_collections.ConfigDict:
+  """`path.py[:arg]` -> its get_config(arg), with `field=value` overrides applied."""
+  path, _, arg = spec.partition(":")
+  module = _import_file(path)
+  config = module.get_config(arg) if arg else module.get_config()
+  for assignment in overrides:
+    override(config, assignment)
+  return config
+
+
+def config_path(name: str) -> str:
+  """The path of one of this package's config files, by name (`demo`, `paper`, ...)."""
+  path = os.path.join(os.path.dirname(__file__), f"{name}.py")
+  if not os.path.isfile(path):
+    known = sorted(f[:-3] for f in os.listdir(os.path.dirname(__file__))
+                   if f.endswith(".py") and not f.startswith("_") and f not in ("loader.py", "common.py"))
+    raise ConfigError(f"no config named {name!r} in cttp_jax/configs; known: {', '.join(known)}")
+  return path

@@ -1,0 +1,7 @@
+"""Names used across the library: the sensors and the pose label's fields."""
+
+# The two sensors of Touch2Touch, in the order of every table and plot.
+SENSORS = ("bubble", "gelslim")
+SENSOR_TITLES = {"bubble": "Soft Bubble", "gelslim": "GelSlim"}
+# The in-hand pose label (docs/paper_settings.md §1): object-in-grasp y, z and theta.
+POSE_FIELDS = ("y_mm", "z_mm", "theta_deg")
