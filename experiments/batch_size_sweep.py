@@ -115,5 +115,12 @@ def main(argv=None) -> None:
         f"{time.perf_counter() - start:.0f} s")
 
 
+def run() -> None:
+  """cttp-sweep: the console entry; the runtime first (cttp_jax/runtime.py)."""
+  from cttp_jax import runtime  # pylint: disable=g-import-not-at-top
+  runtime.setup()
+  main(sys.argv[1:])
+
+
 if __name__ == "__main__":
   main(sys.argv[1:])

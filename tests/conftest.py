@@ -1,10 +1,19 @@
-"""Shared fixtures: one tiny simulated dataset built per test session."""
+"""Shared fixtures: one tiny simulated dataset built per test session.
+
+The test process gets the XLA CPU defaults the console commands set at start
+(cttp_jax/runtime.py), here before any test imports jax, so tests run the
+same numerics and speed as the commands.
+"""
 
 from __future__ import annotations
 
 import os
 
 import pytest
+
+from cttp_jax import runtime
+
+runtime.set_xla_defaults()
 
 
 @pytest.fixture(scope="session")

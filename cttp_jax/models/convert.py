@@ -2,7 +2,7 @@
 
   params, batch_stats = keras_resnet50_to_flax('resnet50_..._notop.h5')   # v1
   params, batch_stats = torchvision_resnet50_to_flax(state_dict)          # v1.5
-  convert('keras', in_path, out_dir)      # also what `cttp-convert-weights` runs
+  convert('keras', in_path, out_dir)      # what `cttp-convert-weights` runs (cli/)
   params, batch_stats, meta = load_converted(out_dir)
   model = make_resnet(meta['architecture'], **meta['model_kwargs'])
   h = model.apply({'params': params, 'batch_stats': batch_stats},
@@ -24,12 +24,10 @@ Its ZeroPadding2D(3) + 'valid' 7x7/2 stem and 'same' 3x3/1 convs are our
 symmetric paddings already.
 """
 
-import argparse
 import functools
 import json
 import os
 import re
-import sys
 from typing import Any, Callable, Mapping
 
 import jax
@@ -397,30 +395,3 @@ def convert(source: str, in_path: str, out_dir: str, *, bgr_to_rgb: bool = True,
         load_torch_state_dict(in_path), where=in_path)
   save_converted(out_dir, params, batch_stats, metadata, overwrite=overwrite)
   return metadata
-
-
-def main(argv=None) -> int:
-  parser = argparse.ArgumentParser(
-      prog='cttp-convert-weights',
-      description='Convert ImageNet ResNet-50 weights (Keras .h5/.keras or a '
-                  'torchvision .pth state dict) into a cttp_jax orbax checkpoint.')
-  parser.add_argument('--source', required=True, choices=SOURCES)
-  parser.add_argument('--in', dest='in_path', required=True, metavar='FILE')
-  parser.add_argument('--out', required=True, metavar='DIR')
-  parser.add_argument('--keep-bgr', action='store_true',
-                      help='keras only: keep BGR input instead of folding the flip into the stem')
-  parser.add_argument('--overwrite', action='store_true')
-  args = parser.parse_args(argv)
-  try:
-    meta = convert(args.source, args.in_path, args.out, bgr_to_rgb=not args.keep_bgr,
-                   overwrite=args.overwrite)
-  except (ConversionError, FileNotFoundError, FileExistsError) as e:
-    parser.exit(1, f'{parser.prog}: error: {e}\n')
-  norm = {k: v for k, v in meta['input_normalisation'].items() if k != 'formula'}
-  print(f'Wrote {args.out}: {meta["architecture"]} {meta["model_kwargs"]}, input {norm}',
-        file=sys.stderr)
-  return 0
-
-
-if __name__ == '__main__':
-  sys.exit(main())

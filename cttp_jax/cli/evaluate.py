@@ -10,14 +10,18 @@ Evaluation settings come from the run's config (`eval` section).
 
 from __future__ import annotations
 
-import argparse
 import os
 import sys
 
+from cttp_jax import runtime
+from cttp_jax.cli import common
 
-def main(argv=None) -> None:
-  parser = argparse.ArgumentParser(prog="cttp-eval", description=__doc__,
-                                   formatter_class=argparse.RawDescriptionHelpFormatter)
+PROG = "cttp-eval"
+
+
+def main(argv=None) -> dict:
+  """Evaluates the run; prints a summary line and returns the results."""
+  parser = common.ArgumentParser(PROG, __doc__)
   parser.add_argument("--workdir", required=True, help="a cttp-train run directory")
   parser.add_argument("--data-dir", help="dataset directory (default: the run's)")
   parser.add_argument("--out", help="output directory (default: WORKDIR/eval)")
@@ -28,19 +32,23 @@ def main(argv=None) -> None:
   from cttp_jax import inference  # pylint: disable=g-import-not-at-top
   from cttp_jax.data import dataset as dataset_lib  # pylint: disable=g-import-not-at-top
   from cttp_jax.evaluation import evaluate  # pylint: disable=g-import-not-at-top
-  try:
+  with common.exit_on_user_error(PROG):
     encoder = inference.load_run(args.workdir, args.step)
-  except FileNotFoundError as e:
-    raise SystemExit(f"cttp-eval: error: {e}") from None
-  ds = dataset_lib.open_dataset(args.data_dir or encoder.config.data.dir)
-  out = args.out or os.path.join(args.workdir, "eval")
-  results = evaluate.evaluate_encoder(encoder, ds, out, encoder.config.eval,
-                                      refresh=args.refresh_features)
-  paths = evaluate.write_report({"CTTP": results}, out)
+    ds = dataset_lib.open_dataset(args.data_dir or encoder.config.data.dir)
+    out = args.out or os.path.join(args.workdir, "eval")
+    results = evaluate.evaluate_encoder(encoder, ds, out, encoder.config.eval,
+                                        refresh=args.refresh_features)
+    paths = evaluate.write_report({"CTTP": results}, out)
   print(evaluate.summary_line(results))
   print(f"Wrote {os.path.join(out, 'results.json')}, {', '.join(sorted(paths))} and "
         f"{results.get('tsne_png')}")
+  return results
+
+
+def run() -> None:
+  runtime.setup()
+  main(sys.argv[1:])
 
 
 if __name__ == "__main__":
-  main(sys.argv[1:])
+  run()

@@ -1,0 +1,81 @@
+r"""cttp-train: CTTP pretraining from a config file.
+
+  cttp-train --config cttp_jax/configs/demo.py --data-dir DIR --workdir RUN \
+      [--config.train.global_batch_size=128 ...]
+
+--config SPEC is `path/to/config.py[:key=value,...]`: the file's get_config()
+builds the config, and the text after the colon is passed to it as its
+argument (e.g. `cttp_jax/configs/demo.py:batch_size=256`, where the file
+reads it). Each `--config.a.b=value` then sets one field, parsed by the type
+of the value it replaces (cttp_jax/configs/loader.py).
+
+Rerunning the same command on the same workdir resumes from its last
+checkpoint. For several hosts, pass --multihost (or set the JAX_COORDINATOR_*
+environment) on every host: jax.distributed.initialize() is called first.
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import sys
+
+from cttp_jax import runtime
+from cttp_jax.cli import common
+from cttp_jax.configs import loader
+
+PROG = "cttp-train"
+_OVERRIDE = "--config."
+
+
+def parse_args(argv):
+  """argv -> (the parsed arguments, the `a.b=value` config overrides in order)."""
+  parser = common.ArgumentParser(PROG, __doc__)
+  parser.add_argument("--config", required=True, metavar="SPEC",
+                      help="path/to/config.py[:key=value,...]: a config file and the "
+                           "argument its get_config() takes")
+  parser.add_argument("--data-dir", help="built dataset directory (TFDS); sets config.data.dir")
+  parser.add_argument("--workdir", required=True, help="run directory: checkpoints, logs, config")
+  parser.add_argument("--multihost", action="store_true",
+                      help="call jax.distributed.initialize() first")
+  parser.epilog = ("--config.a.b=value (any number): set one config field, typed like its "
+                   "default, e.g. --config.train.global_batch_size=128")
+  args, rest = parser.parse_known_args(argv)
+  overrides = []
+  for item in rest:
+    if not item.startswith(_OVERRIDE):
+      parser.error(f"unrecognized argument {item!r}")
+    if "=" not in item:
+      parser.error(f"{item}: expected {item}=value")
+    overrides.append(item[len(_OVERRIDE):])
+  return args, overrides
+
+
+def main(argv=None) -> dict:
+  """Trains (or resumes) the run; prints and returns its summary with the final retrieval."""
+  args, overrides = parse_args(argv)
+  with common.exit_on_user_error(PROG):
+    config = loader.load_config(args.config, overrides)
+    import jax  # pylint: disable=g-import-not-at-top
+    if args.multihost:
+      jax.distributed.initialize()
+    from cttp_jax import evaluate_run  # pylint: disable=g-import-not-at-top
+    from cttp_jax import train  # pylint: disable=g-import-not-at-top
+    if args.data_dir:
+      config.data.dir = os.path.abspath(args.data_dir)
+    workdir = os.path.abspath(args.workdir)
+    summary = train.train(config, workdir)
+    del summary["state"]
+    if jax.process_index() == 0:
+      summary["retrieval"] = evaluate_run.final_retrieval(config, workdir)
+      print(json.dumps(summary, indent=2))
+  return summary
+
+
+def run() -> None:
+  runtime.setup()
+  main(sys.argv[1:])
+
+
+if __name__ == "__main__":
+  run()
