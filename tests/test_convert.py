@@ -10,6 +10,7 @@ import jax
 import numpy as np
 import pytest
 
+from cttp_jax.cli import convert_weights
 from cttp_jax.models import convert
 from cttp_jax.models.resnet import make_resnet
 
@@ -115,7 +116,8 @@ def test_keras_pooled_features_match(keras_resnet, apply_fns, tmp_path, fmt):
   else:
     model.save_weights(path)
   out = str(tmp_path / 'converted')
-  assert convert.main(['--source', 'keras', '--in', path, '--out', out]) == 0
+  meta = convert_weights.main(['--source', 'keras', '--in', path, '--out', out])
+  assert meta['source'] == 'keras'
 
   params, batch_stats, meta = convert.load_converted(out)
   assert meta['model_kwargs'] == {'variant': 'v1', 'norm_epsilon': 1.001e-5}
@@ -173,12 +175,12 @@ def test_keras_unmapped_layer_is_named(keras_resnet):
 def test_cli_errors_name_the_file(tmp_path, capsys):
   missing = str(tmp_path / 'nope.h5')
   with pytest.raises(SystemExit):
-    convert.main(['--source', 'keras', '--in', missing, '--out', str(tmp_path / 'o')])
+    convert_weights.main(['--source', 'keras', '--in', missing, '--out', str(tmp_path / 'o')])
   assert missing in capsys.readouterr().err
   junk = tmp_path / 'junk.h5'
   junk.write_text('not hdf5')
   with pytest.raises(SystemExit):
-    convert.main(['--source', 'keras', '--in', str(junk), '--out', str(tmp_path / 'o')])
+    convert_weights.main(['--source', 'keras', '--in', str(junk), '--out', str(tmp_path / 'o')])
   assert 'junk.h5' in capsys.readouterr().err
   wrong_suffix = tmp_path / 'weights.bin'
   wrong_suffix.write_text('x')
@@ -313,7 +315,8 @@ def test_torchvision_outputs_match_plain_torch(apply_fns, tmp_path):
   path = str(tmp_path / 'resnet50.pth')
   torch.save(sd, path)
   out = str(tmp_path / 'converted')
-  assert convert.main(['--source', 'torchvision', '--in', path, '--out', out]) == 0
+  meta = convert_weights.main(['--source', 'torchvision', '--in', path, '--out', out])
+  assert meta['source'] == 'torchvision'
   params, batch_stats, meta = convert.load_converted(out)
   assert meta['model_kwargs'] == {'variant': 'v1.5', 'norm_epsilon': 1e-5}
   x_ours = convert.normalise_input(X, meta['input_normalisation'])
@@ -329,13 +332,14 @@ def test_torch_file_errors(tmp_path, capsys):
   bad = tmp_path / 'bad.pth'
   bad.write_text('not a torch file')
   with pytest.raises(SystemExit):
-    convert.main(['--source', 'torchvision', '--in', str(bad), '--out', str(tmp_path / 'o')])
+    convert_weights.main(['--source', 'torchvision', '--in', str(bad),
+                          '--out', str(tmp_path / 'o')])
   assert 'bad.pth' in capsys.readouterr().err
   sd = {k: torch.from_numpy(v) for k, v in random_state_dict().items()}
   del sd['layer2.1.conv3.weight']
   path = str(tmp_path / 'partial.pth')
   torch.save({'state_dict': sd}, path)  # a wrapped training checkpoint
   with pytest.raises(SystemExit):
-    convert.main(['--source', 'torchvision', '--in', path, '--out', str(tmp_path / 'o')])
+    convert_weights.main(['--source', 'torchvision', '--in', path, '--out', str(tmp_path / 'o')])
   err = capsys.readouterr().err
   assert 'partial.pth' in err and 'layer2.1.conv3.weight' in err

@@ -11,10 +11,10 @@ import pytest
 
 from cttp_jax import inference
 from cttp_jax import train
+from cttp_jax.cli import evaluate as cttp_eval
 from cttp_jax.configs import tiny
 from cttp_jax.data import dataset as dataset_lib
 from cttp_jax.evaluation import features as features_lib
-from cttp_jax import eval_main
 
 REPO = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
 
@@ -27,7 +27,7 @@ def tiny_run(tiny_dataset_dir, tmp_path_factory):
   config.eval.tsne_max_points = 150
   config.eval.pose.epochs = 5
   train.train(config, workdir)
-  eval_main.main(["--workdir", workdir])
+  cttp_eval.main(["--workdir", workdir])
   return workdir
 
 
@@ -66,14 +66,27 @@ def test_feature_cache_is_reused_only_by_the_same_encoder(tiny_run, tiny_dataset
   assert not np.allclose(refreshed["bubble"]["h"], feats["bubble"]["h"])
 
 
-def test_bad_input_gives_clear_errors(tiny_run, tiny_dataset_dir, tmp_path):
-  with pytest.raises(SystemExit, match="not a training run"):
-    eval_main.main(["--workdir", str(tmp_path)])
+def _eval_error(argv, capsys) -> str:
+  """cttp-eval's error: one line on stderr, exit status 2."""
+  with pytest.raises(SystemExit) as exit_info:
+    cttp_eval.main(argv)
+  assert exit_info.value.code == 2
+  lines = capsys.readouterr().err.splitlines()
+  assert len(lines) == 1 and lines[0].startswith("cttp-eval: error: "), lines
+  return lines[0]
+
+
+def test_bad_input_gives_clear_errors(tiny_run, tiny_dataset_dir, tmp_path, capsys):
+  assert "not a training run" in _eval_error(["--workdir", str(tmp_path)], capsys)
   no_ckpt = tmp_path / "no_ckpt"
   no_ckpt.mkdir()
   shutil.copy(os.path.join(tiny_run, "config.json"), no_ckpt / "config.json")
-  with pytest.raises(SystemExit, match="no checkpoints"):
-    eval_main.main(["--workdir", str(no_ckpt)])
+  assert "no checkpoints" in _eval_error(["--workdir", str(no_ckpt)], capsys)
+  missing = str(tmp_path / "no_data")
+  assert f"Dataset directory {missing} does not exist" in _eval_error(
+      ["--workdir", tiny_run, "--data-dir", missing], capsys)
+  assert "unrecognized arguments: --bogus" in _eval_error(
+      ["--workdir", tiny_run, "--bogus"], capsys)
   encoder = inference.load_run(tiny_run)
   ds = dataset_lib.open_dataset(tiny_dataset_dir)
   with pytest.raises(dataset_lib.DatasetError, match="has no split 'unseen_tools_eval'"):

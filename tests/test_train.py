@@ -144,7 +144,7 @@ def test_killed_run_resumes_identically(tiny_dataset_dir, tmp_path):
                f"--config.train.checkpoint_every_steps={every}",
                "--config.train.log_every_steps=10"]
   killed = str(tmp_path / "killed")
-  cmd = [sys.executable, "-m", "cttp_jax.main", f"--config={REPO}/cttp_jax/configs/tiny.py",
+  cmd = [sys.executable, "-m", "cttp_jax.cli.train", f"--config={REPO}/cttp_jax/configs/tiny.py",
          f"--data-dir={tiny_dataset_dir}", f"--workdir={killed}"] + overrides
   proc = subprocess.Popen(cmd, cwd=REPO, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
   ckpt = os.path.join(killed, "checkpoints", str(2 * every))

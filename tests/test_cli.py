@@ -1,0 +1,106 @@
+"""cttp-train's command line: --config SPEC and --config.a.b=value, one-line errors, a run."""
+
+from __future__ import annotations
+
+import json
+import os
+import subprocess
+import sys
+
+import pytest
+
+from cttp_jax.cli import train as cttp_train
+from cttp_jax.configs import loader
+
+REPO = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
+TINY = loader.config_path("tiny")
+
+# The tiny config behind a file that takes an argument, as load_config passes it.
+_TINY_WITH_ARG = '''
+from cttp_jax.configs import loader
+from cttp_jax.configs import tiny
+
+
+def get_config(arg=None):
+  a = loader.parse_arg(arg, batch_size=16)
+  c = tiny.get_config()
+  c.train.global_batch_size = a.batch_size
+  return c
+'''
+
+
+def _error(argv, capsys) -> str:
+  """The one line cttp-train prints for argv, which must end it with exit status 2."""
+  with pytest.raises(SystemExit) as exit_info:
+    cttp_train.main(argv)
+  assert exit_info.value.code == 2
+  out = capsys.readouterr()
+  lines = out.err.splitlines()
+  assert len(lines) == 1 and lines[0].startswith("cttp-train: error: "), out.err
+  assert not out.out
+  return lines[0][len("cttp-train: error: "):]
+
+
+def test_bad_overrides_are_one_line_errors(tmp_path, capsys):
+  base = ["--config", TINY, "--workdir", str(tmp_path / "run")]
+  assert _error(base + ["--config.loss.temperature=warm"], capsys) == (
+      "config field 'loss.temperature': expected a float, got 'warm'")
+  assert "no field 'bogus' here; known: " in _error(base + ["--config.train.bogus=1"], capsys)
+  assert _error(base + ["--config.train.num_examples", "5"], capsys) == (
+      "--config.train.num_examples: expected --config.train.num_examples=value")
+  assert not (tmp_path / "run").exists()
+
+
+def test_unknown_and_missing_arguments_are_one_line_errors(tmp_path, capsys):
+  workdir = ["--workdir", str(tmp_path)]
+  assert _error(["--config", TINY, *workdir, "--bogus"], capsys) == (
+      "unrecognized argument '--bogus'")
+  assert _error(["--config", TINY, *workdir, "extra"], capsys) == (
+      "unrecognized argument 'extra'")
+  assert "required: --config" in _error(workdir, capsys)
+  missing = str(tmp_path / "nope.py")
+  assert _error(["--config", missing, *workdir], capsys) == (
+      f"config file {missing!r} does not exist")
+
+
+def test_config_argument_goes_to_the_config_file(tiny_dataset_dir, tmp_path, capsys):
+  config = tmp_path / "tiny_with_arg.py"
+  config.write_text(_TINY_WITH_ARG)
+  base = ["--data-dir", tiny_dataset_dir, "--workdir", str(tmp_path / "run")]
+  # The file's parse_arg sees the argument: it names its own keys.
+  assert "config argument 'bogus' is not known; known: batch_size" in _error(
+      [f"--config={config}:bogus=1", *base], capsys)
+  # The argument reaches the config, as an int, in both spellings of --config;
+  # train's own check then refuses the batch, in one line.
+  for spelling in ([f"--config={config}:batch_size=999"], ["--config", f"{config}:batch_size=999"]):
+    message = _error([*spelling, *base], capsys)
+    assert message.startswith("Training would run 0 steps") and "batch 999" in message
+  # A field override applies after the argument.
+  message = _error([f"--config={config}:batch_size=999", "--config.train.global_batch_size=998",
+                    *base], capsys)
+  assert "batch 998" in message
+
+
+def test_missing_dataset_is_a_one_line_error(tmp_path, capsys):
+  missing = str(tmp_path / "no_data")
+  assert _error(["--config", TINY, "--data-dir", missing, "--workdir", str(tmp_path / "r")],
+                capsys) == f"Dataset directory {missing} does not exist"
+
+
+def test_help_documents_the_config_spec():
+  out = subprocess.run([sys.executable, "-m", "cttp_jax.cli.train", "--help"], cwd=REPO,
+                       capture_output=True, text=True, check=True).stdout
+  assert "path/to/config.py[:key=value,...]" in out and "--config.a.b=value" in out
+
+
+def test_a_tiny_run_through_the_command_line(tiny_dataset_dir, tmp_path, capsys):
+  workdir = str(tmp_path / "run")
+  summary = cttp_train.main([f"--config={TINY}", f"--data-dir={tiny_dataset_dir}",
+                             f"--workdir={workdir}", "--config.train.num_examples=48",
+                             "--config.loss.temperature=0.2"])
+  assert summary["steps"] == 3 and summary["start_step"] == 0
+  assert set(summary["retrieval"]) >= {"h", "z", "split", "step"}
+  assert json.loads(capsys.readouterr().out) == json.loads(json.dumps(summary))
+  with open(os.path.join(workdir, "config.json")) as f:
+    saved = json.load(f)
+  assert saved["loss"]["temperature"] == 0.2 and saved["data"]["dir"] == tiny_dataset_dir
