@@ -68,6 +68,8 @@ def main(argv=None) -> dict:
                       help="print the FLOPs counts (compiles, runs nothing; works on CPU)")
   args = parser.parse_args(argv)
 
+  from cttp_jax import runtime  # pylint: disable=g-import-not-at-top
+  runtime.set_xla_defaults()  # The CPU flags cttp-train runs with (a CPU smoke test).
   import jax  # pylint: disable=g-import-not-at-top
   import numpy as np  # pylint: disable=g-import-not-at-top
   from jax.sharding import NamedSharding, PartitionSpec as P  # pylint: disable=g-import-not-at-top

@@ -22,13 +22,11 @@ import sys
 
 sys.path.insert(0, os.path.dirname(os.path.abspath(__file__)))
 import bench_util  # pylint: disable=g-import-not-at-top
-import cttp_jax  # pylint: disable=g-import-not-at-top
-from cttp_jax import cpu_runtime  # pylint: disable=g-import-not-at-top
+from cttp_jax import runtime  # pylint: disable=g-import-not-at-top
 
 # name: (framework, settings). "jax" is the project's default CPU path, as
-# cttp-train runs it: materialised conv inputs (resnet.materialize), the XLA
-# flags of cttp_jax/__init__.py, and mimalloc plus huge pages
-# (cttp_jax/cpu_runtime.py).
+# cttp-train runs it: materialised conv inputs (resnet.materialize), and the
+# XLA flags, mimalloc and huge pages of cttp_jax/runtime.py.
 # The other jax variants each change one thing, so the table says what each
 # choice is worth.
 VARIANTS = {
@@ -159,19 +157,18 @@ def worker(args) -> None:
 def child_env(name: str) -> dict:
   framework, settings = VARIANTS[name]
   env = dict(os.environ)
-  if settings.get("xla_defaults") is False:
-    env["CTTP_XLA_DEFAULTS"] = "0"
-    # This process imported cttp_jax, which already added them here.
-    env["XLA_FLAGS"] = " ".join(f for f in env.get("XLA_FLAGS", "").split()
-                                if f not in cttp_jax.CPU_XLA_FLAGS)
-  # As the CLI re-executes itself (cttp_jax/cpu_runtime.py); torch runs without.
+  # As runtime.setup() sets a command's process; torch runs without.
+  env["XLA_FLAGS"] = " ".join(f for f in env.get("XLA_FLAGS", "").split()
+                              if f not in runtime.CPU_XLA_FLAGS)
+  if framework == "jax" and settings.get("xla_defaults") is not False:
+    env = runtime.with_xla_defaults(env)
   env["GLIBC_TUNABLES"] = ":".join(t for t in env.get("GLIBC_TUNABLES", "").split(":")
                                    if t and not t.startswith("glibc.malloc.hugetlb"))
   if settings.get("thp", framework == "jax"):
-    env = cpu_runtime.with_huge_pages(env)
-  library = cpu_runtime.mimalloc_path()
+    env = runtime.with_huge_pages(env)
+  library = runtime.mimalloc_path()
   if settings.get("mimalloc", framework == "jax") and library:
-    env = cpu_runtime.with_mimalloc(env, library)
+    env = runtime.with_mimalloc(env, library)
   if settings.get("xla_flags"):
     env["XLA_FLAGS"] = (env.get("XLA_FLAGS", "") + " " + settings["xla_flags"]).strip()
   return env
