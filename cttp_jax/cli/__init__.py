@@ -2,6 +2,6 @@
 
 Each module has `main(argv=None)`, pure and callable in-process (tests call
 it), and `run()`, the console entry: `runtime.setup()` first, then
-`main(sys.argv[1:])`. cttp-sweep and cttp-baselines live in experiments/,
-which this package never imports.
+`main(sys.argv[1:])`. cttp-sweep and cttp-baselines have the same run() beside
+their own main(), outside the library.
 """

@@ -38,8 +38,8 @@ def parse_args(argv):
   parser.add_argument("--workdir", required=True, help="run directory: checkpoints, logs, config")
   parser.add_argument("--multihost", action="store_true",
                       help="call jax.distributed.initialize() first")
-  parser.epilog = ("--config.a.b=value (any number): set one config field, typed like its "
-                   "default, e.g. --config.train.global_batch_size=128")
+  parser.epilog = ("--config.a.b=value (any number, applied in order after SPEC): sets one\n"
+                   "  config field, typed like its default, e.g. --config.train.num_epochs=50")
   args, rest = parser.parse_known_args(argv)
   overrides = []
   for item in rest:
