@@ -38,3 +38,11 @@ def test_override_errors_name_the_field():
     loader.load_config("no/such/config.py")
   with pytest.raises(loader.ConfigError, match="no config named 'nope'"):
     loader.config_path("nope")
+
+
+def test_argument_to_a_config_without_one(tmp_path):
+  path = tmp_path / "plain.py"
+  path.write_text("import ml_collections\ndef get_config():\n  return ml_collections.ConfigDict({'a': 1})\n")
+  assert loader.load_config(str(path)).a == 1
+  with pytest.raises(loader.ConfigError, match="takes no argument, got 'a=2'"):
+    loader.load_config(f"{path}:a=2")

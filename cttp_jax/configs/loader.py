@@ -13,6 +13,7 @@ from __future__ import annotations
 
 import ast
 import importlib.util
+import inspect
 import os
 from typing import Any, Sequence
 
@@ -105,6 +106,8 @@ def load_config(spec: str, overrides: Sequence[str] = ()) -> ml_collections.Conf
   """`path.py[:arg]` -> its get_config(arg), with `field=value` overrides applied."""
   path, _, arg = spec.partition(":")
   module = _import_file(path)
+  if arg and not inspect.signature(module.get_config).parameters:
+    raise ConfigError(f"config file {path!r} takes no argument, got {arg!r}")
   config = module.get_config(arg) if arg else module.get_config()
   for assignment in overrides:
     override(config, assignment)
