@@ -1,41 +1,33 @@
-"""CTTP pretraining: train state, a pure sharded step, and the training loop.
+"""CTTP pretraining: train state, a pure sharded step, and `train`.
 
 The step is one pure function (state, batch, rng) -> (state, metrics). It is
 jit-compiled with the state replicated and the batch sharded over a `data`
 mesh axis; under jit the contrastive loss and BatchNorm see the *global*
-batch, so negatives come from every device and every host.
+batch, so negatives come from every device and every host. Checkpoints,
+resumption, logging and the NaN guard are `cttp_jax/training_loop.py`'s,
+shared with the T3 baseline; `make_optimizer` is every trainer's optimiser.
 """
 
 from __future__ import annotations
 
-import dataclasses
-import functools
-import json
 import os
-import time
-from typing import Any, Iterator, Mapping
+from typing import Any, Mapping
 
 import flax
 import jax
 import jax.numpy as jnp
 import ml_collections
-import numpy as np
 import optax
-from jax.sharding import Mesh, NamedSharding, PartitionSpec as P
-from tqdm import tqdm
+from jax.sharding import Mesh
 
-from cttp_jax import checkpointing
 from cttp_jax import losses
-from cttp_jax import metrics_writer
+from cttp_jax import training_loop
 from cttp_jax.data import dataset as dataset_lib
 from cttp_jax.data import pipeline
 from cttp_jax.models import cttp as cttp_lib
-
-DATA_AXIS = "data"
-
-
-class TrainingDiverged(RuntimeError):
-  """The loss or the gradients became NaN/inf; the last good checkpoint is kept."""
+# The shared sharding helpers, under the names callers of this module use.
+from cttp_jax.training_loop import (DATA_AXIS, TrainingDiverged, check_batch_divides,  # pylint: disable=unused-import
+                                    make_mesh, shard_batch)
 
 
 @flax.struct.dataclass
@@ -66,6 +58,12 @@ def create_model(config: ml_collections.ConfigDict) -> cttp_lib.CTTPModel:
 
 
 def make_optimizer(config: ml_collections.ConfigDict, total_steps: int) -> optax.GradientTransformation:
+  """Adam(W) from config.optim: learning_rate, weight_decay, schedule, warmup_steps.
+
+  Optional fields (absent from CTTP configs, whose defaults they keep):
+  b2 (Adam's second-moment decay, 0.999) and decay_kernels_only (False:
+  weight decay on every parameter; True: on `kernel` leaves only, as MAE).
+  """
   o = config.optim
   if o.learning_rate <= 0:
     raise ValueError(f"config.optim.learning_rate must be positive, got {o.learning_rate}")
@@ -78,9 +76,17 @@ def make_optimizer(config: ml_collections.ConfigDict, total_steps: int) -> optax
                                             max(total_steps, o.warmup_steps + 1))
   else:
     raise ValueError(f"config.optim.schedule must be 'constant' or 'cosine', got {o.schedule!r}")
+  b2 = o.get("b2", 0.999)
   if o.weight_decay:
-    return optax.adamw(lr, weight_decay=o.weight_decay)
-  return optax.adam(lr)
+    mask = _kernels_only if o.get("decay_kernels_only", False) else None
+    return optax.adamw(lr, b2=b2, weight_decay=o.weight_decay, mask=mask)
+  return optax.adam(lr, b2=b2)
+
+
+def _kernels_only(params):
+  # Not biases (attention's are 2-D), norm scales, tokens or position embeddings.
+  return jax.tree_util.tree_map_with_path(
+      lambda path, _: getattr(path[-1], "key", None) == "kernel", params)
 
 
 def init_state(model: cttp_lib.CTTPModel, tx: optax.GradientTransformation,
@@ -125,29 +131,15 @@ def train_step(state: TrainState, batch: Mapping[str, jax.Array], rng: jax.Array
   updates, opt_state = tx.update(grads, state.opt_state, state.params)
   params = optax.apply_updates(state.params, updates)
   grad_norm = optax.global_norm(grads)
-  finite = jnp.isfinite(loss) & jnp.isfinite(grad_norm)
   new_state = state.replace(step=state.step + 1, params=params, batch_stats=batch_stats,
                             opt_state=opt_state)
-  # Keep the old state (step included) when anything is non-finite.
-  new_state = jax.tree.map(lambda new, old: jnp.where(finite, new, old), new_state, state)
+  new_state, nonfinite = training_loop.keep_if_finite(new_state, state, loss, grad_norm)
   sims = losses.similarity_stats(jax.lax.stop_gradient(z))
   metrics = {"loss": loss, "temperature": temperature, "grad_norm": grad_norm,
              "positive_cosine": sims["positive_cosine"],
              "negative_cosine": sims["negative_cosine"],
-             "nonfinite": jnp.logical_not(finite)}
+             "nonfinite": nonfinite}
   return new_state, metrics
-
-
-def make_mesh(devices=None) -> Mesh:
-  devices = jax.devices() if devices is None else devices
-  return Mesh(np.asarray(devices), (DATA_AXIS,))
-
-
-def check_batch_divides(global_batch_size: int, mesh: Mesh) -> None:
-  n = mesh.devices.size
-  if global_batch_size % n:
-    raise ValueError(f"global batch size {global_batch_size} is not divisible by the "
-                     f"{n} devices of the mesh; choose a multiple of {n}")
 
 
 def compile_step(model, tx, loss_name: str, mesh: Mesh):
@@ -156,22 +148,11 @@ def compile_step(model, tx, loss_name: str, mesh: Mesh):
   The rng for each step is folded from the state's key and step inside the
   compiled function, so the host never touches it.
   """
-  replicated = NamedSharding(mesh, P())
-  batch_sharding = NamedSharding(mesh, P(DATA_AXIS))
-
   def step(state, batch):
     rng = jax.random.fold_in(jax.random.wrap_key_data(state.rng), state.step)
     return train_step(state, batch, rng, model=model, tx=tx, loss_name=loss_name)
 
-  return jax.jit(step, in_shardings=(replicated, batch_sharding),
-                 out_shardings=(replicated, replicated), donate_argnums=0)
-
-
-def shard_batch(batch: Mapping[str, np.ndarray], mesh: Mesh, keys) -> dict[str, jax.Array]:
-  """This process's slice of the global batch -> global arrays sharded on `data`."""
-  sharding = NamedSharding(mesh, P(DATA_AXIS))
-  return {k: jax.make_array_from_process_local_data(sharding, np.asarray(batch[k]))
-          for k in keys}
+  return training_loop.jit_step(step, mesh)
 
 
 def total_steps(config: ml_collections.ConfigDict, num_train_examples: int) -> int:
@@ -204,18 +185,14 @@ def input_config(config: ml_collections.ConfigDict) -> pipeline.InputConfig:
                               num_threads=d.num_threads, prefetch=d.prefetch)
 
 
-def _fetch(metrics_list):
-  """Device metrics of several steps -> list of host dicts (one sync)."""
-  host = jax.device_get(metrics_list)
-  return [{k: float(v) for k, v in m.items()} for m in host]
-
-
-def train(config: ml_collections.ConfigDict, workdir: str) -> dict[str, Any]:
+def train(config: ml_collections.ConfigDict, workdir: str,
+          eval_hook: training_loop.EvalHook | None = None) -> dict[str, Any]:
   """Trains (or resumes) a CTTP run in `workdir`; returns a summary dict.
 
   Resumption is exact: the checkpoint holds the train state (params, batch
   statistics, optimiser state, step, RNG), the grain iterator state and the
-  config, and the step is deterministic.
+  config, and the step is deterministic. `eval_hook(step, state)` runs at
+  every logged step and its dict is logged with the training metrics.
   """
   if not config.data.dir:
     raise ValueError("config.data.dir is empty: pass --data-dir (a built dataset directory)")
@@ -228,72 +205,12 @@ def train(config: ml_collections.ConfigDict, workdir: str) -> dict[str, Any]:
   model = create_model(config)
   tx = make_optimizer(config, steps)
   os.makedirs(workdir, exist_ok=True)
-  is_lead = jax.process_index() == 0
-
   data_iter = iter(pipeline.train_dataset(ds, config.data.train_split, input_config(config)))
-  manager = checkpointing.make_manager(workdir, config)
-  replicated = NamedSharding(mesh, P())
-  abstract = jax.eval_shape(lambda: init_state(model, tx, config))
-  abstract = jax.tree.map(lambda x: jax.ShapeDtypeStruct(x.shape, x.dtype, sharding=replicated),
-                          abstract)
-  state, start_step = checkpointing.restore_latest(manager, abstract, data_iter, config)
-  if state is None:
-    state = jax.device_put(init_state(model, tx, config), replicated)
-    start_step = 0
-  if is_lead:  # After the restore, which refuses a workdir of another config.
-    metrics_writer.write_config(workdir, config)
-  writer = metrics_writer.MetricsWriter(workdir, enabled=is_lead, resume_step=start_step)
-
-  step_fn = compile_step(model, tx, config.loss.name, mesh)
-  log_every = max(1, config.train.log_every_steps)
-  ckpt_every = max(1, config.train.checkpoint_every_steps)
-  pending, last_saved, compile_s = [], start_step, 0.0
-  window_start, window_steps = time.perf_counter(), 0
-  bs = config.train.global_batch_size
-  progress = tqdm(total=steps, initial=start_step, desc="cttp-train", disable=not is_lead,
-                  dynamic_ncols=True)
-
-  def check(pending_metrics, upto_step):
-    host = _fetch(pending_metrics)
-    bad = [m for m in host if m["nonfinite"]]
-    if bad:
-      raise TrainingDiverged(
-          f"loss or gradients became NaN/inf (loss={bad[0]['loss']}) before step {upto_step}; "
-          f"training stopped. The last good checkpoint (step {last_saved}) is kept in "
-          f"{checkpointing.checkpoint_dir(workdir)}.")
-    return host
-
-  try:
-    for step in range(start_step, steps):
-      batch = shard_batch(next(data_iter), mesh, model.sensors)
-      state, metrics = step_fn(state, batch)
-      pending.append(metrics)
-      window_steps += 1
-      done = step + 1
-      if step == start_step:  # Keep compilation out of the throughput figure.
-        jax.block_until_ready(metrics)
-        compile_s = time.perf_counter() - window_start
-        window_start, window_steps = time.perf_counter(), 0
-      if done % log_every == 0 or done == steps:
-        host = check(pending, done)
-        pending = []
-        elapsed = time.perf_counter() - window_start
-        record = dict(host[-1], step=done, compile_s=compile_s)
-        if window_steps:
-          record["pairs_per_s"] = window_steps * bs / max(elapsed, 1e-9)
-        record["loss"] = float(np.mean([m["loss"] for m in host]))
-        writer.write(done, record)
-        progress.set_postfix(loss=f"{record['loss']:.3f}",
-                             pairs_s=f"{record.get('pairs_per_s', 0):.0f}")
-        window_start, window_steps = time.perf_counter(), 0
-      if done % ckpt_every == 0 or done == steps:
-        check(pending, done)  # Never save a state that saw a NaN.
-        checkpointing.save(manager, done, state, data_iter, config)
-        last_saved = done
-      progress.update(1)
-  finally:
-    progress.close()
-    manager.wait_until_finished()
-    writer.close()
-  return {"steps": steps, "start_step": start_step, "final_loss": writer.last.get("loss"),
-          "workdir": workdir, "state": state}
+  result = training_loop.run(
+      config, workdir, init_state=lambda: init_state(model, tx, config),
+      step_fn=compile_step(model, tx, config.loss.name, mesh), data_iter=data_iter,
+      num_steps=steps, prepare_batch=lambda batch: shard_batch(batch, mesh, model.sensors),
+      mesh=mesh, eval_hook=eval_hook, desc="cttp-train")
+  return {"steps": steps, "start_step": result.start_step,
+          "final_loss": result.last_metrics.get("loss"), "workdir": workdir,
+          "state": result.state}

@@ -20,14 +20,10 @@ import os
 import sys
 import time
 
-import jax
-from flax import serialization
-import numpy as np
-
 from cttp_jax import inference
-from cttp_jax import t3_pretrain
-from cttp_jax.data import pipeline
+from cttp_jax import t3_train
 from cttp_jax import io_util
+from cttp_jax.configs import loader
 from cttp_jax.evaluation import encoders
 from cttp_jax.evaluation import evaluate
 from cttp_jax.evaluation import sweep
@@ -41,36 +37,20 @@ NOT_FOR_CLASSIFICATION = ("T3 Class PT",)
 NOT_FOR_POSE = ("T3 Pose PT",)
 
 
-def _save_params(path: str, params) -> None:
-  os.makedirs(os.path.dirname(path), exist_ok=True)
-  tmp = path + ".tmp"
-  with open(tmp, "wb") as f:
-    f.write(serialization.msgpack_serialize(params))
-  os.replace(tmp, path)
-
-
-def _load_params(path: str):
-  with open(path, "rb") as f:
-    return serialization.msgpack_restore(f.read())
-
-
-def pretrained_t3(preset: presets.Preset, ds, mode: str, workdir: str, seed: int):
-  """T3 backbone params for `mode`, pretrained once and kept in workdir."""
-  path = os.path.join(workdir, f"t3_{mode}", "params.msgpack")
-  if os.path.exists(path):
-    return _load_params(path)
-  cfg = preset.t3
-  input_config = pipeline.InputConfig(image_size=cfg["image_size"],
-                                      global_batch_size=preset.t3_batch_size, seed=seed)
-  batches = iter(pipeline.train_dataset(ds, "train", input_config))
-  labels = pipeline.preprocessed_split(ds, "train", cfg["image_size"])
-  poses = np.stack([labels[i]["pose"] for i in range(len(labels))])
-  pose_mean, pose_std = t3_pretrain.pose_statistics(poses)
-  params = t3_pretrain.pretrain_t3(
-      cfg, mode, batches, preset.t3_steps, seed=jax.random.key(seed, impl="rbg"),
-      num_classes=len(ds.tool_names), pose_mean=pose_mean, pose_std=pose_std)
-  _save_params(path, jax.device_get(params["backbone"]))
-  return _load_params(path)
+def pretrained_t3(preset: presets.Preset, ds, mode: str, workdir: str,
+                  seed: int) -> encoders.JaxEncoder:
+  """The T3 encoder pretrained in `mode`, from run WORKDIR/t3_<mode> (trained
+  once; an interrupted run resumes, a finished one is only loaded)."""
+  config = loader.load_config(
+      f"{loader.config_path('t3')}:{preset.t3_config},mode={mode},seed={seed}")
+  config.data.dir = ds.directory
+  config.pretraining.num_classes = len(ds.tool_names)
+  run_dir = os.path.join(workdir, f"t3_{mode}")
+  t3_train.train(config, run_dir)
+  params, config, step = t3_train.load_backbone(run_dir)
+  model_config = dict(config.model.to_dict(), image_size=config.data.image_size)
+  return encoders.t3(params, model_config, mode, {"steps": step, "seed": seed,
+                                                  "batch_size": config.train.global_batch_size})
 
 
 def main(argv=None) -> None:
@@ -101,10 +81,7 @@ def main(argv=None) -> None:
     skipped["ImageNet PT"] = ("not run: no converted ImageNet weights were given "
                               "(--imagenet-weights; see docs/baselines.md)")
   for label, mode in MODES.items():
-    params = pretrained_t3(preset, ds, mode, workdir, seed)
-    methods[label] = encoders.t3(params, preset.t3, mode,
-                                 {"steps": preset.t3_steps, "seed": seed,
-                                  "batch_size": preset.t3_batch_size})
+    methods[label] = pretrained_t3(preset, ds, mode, workdir, seed)
     print(f"[baselines] {label} ready ({time.perf_counter() - start:.0f} s)", flush=True)
 
   results, panels = {}, []

@@ -15,14 +15,8 @@ import ml_collections
 from cttp_jax.configs import demo as demo_config
 from cttp_jax.configs import paper as paper_config
 from cttp_jax.configs import tiny as tiny_config
-from cttp_jax.models import t3 as t3_lib
 
 _CONFIGS = {"demo": demo_config, "paper": paper_config, "tiny": tiny_config}
-# A small T3 for CPU: one stem block per sensor and a 3-block trunk.
-# Its image size follows the demo config, so both see the same inputs.
-_T3_DEMO = dict(patch_size=8, embed_dim=64, num_heads=4, encoder_depth=1, trunk_depth=3,
-                mlp_ratio=4.0, image_size=demo_config.get_config().data.image_size,
-                mask_ratio=0.4, decoder_dim=64, decoder_depth=2, decoder_heads=4)
 
 
 @dataclasses.dataclass(frozen=True)
@@ -34,10 +28,9 @@ class Preset:
   # size: this many passes over the train split.
   train_epochs: float
   seeds: tuple[int, ...]
-  # T3 baselines: model settings, pretraining steps and batch.
-  t3: dict = dataclasses.field(default_factory=dict)
-  t3_steps: int = 0
-  t3_batch_size: int = 64
+  # T3 baselines: the argument of cttp_jax/configs/t3.py (size, steps and batch
+  # come with the size; baselines.py adds mode and seed).
+  t3_config: str = "size=demo"
 
   def training_config(self) -> ml_collections.ConfigDict:
     return _CONFIGS[self.name].get_config()
@@ -45,14 +38,13 @@ class Preset:
 
 PRESETS = {
     "demo": Preset("demo", "demo", (16, 32, 64, 128, 256), 10, (42,),
-                   t3=dict(_T3_DEMO), t3_steps=600, t3_batch_size=64),
+                   t3_config="size=demo"),
     # The authors' 100 epochs; T3 as docs/paper_settings.md §2.
     "paper": Preset("paper", "full", (16, 32, 64, 128, 256), 100, (42,),
-                    t3=t3_lib.t3_paper_config(), t3_steps=30_000, t3_batch_size=128),
+                    t3_config="size=paper"),
     # Seconds per run, for tests: the whole chain on the tiny dataset.
     "tiny": Preset("tiny", "tiny", (16, 32), 1, (42,),
-                   t3=dict(t3_lib.t3_tiny_config(), image_size=16), t3_steps=10,
-                   t3_batch_size=16),
+                   t3_config="size=tiny,image_size=16"),
 }
 
 

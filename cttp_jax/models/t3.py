@@ -1,21 +1,22 @@
 """T3-style tactile transformer (baseline): per-sensor ViT stems, a shared trunk.
 
-    model = make_t3(t3_tiny_config())
+    config = load_config(config_path('t3') + ':size=tiny')
+    model = make_t3(config.model)
     variables = model.init(rng, {'bubble': xb, 'gelslim': xg})
     h = model.apply(variables, x, 'bubble', method=T3Model.encode)      # [B, D]
     h, z = model.apply(variables, x, 'bubble', method=T3Model.embed)    # z is h
 
 "Transferable Tactile Transformers" (T3) gives each sensor its own encoder
 stem (patch embedding + a few blocks) and shares one transformer trunk across
-sensors; task heads read the trunk's cls token. MAE pieces (masking, decoder,
-norm-pix loss) live here too because the decoder reads the trunk's tokens;
-the losses and training loop are in `cttp_jax/t3_pretrain.py`.
+sensors; task heads read the trunk's cls token. The MAE pieces (masking,
+decoder, norm-pix loss) are in `models/mae.py`, the pretraining heads and
+losses in `models/t3_pretrainer.py`, the trainer in `cttp_jax/t3_train.py`
+and the settings in `cttp_jax/configs/t3.py`.
 
 Param names:
   stem_<sensor>/{patch_embed, pos_embedding (posemb='learn' only), block{i}}
   trunk/{cls, block{i}, encoder_norm}
   block{i}/{norm1, attn, norm2, mlp/{fc1, fc2}}, i counted from 1
-  MAEDecoder: {embed, mask_token, block{i}, decoder_norm, pred}
 """
 
 import dataclasses
@@ -33,51 +34,6 @@ token_init = nn.initializers.normal(0.02)
 POSEMBS = ('sincos2d', 'learn')
 
 
-def t3_paper_config() -> dict[str, Any]:
-  """The authors' T3 settings (docs/paper_settings.md §2): ViT-S-like widths at 224 px."""
-  return dict(patch_size=16, embed_dim=384, num_heads=6, encoder_depth=3, trunk_depth=9,
-              mlp_ratio=4.0, image_size=224, mask_ratio=0.4,
-              decoder_dim=512, decoder_depth=8, decoder_heads=16)
-
-
-def t3_tiny_config() -> dict[str, Any]:
-  """CPU/test size: 32 px, patch 8 (16 patches), one block per part."""
-  return dict(patch_size=8, embed_dim=32, num_heads=2, encoder_depth=1, trunk_depth=1,
-              mlp_ratio=4.0, image_size=32, mask_ratio=0.4,
-              decoder_dim=32, decoder_depth=1, decoder_heads=2)
-
-
-# ---- patches, positions, masking: pure functions ----
-
-def patchify(images, p: int):
-  """[B, H, W, C] -> [B, (H/p)*(W/p), p*p*C].
-
-  Patches row-major over the grid (the order of the patch conv's flattened
-  output); pixels within a patch ordered (row, col, channel), as MAE's
-  'nchpwq->nhwpqc'.
-  """
-  b, hh, ww, c = images.shape
-  if hh % p or ww % p:
-    raise ValueError(f'Image size {(hh, ww)} is not divisible by patch size {p}.')
-  h, w = hh // p, ww // p
-  x = images.reshape(b, h, p, w, p, c).transpose(0, 1, 3, 2, 4, 5)
-  return x.reshape(b, h * w, p * p * c)
-
-
-def unpatchify(patches, p: int, grid: tuple[int, int] | None = None):
-  """Inverse of `patchify`; `grid` = (H/p, W/p), square if None."""
-  b, length, dim = patches.shape
-  if grid is None:
-    side = int(round(length ** 0.5))
-    grid = (side, side)
-  h, w = grid
-  c = dim // (p * p)
-  if h * w != length or c * p * p != dim:
-    raise ValueError(f'Cannot unpatchify {patches.shape} with patch {p}, grid {grid}.')
-  x = patches.reshape(b, h, w, p, p, c).transpose(0, 1, 3, 2, 4, 5)
-  return x.reshape(b, h * p, w * p, c)
-
-
 def posemb_sincos_2d(h: int, w: int, dim: int, temperature: float = 10_000.0):
   """Fixed 2-D sin-cos position embedding [1, h*w, dim], row-major like patches.
 
@@ -92,51 +48,6 @@ def posemb_sincos_2d(h: int, w: int, dim: int, temperature: float = 10_000.0):
   x = x.reshape(-1, 1) * omega
   emb = np.concatenate([np.sin(y), np.cos(y), np.sin(x), np.cos(x)], axis=1)
   return jnp.asarray(emb[None], jnp.float32)
-
-
-def num_kept(length: int, mask_ratio: float) -> int:
-  """MAE's len_keep = int(L * (1 - ratio)); the 1e-9 only absorbs float error
-  (e.g. 10 * (1 - 0.3) = 6.9999...), it never rounds a real fraction up."""
-  if not 0.0 <= mask_ratio < 1.0:
-    raise ValueError(f'mask_ratio must be in [0, 1), got {mask_ratio}.')
-  return int(length * (1.0 - mask_ratio) + 1e-9)
-
-
-def random_masking(noise, mask_ratio: float):
-  """MAE per-example random masking from uniform `noise` [B, L].
-
-  Patches with the smallest noise are kept. Returns
-    ids_keep    [B, len_keep]  patch indices the encoder sees, in shuffled order;
-    mask        [B, L]         1 = masked (hidden), 0 = kept, in patch order;
-    ids_restore [B, L]         argsort of the shuffle: gathering a shuffled
-                               sequence (kept then masked) with it restores
-                               patch order.
-  """
-  length = noise.shape[1]
-  len_keep = num_kept(length, mask_ratio)
-  # Stable sort so a tie (impossible with continuous noise) is still deterministic.
-  ids_shuffle = jnp.argsort(noise, axis=1, stable=True)
-  ids_restore = jnp.argsort(ids_shuffle, axis=1, stable=True)
-  ids_keep = ids_shuffle[:, :len_keep]
-  mask = (jnp.arange(length) >= len_keep).astype(jnp.float32)
-  mask = jnp.take_along_axis(jnp.broadcast_to(mask, noise.shape), ids_restore, axis=1)
-  return ids_keep, mask, ids_restore
-
-
-def norm_pix_loss(pred, target, mask, eps: float = 1e-6):
-  """MAE's norm-pix loss: MSE against per-patch normalised pixels, masked patches only.
-
-  pred, target: [B, L, P] (target = patchify(images)); mask: [B, L], 1 = masked.
-  Each target patch is standardised by its own mean and variance; the variance
-  is unbiased (ddof=1) because MAE's torch `.var()` is.
-  """
-  pred = pred.astype(jnp.float32)
-  target = target.astype(jnp.float32)
-  mean = target.mean(axis=-1, keepdims=True)
-  var = target.var(axis=-1, keepdims=True, ddof=1)
-  target = (target - mean) / jnp.sqrt(var + eps)
-  per_patch = jnp.mean((pred - target) ** 2, axis=-1)
-  return jnp.sum(per_patch * mask) / jnp.maximum(jnp.sum(mask), 1.0)
 
 
 # ---- modules ----
@@ -170,7 +81,7 @@ class EncoderBlock(nn.Module):
     return x + y
 
 
-def _blocks(x, depth: int, num_heads: int, mlp_ratio: float, dtype):
+def transformer_blocks(x, depth: int, num_heads: int, mlp_ratio: float, dtype):
   # Only called inside a compact __call__: linen makes the blocks children of
   # the module whose method is running.
   for i in range(depth):
@@ -208,7 +119,7 @@ class PatchStem(nn.Module):
     x = x + pos.astype(x.dtype)
     if ids_keep is not None:
       x = jnp.take_along_axis(x, ids_keep[..., None], axis=1)
-    return _blocks(x, self.depth, self.num_heads, self.mlp_ratio, self.dtype)
+    return transformer_blocks(x, self.depth, self.num_heads, self.mlp_ratio, self.dtype)
 
 
 class Trunk(nn.Module):
@@ -225,7 +136,7 @@ class Trunk(nn.Module):
     # on it reads the same learned query whichever stem produced the tokens.
     cls = self.param('cls', token_init, (1, 1, d)).astype(tokens.dtype)
     x = jnp.concatenate([jnp.broadcast_to(cls, (b, 1, d)), tokens], axis=1)
-    x = _blocks(x, self.depth, self.num_heads, self.mlp_ratio, self.dtype)
+    x = transformer_blocks(x, self.depth, self.num_heads, self.mlp_ratio, self.dtype)
     return nn.LayerNorm(epsilon=1e-6, dtype=self.dtype, name='encoder_norm')(x)
 
 
@@ -309,42 +220,13 @@ class T3Model(nn.Module):
     return {'h': {s: t[:, 0] for s, t in self.tokens_all(inputs, train).items()}}
 
 
-class MAEDecoder(nn.Module):
-  """MAE decoder: trunk tokens -> per-patch pixel predictions [B, L, patch_dim].
-
-  Visible tokens are projected to `dim`, mask tokens appended, the sequence
-  unshuffled with ids_restore, a fixed sincos position embedding added (the cls
-  token gets none, as MAE's zero cls position), then blocks, LayerNorm and a
-  linear pixel head. The cls output is dropped.
-  """
-  dim: int = 512
-  depth: int = 8
-  num_heads: int = 16
-  mlp_ratio: float = 4.0
-  dtype: Any = jnp.float32
-
-  @nn.compact
-  def __call__(self, tokens, ids_restore, grid: tuple[int, int], patch_dim: int):
-    b, length = ids_restore.shape
-    x = nn.Dense(self.dim, dtype=self.dtype, kernel_init=dense_init, name='embed')(tokens)
-    cls, visible = x[:, :1], x[:, 1:]
-    mask_token = self.param('mask_token', token_init, (1, 1, self.dim)).astype(x.dtype)
-    hidden = jnp.broadcast_to(mask_token, (b, length - visible.shape[1], self.dim))
-    patches = jnp.concatenate([visible, hidden], axis=1)
-    patches = jnp.take_along_axis(patches, ids_restore[..., None], axis=1)
-    patches = patches + posemb_sincos_2d(*grid, self.dim).astype(x.dtype)
-    x = jnp.concatenate([cls, patches], axis=1)
-    x = _blocks(x, self.depth, self.num_heads, self.mlp_ratio, self.dtype)
-    x = nn.LayerNorm(epsilon=1e-6, dtype=self.dtype, name='decoder_norm')(x)
-    return nn.Dense(patch_dim, dtype=self.dtype, kernel_init=dense_init, name='pred')(x[:, 1:])
-
-
 MODEL_KEYS = tuple(f.name for f in dataclasses.fields(T3Model) if f.name not in ('parent', 'name'))
 
 
 def make_t3(cfg: Mapping[str, Any]) -> T3Model:
-  """T3Model from a preset dict; non-model keys (image_size, decoder_*, ...) are ignored."""
-  kwargs = {k: v for k, v in cfg.items() if k in MODEL_KEYS}
+  """T3Model from config.model (or any mapping); keys that are not T3Model
+  fields (image_size, init settings, ...) are ignored."""
+  kwargs = {k: v for k, v in dict(cfg).items() if k in MODEL_KEYS}
   if 'sensors' in kwargs:
     kwargs['sensors'] = tuple(kwargs['sensors'])
   return T3Model(**kwargs)
