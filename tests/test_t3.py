@@ -1,8 +1,8 @@
 """T3 baseline: MAE masking and norm-pix loss against numpy, patch helpers, the
-model's structure, and one short training run per pretraining mode. The paper
-preset is only traced (eval_shape); anything that runs is the tiny preset."""
+model's structure, the configs, the optimiser against a numpy AdamW, and a
+short training of each pretraining mode on a fixed batch. The paper size is
+only traced (eval_shape); anything that runs is the tiny size."""
 
-import itertools
 import math
 
 import jax
@@ -10,15 +10,22 @@ import jax.numpy as jnp
 import numpy as np
 import pytest
 
-from cttp_jax import t3_pretrain
+from cttp_jax import train
+from cttp_jax import t3_train
+from cttp_jax import training_loop
+from cttp_jax.configs import loader
+from cttp_jax.configs import t3 as t3_configs
+from cttp_jax.models import mae
 from cttp_jax.models import t3
+from cttp_jax.models import t3_pretrainer
 from cttp_jax.models.t3 import T3Model
 
 # rbg keys: threefry init of even a tiny transformer compiles slowly on CPU.
 RNG = jax.random.key(0, impl='rbg')
-CFG = t3.t3_tiny_config()
+CONFIG = t3_configs.get_config('size=tiny')
+CFG = CONFIG.model
 SENSORS = ('bubble', 'gelslim')
-B, S = 4, CFG['image_size']
+B, S = 4, CONFIG.data.image_size
 
 
 def _batch(seed=0):
@@ -42,6 +49,12 @@ EMBED = {s: jax.jit(lambda v, x, s=s: MODEL.apply(v, x, s, method=T3Model.embed)
          for s in SENSORS}
 
 
+def _config(arg='size=tiny', **pretraining):
+  config = t3_configs.get_config(arg)
+  config.pretraining.update(pretraining)
+  return config
+
+
 # ---- masking and loss vs numpy ----
 
 def np_random_masking(noise, mask_ratio):
@@ -61,9 +74,9 @@ def np_random_masking(noise, mask_ratio):
                                                          (10, 0.3, 7), (49, 0.75, 12)])
 def test_random_masking_matches_numpy(length, ratio, expected_keep):
   noise = np.random.default_rng(length).uniform(size=(5, length)).astype(np.float32)
-  ids_keep, mask, ids_restore = map(np.asarray, t3.random_masking(jnp.asarray(noise), ratio))
+  ids_keep, mask, ids_restore = map(np.asarray, mae.random_masking(jnp.asarray(noise), ratio))
   ref_keep, ref_mask, ref_restore = np_random_masking(noise, ratio)
-  assert t3.num_kept(length, ratio) == expected_keep
+  assert mae.num_kept(length, ratio) == expected_keep
   np.testing.assert_array_equal(ids_keep, ref_keep)
   np.testing.assert_array_equal(mask, ref_mask)
   np.testing.assert_array_equal(ids_restore, ref_restore)
@@ -96,12 +109,12 @@ def test_norm_pix_loss_matches_numpy():
         t = (t - t.mean()) / np.sqrt(t.var(ddof=1) + 1e-6)  # torch .var() is unbiased
         total += np.mean((pred[i, j] - t) ** 2)
         count += 1
-  got = float(t3.norm_pix_loss(jnp.asarray(pred), jnp.asarray(target), jnp.asarray(mask)))
+  got = float(mae.norm_pix_loss(jnp.asarray(pred), jnp.asarray(target), jnp.asarray(mask)))
   np.testing.assert_allclose(got, total / count, rtol=1e-5)
   # Unmasked patches do not count: changing their predictions changes nothing.
   pred2 = pred.copy()
   pred2[mask == 0] += 100.0
-  got2 = float(t3.norm_pix_loss(jnp.asarray(pred2), jnp.asarray(target), jnp.asarray(mask)))
+  got2 = float(mae.norm_pix_loss(jnp.asarray(pred2), jnp.asarray(target), jnp.asarray(mask)))
   np.testing.assert_allclose(got2, got, rtol=1e-6)
 
 
@@ -109,7 +122,7 @@ def test_patchify_order_and_roundtrip():
   r = np.random.default_rng(2)
   p, hh, ww, c = 4, 8, 12, 3
   images = r.normal(size=(2, hh, ww, c)).astype(np.float32)
-  patches = np.asarray(t3.patchify(jnp.asarray(images), p))
+  patches = np.asarray(mae.patchify(jnp.asarray(images), p))
   assert patches.shape == (2, (hh // p) * (ww // p), p * p * c)
   for b in range(2):
     for i in range(hh // p):
@@ -117,19 +130,19 @@ def test_patchify_order_and_roundtrip():
         ref = [images[b, i * p + y, j * p + x, ch]
                for y in range(p) for x in range(p) for ch in range(c)]
         np.testing.assert_array_equal(patches[b, i * (ww // p) + j], ref)
-  back = t3.unpatchify(jnp.asarray(patches), p, grid=(hh // p, ww // p))
+  back = mae.unpatchify(jnp.asarray(patches), p, grid=(hh // p, ww // p))
   np.testing.assert_array_equal(np.asarray(back), images)
   square = images[:, :, :8]
-  np.testing.assert_array_equal(np.asarray(t3.unpatchify(t3.patchify(square, p), p)), square)
+  np.testing.assert_array_equal(np.asarray(mae.unpatchify(mae.patchify(square, p), p)), square)
 
 
 def test_patch_order_matches_stem_tokens():
   # The stem's conv tokens are in patchify's order: a linear patch embedding
   # equals patchify(x) @ kernel.reshape(p*p*C, D).
-  p, d = CFG['patch_size'], CFG['embed_dim']
+  p, d = CFG.patch_size, CFG.embed_dim
   conv = VARIABLES['params']['stem_bubble']['patch_embed']
   x = BATCH['bubble']
-  ref = t3.patchify(x, p) @ np.asarray(conv['kernel']).reshape(p * p * 3, d) + conv['bias']
+  ref = mae.patchify(x, p) @ np.asarray(conv['kernel']).reshape(p * p * 3, d) + conv['bias']
   got = jax.lax.conv_general_dilated(
       x, conv['kernel'], (p, p), 'VALID', dimension_numbers=('NHWC', 'HWIO', 'NHWC'))
   got = got.reshape(B, -1, d) + conv['bias']
@@ -150,8 +163,7 @@ def test_posemb_sincos_2d():
 # ---- model structure ----
 
 def test_paper_preset_param_count():
-  cfg = t3.t3_paper_config()
-  model = t3.make_t3(cfg)
+  model = t3.make_t3(t3_configs.get_config('size=paper').model)
   x = jnp.zeros((1, 224, 224, 3))
   shapes = jax.eval_shape(lambda: model.init(RNG, {s: x for s in SENSORS}))
   n = sum(math.prod(a.shape) for a in jax.tree.leaves(shapes))
@@ -167,18 +179,18 @@ def test_paper_preset_param_count():
 def test_shapes_and_cls_pooling():
   x = BATCH['bubble']
   h, z = EMBED['bubble'](VARIABLES, x)
-  assert h.shape == (B, CFG['embed_dim']) and h is not None
+  assert h.shape == (B, CFG.embed_dim) and h is not None
   np.testing.assert_array_equal(np.asarray(h), np.asarray(z))  # z = h for T3
-  length = (S // CFG['patch_size']) ** 2
+  length = (S // CFG.patch_size) ** 2
   all_ids = jnp.broadcast_to(jnp.arange(length), (B, length))
   tokens = TOKENS(VARIABLES, x, all_ids)
-  assert tokens.shape == (B, 1 + length, CFG['embed_dim'])
+  assert tokens.shape == (B, 1 + length, CFG.embed_dim)
   np.testing.assert_allclose(np.asarray(tokens[:, 0]), np.asarray(h), atol=1e-6)
   # Final LayerNorm (scale 1, bias 0 at init): every token is standardised.
   np.testing.assert_allclose(np.asarray(tokens.mean(-1)), 0, atol=1e-5)
   np.testing.assert_allclose(np.asarray(tokens.std(-1)), 1, atol=1e-2)
-  kept = jax.eval_shape(TOKENS, VARIABLES, x, all_ids[:, :t3.num_kept(length, 0.4)])
-  assert kept.shape == (B, 1 + 9, CFG['embed_dim'])
+  kept = jax.eval_shape(TOKENS, VARIABLES, x, all_ids[:, :mae.num_kept(length, 0.4)])
+  assert kept.shape == (B, 1 + 9, CFG.embed_dim)
 
 
 def test_sensors_have_own_stems_and_share_the_trunk():
@@ -213,63 +225,129 @@ def test_sensors_have_own_stems_and_share_the_trunk():
 def test_learned_posemb_and_shared_decoder_variants():
   images = {s: jnp.zeros((2, S, S, 3)) for s in SENSORS}
   rngs = {'params': RNG, 'masking': RNG}
-  learn = t3.make_t3({**CFG, 'posemb': 'learn'})
+  learn = t3.make_t3(dict(CFG, posemb='learn'))
   params = jax.eval_shape(lambda: learn.init(RNG, images))['params']
-  assert params['stem_gelslim']['pos_embedding'].shape == (1, 16, CFG['embed_dim'])
-  shared = t3_pretrain.make_pretrainer({**CFG, 'share_decoder': True}, 'mae')
+  assert params['stem_gelslim']['pos_embedding'].shape == (1, 16, CFG.embed_dim)
+  shared = t3_pretrainer.make_pretrainer(_config(share_decoder=True))
   params = jax.eval_shape(lambda: shared.init(rngs, images))['params']
   assert set(params) == {'backbone', 'decoder'}
   out = jax.eval_shape(lambda: shared.init_with_output(rngs, images)[0])
   assert out['bubble']['pred'].shape == (2, 16, 8 * 8 * 3)
   assert out['bubble']['mask'].shape == (2, 16)
   with pytest.raises(ValueError, match='Unknown posemb'):
-    jax.eval_shape(lambda: t3.make_t3({**CFG, 'posemb': 'rope'}).init(RNG, images))
+    jax.eval_shape(lambda: t3.make_t3(dict(CFG, posemb='rope')).init(RNG, images))
+
+
+# ---- configs and optimiser ----
+
+def test_config_sizes_and_argument_errors():
+  demo, tiny, paper = (t3_configs.get_config(f'size={s}') for s in ('demo', 'tiny', 'paper'))
+  assert (paper.model.embed_dim, paper.model.encoder_depth, paper.model.trunk_depth) == (384, 3, 9)
+  assert (paper.data.image_size, paper.pretraining.decoder_dim) == (224, 512)
+  assert demo.data.image_size == loader.load_config(loader.config_path('demo')).data.image_size
+  assert (tiny.data.image_size, tiny.train.num_steps, tiny.train.global_batch_size) == (32, 10, 16)
+  assert t3_configs.get_config('size=tiny,image_size=16').data.image_size == 16
+  # The optimiser fields are CTTP's, plus the two MAE ones make_optimizer reads.
+  cttp_optim = set(loader.load_config(loader.config_path('demo')).optim)
+  assert cttp_optim | {'b2', 'decay_kernels_only'} == set(tiny.optim)
+  for arg, message in [('size=huge', "size='huge'"), ('mode=simclr', "mode='simclr'"),
+                       ('depth=3', "'depth' is not known")]:
+    with pytest.raises(loader.ConfigError, match=message):
+      t3_configs.get_config(arg)
+  bad = t3_pretrainer.T3Pretrainer(MODEL, 'simclr')
+  with pytest.raises(ValueError, match='Unknown T3 pretraining mode'):
+    bad.init(RNG, {s: BATCH[s] for s in SENSORS})
+
+
+def test_optimizer_is_maes_adamw():
+  """Two steps of train.make_optimizer on T3's optim section vs AdamW written out in
+  numpy: betas (0.9, 0.95), eps 1e-8, lr 1.5e-4 on a cosine decay, decoupled decay
+  0.05 on kernels only."""
+  config = _config()
+  steps = 4
+  tx = train.make_optimizer(config, total_steps=steps)
+  params = {'dense': {'kernel': jnp.full((2, 2), 2.0), 'bias': jnp.full((2,), 3.0)}}
+  grads = [{'dense': {'kernel': jnp.full((2, 2), 0.5 * (k + 1)), 'bias': jnp.full((2,), -1.0)}}
+           for k in range(2)]
+  opt_state = tx.init(params)
+  got = params
+  for g in grads:
+    updates, opt_state = tx.update(g, opt_state, got)
+    got = jax.tree.map(lambda p, u: p + u, got, updates)
+  for name, decays in (('kernel', True), ('bias', False)):
+    p = np.asarray(params['dense'][name], np.float64)
+    m = v = 0.0
+    for t, g in enumerate(grads, start=1):
+      g = np.asarray(g['dense'][name], np.float64)
+      lr = 0.5 * 1.5e-4 * (1 + np.cos(np.pi * (t - 1) / steps))
+      m, v = 0.9 * m + 0.1 * g, 0.95 * v + 0.05 * g ** 2
+      step = (m / (1 - 0.9 ** t)) / (np.sqrt(v / (1 - 0.95 ** t)) + 1e-8)
+      p = p - lr * (step + (0.05 * p if decays else 0.0))
+    np.testing.assert_allclose(np.asarray(got['dense'][name]), p, rtol=1e-6, err_msg=name)
 
 
 # ---- pretraining ----
 
-def test_config_and_argument_errors():
-  with pytest.raises(ValueError, match='Unknown T3 config keys'):
-    t3_pretrain.make_pretrainer({**CFG, 'decoder_width': 3}, 'mae')
-  with pytest.raises(ValueError, match='pose_mean'):
-    t3_pretrain.make_loss_fn(t3_pretrain.make_pretrainer(CFG, 'pose'))
-  with pytest.raises(ValueError, match='Unknown T3 pretraining mode'):
-    t3_pretrain.make_pretrainer(CFG, 'simclr').init(RNG, {s: BATCH[s] for s in SENSORS})
-
-
-@pytest.mark.parametrize('mode', t3_pretrain.MODES)
-def test_pretraining_lowers_the_loss(mode):
-  pose_mean, pose_std = t3_pretrain.pose_statistics(BATCH['pose'])
-  pretrainer = t3_pretrain.make_pretrainer(CFG, mode, 12, (32,))
-  batch = t3_pretrain.select_batch(pretrainer, BATCH)
+def _fixed_batch_run(mode, num_steps=8):
+  """num_steps of the compiled T3 step on BATCH: (params0, state, logged losses)."""
+  config = _config(mode=mode, pose_hidden_dims=(32,))
+  config.optim.learning_rate, config.optim.schedule = 3e-3, 'constant'
+  pretrainer = t3_pretrainer.make_pretrainer(config)
+  tx = train.make_optimizer(config, num_steps)
+  pose_stats = t3_pretrainer.pose_statistics(BATCH['pose'])
+  mesh = training_loop.make_mesh()
+  replicated = jax.sharding.NamedSharding(mesh, jax.sharding.PartitionSpec())
+  state = t3_train.state_initializer(pretrainer, tx, config, pose_stats)()
+  params0 = jax.tree.map(np.asarray, state.params)
+  state = jax.device_put(state, replicated)  # As the training loop does.
+  step = t3_train.compile_step(pretrainer, tx, config, mesh)
+  batch = training_loop.shard_batch(BATCH, mesh, t3_pretrainer.batch_keys(pretrainer))
   assert 'finger' not in batch
-  params0 = t3_pretrain.init_params(pretrainer, batch, RNG)
+  losses = []
+  for _ in range(num_steps):
+    state, metrics = step(state, batch)
+    assert not bool(metrics['nonfinite'])
+    losses.append(float(metrics['loss']))
+  assert int(state.step) == num_steps and step._cache_size() == 1  # pylint: disable=protected-access
+  return pretrainer, params0, state, losses
+
+
+@pytest.mark.parametrize('mode', t3_pretrainer.MODES)
+def test_pretraining_lowers_the_loss(mode):
+  pretrainer, params0, state, seen = _fixed_batch_run(mode)
+  batch = {k: BATCH[k] for k in t3_pretrainer.batch_keys(pretrainer)}
   if mode == 'mae':
     assert set(params0) == {'backbone', 'decoder_bubble', 'decoder_gelslim'}
     # MAE masks differ per step: compare before/after under one fixed mask.
-    loss_fn = jax.jit(t3_pretrain.make_loss_fn(pretrainer))
+    loss_fn = jax.jit(lambda p, r: t3_pretrainer.pretrain_loss(
+        pretrainer, p, batch, r, (state.pose_mean, state.pose_std)))
     eval_rng = jax.random.key(7, impl='rbg')
-    loss0, metrics0 = loss_fn(params0, batch, eval_rng)
+    loss0, metrics0 = loss_fn(params0, eval_rng)
     assert float(metrics0['loss_bubble']) > 0 and float(metrics0['loss_gelslim']) > 0
-  seen = []
-  params = t3_pretrain.pretrain_t3(
-      CFG, mode, itertools.repeat(BATCH), num_steps=8, lr=3e-3, seed=RNG, params=params0,
-      schedule='constant', num_classes=12, pose_mean=pose_mean, pose_std=pose_std,
-      pose_hidden_dims=(32,), on_step=lambda i, m: seen.append((i, float(m['loss']))))
-  assert [i for i, _ in seen] == list(range(8))
-  if mode == 'mae':
-    loss1, _ = loss_fn(params, batch, eval_rng)
+    loss1, _ = loss_fn(state.params, eval_rng)
   else:
     # No randomness: the loss logged at step i is the loss of the step-i params.
-    loss0, loss1 = seen[0][1], seen[-1][1]
+    loss0, loss1 = seen[0], seen[-1]
     if mode == 'class':
       np.testing.assert_allclose(loss0, np.log(12), rtol=1e-5)  # zero-init head
   assert float(loss1) < 0.9 * float(loss0), (mode, float(loss0), float(loss1))
+  if mode == 'pose':  # The state carries the standardisation it trained with.
+    np.testing.assert_allclose(state.pose_mean, BATCH['pose'].mean(0), rtol=1e-5)
+    np.testing.assert_allclose(state.pose_std, BATCH['pose'].std(0), rtol=1e-5)
   # The backbone drops straight into T3Model for evaluation.
-  h, _ = EMBED['gelslim']({'params': params['backbone']}, BATCH['gelslim'])
-  assert h.shape == (B, CFG['embed_dim']) and np.all(np.isfinite(np.asarray(h)))
-  if mode == 'class':
-    # Same settings and shapes: the compiled step is reused, nothing recompiles.
-    with pytest.raises(ValueError, match='ran out after 2 of 8'):
-      t3_pretrain.pretrain_t3(CFG, mode, [BATCH, BATCH], num_steps=8, lr=3e-3, seed=RNG,
-                              params=params0, schedule='constant', pose_hidden_dims=(32,))
+  h, _ = EMBED['gelslim']({'params': state.params['backbone']}, BATCH['gelslim'])
+  assert h.shape == (B, CFG.embed_dim) and np.all(np.isfinite(np.asarray(h)))
+
+
+def test_nonfinite_batch_leaves_the_state_unchanged():
+  config = _config(mode='class')
+  pretrainer = t3_pretrainer.make_pretrainer(config)
+  tx = train.make_optimizer(config, 10)
+  state = t3_train.state_initializer(pretrainer, tx, config, (np.zeros(3), np.ones(3)))()
+  batch = {k: BATCH[k].copy() for k in t3_pretrainer.batch_keys(pretrainer)}
+  batch['bubble'][0, 0, 0, 0] = np.nan
+  new_state, metrics = jax.jit(lambda s, b: t3_train.train_step(
+      s, b, RNG, pretrainer=pretrainer, tx=tx))(state, batch)
+  assert bool(metrics['nonfinite'])
+  for x, y in zip(jax.tree.leaves(state), jax.tree.leaves(new_state)):
+    np.testing.assert_array_equal(x, y)
