@@ -4,7 +4,7 @@ r"""T3 baseline pretraining (docs/paper_settings.md §2): one size, one mode.
       --data-dir DATA --workdir runs/t3_demo_mae [--config.train.num_steps=300 ...]
 
 Arguments (`key=value`, comma-separated):
-  size:  demo (CPU, minutes), tiny (tests, seconds) or paper (the authors'
+  size:  demo (CPU-sized), tiny (tests: 10 steps in seconds) or paper (the authors'
          ViT-S-like widths at 224 px, for a GPU).
   mode:  mae (masked autoencoding), class (tool classification) or pose
          (in-hand pose regression): the three T3 baselines.
