@@ -16,9 +16,10 @@ Produces, in the workdir: checkpoints/ (orbax: train state, grain iterator
 state, config; rerunning resumes, a different config is refused),
 metrics.jsonl and tensorboard/ (loss, loss_<sensor>, grad_norm, acc_<sensor>
 for class, pairs_per_s), config.json. The backbone (state.params['backbone'])
-is what the baselines evaluate (`t3_train.load_backbone`). At initialisation
-the class loss is log 12 (zero-initialised head) and the MAE and pose losses
-are about 1 (standardised targets); all three fall during training.
+is what the baselines evaluate (`t3_train.load_backbone`). The class loss
+starts at log 12 (zero-initialised head); every mode's loss falls during
+training (tests/test_t3.py). size=tiny,image_size=16 (the tiny baselines
+preset) runs its 10 steps in about 20 s on 2 CPU cores, most of it compiling.
 """
 
 import ml_collections
