@@ -19,7 +19,7 @@ for class, pairs_per_s), config.json. The backbone (state.params['backbone'])
 is what the baselines evaluate (`t3_train.load_backbone`). The class loss
 starts at log 12 (zero-initialised head); every mode's loss falls during
 training (tests/test_t3.py). size=tiny,image_size=16 (the tiny baselines
-preset) runs its 10 steps in about 20 s on 2 CPU cores, most of it compiling.
+preset) runs its 10 steps in about 20 s on 2 CPU cores, most of it start-up and compiling.
 """
 
 import ml_collections
