@@ -2,7 +2,7 @@
 
     config = load_config(config_path("t3") + ":size=demo,mode=mae")
     config.data.dir = DATA
-    t3_train.train(config, "runs/t3_mae")       # or python -m cttp_jax.t3_main
+    t3_train.train(config, "runs/t3_mae")       # or cttp-t3-train
     params, config = t3_train.load_backbone("runs/t3_mae")
 
 Everything CTTP's `train.train` does (orbax checkpoints of state + grain

@@ -100,7 +100,7 @@ def test_setup_sets_the_flags_and_preloads_mimalloc_in_one_reexecution():
   assert child(_clean_env(CTTP_XLA_DEFAULTS="0")) == (["none", "False"], 1)
 
 
-@pytest.mark.parametrize("module", ["cttp_jax.cli.train", "cttp_jax.cli.evaluate",
+@pytest.mark.parametrize("module", ["cttp_jax.cli.train", "cttp_jax.cli.t3_train", "cttp_jax.cli.evaluate",
                                     "cttp_jax.cli.convert_weights",
                                     "experiments.batch_size_sweep", "experiments.baselines"])
 def test_every_entry_point_sets_up_the_runtime_before_main(module, monkeypatch):

@@ -107,7 +107,7 @@ def _logged(workdir):
 def test_killed_t3_run_resumes_identically(tiny_dataset_dir, tmp_path, mode):
   steps, every = 160, 20
   killed = str(tmp_path / "killed")
-  cmd = [sys.executable, "-m", "cttp_jax.t3_main",
+  cmd = [sys.executable, "-m", "cttp_jax.cli.t3_train",
          f"--config={REPO}/cttp_jax/configs/t3.py:{CONFIG_ARG},mode={mode}",
          f"--data-dir={tiny_dataset_dir}", f"--workdir={killed}",
          f"--config.train.num_steps={steps}", f"--config.train.checkpoint_every_steps={every}",

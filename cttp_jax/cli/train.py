@@ -28,9 +28,12 @@ PROG = "cttp-train"
 _OVERRIDE = "--config."
 
 
-def parse_args(argv):
-  """argv -> (the parsed arguments, the `a.b=value` config overrides in order)."""
-  parser = common.ArgumentParser(PROG, __doc__)
+def parse_args(argv, prog: str = PROG, doc: str = __doc__):
+  """argv -> (the parsed arguments, the `a.b=value` config overrides in order).
+
+  The arguments of every command that trains from a config file (cttp-train, cttp-t3-train).
+  """
+  parser = common.ArgumentParser(prog, doc)
   parser.add_argument("--config", required=True, metavar="SPEC",
                       help="path/to/config.py[:key=value,...]: a config file and the "
                            "argument its get_config() takes")

@@ -1,6 +1,6 @@
 r"""T3 baseline pretraining (docs/paper_settings.md §2): one size, one mode.
 
-  python -m cttp_jax.t3_main --config cttp_jax/configs/t3.py:size=demo,mode=mae \
+  cttp-t3-train --config cttp_jax/configs/t3.py:size=demo,mode=mae \
       --data-dir DATA --workdir runs/t3_demo_mae [--config.train.num_steps=300 ...]
 
 Arguments (`key=value`, comma-separated):
