@@ -16,6 +16,9 @@ import orbax.checkpoint as ocp
 from cttp_jax import metrics_writer
 
 ITEMS = ("state", "data", "config")
+# Config sections of evaluation only: they change neither training nor features,
+# so a run resumes whatever they say ("eval": runs saved before config.evals).
+EVAL_KEYS = ("evals", "eval_batch_size", "eval")
 
 
 class ConfigMismatch(ValueError):
@@ -60,7 +63,8 @@ def restore_latest(manager: ocp.CheckpointManager, abstract_state: Any, data_ite
     return None, 0
   saved = manager.restore(step, args=ocp.args.Composite(config=ocp.args.JsonRestore()))["config"]
   current = metrics_writer.config_to_dict(config)
-  differences = _diff_keys(saved, current)
+  differences = _diff_keys(*({k: v for k, v in c.items() if k not in EVAL_KEYS}
+                             for c in (saved, current)))
   if differences:
     raise ConfigMismatch(
         f"{manager.directory} holds checkpoints of a different config; use a new --workdir "

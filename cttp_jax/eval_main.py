@@ -1,11 +1,13 @@
 r"""cttp-eval: the paper's evaluation of a trained CTTP run.
 
   cttp-eval --workdir RUN [--data-dir DIR] [--out RUN/eval] [--refresh-features]
+      [--evals linear_probe,alignment]
 
-Writes RUN/eval/results.json, paper-format tables (classification.md/.tex,
-pose_unseen_grasps.md/.tex, pose_unseen_tools.md/.tex), a t-SNE PNG, and the
-cached features (RUN/eval/features/<split>.npz) the notebook reads.
-Evaluation settings come from the run's config (`eval` section).
+Runs the evaluators of the run's config.evals (all, or those named by
+--evals; cttp_jax/evaluation/evaluators/) and writes RUN/eval/results.json,
+paper-format tables (classification.md/.tex, pose_unseen_grasps.md/.tex,
+pose_unseen_tools.md/.tex) where their results were computed, a t-SNE PNG, and
+the cached features (RUN/eval/features/<split>.npz) the notebook reads.
 """
 
 from __future__ import annotations
@@ -22,24 +24,39 @@ def main(argv=None) -> None:
   parser.add_argument("--data-dir", help="dataset directory (default: the run's)")
   parser.add_argument("--out", help="output directory (default: WORKDIR/eval)")
   parser.add_argument("--step", type=int, help="checkpoint step (default: the latest)")
+  parser.add_argument("--evals", help="comma-separated evaluators of the run's config.evals "
+                      "(default: all of them)")
   parser.add_argument("--refresh-features", action="store_true",
                       help="recompute cached features even if present")
   args = parser.parse_args(argv)
   from cttp_jax import inference  # pylint: disable=g-import-not-at-top
   from cttp_jax.data import dataset as dataset_lib  # pylint: disable=g-import-not-at-top
   from cttp_jax.evaluation import evaluate  # pylint: disable=g-import-not-at-top
+  from cttp_jax.evaluation import registry  # pylint: disable=g-import-not-at-top
   try:
     encoder = inference.load_run(args.workdir, args.step)
   except FileNotFoundError as e:
     raise SystemExit(f"cttp-eval: error: {e}") from None
+  if "evals" not in encoder.config:
+    raise SystemExit(f"cttp-eval: error: {args.workdir} was trained before config.evals "
+                     "existed; retrain it with a current config")
+  names = args.evals.split(",") if args.evals else None
+  try:
+    evals = registry.select(encoder.config.evals, names)
+    registry.check(evals)
+  except registry.EvalConfigError as e:
+    raise SystemExit(f"cttp-eval: error: {e}") from None
   ds = dataset_lib.open_dataset(args.data_dir or encoder.config.data.dir)
   out = args.out or os.path.join(args.workdir, "eval")
-  results = evaluate.evaluate_encoder(encoder, ds, out, encoder.config.eval,
+  results = evaluate.evaluate_encoder(encoder, ds, out, evals,
+                                      batch_size=encoder.config.eval_batch_size,
                                       refresh=args.refresh_features)
   paths = evaluate.write_report({"CTTP": results}, out)
   print(evaluate.summary_line(results))
-  print(f"Wrote {os.path.join(out, 'results.json')}, {', '.join(sorted(paths))} and "
-        f"{results.get('tsne_png')}")
+  written = [os.path.join(out, "results.json"), *sorted(paths)]
+  if "tsne_png" in results:
+    written.append(results["tsne_png"])
+  print(f"Wrote {', '.join(written)}")
 
 
 if __name__ == "__main__":

@@ -41,23 +41,33 @@ class TrainedEncoder:
     """Names this encoder exactly: its training config and checkpoint step."""
     from cttp_jax import metrics_writer  # pylint: disable=g-import-not-at-top
     config = metrics_writer.config_to_dict(self.config)
-    config.pop("eval", None)  # Evaluation settings do not change the features.
+    for key in checkpointing.EVAL_KEYS:  # Evaluation settings do not change the features.
+      config.pop(key, None)
     return {"name": "cttp", "workdir": os.path.abspath(self.workdir), "step": self.step,
             "config": config}
-
-  @functools.cached_property
-  def _embed_fn(self):
-    @functools.partial(jax.jit, static_argnums=2)
-    def embed(variables, x, sensor):
-      sensor_vars = cttp_lib.sensor_variables(self.model, variables["params"],
-                                              variables["batch_stats"], sensor)
-      return self.model.apply(sensor_vars, x, sensor, method=cttp_lib.CTTPModel.embed)
-    return embed
 
   def embed(self, images: np.ndarray, sensor: str, batch_size: int = 128
             ) -> tuple[np.ndarray, np.ndarray]:
     """(h, z) float32 numpy for preprocessed images [N, S, S, 3], in eval mode."""
-    return batched_embed(self._embed_fn, self.variables, images, sensor, batch_size)
+    return batched_embed(functools.partial(_embed, self.model), self.variables, images, sensor,
+                         batch_size)
+
+
+# One compiled function per model and shape, shared by every encoder of that
+# model (e.g. one built from the train state at each evaluation during training).
+@functools.partial(jax.jit, static_argnums=(0, 3))
+def _embed(model: cttp_lib.CTTPModel, variables, x, sensor: str):
+  sensor_vars = cttp_lib.sensor_variables(model, variables["params"], variables["batch_stats"],
+                                          sensor)
+  return model.apply(sensor_vars, x, sensor, method=cttp_lib.CTTPModel.embed)
+
+
+def from_state(model: cttp_lib.CTTPModel, state: Any, config: ml_collections.ConfigDict,
+               workdir: str = "") -> TrainedEncoder:
+  """The encoder of a train state (anything with step, params, batch_stats)."""
+  return TrainedEncoder(model=model, variables={"params": state.params,
+                                                "batch_stats": state.batch_stats},
+                        config=config, step=int(state.step), workdir=workdir)
 
 
 def batched_embed(fn, variables, images: np.ndarray, sensor: str, batch_size: int

@@ -31,7 +31,7 @@ def main(argv):
   if _MULTIHOST.value:
     jax.distributed.initialize()
   from cttp_jax import train  # pylint: disable=g-import-not-at-top
-  from cttp_jax import evaluate_run  # pylint: disable=g-import-not-at-top
+  from cttp_jax.evaluation import evaluate  # pylint: disable=g-import-not-at-top
   config = _CONFIG.value
   with config.unlocked():
     if _DATA_DIR.value:
@@ -40,7 +40,8 @@ def main(argv):
   summary = train.train(config, workdir)
   del summary["state"]
   if jax.process_index() == 0:
-    summary["retrieval"] = evaluate_run.final_retrieval(config, workdir)
+    summary["retrieval"] = evaluate.evaluate_checkpoint(workdir, ["retrieval"],
+                                                        data_dir=config.data.dir)
     print(json.dumps(summary, indent=2))
 
 

@@ -174,7 +174,12 @@ def shard_batch(batch: Mapping[str, np.ndarray], mesh: Mesh, keys) -> dict[str, 
           for k in keys}
 
 
-def total_steps(config: ml_collections.ConfigDict, num_train_examples: int) -> int:
+def total_steps(config: ml_collections.ConfigDict, num_train_examples: int | None = None) -> int:
+  """Optimiser steps of a run: the one place the project derives them.
+
+  `num_train_examples` (the train split's size) is needed only when the length
+  is in epochs; a length in examples (`train.num_examples`) fixes the steps alone.
+  """
   t = config.train
   bs = t.global_batch_size
   if bs <= 0:
@@ -185,14 +190,19 @@ def total_steps(config: ml_collections.ConfigDict, num_train_examples: int) -> i
   if t.num_epochs:
     if t.num_epochs < 0:
       raise ValueError(f"config.train.num_epochs must be positive, got {t.num_epochs}")
+    if num_train_examples is None:
+      raise ValueError("config.train.num_epochs is set: the number of steps needs the train "
+                       "split's size (num_train_examples)")
     steps = t.num_epochs * pipeline.steps_per_epoch(num_train_examples, bs)
   else:
     if t.num_examples < 0:
       raise ValueError(f"config.train.num_examples must be positive, got {t.num_examples}")
     steps = t.num_examples // bs
   if steps <= 0:
-    raise ValueError(f"Training would run 0 steps ({num_train_examples} train examples, "
-                     f"batch {bs}); lengthen it or lower the batch size")
+    length = (f"{t.num_examples} examples" if t.num_examples else
+              f"{t.num_epochs} epochs of {num_train_examples} train examples")
+    raise ValueError(f"Training would run 0 steps ({length}, batch {bs}); lengthen it or "
+                     "lower the batch size")
   return steps
 
 

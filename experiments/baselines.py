@@ -11,7 +11,8 @@ The paper's fairness rule is kept: T3 Class PT appears only in the pose
 tables and T3 Pose PT only in the classification chart, so each is judged on
 the task it was not pretrained on. Writes WORKDIR/baselines_report.md,
 baselines_results.json, baselines_classification.png, tables and a t-SNE grid.
-Every step is resumable.
+Every step is resumable. The presets (dataset, training config, T3 settings) are
+experiments/configs/baselines.py.
 """
 
 from __future__ import annotations
@@ -24,17 +25,22 @@ import jax
 from flax import serialization
 import numpy as np
 
+import ml_collections
+
 from cttp_jax import inference
 from cttp_jax import t3_pretrain
+from cttp_jax.configs import demo as demo_config
+from cttp_jax.configs import loader
 from cttp_jax.data import pipeline
 from cttp_jax import io_util
 from cttp_jax.evaluation import encoders
 from cttp_jax.evaluation import evaluate
-from cttp_jax.evaluation import sweep
+from cttp_jax.evaluation import plots
+from cttp_jax.evaluation import registry
 from cttp_jax.evaluation import tables
 from cttp_jax.evaluation import tsne
+from cttp_jax.models import t3 as t3_lib
 from experiments import common
-from experiments import presets
 
 MODES = {"T3 PT": "mae", "T3 Class PT": "class", "T3 Pose PT": "pose"}
 NOT_FOR_CLASSIFICATION = ("T3 Class PT",)
@@ -54,12 +60,29 @@ def _load_params(path: str):
     return serialization.msgpack_restore(f.read())
 
 
-def pretrained_t3(preset: presets.Preset, ds, mode: str, workdir: str, seed: int):
+def t3_model_config(spec: str) -> dict:
+  """The T3 settings of `spec` ("size=demo|tiny|paper").
+
+  Stands in for cttp_jax/configs/t3.py's get_config(spec) until that file exists.
+  """
+  size = loader.parse_arg(spec, size="demo").size
+  if size == "demo":  # A small T3 for CPU, at the demo config's image size.
+    return dict(patch_size=8, embed_dim=64, num_heads=4, encoder_depth=1, trunk_depth=3,
+                mlp_ratio=4.0, image_size=demo_config.get_config().data.image_size,
+                mask_ratio=0.4, decoder_dim=64, decoder_depth=2, decoder_heads=4)
+  if size == "tiny":
+    return dict(t3_lib.t3_tiny_config(), image_size=16)
+  if size == "paper":
+    return t3_lib.t3_paper_config()
+  raise loader.ConfigError(f"T3 config {spec!r}: size must be demo, tiny or paper")
+
+
+def pretrained_t3(preset: ml_collections.ConfigDict, ds, mode: str, workdir: str, seed: int):
   """T3 backbone params for `mode`, pretrained once and kept in workdir."""
   path = os.path.join(workdir, f"t3_{mode}", "params.msgpack")
   if os.path.exists(path):
     return _load_params(path)
-  cfg = preset.t3
+  cfg = t3_model_config(preset.t3)
   input_config = pipeline.InputConfig(image_size=cfg["image_size"],
                                       global_batch_size=preset.t3_batch_size, seed=seed)
   batches = iter(pipeline.train_dataset(ds, "train", input_config))
@@ -78,16 +101,14 @@ def main(argv=None) -> None:
   parser.add_argument("--cttp-run", help="an existing cttp-train run to evaluate as CTTP")
   parser.add_argument("--imagenet-weights", help="a cttp-convert-weights output directory")
   args = parser.parse_args(argv)
-  preset = common.get_preset(args.preset, "cttp-baselines")
+  preset = common.load_preset("baselines", args.preset, "cttp-baselines")
 
   start = time.perf_counter()
   workdir = os.path.abspath(args.workdir)
   os.makedirs(workdir, exist_ok=True)
-  ds = common.ensure_dataset(args.data_dir, workdir, preset.dataset_config)
-  config = preset.training_config()
-  config.data.dir = ds.directory
-  seed = preset.seeds[0]
-  config.seed = seed
+  ds = common.ensure_dataset(args.data_dir, workdir, preset.dataset)
+  seed = preset.seed
+  config = common.training_config(preset.train_config, [f"data.dir={ds.directory}"], seed=seed)
 
   cttp_run = args.cttp_run or os.path.join(workdir, "cttp")
   if not args.cttp_run:
@@ -102,16 +123,17 @@ def main(argv=None) -> None:
                               "(--imagenet-weights; see docs/baselines.md)")
   for label, mode in MODES.items():
     params = pretrained_t3(preset, ds, mode, workdir, seed)
-    methods[label] = encoders.t3(params, preset.t3, mode,
+    methods[label] = encoders.t3(params, t3_model_config(preset.t3), mode,
                                  {"steps": preset.t3_steps, "seed": seed,
                                   "batch_size": preset.t3_batch_size})
     print(f"[baselines] {label} ready ({time.perf_counter() - start:.0f} s)", flush=True)
 
   results, panels = {}, []
+  evals = registry.select(config.evals, exclude=("tsne",))  # One t-SNE grid for all.
   for label, encoder in methods.items():
     out = os.path.join(workdir, "eval", label.lower().replace(" ", "_"))
-    results[label] = evaluate.evaluate_encoder(encoder, ds, out, config.eval, name=label,
-                                               plots=False)
+    results[label] = evaluate.evaluate_encoder(encoder, ds, out, evals, name=label,
+                                               batch_size=config.eval_batch_size)
     panels.append(common.tsne_panel(label, out))
     print(f"[baselines] {label}: {evaluate.summary_line(results[label])} "
           f"({time.perf_counter() - start:.0f} s)", flush=True)
@@ -123,17 +145,17 @@ def main(argv=None) -> None:
   for name, text in written.items():
     with open(os.path.join(workdir, f"baselines_{name}"), "w") as f:
       f.write(text)
-  series = {m: {k: (v, 0.0, 1) for k, v in sweep.summarise(results[m]).items()}
+  series = {m: {k: (v, 0.0, 1) for k, v in registry.summarise(results[m]).items()}
             for m in classification}
-  figure = sweep.grouped_accuracy_bars(
+  figure = plots.grouped_accuracy_bars(
       series, os.path.join(workdir, "baselines_classification.png"),
-      f"CTTP vs baselines ({ds.metadata.get('source', 'real')} data, {preset.name} preset)")
+      f"CTTP vs baselines ({ds.metadata.get('source', 'real')} data, {preset.preset} preset)")
   grid = tsne.tsne_grid(panels, os.path.join(workdir, "baselines_tsne.png"), key="h",
                         tool_names=ds.tool_names, max_points=400, max_iter=750)
   io_util.write_json_atomic(os.path.join(workdir, "baselines_results.json"),
                               {"results": results, "skipped": skipped})
   source = ds.metadata.get("source", "real")
-  report = [f"# CTTP vs baselines ({preset.name} preset, {source} data)", "",
+  report = [f"# CTTP vs baselines ({preset.preset} preset, {source} data)", "",
             f"All numbers below are measured on **{source}** data "
             f"(`{ds.directory}`) unless a row is marked (paper).", "",
             "## Tool classification (linear probe on h, top-1 %)", "",

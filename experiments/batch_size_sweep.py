@@ -11,7 +11,8 @@ accuracy bars, the alignment-vs-discrimination chart and a t-SNE grid.
 Resumable: finished runs are not retrained; an interrupted one resumes from
 its checkpoint. Without --data-dir the preset's simulated dataset is built
 into WORKDIR/data first. The demo preset takes about 7 minutes on a quiet
-2-core CPU and should reproduce docs/sweep_demo_report.md exactly.
+2-core CPU and should reproduce docs/sweep_demo_report.md exactly. The presets
+(dataset, training config, batch sizes, seeds, epochs) are experiments/configs/sweep.py.
 """
 
 from __future__ import annotations
@@ -21,12 +22,15 @@ import os
 import sys
 import time
 
+import ml_collections
+
 from cttp_jax import io_util
+from cttp_jax import train
 from cttp_jax.evaluation import evaluate
-from cttp_jax.evaluation import sweep
+from cttp_jax.evaluation import registry
 from cttp_jax.evaluation import tsne
 from experiments import common
-from experiments import presets
+from experiments import sweep_report
 
 
 def _sizes(text: str) -> tuple[int, ...]:
@@ -39,19 +43,17 @@ def _sizes(text: str) -> tuple[int, ...]:
   return sizes
 
 
-def run_config(preset: presets.Preset, data_dir: str, batch_size: int, seed: int,
-               num_train: int):
-  config = preset.training_config()
-  config.data.dir = data_dir
-  config.seed = seed
-  config.train.global_batch_size = batch_size
-  config.train.num_epochs = 0
-  config.train.num_examples = int(round(preset.train_epochs * num_train))
-  # Log and checkpoint at a similar wall-clock rhythm whatever the batch size.
-  steps = config.train.num_examples // batch_size
-  config.train.log_every_steps = max(1, min(50, steps // 20))
-  config.train.checkpoint_every_steps = max(10, steps // 4)
-  return config
+def examples_per_run(sweep: ml_collections.ConfigDict, num_train: int) -> int:
+  """Pairs every run sees, whatever its batch size: `sweep.epochs` passes over train."""
+  return int(round(sweep.epochs * num_train))
+
+
+def run_config(sweep: ml_collections.ConfigDict, data_dir: str, batch_size: int, seed: int,
+               num_train: int) -> ml_collections.ConfigDict:
+  """The training config of one run, from the training config's own arguments."""
+  return common.training_config(sweep.train_config, [f"data.dir={data_dir}"],
+                                batch_size=batch_size, seed=seed,
+                                num_examples=examples_per_run(sweep, num_train))
 
 
 def main(argv=None) -> None:
@@ -59,14 +61,14 @@ def main(argv=None) -> None:
   parser.add_argument("--batch-sizes", type=_sizes, help="e.g. 16,32,64,128,256")
   parser.add_argument("--seeds", type=_sizes, help="e.g. 42,43,44 for error bars")
   args = parser.parse_args(argv)
-  preset = common.get_preset(args.preset, "cttp-sweep")
+  sweep = common.load_preset("sweep", args.preset, "cttp-sweep")
 
   start = time.perf_counter()
   workdir = os.path.abspath(args.workdir)
   os.makedirs(workdir, exist_ok=True)
-  batch_sizes = args.batch_sizes or preset.batch_sizes
-  seeds = args.seeds or preset.seeds
-  ds = common.ensure_dataset(args.data_dir, workdir, preset.dataset_config)
+  batch_sizes = args.batch_sizes or sweep.batch_sizes
+  seeds = args.seeds or sweep.seeds
+  ds = common.ensure_dataset(args.data_dir, workdir, sweep.dataset)
   num_train = ds.num_examples("train")
   print(f"[sweep] dataset {ds.directory}: {num_train} train pairs "
         f"({time.perf_counter() - start:.0f} s)", flush=True)
@@ -76,40 +78,41 @@ def main(argv=None) -> None:
       if num_train < bs:
         raise SystemExit(f"cttp-sweep: error: batch size {bs} exceeds the {num_train} train pairs")
       run_dir = os.path.join(workdir, "runs", f"bs{bs}_seed{seed}")
-      config = run_config(preset, ds.directory, bs, seed, num_train)
+      config = run_config(sweep, ds.directory, bs, seed, num_train)
       common.train_run(config, run_dir)
       results = common.evaluate_run(run_dir, ds)
-      summaries.setdefault(bs, []).append(sweep.summarise(results))
-      steps[bs] = config.train.num_examples // bs
+      summaries.setdefault(bs, []).append(registry.summarise(results))
+      steps[bs] = train.total_steps(config, num_train)
       run_dirs.setdefault(bs, []).append(run_dir)
       print(f"[sweep] batch {bs} seed {seed}: {evaluate.summary_line(results)} "
             f"({time.perf_counter() - start:.0f} s)", flush=True)
     tsne_panels.append(common.tsne_panel(f"batch {bs}", os.path.join(run_dirs[bs][0], "eval")))
 
-  agg = sweep.aggregate(summaries)
+  agg = sweep_report.aggregate(summaries)
   plots = {
-      "Classification accuracy by batch size": sweep.plot_accuracy_bars(
+      "Classification accuracy by batch size": sweep_report.plot_accuracy_bars(
           agg, os.path.join(workdir, "sweep_accuracy.png")),
-      "Alignment vs discrimination": sweep.plot_tradeoff(
+      "Alignment vs discrimination": sweep_report.plot_tradeoff(
           agg, os.path.join(workdir, "sweep_tradeoff.png")),
       "t-SNE per batch size (h)": tsne.tsne_grid(
           tsne_panels, os.path.join(workdir, "sweep_tsne.png"), key="h",
           tool_names=ds.tool_names, max_points=400, max_iter=750),
   }
-  eval_config = preset.training_config().eval
-  meta = {"preset": preset.name, "dataset": ds.directory,
+  probe = common.training_config(sweep.train_config).evals.linear_probe
+  meta = {"preset": sweep.preset, "dataset": ds.directory,
           "source": ds.metadata.get("source", "real"),
-          "examples_per_run": int(round(preset.train_epochs * num_train)), "steps": steps,
+          "examples_per_run": examples_per_run(sweep, num_train), "steps": steps,
           "seeds": list(seeds), "batch_sizes": list(batch_sizes),
-          "probe": dict(eval_config.probe), "runs": run_dirs}
+          "probe": {k: probe[k] for k in ("learning_rate", "epochs", "batch_size")},
+          "runs": run_dirs}
   io_util.write_json_atomic(os.path.join(workdir, "sweep_results.json"), {
       "meta": meta, "per_run": {str(bs): s for bs, s in summaries.items()},
       "aggregate": {str(bs): {k: list(v) for k, v in m.items()} for bs, m in agg.items()},
-      "verdict": sweep.verdict(agg)})
-  report = sweep.markdown_report(agg, meta, {t: os.path.basename(p) for t, p in plots.items()})
-  with open(os.path.join(workdir, "sweep_report.md"), "w") as f:
-    f.write(report)
-  print("\n".join(sweep.verdict(agg)))
+      "verdict": sweep_report.verdict(agg)})
+  report = sweep_report.markdown_report(agg, meta,
+                                        {t: os.path.basename(p) for t, p in plots.items()})
+  io_util.write_text_atomic(os.path.join(workdir, "sweep_report.md"), report)
+  print("\n".join(sweep_report.verdict(agg)))
   print(f"[sweep] wrote {workdir}/sweep_report.md, sweep_results.json and "
         f"{', '.join(os.path.basename(p) for p in plots.values())} in "
         f"{time.perf_counter() - start:.0f} s")

@@ -1,4 +1,4 @@
-"""Steps shared by the experiments: get a dataset, train a run, evaluate it.
+"""Steps shared by the experiments: load a preset, get a dataset, train a run, evaluate it.
 
 Each step is resumable: a built dataset is reused, a finished run is not
 retrained (an interrupted one resumes from its checkpoint), and an evaluated
@@ -9,42 +9,55 @@ from __future__ import annotations
 
 import argparse
 import os
-from typing import Any
+from typing import Any, Sequence
 
 import ml_collections
 
 from cttp_jax import inference
 from cttp_jax import train
+from cttp_jax.configs import loader
 from cttp_jax.data import dataset as dataset_lib
 from cttp_jax.data import stats as stats_lib
 from cttp_jax.evaluation import evaluate
 from cttp_jax.evaluation import features as features_lib
-from experiments import presets
+from cttp_jax.evaluation import registry
+from cttp_jax.evaluation.evaluators import tsne as tsne_evaluator
+from experiments.configs import common as presets_lib
 
-TSNE_SPLITS = ("unseen_grasps_test", "unseen_tools_test")  # Seen and unseen tools.
+CONFIG_DIR = os.path.join(os.path.dirname(os.path.abspath(__file__)), "configs")
 
 
 def make_parser(prog: str, doc: str) -> argparse.ArgumentParser:
   """The arguments every experiment takes."""
   parser = argparse.ArgumentParser(prog=prog, description=doc,
                                    formatter_class=argparse.RawDescriptionHelpFormatter)
-  parser.add_argument("--preset", default="demo", help=", ".join(presets.PRESETS))
+  parser.add_argument("--preset", default="demo", help=", ".join(presets_lib.PRESETS))
   parser.add_argument("--workdir", required=True)
   parser.add_argument("--data-dir", help="a built dataset (default: build the preset's)")
   return parser
 
 
-def get_preset(name: str, prog: str) -> presets.Preset:
+def load_preset(experiment: str, preset: str, prog: str) -> ml_collections.ConfigDict:
+  """experiments/configs/<experiment>.py:<preset>, or exits with the config's error."""
   try:
-    return presets.get_preset(name)
-  except ValueError as e:
+    return loader.load_config(f"{os.path.join(CONFIG_DIR, experiment)}.py:{preset}")
+  except loader.ConfigError as e:
     raise SystemExit(f"{prog}: error: {e}") from None
 
 
+def training_config(spec: str, overrides: Sequence[str] = (), **args) -> ml_collections.ConfigDict:
+  """The training config `spec` ("demo" or "demo:arg", a cttp_jax/configs name) with
+  more arguments (`batch_size=256`, ...) and field overrides."""
+  name, _, arg = spec.partition(":")
+  arg = ",".join([arg] * bool(arg) + [f"{k}={v}" for k, v in args.items()])
+  return loader.load_config(f"{loader.config_path(name)}:{arg}", overrides)
+
+
 def tsne_panel(title: str, eval_dir: str) -> tuple[str, dict, dict]:
-  """(title, Bubble features, GelSlim features) of the test splits cached in eval_dir."""
-  feats = [features_lib.load_cached(os.path.join(eval_dir, "features"), s)[0] for s in TSNE_SPLITS]
-  both = features_lib.concat_features(feats)
+  """(title, Bubble features, GelSlim features) of the t-SNE's splits cached in eval_dir."""
+  feats = {s: features_lib.load_cached(os.path.join(eval_dir, "features"), s)[0]
+           for s in tsne_evaluator.SPLITS}
+  both = tsne_evaluator.panel_features(feats)
   return title, both["bubble"], both["gelslim"]
 
 
@@ -72,9 +85,10 @@ def train_run(config: ml_collections.ConfigDict, run_dir: str) -> None:
   train.train(config, run_dir)
 
 
-def evaluate_run(run_dir: str, ds: dataset_lib.PairedDataset, name: str = "CTTP",
-                 plots: bool = False) -> dict[str, Any]:
-  """results.json of a trained run, computed once (features are cached too)."""
+def evaluate_run(run_dir: str, ds: dataset_lib.PairedDataset, name: str = "CTTP"
+                 ) -> dict[str, Any]:
+  """results.json of a trained run's config.evals but its t-SNE (the experiments draw
+  their own grid), computed once (features are cached too)."""
   out = os.path.join(run_dir, "eval")
   encoder = inference.load_run(run_dir)
   path = os.path.join(out, "results.json")
@@ -82,7 +96,8 @@ def evaluate_run(run_dir: str, ds: dataset_lib.PairedDataset, name: str = "CTTP"
     cached = evaluate.load_results(out).get(name)
     if cached and cached.get("encoder", {}).get("step") == encoder.step:
       return cached
-  results = evaluate.evaluate_encoder(encoder, ds, out, encoder.config.eval, name=name,
-                                      plots=plots)
+  evals = registry.select(encoder.config.evals, exclude=("tsne",))
+  results = evaluate.evaluate_encoder(encoder, ds, out, evals, name=name,
+                                      batch_size=encoder.config.eval_batch_size)
   evaluate.write_report({name: results}, out)
   return results

@@ -1,9 +1,25 @@
-"""Fields shared by every CTTP pretraining config; presets override them."""
+"""Fields shared by every CTTP pretraining config, and the arguments they all take.
+
+Each config file's `get_config(arg)` reads `arg` with `loader.parse_arg`:
+  batch_size    the global batch (default: the config's own);
+  seed          parameter init and data order (default 42);
+  num_examples  train on this many pairs whatever the batch size, as a
+                batch-size sweep does; 0 keeps the config's own length. When
+                set, the log and checkpoint rhythm follows the number of steps.
+"""
 
 import ml_collections
 
+from cttp_jax.configs import loader
+
+
+def parse_run_arg(arg: str | None, batch_size: int) -> ml_collections.ConfigDict:
+  """The arguments every training config takes, over that config's batch size."""
+  return loader.parse_arg(arg, batch_size=batch_size, seed=42, num_examples=0)
+
 
 def base_config() -> ml_collections.ConfigDict:
+  """The paper's settings; each config file changes what its scale needs."""
   c = ml_collections.ConfigDict()
   c.seed = 42
 
@@ -49,23 +65,47 @@ def base_config() -> ml_collections.ConfigDict:
   c.train.checkpoint_every_steps = 500
   c.train.keep_checkpoints = 2
 
-  c.eval = eval_config()
+  c.eval_batch_size = 128  # Rows per embedding call when evaluating.
+  c.evals = evals_config()
   return c
 
 
-def eval_config() -> ml_collections.ConfigDict:
-  """Downstream evaluation: the authors' probe settings (docs/paper_settings.md §2) and our
-  documented choices where they state none (pose head, metrics)."""
+def train_on_examples(c: ml_collections.ConfigDict, num_examples: int) -> ml_collections.ConfigDict:
+  """Sets the run's length to `num_examples` pairs (none when 0); returns `c`.
+
+  Logs and checkpoints then keep a similar wall-clock rhythm whatever the
+  batch size: about 20 logs (at most every 50 steps) and 4 checkpoints.
+  """
+  if not num_examples:
+    return c
+  from cttp_jax import train  # pylint: disable=g-import-not-at-top
+  c.train.num_epochs = 0
+  c.train.num_examples = num_examples
+  steps = train.total_steps(c)
+  c.train.log_every_steps = max(1, min(50, steps // 20))
+  c.train.checkpoint_every_steps = max(10, steps // 4)
+  return c
+
+
+def evals_config(*, probe_learning_rate: float = 3e-4, probe_epochs: int = 20, pose_epochs: int = 50, gallery_size: int = 128,
+                 tsne_max_points: int = 1000) -> ml_collections.ConfigDict:
+  """config.evals: evaluator name -> its settings (cttp_jax/evaluation/evaluators/).
+
+  The authors' probe settings (docs/paper_settings.md §2) and our documented
+  choices where they state none (pose head, metrics). Every evaluator reads
+  the backbone feature h, as the authors probe, and seed 0.
+  """
+  shared = {"feature": "h", "seed": 0}
+  probe = {"learning_rate": probe_learning_rate, "epochs": probe_epochs, "batch_size": 256}
+  pose = {"learning_rate": 1e-3, "epochs": pose_epochs, "batch_size": 256}
   c = ml_collections.ConfigDict()
-  c.feature = "h"  # The 2048-d backbone feature, as the authors probe.
-  c.batch_size = 128
-  c.retrieval_split = "unseen_grasps_test"  # For the quick end-of-training check.
-  c.probe = ml_collections.ConfigDict({"learning_rate": 3e-4, "epochs": 20, "batch_size": 256})
-  c.pose = ml_collections.ConfigDict({"learning_rate": 1e-3, "epochs": 50, "batch_size": 256})
-  c.gallery_size = 128  # Fixed, so retrieval compares across runs.
-  c.knn_k = 10
-  c.tsne_max_points = 1000
-  c.insertion = ml_collections.ConfigDict({"num_trials": 30, "theta_tol_deg": 5.0,
-                                           "yz_tol_mm": 2.0})
-  c.seed = 0
+  # The quick end-of-training check of cttp-train; a fixed gallery compares across runs.
+  c.retrieval = {"split": "unseen_grasps_test", "gallery_size": gallery_size, "seed": 0}
+  c.knn = {"feature": "h", "k": 10}
+  c.linear_probe = dict(shared, **probe)
+  c.pose = dict(shared, **pose)
+  c.alignment = {"gallery_size": gallery_size, "k": 10, "seed": 0}
+  c.insertion = dict(shared, num_trials=30, theta_tol_deg=5.0, yz_tol_mm=2.0, probe=probe,
+                     pose=pose)
+  c.tsne = dict(shared, max_points=tsne_max_points)
   return c

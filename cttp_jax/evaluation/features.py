@@ -50,13 +50,24 @@ def cache_key(encoder: Encoder, ds: dataset_lib.PairedDataset, split: str) -> st
 
 
 def compute_features(encoder: Encoder, ds: dataset_lib.PairedDataset, split: str,
-                     batch_size: int = 128) -> dict[str, dict[str, np.ndarray]]:
-  """{sensor: {'h', 'z', 'tool', 'finger', 'pose', 'grasp_id'}}, rows paired."""
+                     batch_size: int = 128, max_examples: int | None = None
+                     ) -> dict[str, dict[str, np.ndarray]]:
+  """{sensor: {'h', 'z', 'tool', 'finger', 'pose', 'grasp_id'}}, rows paired.
+
+  With `max_examples`, only the split's first rows (a fixed subset, e.g. for
+  evaluating during training).
+  """
+  if max_examples is not None and max_examples <= 0:
+    raise ValueError(f"max_examples must be positive, got {max_examples}")
   columns = {k: [] for k in SENSORS + LABELS}
+  seen = 0
   for batch, valid in pipeline.eval_batches(ds, split, encoder.image_size, batch_size):
     for k in columns:
       columns[k].append(batch[k][:valid])
-  arrays = {k: np.concatenate(v) for k, v in columns.items()}
+    seen += valid
+    if max_examples is not None and seen >= max_examples:
+      break
+  arrays = {k: np.concatenate(v)[:max_examples] for k, v in columns.items()}
   labels = {k: arrays[k] for k in LABELS}
   out = {}
   for sensor in SENSORS:

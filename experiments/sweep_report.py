@@ -1,14 +1,14 @@
-"""Batch-size sweep analysis: per-run summaries, aggregation, plots, report.
+"""Batch-size sweep analysis: aggregation, plots and the report.
 
 The paper's finding (docs/paper_settings.md §3): within-sensor accuracy rises with batch
 size while cross-sensor accuracy holds at 80-85% up to 128 and falls to about
 57% (unseen grasps) and 73% (unseen tools) at 256. Here each figure is
-measured, and the report says in words whether the same trade-off appears.
+measured (per run by cttp_jax.evaluation.registry.summarise), and the report
+says in words whether the same trade-off appears.
 """
 
 from __future__ import annotations
 
-import math
 from typing import Any, Mapping, Sequence
 
 import matplotlib
@@ -17,34 +17,12 @@ matplotlib.use("Agg")
 import matplotlib.pyplot as plt  # pylint: disable=g-import-not-at-top
 import numpy as np
 
+from cttp_jax import io_util
+from cttp_jax.evaluation import plots
+
 # The paper's batch-size figure as docs/paper_settings.md §3 reports it (top-1 %).
 PAPER_ACROSS_AT = {"unseen_grasps": {256: 57.0}, "unseen_tools": {256: 73.0}}
 PAPER_ACROSS_BAND = (80.0, 85.0)  # Up to batch 128.
-
-ACCURACY_KEYS = (("unseen_grasps", "within"), ("unseen_grasps", "across"),
-                 ("unseen_tools", "within"), ("unseen_tools", "across"))
-
-
-def summarise(results: Mapping[str, Any]) -> dict[str, float]:
-  """The sweep's figures of one evaluated run (percentages for accuracies)."""
-  out = {}
-  for setting, kind in ACCURACY_KEYS:
-    out[f"{setting}/{kind}"] = 100 * results["classification"][setting][kind]
-  for setting in ("unseen_grasps", "unseen_tools"):
-    out[f"{setting}/chance"] = 100 * results["classification"][setting]["chance_uniform"]
-    z = results["alignment"][setting]["z"]
-    h = results["alignment"][setting]["h"]
-    retrieval = z["retrieval"]
-    out[f"{setting}/retrieval_R@1"] = 100 * 0.5 * (retrieval["B->G"]["R@1"] + retrieval["G->B"]["R@1"])
-    out[f"{setting}/gallery_size"] = retrieval["gallery_size"]
-    out[f"{setting}/mixing_z"] = z["sensor_mixing"]["normalised"]
-    out[f"{setting}/mixing_h"] = h["sensor_mixing"]["normalised"]
-    out[f"{setting}/tool_purity_h"] = 100 * h["tool_purity"]["pooled"]
-    out[f"{setting}/tool_purity_z"] = 100 * z["tool_purity"]["pooled"]
-    out[f"{setting}/alignment_z"] = z["alignment"]
-    out[f"{setting}/modality_gap_z"] = z["modality_gap"]
-  out["insertion_successes"] = results["insertion_proxy"]["successes"]
-  return out
 
 
 def aggregate(summaries: Mapping[int, Sequence[Mapping[str, float]]]) -> dict[int, dict[str, tuple]]:
@@ -63,40 +41,7 @@ def _mean(agg, bs, key):
 def plot_accuracy_bars(agg: Mapping[int, Mapping[str, tuple]], path: str) -> str:
   """Grouped bars like the paper's batch-size figure, with chance as dotted lines."""
   series = {f"batch {bs}": metrics for bs, metrics in sorted(agg.items())}
-  return grouped_accuracy_bars(series, path, "CTTP batch-size sweep: linear probe on h")
-
-
-def grouped_accuracy_bars(series: Mapping[str, Mapping[str, tuple]], path: str, title: str) -> str:
-  """Bars per series (batch size, method) in the paper's four groups.
-
-  `series[label]` maps 'unseen_grasps/within' etc. (and '<setting>/chance')
-  to (mean, std, n) in percent; std is drawn when n > 1.
-  """
-  labels = list(series)
-  groups = [("Unseen grasps\nwithin sensor", "unseen_grasps/within", "unseen_grasps/chance"),
-            ("Unseen grasps\nacross sensors", "unseen_grasps/across", "unseen_grasps/chance"),
-            ("Unseen tools\nwithin sensor", "unseen_tools/within", "unseen_tools/chance"),
-            ("Unseen tools\nacross sensors", "unseen_tools/across", "unseen_tools/chance")]
-  width = 0.8 / len(labels)
-  colors = plt.cm.viridis(np.linspace(0.15, 0.85, len(labels)))
-  fig, ax = plt.subplots(figsize=(9, 4.2))
-  for g, (_, key, chance_key) in enumerate(groups):
-    for i, label in enumerate(labels):
-      mean, std, n = series[label][key]
-      ax.bar(g + (i - (len(labels) - 1) / 2) * width, mean, width * 0.95, color=colors[i],
-             yerr=std if n > 1 else None, capsize=2, label=label if g == 0 else None)
-    chance = series[labels[0]][chance_key][0]
-    ax.hlines(chance, g - 0.45, g + 0.45, colors="k", linestyles=":", linewidth=1.2,
-              label="chance" if g == 0 else None)
-  ax.set_xticks(range(len(groups)), [g[0] for g in groups])
-  ax.set_ylabel("tool classification top-1 (%)")
-  ax.set_ylim(0, 100)
-  ax.legend(ncol=3, fontsize=8, frameon=False)
-  ax.set_title(title)
-  fig.tight_layout()
-  fig.savefig(path, dpi=120)
-  plt.close(fig)
-  return path
+  return plots.grouped_accuracy_bars(series, path, "CTTP batch-size sweep: linear probe on h")
 
 
 def plot_tradeoff(agg: Mapping[int, Mapping[str, tuple]], path: str,
@@ -119,9 +64,7 @@ def plot_tradeoff(agg: Mapping[int, Mapping[str, tuple]], path: str,
   fig.suptitle(f"Alignment vs discrimination, one point per batch size ({setting.replace('_', ' ')}"
                f" test; retrieval gallery {gallery})")
   fig.tight_layout()
-  fig.savefig(path, dpi=120)
-  plt.close(fig)
-  return path
+  return io_util.save_figure(fig, path, dpi=120, tight=False)
 
 
 def _trend(sizes, values) -> float:

@@ -1,0 +1,41 @@
+"""What every evaluator shares: its interface, the paper's two settings, its context.
+
+An evaluator is a module of this package with
+  * `RESULT_KEY`: the key of results.json it writes (linear_probe also writes
+    'feature', the features the paper's tables are on);
+  * `FIELDS`: the names of its settings (one entry of config.evals), all required;
+  * `splits(config) -> tuple[str, ...]`: the dataset splits whose features it reads;
+  * `evaluate(features, config, context) -> dict`: its part of results.json, from
+    features {split: {sensor: {'h', 'z', 'tool', 'finger', 'pose', 'grasp_id'}}}
+    (cttp_jax/evaluation/features.py) and its settings `config`;
+  * optionally `summarise(results) -> {name: float}`: flat figures (percent for
+    accuracies) read back from results.json, for sweeps and bar plots.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+from typing import Any, Mapping, Sequence
+
+# setting -> (training split of the heads, test split), docs/paper_settings.md §2.
+SETTINGS = {"unseen_grasps": ("train", "unseen_grasps_test"),
+            "unseen_tools": ("unseen_tools_val", "unseen_tools_test")}
+SETTING_SPLITS = ("train", "unseen_grasps_test", "unseen_tools_val", "unseen_tools_test")
+# Train on one sensor's features, test on either's.
+DIRECTIONS = {"B->B": ("bubble", "bubble"), "G->G": ("gelslim", "gelslim"),
+              "B->G": ("bubble", "gelslim"), "G->B": ("gelslim", "bubble")}
+HEAD_FIELDS = ("learning_rate", "epochs", "batch_size")  # Adam on a head: probe or pose MLP.
+
+
+@dataclasses.dataclass(frozen=True)
+class Context:
+  """What an evaluator may need beyond features and settings."""
+  name: str = "CTTP"  # The method, for titles and file names.
+  out_dir: str | None = None  # Where evaluators that draw write their files.
+  tool_names: Sequence[str] | None = None
+
+
+def head_kwargs(head: Mapping[str, Any], seed: int) -> dict[str, Any]:
+  """Keyword arguments of probes.fit_linear_probe / fit_pose_head from settings."""
+  return {**{k: head[k] for k in HEAD_FIELDS}, "seed": seed}
+

@@ -1,0 +1,40 @@
+"""Tool classification with a linear probe on frozen features, within and across sensors.
+
+Settings: feature ('h'), the probe's learning_rate / epochs / batch_size, seed.
+Writes results['classification'][setting] (probes.cross_sensor_classification).
+"""
+
+from __future__ import annotations
+
+from typing import Any, Mapping
+
+from cttp_jax.evaluation import probes
+from cttp_jax.evaluation.evaluators import base
+
+RESULT_KEY = "classification"
+FIELDS = ("feature", "seed") + base.HEAD_FIELDS
+
+
+def splits(config) -> tuple[str, ...]:
+  del config
+  return base.SETTING_SPLITS
+
+
+def evaluate(features: Mapping, config, context: base.Context) -> dict[str, Any]:
+  del context
+  out = {}
+  for setting, (train_split, test_split) in base.SETTINGS.items():
+    train, test = features[train_split], features[test_split]
+    out[setting] = probes.cross_sensor_classification(
+        train["bubble"], train["gelslim"], test["bubble"], test["gelslim"], key=config.feature,
+        **base.head_kwargs(config, config.seed))
+  return {"feature": config.feature, RESULT_KEY: out}
+
+
+def summarise(results: Mapping[str, Any]) -> dict[str, float]:
+  out = {}
+  for setting, c in results[RESULT_KEY].items():
+    out[f"{setting}/within"] = 100 * c["within"]
+    out[f"{setting}/across"] = 100 * c["across"]
+    out[f"{setting}/chance"] = 100 * c["chance_uniform"]
+  return out

@@ -1,0 +1,48 @@
+"""Charts of evaluation results shared by the experiments."""
+
+from __future__ import annotations
+
+from typing import Mapping
+
+import matplotlib
+
+matplotlib.use("Agg")
+import matplotlib.pyplot as plt  # pylint: disable=g-import-not-at-top
+import numpy as np
+
+from cttp_jax import io_util
+
+# The paper's four groups of tool classification: (label, figure, chance figure).
+ACCURACY_GROUPS = (
+    ("Unseen grasps\nwithin sensor", "unseen_grasps/within", "unseen_grasps/chance"),
+    ("Unseen grasps\nacross sensors", "unseen_grasps/across", "unseen_grasps/chance"),
+    ("Unseen tools\nwithin sensor", "unseen_tools/within", "unseen_tools/chance"),
+    ("Unseen tools\nacross sensors", "unseen_tools/across", "unseen_tools/chance"))
+
+
+def grouped_accuracy_bars(series: Mapping[str, Mapping[str, tuple]], path: str, title: str) -> str:
+  """Bars per series (batch size, method) in the paper's four groups, chance dotted.
+
+  `series[label]` maps 'unseen_grasps/within' etc. (and '<setting>/chance',
+  the figures of registry.summarise) to (mean, std, n) in percent; std is
+  drawn when n > 1. Returns `path`.
+  """
+  labels = list(series)
+  width = 0.8 / len(labels)
+  colors = plt.cm.viridis(np.linspace(0.15, 0.85, len(labels)))
+  fig, ax = plt.subplots(figsize=(9, 4.2))
+  for g, (_, key, chance_key) in enumerate(ACCURACY_GROUPS):
+    for i, label in enumerate(labels):
+      mean, std, n = series[label][key]
+      ax.bar(g + (i - (len(labels) - 1) / 2) * width, mean, width * 0.95, color=colors[i],
+             yerr=std if n > 1 else None, capsize=2, label=label if g == 0 else None)
+    chance = series[labels[0]][chance_key][0]
+    ax.hlines(chance, g - 0.45, g + 0.45, colors="k", linestyles=":", linewidth=1.2,
+              label="chance" if g == 0 else None)
+  ax.set_xticks(range(len(ACCURACY_GROUPS)), [g[0] for g in ACCURACY_GROUPS])
+  ax.set_ylabel("tool classification top-1 (%)")
+  ax.set_ylim(0, 100)
+  ax.legend(ncol=3, fontsize=8, frameon=False)
+  ax.set_title(title)
+  fig.tight_layout()
+  return io_util.save_figure(fig, path, dpi=120, tight=False)

@@ -1,0 +1,1 @@
+"""Config files of the experiments: `sweep.py` and `baselines.py`, each `get_config(preset)`."""

@@ -1,0 +1,24 @@
+r"""CTTP against the paper's baselines (experiments/baselines.py), one preset per argument.
+
+  cttp-baselines --preset demo --workdir runs/baselines      # this file's get_config("demo")
+  cttp-baselines --preset paper --data-dir DATA --workdir runs/baselines_paper \
+      --imagenet-weights converted/resnet50_torchvision        # GPU
+
+CTTP trains `train_config` at its own length with `seed`; the T3 baselines are
+the T3 config `t3` (an argument of cttp_jax/configs/t3.py), pretrained for
+`t3_steps` steps of batch `t3_batch_size` in each mode.
+Expected (demo): the figures of docs/baselines.md (CTTP 57.4 % within / 33.3 % across
+sensors on unseen grasps), in about 7 minutes on a 2-core CPU with --cttp-run runs/demo.
+"""
+
+from experiments.configs import common
+
+
+def get_config(arg=None):
+  c = common.preset_config(arg)
+  c.seed = 42
+  c.t3 = f"size={c.preset}"
+  # T3 as docs/paper_settings.md §2 for the paper; a few hundred steps for the demo.
+  c.t3_steps, c.t3_batch_size = {"demo": (600, 64), "tiny": (10, 16),
+                                 "paper": (30_000, 128)}[c.preset]
+  return c

@@ -1,0 +1,26 @@
+"""What the sweep and baselines presets share: the preset argument, its dataset and
+its training config.
+
+  demo:  simulate and build the demo dataset, CPU-sized CTTP, minutes per run.
+  tiny:  the same chain on the tiny dataset and model, seconds per run (tests).
+  paper: the authors' settings (cttp_jax/configs/paper.py) on the full simulated
+         or the real dataset, for a GPU.
+"""
+
+import ml_collections
+
+from cttp_jax.configs import loader
+
+# preset -> (synthetic_touch config built when no --data-dir is given,
+#            training config: a name in cttp_jax/configs, optionally ":arg").
+PRESETS = {"demo": ("demo", "demo"), "tiny": ("tiny", "tiny"), "paper": ("full", "paper")}
+
+
+def preset_config(arg: str | None) -> ml_collections.ConfigDict:
+  """`arg` ("demo", "preset=tiny", ...) -> ConfigDict(preset, dataset, train_config)."""
+  name = loader.parse_arg(arg, preset="demo").preset
+  if name not in PRESETS:
+    raise loader.ConfigError(f"Unknown preset {name!r}; choose one of {', '.join(PRESETS)}")
+  dataset, train_config = PRESETS[name]
+  return ml_collections.ConfigDict({"preset": name, "dataset": dataset,
+                                    "train_config": train_config})
