@@ -38,3 +38,58 @@ def test_override_errors_name_the_field():
     loader.load_config("no/such/config.py")
   with pytest.raises(loader.ConfigError, match="no config named 'nope'"):
     loader.config_path("nope")
+
+
+def test_parse_arg_takes_a_bare_value_for_a_sole_parameter():
+  assert loader.parse_arg("tiny", preset="demo").preset == "tiny"
+  assert loader.parse_arg(None, preset="demo").preset == "demo"
+  with pytest.raises(loader.ConfigError, match="expected key=value"):
+    loader.parse_arg("tiny", preset="demo", seed=1)  # Two parameters: no guessing.
+  with pytest.raises(loader.ConfigError, match="expected key=value"):
+    loader.parse_arg("256", batch_size=64)  # Only a string parameter takes a bare value.
+
+
+def test_training_config_arguments_equal_setting_the_fields_by_hand():
+  by_hand = loader.load_config(loader.config_path("demo"))
+  by_hand.train.global_batch_size = 256
+  assert loader.load_config(loader.config_path("demo") + ":batch_size=256") == by_hand
+  seeded = loader.load_config(loader.config_path("paper"))
+  seeded.seed = 7
+  assert loader.load_config(loader.config_path("paper") + ":seed=7") == seeded
+  for name in ("demo", "tiny", "paper"):  # No argument: exactly the config file's fields.
+    assert loader.load_config(loader.config_path(name) + ":") == loader.load_config(
+        loader.config_path(name))
+
+
+def test_num_examples_sets_the_length_and_the_rhythm():
+  """What the batch-size sweep did by hand before: 11,880 pairs at batch 256 is 46 steps,
+  logged every 46 // 20 = 2 steps and checkpointed every max(10, 46 // 4) = 11."""
+  c = loader.load_config(loader.config_path("demo") + ":batch_size=256,seed=43,num_examples=11880")
+  want = loader.load_config(loader.config_path("demo"))
+  want.seed = 43
+  want.train.global_batch_size = 256
+  want.train.num_epochs = 0
+  want.train.num_examples = 11880
+  want.train.log_every_steps = 2
+  want.train.checkpoint_every_steps = 11
+  assert c == want
+  small = loader.load_config(loader.config_path("tiny") + ":batch_size=32,num_examples=594")
+  assert (small.train.num_examples, small.train.log_every_steps,
+          small.train.checkpoint_every_steps) == (594, 1, 10)  # 18 steps.
+  with pytest.raises(loader.ConfigError, match="'epochs' is not known; known: batch_size, "
+                     "num_examples, seed"):
+    loader.load_config(loader.config_path("demo") + ":epochs=3")
+
+
+def test_experiment_presets_are_config_files():
+  from experiments import common  # pylint: disable=g-import-not-at-top
+  sweep = common.load_preset("sweep", "tiny", "test")
+  assert (sweep.dataset, sweep.train_config, sweep.batch_sizes, sweep.seeds, sweep.epochs) == (
+      "tiny", "tiny", (16, 32), (42,), 1.0)
+  demo = common.load_preset("sweep", "preset=demo", "test")
+  assert demo.batch_sizes == (16, 32, 64, 128, 256) and demo.epochs == 10.0
+  baselines = common.load_preset("baselines", "paper", "test")
+  assert (baselines.dataset, baselines.train_config, baselines.t3, baselines.t3_steps,
+          baselines.t3_batch_size) == ("full", "paper", "size=paper", 30_000, 128)
+  with pytest.raises(SystemExit, match="test: error: Unknown preset 'huge'; choose one of demo"):
+    common.load_preset("baselines", "huge", "test")

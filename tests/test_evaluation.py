@@ -1,4 +1,5 @@
-"""cttp-eval end to end on a tiny run: outputs, cache safety, bad input, notebook."""
+"""cttp-eval end to end on a tiny run: outputs, the config.evals subset, cache safety,
+bad input, the notebook."""
 
 from __future__ import annotations
 
@@ -14,6 +15,7 @@ from cttp_jax import train
 from cttp_jax.configs import tiny
 from cttp_jax.data import dataset as dataset_lib
 from cttp_jax.evaluation import features as features_lib
+from cttp_jax.evaluation import registry
 from cttp_jax import eval_main
 
 REPO = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
@@ -24,8 +26,6 @@ def tiny_run(tiny_dataset_dir, tmp_path_factory):
   workdir = str(tmp_path_factory.mktemp("run"))
   config = tiny.get_config()
   config.data.dir = tiny_dataset_dir
-  config.eval.tsne_max_points = 150
-  config.eval.pose.epochs = 5
   train.train(config, workdir)
   eval_main.main(["--workdir", workdir])
   return workdir
@@ -47,6 +47,47 @@ def test_cttp_eval_writes_results_tables_and_plots(tiny_run):
   assert results["insertion_proxy"]["num_trials"] == 30
   assert "offline proxy" in results["insertion_proxy"]["note"]
   assert "| CTTP |" in open(os.path.join(out, "classification.md")).read()
+  # Every evaluator of the tiny config's evals wrote its part, and nothing else is there.
+  assert set(results) == {"feature", "classification", "pose", "alignment", "insertion_proxy",
+                          "knn", "retrieval", "tsne_png", "encoder"}
+  assert results["retrieval"]["split"] == "unseen_grasps_test"
+  assert results["retrieval"]["z"]["gallery_size"] == 32  # tiny's gallery.
+  assert set(results["knn"]["unseen_tools"]) >= {"B->B", "G->G", "B->G", "G->B", "within", "across"}
+
+
+def test_cttp_eval_runs_only_the_named_evaluators(tiny_run, tmp_path):
+  out = str(tmp_path / "eval")
+  eval_main.main(["--workdir", tiny_run, "--out", out, "--evals", "retrieval,alignment"])
+  with open(os.path.join(out, "results.json")) as f:
+    results = json.load(f)["CTTP"]
+  assert set(results) == {"retrieval", "alignment", "encoder"}
+  # No probe ran, so no table; only the test splits were embedded.
+  assert sorted(os.listdir(out)) == ["features", "results.json"]
+  assert sorted(os.listdir(os.path.join(out, "features"))) == [
+      "unseen_grasps_test.json", "unseen_grasps_test.npz", "unseen_tools_test.json",
+      "unseen_tools_test.npz"]
+  with pytest.raises(SystemExit, match="unknown evaluator 'bogus'; known: alignment, insertion, "
+                     "knn, linear_probe, pose, retrieval, tsne"):
+    eval_main.main(["--workdir", tiny_run, "--out", out, "--evals", "alignment,bogus"])
+
+
+def test_run_evals_on_a_fixed_subset_from_the_train_state(tiny_run, tiny_dataset_dir):
+  """What a training loop's eval hook does: an encoder of the current state, the first rows."""
+  saved = inference.load_run(tiny_run)
+  state = train.train(saved.config, tiny_run)["state"]  # Finished: restored, not trained.
+  encoder = inference.from_state(saved.model, state, saved.config)
+  assert encoder.step == saved.step
+  ds = dataset_lib.open_dataset(tiny_dataset_dir)
+  evals = registry.select(saved.config.evals, ["retrieval"])
+  results = registry.run_evals(encoder, ds, evals, batch_size=16, max_examples=40)
+  assert results["retrieval"]["z"]["gallery_size"] == 32
+  # The subset is the split's first 40 rows, embedded as the whole split embeds them.
+  full = features_lib.compute_features(saved, ds, "unseen_grasps_test", batch_size=16)
+  part = features_lib.compute_features(encoder, ds, "unseen_grasps_test", batch_size=16,
+                                       max_examples=40)
+  assert len(part["bubble"]["h"]) == 40 < len(full["bubble"]["h"])
+  np.testing.assert_allclose(part["gelslim"]["z"], full["gelslim"]["z"][:40], rtol=1e-6)
+  np.testing.assert_array_equal(part["bubble"]["tool"], full["bubble"]["tool"][:40])
 
 
 def test_feature_cache_is_reused_only_by_the_same_encoder(tiny_run, tiny_dataset_dir, tmp_path):

@@ -1,4 +1,5 @@
-"""The batch-size sweep end to end on the tiny preset, and its analysis maths."""
+"""The batch-size sweep end to end on the tiny preset, its runs' configs, and its analysis
+maths."""
 
 from __future__ import annotations
 
@@ -7,8 +8,10 @@ import os
 
 import pytest
 
-from cttp_jax.evaluation import sweep
+from cttp_jax.configs import loader
 from experiments import batch_size_sweep
+from experiments import common
+from experiments import sweep_report as sweep
 
 
 def _checkpoint_state(workdir):
@@ -37,6 +40,22 @@ def test_tiny_sweep_writes_everything_and_resumes_without_retraining(tiny_datase
   assert _checkpoint_state(workdir) == before
   assert mtimes == {p: os.path.getmtime(os.path.join(workdir, "runs", p, "eval", "results.json"))
                     for p in before}
+
+
+def test_each_run_is_the_training_config_with_arguments():
+  """The demo sweep's run at batch 128 on the 1,188-pair demo train split: 10 epochs'
+  worth (11,880 pairs) is 92 steps, logged every 4 and checkpointed every 23."""
+  config = batch_size_sweep.run_config(common.load_preset("sweep", "demo", "test"), "/data",
+                                       128, 43, 1188)
+  want = loader.load_config(loader.config_path("demo"))
+  want.data.dir = "/data"
+  want.seed = 43
+  want.train.global_batch_size = 128
+  want.train.num_epochs = 0
+  want.train.num_examples = 11880
+  want.train.log_every_steps = 4
+  want.train.checkpoint_every_steps = 23
+  assert config == want
 
 
 def test_bad_sweep_arguments(tmp_path):

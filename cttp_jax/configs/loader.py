@@ -54,13 +54,15 @@ def _parse_value(text: str, like: Any, where: str) -> Any:
 def parse_arg(arg: str | None, **defaults) -> ml_collections.ConfigDict:
   """`"batch_size=256,seed=43"` -> ConfigDict over `defaults`, typed like them.
 
-  With a single default, a bare value sets it (big_vision's convenience):
-  `parse_arg("tiny", preset="demo")` is `parse_arg("preset=tiny", ...)`.
+  A sole string parameter also takes a bare value (big_vision's convenience):
+  `parse_arg("tiny", preset="demo")` is `parse_arg("preset=tiny", preset="demo")`.
   An unknown key is an error that lists the known ones.
   """
   out = ml_collections.ConfigDict(dict(defaults))
   if arg and len(defaults) == 1 and "=" not in arg and "," not in arg:
-    arg = f"{next(iter(defaults))}={arg}"
+    (name, default), = defaults.items()
+    if isinstance(default, str):
+      arg = f"{name}={arg}"
   for item in (arg or "").split(","):
     if not item.strip():
       continue

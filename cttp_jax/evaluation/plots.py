@@ -1,4 +1,4 @@
-"""Charts of evaluation results shared by the experiments."""
+"""Charts of evaluation results that several reports share (grouped accuracy bars)."""
 
 from __future__ import annotations
 
