@@ -61,20 +61,22 @@ def _load_params(path: str):
 
 
 def t3_model_config(spec: str) -> dict:
-  """The T3 settings of `spec` ("size=demo|tiny|paper").
+  """The T3 settings of `spec` ("size=demo|tiny|paper[,image_size=N]").
 
   Stands in for cttp_jax/configs/t3.py's get_config(spec) until that file exists.
   """
-  size = loader.parse_arg(spec, size="demo").size
-  if size == "demo":  # A small T3 for CPU, at the demo config's image size.
-    return dict(patch_size=8, embed_dim=64, num_heads=4, encoder_depth=1, trunk_depth=3,
-                mlp_ratio=4.0, image_size=demo_config.get_config().data.image_size,
-                mask_ratio=0.4, decoder_dim=64, decoder_depth=2, decoder_heads=4)
-  if size == "tiny":
-    return dict(t3_lib.t3_tiny_config(), image_size=16)
-  if size == "paper":
-    return t3_lib.t3_paper_config()
-  raise loader.ConfigError(f"T3 config {spec!r}: size must be demo, tiny or paper")
+  arg = loader.parse_arg(spec, size="demo", image_size=0)
+  if arg.size == "demo":  # A small T3 for CPU, at the demo config's image size.
+    cfg = dict(patch_size=8, embed_dim=64, num_heads=4, encoder_depth=1, trunk_depth=3,
+               mlp_ratio=4.0, image_size=demo_config.get_config().data.image_size,
+               mask_ratio=0.4, decoder_dim=64, decoder_depth=2, decoder_heads=4)
+  elif arg.size == "tiny":
+    cfg = t3_lib.t3_tiny_config()
+  elif arg.size == "paper":
+    cfg = t3_lib.t3_paper_config()
+  else:
+    raise loader.ConfigError(f"T3 config {spec!r}: size must be demo, tiny or paper")
+  return dict(cfg, image_size=arg.image_size) if arg.image_size else cfg
 
 
 def pretrained_t3(preset: ml_collections.ConfigDict, ds, mode: str, workdir: str, seed: int):

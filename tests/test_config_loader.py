@@ -88,6 +88,7 @@ def test_experiment_presets_are_config_files():
       "tiny", "tiny", (16, 32), (42,), 1.0)
   demo = common.load_preset("sweep", "preset=demo", "test")
   assert demo.batch_sizes == (16, 32, 64, 128, 256) and demo.epochs == 10.0
+  assert common.load_preset("baselines", "tiny", "test").t3 == "size=tiny,image_size=16"
   baselines = common.load_preset("baselines", "paper", "test")
   assert (baselines.dataset, baselines.train_config, baselines.t3, baselines.t3_steps,
           baselines.t3_batch_size) == ("full", "paper", "size=paper", 30_000, 128)

@@ -17,7 +17,8 @@ from experiments.configs import common
 def get_config(arg=None):
   c = common.preset_config(arg)
   c.seed = 42
-  c.t3 = f"size={c.preset}"
+  # The argument of cttp_jax/configs/t3.py; tiny T3 sees the tiny dataset's 16 px.
+  c.t3 = {"demo": "size=demo", "tiny": "size=tiny,image_size=16", "paper": "size=paper"}[c.preset]
   # T3 as docs/paper_settings.md §2 for the paper; a few hundred steps for the demo.
   c.t3_steps, c.t3_batch_size = {"demo": (600, 64), "tiny": (10, 16),
                                  "paper": (30_000, 128)}[c.preset]
