@@ -40,8 +40,7 @@ def main(argv):
   summary = train.train(config, workdir)
   del summary["state"]
   if jax.process_index() == 0:
-    summary["retrieval"] = evaluate.evaluate_checkpoint(workdir, ["retrieval"],
-                                                        data_dir=config.data.dir)
+    summary["retrieval"] = evaluate.evaluate_checkpoint(workdir, config, ["retrieval"])
     print(json.dumps(summary, indent=2))
 
 

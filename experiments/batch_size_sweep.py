@@ -80,7 +80,7 @@ def main(argv=None) -> None:
       run_dir = os.path.join(workdir, "runs", f"bs{bs}_seed{seed}")
       config = run_config(sweep, ds.directory, bs, seed, num_train)
       common.train_run(config, run_dir)
-      results = common.evaluate_run(run_dir, ds)
+      results = common.evaluate_run(run_dir, ds, config)
       summaries.setdefault(bs, []).append(registry.summarise(results))
       steps[bs] = train.total_steps(config, num_train)
       run_dirs.setdefault(bs, []).append(run_dir)

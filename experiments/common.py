@@ -85,10 +85,10 @@ def train_run(config: ml_collections.ConfigDict, run_dir: str) -> None:
   train.train(config, run_dir)
 
 
-def evaluate_run(run_dir: str, ds: dataset_lib.PairedDataset, name: str = "CTTP"
-                 ) -> dict[str, Any]:
-  """results.json of a trained run's config.evals but its t-SNE (the experiments draw
-  their own grid), computed once (features are cached too)."""
+def evaluate_run(run_dir: str, ds: dataset_lib.PairedDataset, config: ml_collections.ConfigDict,
+                 name: str = "CTTP") -> dict[str, Any]:
+  """results.json of the run trained with `config`: its config.evals but the t-SNE (the
+  experiments draw their own grid), computed once (features are cached too)."""
   out = os.path.join(run_dir, "eval")
   encoder = inference.load_run(run_dir)
   path = os.path.join(out, "results.json")
@@ -96,8 +96,8 @@ def evaluate_run(run_dir: str, ds: dataset_lib.PairedDataset, name: str = "CTTP"
     cached = evaluate.load_results(out).get(name)
     if cached and cached.get("encoder", {}).get("step") == encoder.step:
       return cached
-  evals = registry.select(encoder.config.evals, exclude=("tsne",))
+  evals = registry.select(config.evals, exclude=("tsne",))
   results = evaluate.evaluate_encoder(encoder, ds, out, evals, name=name,
-                                      batch_size=encoder.config.eval_batch_size)
+                                      batch_size=config.eval_batch_size)
   evaluate.write_report({name: results}, out)
   return results

@@ -40,14 +40,14 @@ def evaluate_encoder(encoder: features_lib.Encoder, ds: dataset_lib.PairedDatase
   return results
 
 
-def evaluate_checkpoint(workdir: str, names: Iterable[str], *, data_dir: str | None = None,
+def evaluate_checkpoint(workdir: str, config: ml_collections.ConfigDict, names: Iterable[str],
                         step: int | None = None) -> dict[str, Any]:
-  """The named evaluators of run `workdir`'s config.evals at `step` (default: the latest),
-  on features kept in memory; the results and the step."""
+  """The evaluators `names` of config.evals on run `workdir` at `step` (default: its
+  latest checkpoint), on config.data.dir's features kept in memory; results and step."""
   encoder = inference.load_run(workdir, step)
-  ds = dataset_lib.open_dataset(data_dir or encoder.config.data.dir)
-  evals = registry.select(encoder.config.evals, names)
-  results = registry.run_evals(encoder, ds, evals, batch_size=encoder.config.eval_batch_size)
+  ds = dataset_lib.open_dataset(config.data.dir)
+  evals = registry.select(config.evals, names)
+  results = registry.run_evals(encoder, ds, evals, batch_size=config.eval_batch_size)
   return {"step": encoder.step, **results}
 
 
