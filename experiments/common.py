@@ -49,7 +49,7 @@ def training_config(spec: str, overrides: Sequence[str] = (), **args) -> ml_coll
   """The training config `spec` ("demo" or "demo:arg", a cttp_jax/configs name) with
   more arguments (`batch_size=256`, ...) and field overrides."""
   name, _, arg = spec.partition(":")
-  arg = ",".join([arg] * bool(arg) + [f"{k}={v}" for k, v in args.items()])
+  arg = ",".join(([arg] if arg else []) + [f"{k}={v}" for k, v in args.items()])
   return loader.load_config(f"{loader.config_path(name)}:{arg}", overrides)
 
 
