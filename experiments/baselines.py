@@ -11,7 +11,8 @@ The paper's fairness rule is kept: T3 Class PT appears only in the pose
 tables and T3 Pose PT only in the classification chart, so each is judged on
 the task it was not pretrained on. Writes WORKDIR/baselines_report.md,
 baselines_results.json, baselines_classification.png, tables and a t-SNE grid.
-Every step is resumable.
+Every step is resumable. The presets (dataset, training config, T3 settings) are
+experiments/configs/baselines.py.
 """
 
 from __future__ import annotations
@@ -20,29 +21,31 @@ import os
 import sys
 import time
 
+import ml_collections
+
 from cttp_jax import inference
 from cttp_jax import t3_train
 from cttp_jax import io_util
 from cttp_jax.configs import loader
 from cttp_jax.evaluation import encoders
 from cttp_jax.evaluation import evaluate
-from cttp_jax.evaluation import sweep
+from cttp_jax.evaluation import plots
+from cttp_jax.evaluation import registry
 from cttp_jax.evaluation import tables
 from cttp_jax.evaluation import tsne
 from experiments import common
-from experiments import presets
 
 MODES = {"T3 PT": "mae", "T3 Class PT": "class", "T3 Pose PT": "pose"}
 NOT_FOR_CLASSIFICATION = ("T3 Class PT",)
 NOT_FOR_POSE = ("T3 Pose PT",)
 
 
-def pretrained_t3(preset: presets.Preset, ds, mode: str, workdir: str,
+def pretrained_t3(preset: ml_collections.ConfigDict, ds, mode: str, workdir: str,
                   seed: int) -> encoders.JaxEncoder:
   """The T3 encoder pretrained in `mode`, from run WORKDIR/t3_<mode> (trained
   once; an interrupted run resumes, a finished one is only loaded)."""
   config = loader.load_config(
-      f"{loader.config_path('t3')}:{preset.t3_config},mode={mode},seed={seed}")
+      f"{loader.config_path('t3')}:{preset.t3},mode={mode},seed={seed}")
   config.data.dir = ds.directory
   config.pretraining.num_classes = len(ds.tool_names)
   run_dir = os.path.join(workdir, f"t3_{mode}")
@@ -58,16 +61,14 @@ def main(argv=None) -> None:
   parser.add_argument("--cttp-run", help="an existing cttp-train run to evaluate as CTTP")
   parser.add_argument("--imagenet-weights", help="a cttp-convert-weights output directory")
   args = parser.parse_args(argv)
-  preset = common.get_preset(args.preset, "cttp-baselines")
+  preset = common.load_preset("baselines", args.preset, "cttp-baselines")
 
   start = time.perf_counter()
   workdir = os.path.abspath(args.workdir)
   os.makedirs(workdir, exist_ok=True)
-  ds = common.ensure_dataset(args.data_dir, workdir, preset.dataset_config)
-  config = preset.training_config()
-  config.data.dir = ds.directory
-  seed = preset.seeds[0]
-  config.seed = seed
+  ds = common.ensure_dataset(args.data_dir, workdir, preset.dataset)
+  seed = preset.seed
+  config = common.training_config(preset.train_config, [f"data.dir={ds.directory}"], seed=seed)
 
   cttp_run = args.cttp_run or os.path.join(workdir, "cttp")
   if not args.cttp_run:
@@ -85,10 +86,11 @@ def main(argv=None) -> None:
     print(f"[baselines] {label} ready ({time.perf_counter() - start:.0f} s)", flush=True)
 
   results, panels = {}, []
+  evals = registry.select(config.evals, exclude=("tsne",))  # One t-SNE grid for all.
   for label, encoder in methods.items():
     out = os.path.join(workdir, "eval", label.lower().replace(" ", "_"))
-    results[label] = evaluate.evaluate_encoder(encoder, ds, out, config.eval, name=label,
-                                               plots=False)
+    results[label] = evaluate.evaluate_encoder(encoder, ds, out, evals, name=label,
+                                               batch_size=config.eval_batch_size)
     panels.append(common.tsne_panel(label, out))
     print(f"[baselines] {label}: {evaluate.summary_line(results[label])} "
           f"({time.perf_counter() - start:.0f} s)", flush=True)
@@ -100,17 +102,17 @@ def main(argv=None) -> None:
   for name, text in written.items():
     with open(os.path.join(workdir, f"baselines_{name}"), "w") as f:
       f.write(text)
-  series = {m: {k: (v, 0.0, 1) for k, v in sweep.summarise(results[m]).items()}
+  series = {m: {k: (v, 0.0, 1) for k, v in registry.summarise(results[m]).items()}
             for m in classification}
-  figure = sweep.grouped_accuracy_bars(
+  figure = plots.grouped_accuracy_bars(
       series, os.path.join(workdir, "baselines_classification.png"),
-      f"CTTP vs baselines ({ds.metadata.get('source', 'real')} data, {preset.name} preset)")
+      f"CTTP vs baselines ({ds.metadata.get('source', 'real')} data, {preset.preset} preset)")
   grid = tsne.tsne_grid(panels, os.path.join(workdir, "baselines_tsne.png"), key="h",
                         tool_names=ds.tool_names, max_points=400, max_iter=750)
   io_util.write_json_atomic(os.path.join(workdir, "baselines_results.json"),
                               {"results": results, "skipped": skipped})
   source = ds.metadata.get("source", "real")
-  report = [f"# CTTP vs baselines ({preset.name} preset, {source} data)", "",
+  report = [f"# CTTP vs baselines ({preset.preset} preset, {source} data)", "",
             f"All numbers below are measured on **{source}** data "
             f"(`{ds.directory}`) unless a row is marked (paper).", "",
             "## Tool classification (linear probe on h, top-1 %)", "",

@@ -62,7 +62,7 @@ def main(argv=None) -> dict:
     import jax  # pylint: disable=g-import-not-at-top
     if args.multihost:
       jax.distributed.initialize()
-    from cttp_jax import evaluate_run  # pylint: disable=g-import-not-at-top
+    from cttp_jax.evaluation import evaluate  # pylint: disable=g-import-not-at-top
     from cttp_jax import train  # pylint: disable=g-import-not-at-top
     if args.data_dir:
       config.data.dir = os.path.abspath(args.data_dir)
@@ -70,7 +70,8 @@ def main(argv=None) -> dict:
     summary = train.train(config, workdir)
     del summary["state"]
     if jax.process_index() == 0:
-      summary["retrieval"] = evaluate_run.final_retrieval(config, workdir)
+      checked = evaluate.evaluate_checkpoint(workdir, config, ["retrieval"])
+      summary["retrieval"] = {"step": checked["step"], **checked["retrieval"]}
       print(json.dumps(summary, indent=2))
   return summary
 
