@@ -8,7 +8,7 @@ import inspect
 import numpy as np
 import pytest
 
-from cttp_jax.evaluation import insertion, probes
+from cttp_jax.evaluation import bootstrap, insertion, probes
 from cttp_jax.models.heads import MLPHead
 
 D = 8
@@ -162,6 +162,41 @@ def test_cross_sensor_classification_aligned_and_misaligned():
   assert misaligned['within'] >= 0.95 and misaligned['across'] <= 0.1
 
 
+def test_classification_intervals_resample_test_grasps():
+  """Rows of tool 8 in the GelSlim test set sit at tool 3's mean, so which rows
+  each probe gets right is known; the intervals must be the bootstrap of
+  those rows over the test grasps (two fingers per grasp)."""
+  rng = np.random.default_rng(7)
+  x_tr, y_tr, x_te, y_te = _class_data(rng)
+  means = 8.0 * rng.normal(size=(9, D))
+  grasps = lambda f: {**f, 'grasp_id': np.arange(len(f['h']), dtype=np.int32) // 2}
+  bad = y_te == 8
+  g_te = _blobs(np.where(bad, 3, y_te), rng, means=means)
+  out = probes.cross_sensor_classification(
+      _feats(_blobs(y_tr, rng, means=means), y_tr), _feats(_blobs(y_tr, rng, means=means), y_tr),
+      grasps(_feats(_blobs(y_te, rng, means=means), y_te)), grasps(_feats(g_te, y_te)),
+      learning_rate=1e-2, bootstrap_samples=300, seed=1)
+  # Probes trained on clean features read the displaced tool-8 rows as tool 3.
+  every = np.ones(100, bool)
+  correct = {'B->B': every, 'G->G': ~bad, 'B->G': ~bad, 'G->B': every}
+  tool, grasp_id = y_te, np.arange(100) // 2
+  for d, c in correct.items():
+    assert out[d]['accuracy'] == pytest.approx(np.mean(c)), d
+    assert out[d]['ci95'] == bootstrap.accuracy_interval(c, tool, grasp_id, num_samples=300,
+                                                         seed=1), d
+  for name, (d1, d2) in (('within', ('B->B', 'G->G')), ('across', ('B->G', 'G->B'))):
+    want = bootstrap.mean_accuracy_interval([(correct[d1], tool, grasp_id),
+                                             (correct[d2], tool, grasp_id)],
+                                            num_samples=300, seed=1)
+    assert out[f'{name}_ci95'] == want
+    assert want[0] < out[name] < want[1]
+  assert out['G->G']['ci95'][1] < 1.0 and out['B->B']['ci95'] == [1.0, 1.0]
+  with pytest.raises(KeyError, match='grasp_id'):
+    no_grasp = {k: v for k, v in _feats(x_te, y_te).items() if k != 'grasp_id'}
+    probes.cross_sensor_classification(_feats(x_tr, y_tr), _feats(x_tr, y_tr), no_grasp,
+                                       no_grasp, epochs=1)
+
+
 # ---- Pose ----
 
 def test_pose_error_stats_signs_and_thresholds():
@@ -234,6 +269,37 @@ def test_cross_sensor_pose_pools_errors():
       assert out[name][axis]['std'] == pytest.approx(np.sqrt(pooled_var), rel=1e-6)
     assert out[name]['num_test'] == 512
   assert out['B->B']['theta_deg']['std'] < out['B->G']['theta_deg']['std']
+
+
+def test_cross_sensor_pose_intervals_pool_grasps_of_both_directions():
+  rng = np.random.default_rng(8)
+  tr, te = _pose_feats(512, rng), _pose_feats(256, rng)
+  te['grasp_id'] = np.arange(256, dtype=np.int32) // 2  # Fingers alternate: pairs are grasps.
+  g = lambda f: {**f, 'h': (f['h'] + 0.5 * rng.normal(size=f['h'].shape)).astype(np.float32)}
+  g_tr, g_te = g(tr), g(te)
+  out = probes.cross_sensor_pose(tr, g_tr, te, g_te, bootstrap_samples=200, seed=2, **POSE_KW)
+  # The same heads, refitted (deterministic given the seed), give the errors.
+  heads = {s: probes.fit_pose_per_finger(f, seed=2, **POSE_KW) for s, f in
+           (('bubble', tr), ('gelslim', g_tr))}
+  tests = {'bubble': te, 'gelslim': g_te}
+  err = {d: probes.predict_pose_per_finger(heads[s], tests[t]) - tests[t]['pose']
+         for d, (s, t) in probes.DIRECTIONS.items()}
+  boot = dict(num_samples=200, seed=2)
+  labels = (te['tool'], te['grasp_id'])
+  for d in probes.DIRECTIONS:
+    np.testing.assert_allclose(out[d]['ci95']['theta_deg']['std'],
+                               bootstrap.pose_intervals(err[d], *labels, **boot)['theta_deg']['std'],
+                               rtol=1e-5)
+  for name, (d1, d2) in (('within', ('B->B', 'G->G')), ('across', ('B->G', 'G->B'))):
+    want = bootstrap.pose_intervals(np.concatenate([err[d1], err[d2]]),
+                                    np.r_[labels[0], labels[0]], np.r_[labels[1], labels[1]], **boot)
+    for axis in probes.POSE_AXES:
+      for stat in ('mean', 'std'):
+        np.testing.assert_allclose(out[name]['ci95'][axis][stat], want[axis][stat], rtol=1e-4,
+                                   atol=1e-6)
+        lo, hi = out[name]['ci95'][axis][stat]
+        assert lo <= out[name][axis][stat] <= hi, (name, axis, stat)
+    assert set(out[name]['ci95']) == {*probes.POSE_AXES, 'theta_within_5', 'theta_within_10'}
 
 
 # ---- Insertion proxy ----

@@ -5,7 +5,9 @@ linear layer, cross-entropy) trained with Adam 3e-4, batch 256, 20 epochs on
 unstandardised features; the pose head is an MLP D -> 256 -> 256 -> 3
 (y, z, theta) trained with MSE on standardised targets, one per finger.
 "Within sensor" = mean of B->B and G->G, "across sensors" = mean of B->G and
-G->B (train on one sensor's features, test on the other's).
+G->B (train on one sensor's features, test on the other's). Every accuracy
+and pose figure of the cross-sensor functions carries a 95% bootstrap
+interval over test grasps (bootstrap.py).
 
 Training: one jitted epoch (lax.scan over batches) reused for every epoch
 and every call of the same shapes. Shuffling is numpy-seeded and the last
@@ -24,11 +26,13 @@ import jax.numpy as jnp
 import numpy as np
 import optax
 
+from cttp_jax.evaluation import bootstrap
 from cttp_jax.models.heads import MLPHead
 
 POSE_AXES = ('y_mm', 'z_mm', 'theta_deg')
 DIRECTIONS = {'B->B': ('bubble', 'bubble'), 'G->G': ('gelslim', 'gelslim'),
               'B->G': ('bubble', 'gelslim'), 'G->B': ('gelslim', 'bubble')}
+MEANS = {'within': ('B->B', 'G->G'), 'across': ('B->G', 'G->B')}
 
 Params = Any
 Predict = Callable[[Params, Any], jax.Array]
@@ -174,14 +178,18 @@ def classify(train_feats, train_labels, test_feats, test_labels, num_classes: in
     raise ValueError(f'Expected {num_classes} classes, train has {len(classes)}: '
                      f'{classes.tolist()}')
   params, predict = fit_linear_probe(train_feats, train_idx, len(classes), **probe_kw)
-  result = _score(predict, params, test_feats, test_idx)
+  result = _score(_correct(predict, params, test_feats, test_idx))
   return {**result, **_chance(train_idx, test_idx, len(classes)), 'classes': classes.tolist(),
           'num_train': int(len(train_idx)), 'train_loss': float(params['loss_history'][-1])}
 
 
-def _score(predict, params, feats, labels) -> dict[str, float]:
-  pred = np.asarray(jnp.argmax(predict(params, feats), -1))
-  return {'accuracy': float(np.mean(pred == labels)), 'num_test': int(len(labels))}
+def _correct(predict, params, feats, labels) -> np.ndarray:
+  """Per-row top-1 correctness [N] (bool)."""
+  return np.asarray(jnp.argmax(predict(params, feats), -1)) == np.asarray(labels)
+
+
+def _score(correct) -> dict[str, float]:
+  return {'accuracy': float(np.mean(correct)), 'num_test': int(len(correct))}
 
 
 def _chance(train_idx, test_idx, num_classes: int) -> dict[str, float]:
@@ -194,26 +202,52 @@ def _feats_by_sensor(train_b, train_g, test_b, test_g):
   return {'bubble': train_b, 'gelslim': train_g}, {'bubble': test_b, 'gelslim': test_g}
 
 
+def _grasps(feats: Mapping, name: str) -> tuple[np.ndarray, np.ndarray]:
+  """(tool, grasp_id) of a features dict: the bootstrap resamples these grasps."""
+  missing = [k for k in ('tool', 'grasp_id') if k not in feats]
+  if missing:
+    raise KeyError(f'{name} features have no {missing} (keys: {sorted(feats)}); the '
+                   'bootstrap over test grasps needs both.')
+  return np.asarray(feats['tool']), np.asarray(feats['grasp_id'])
+
+
+def _accuracy_ci(test, correct, directions, **boot_kw) -> list[float]:
+  """CI of the mean accuracy of `directions`, one grasp draw for all of them."""
+  parts = [(correct[d], *_grasps(test[DIRECTIONS[d][1]], f'{d} test')) for d in directions]
+  return bootstrap.mean_accuracy_interval(parts, **boot_kw)
+
+
 def cross_sensor_classification(train_b: Mapping, train_g: Mapping, test_b: Mapping,
                                 test_g: Mapping, key: str = 'h', num_classes: int | None = None,
+                                *, bootstrap_samples: int = bootstrap.NUM_SAMPLES, seed: int = 0,
                                 **probe_kw) -> dict[str, Any]:
   """B->B, G->G, B->G, G->B tool accuracies; `within`/`across` are their means.
 
   One probe per training sensor, scored on both sensors' test features.
+  Each direction carries `ci95`, and `within_ci95` / `across_ci95` go with
+  the means: 95% percentile intervals from `bootstrap_samples` resamples of
+  the test grasps (bootstrap.py; a mean's two directions share the draws).
+  `seed` seeds the probes and the bootstrap.
   """
   train, test = _feats_by_sensor(train_b, train_g, test_b, test_g)
+  boot_kw = dict(num_samples=bootstrap_samples, seed=seed)
   out: dict[str, Any] = {}
+  correct = {}
   for src in ('bubble', 'gelslim'):
     train_idx, _, classes = remap_labels(train[src]['tool'])
     if num_classes is not None and num_classes != len(classes):
       raise ValueError(f'Expected {num_classes} classes, {src} train has {len(classes)}.')
-    params, predict = fit_linear_probe(train[src][key], train_idx, len(classes), **probe_kw)
+    params, predict = fit_linear_probe(train[src][key], train_idx, len(classes), seed=seed,
+                                       **probe_kw)
     for direction, (s, dst) in DIRECTIONS.items():
       if s == src:
         _, test_idx, _ = remap_labels(train[src]['tool'], test[dst]['tool'])
-        out[direction] = _score(predict, params, test[dst][key], test_idx)
-  out['within'] = 0.5 * (out['B->B']['accuracy'] + out['G->G']['accuracy'])
-  out['across'] = 0.5 * (out['B->G']['accuracy'] + out['G->B']['accuracy'])
+        correct[direction] = _correct(predict, params, test[dst][key], test_idx)
+        out[direction] = {**_score(correct[direction]),
+                          'ci95': _accuracy_ci(test, correct, [direction], **boot_kw)}
+  for name, pair in MEANS.items():
+    out[name] = 0.5 * (out[pair[0]]['accuracy'] + out[pair[1]]['accuracy'])
+    out[f'{name}_ci95'] = _accuracy_ci(test, correct, pair, **boot_kw)
   train_idx, test_idx, classes = remap_labels(train['bubble']['tool'], test['bubble']['tool'])
   out.update(_chance(train_idx, test_idx, len(classes)), classes=classes.tolist())
   return out
@@ -302,18 +336,31 @@ def pose_estimation(train_feats: Mapping, test_feats: Mapping, key: str = 'h',
 
 
 def cross_sensor_pose(train_b: Mapping, train_g: Mapping, test_b: Mapping, test_g: Mapping,
-                      key: str = 'h', **pose_kw) -> dict[str, Any]:
+                      key: str = 'h', *, bootstrap_samples: int = bootstrap.NUM_SAMPLES,
+                      seed: int = 0, **pose_kw) -> dict[str, Any]:
   """Pose errors for B->B, G->G, B->G, G->B; `within` and `across` pool the
-  signed errors of their two directions (both fingers) before the stats."""
+  signed errors of their two directions (both fingers) before the stats.
+
+  Each of the six carries `ci95`: 95% percentile intervals of every figure
+  (bootstrap.pose_intervals) from `bootstrap_samples` resamples of the test
+  grasps; a pooled figure brings a grasp's rows of both directions together.
+  `seed` seeds the heads and the bootstrap.
+  """
   train, test = _feats_by_sensor(train_b, train_g, test_b, test_g)
+  boot_kw = dict(num_samples=bootstrap_samples, seed=seed)
   out: dict[str, Any] = {}
-  errors = {}
+  errors, grasps = {}, {}
   for src in ('bubble', 'gelslim'):
-    heads = fit_pose_per_finger(train[src], key, **pose_kw)
+    heads = fit_pose_per_finger(train[src], key, seed=seed, **pose_kw)
     for direction, (s, dst) in DIRECTIONS.items():
       if s == src:
         out[direction], errors[direction] = _pose_eval(heads, test[dst], key)
-  for name, pair in (('within', ('B->B', 'G->G')), ('across', ('B->G', 'G->B'))):
+        grasps[direction] = _grasps(test[dst], f'{direction} test')
+        out[direction]['ci95'] = bootstrap.pose_intervals(errors[direction], *grasps[direction],
+                                                          **boot_kw)
+  for name, pair in MEANS.items():
     err = np.concatenate([errors[d] for d in pair])
+    tool, grasp_id = (np.concatenate([grasps[d][i] for d in pair]) for i in (0, 1))
     out[name] = pose_error_stats(err, np.zeros_like(err))
+    out[name]['ci95'] = bootstrap.pose_intervals(err, tool, grasp_id, **boot_kw)
   return out
