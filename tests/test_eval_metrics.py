@@ -159,6 +159,99 @@ def test_knn_excludes_self_and_checks_k():
     metrics.knn_indices(TOY, TOY, 6, exclude_self=True)
 
 
+# ---- Same-grasp exclusion, against brute force ----
+
+def _brute_neighbours(points, i, k, sensor_groups):
+  """Row i's k nearest (cosine, ties to the lower index), skipping i and every
+  row of its group: an explicit loop over candidates."""
+  u = points / np.linalg.norm(points, axis=1, keepdims=True)
+  cands = [(-float(u[i] @ u[j]), j) for j in range(len(u))
+           if j != i and sensor_groups[j] != sensor_groups[i]]
+  return [j for _, j in sorted(cands)[:k]], len(cands)
+
+
+def _grasp_rows(rng, num_grasps=15, tools=3):
+  """Paired rows, two fingers per grasp, shuffled; grasp keys and tools."""
+  grasp = np.repeat(np.arange(num_grasps), 2)
+  order = rng.permutation(len(grasp))
+  grasp = grasp[order]
+  return grasp, grasp % tools
+
+
+def test_sensor_mixing_excludes_own_grasp_brute_force():
+  rng = np.random.default_rng(0)
+  grasp, tool = _grasp_rows(rng)
+  # Each grasp's rows in both sensors sit together: its partner is its nearest.
+  centre = rng.normal(size=(15, 6))[grasp]
+  x, y = centre + 0.05 * rng.normal(size=centre.shape), centre + 0.05 * rng.normal(size=centre.shape)
+  pooled, sensor = np.concatenate([x, y]), np.r_[np.zeros(30), np.ones(30)]
+  groups = np.r_[grasp, grasp]
+  k = 5
+  shares, ideals = [], []
+  for i in range(60):
+    nn, n_cands = _brute_neighbours(pooled, i, k, groups)
+    shares.append(np.mean(sensor[nn] != sensor[i]))
+    other = [j for j in range(60) if groups[j] != groups[i] and sensor[j] != sensor[i]]
+    ideals.append(len(other) / n_cands)
+  got = metrics.sensor_mixing(x, y, k=k, grasp_x=grasp, grasp_y=grasp)
+  assert got['mixing'] == pytest.approx(np.mean(shares), abs=1e-12)
+  assert got['ideal'] == pytest.approx(np.mean(ideals), abs=1e-12)
+  assert got['ideal'] == pytest.approx(28 / 56)  # 28 other-sensor rows of 56 candidates.
+  # Without grasp keys a point's 3 nearest are its grasp's other rows (its
+  # other finger, and both fingers in the other sensor): mixing 2/3 exactly.
+  assert metrics.sensor_mixing(x, y, k=3)['mixing'] == pytest.approx(2 / 3)
+  assert metrics.sensor_mixing(x, y, k=3, grasp_x=grasp, grasp_y=grasp)['mixing'] < 0.6
+  with pytest.raises(ValueError, match='both sensors'):
+    metrics.sensor_mixing(x, y, k=k, grasp_x=grasp)
+
+
+def test_tool_purity_excludes_own_grasp_brute_force():
+  rng = np.random.default_rng(1)
+  grasp, tool = _grasp_rows(rng)
+  # Grasps of a tool are loosely clustered; rows of one grasp nearly coincide.
+  centre = 1.5 * rng.normal(size=(3, 6))[tool] + rng.normal(size=(15, 6))[grasp]
+  x, y = centre + 0.05 * rng.normal(size=centre.shape), centre + 0.05 * rng.normal(size=centre.shape)
+  k = 3
+
+  def vote(labels):  # Majority; ties to the nearest tied label.
+    counts = {c: list(labels).count(c) for c in labels}
+    return next(c for c in labels if counts[c] == max(counts.values()))
+
+  def loo(points, labels, groups):
+    return np.mean([vote(labels[_brute_neighbours(points, i, k, groups)[0]]) == labels[i]
+                    for i in range(len(points))])
+
+  def across(q, r):  # Queries of q, candidates the rows of r outside the query's grasp.
+    uq, ur = (a / np.linalg.norm(a, axis=1, keepdims=True) for a in (q, r))
+    hits = []
+    for i in range(len(q)):
+      cands = sorted((-float(uq[i] @ ur[j]), j) for j in range(len(r)) if grasp[j] != grasp[i])
+      hits.append(vote(tool[[j for _, j in cands[:k]]]) == tool[i])
+    return np.mean(hits)
+
+  got = metrics.tool_purity(x, y, tool, k=k, grasp=grasp)
+  assert got['bubble'] == pytest.approx(loo(x, tool, grasp))
+  assert got['gelslim'] == pytest.approx(loo(y, tool, grasp))
+  assert got['pooled'] == pytest.approx(loo(np.concatenate([x, y]), np.r_[tool, tool],
+                                            np.r_[grasp, grasp]))
+  assert got['B->G'] == pytest.approx(across(x, y))
+  assert got['G->B'] == pytest.approx(across(y, x))
+  # Without exclusion the partner alone decides k=1 across: always right.
+  assert metrics.tool_purity(x, y, tool, k=1)['across'] == 1.0
+  assert metrics.tool_purity(x, y, tool, k=1, grasp=grasp)['across'] < 1.0
+
+
+def test_knn_group_exclusion_checks_k():
+  groups = np.array([0, 0, 1, 1, 2, 2])
+  nn = metrics.knn_indices(TOY, TOY, 2, exclude_self=True, query_groups=groups,
+                           reference_groups=groups)
+  # Angles 0, 10, 25 | 90, 100, 115; pairs (0,10), (25,90), (100,115) are groups.
+  np.testing.assert_array_equal(nn, [[2, 3], [2, 3], [1, 0], [4, 5], [3, 2], [3, 2]])
+  with pytest.raises(ValueError, match='k=5'):
+    metrics.knn_indices(TOY, TOY, 5, exclude_self=True, query_groups=groups,
+                        reference_groups=groups)
+
+
 # ---- The combined report ----
 
 def _feats(h, tool):
@@ -178,8 +271,12 @@ def test_alignment_report_identical_sensors():
   assert rep['modality_gap'] == pytest.approx(0.0, abs=1e-12)
   assert rep['retrieval']['B->G']['R@1'] == 1.0
   assert set(rep['uniformity']) == {'pooled', 'bubble', 'gelslim'}
-  # Every point's nearest neighbour is its twin: 1 of k=10 is certainly the other sensor.
-  assert rep['sensor_mixing']['mixing'] >= 0.1
+  # Twins (same grasp) are no neighbours; every other grasp sits at one place in
+  # both sensors, so the 10 neighbours are 5 tied (B, G) pairs: exactly half,
+  # the chance level 39 / 78.
+  assert rep['sensor_mixing']['same_grasp_excluded'] and rep['tool_purity']['same_grasp_excluded']
+  assert rep['sensor_mixing']['mixing'] == pytest.approx(0.5)
+  assert rep['sensor_mixing']['normalised'] == pytest.approx(1.0)
   assert rep['tool_purity']['pooled'] > 0.9
 
 

@@ -21,6 +21,8 @@ from typing import Any, Mapping, Sequence
 
 import numpy as np
 
+from cttp_jax.evaluation import bootstrap
+
 _BLOCK = 1024  # Rows per block of a similarity matrix.
 
 
@@ -132,45 +134,90 @@ def modality_gap(x, y) -> float:
 
 
 # ---- kNN on the pooled set: sensor mixing and tool purity ----
+#
+# A point's own partner (same grasp, other sensor) and its grasp's other
+# finger share its tool and contact; as neighbours they would make mixing and
+# purity partly re-measure retrieval. With grasp keys given, every row of the
+# point's grasp is left out of its neighbour set (and out of the chance level).
 
-def knn_indices(query, reference, k: int, exclude_self: bool = False) -> np.ndarray:
+def knn_indices(query, reference, k: int, exclude_self: bool = False, query_groups=None,
+                reference_groups=None) -> np.ndarray:
   """[Nq, k] indices of the k most cosine-similar reference rows, nearest first.
 
   With exclude_self, query and reference are the same set and row i never
-  lists itself. Ties go to the lower index (stable sort), so results are
-  deterministic.
+  lists itself. With query_groups / reference_groups (keys, e.g. grasps), a
+  query never lists a reference row of its own group. Ties go to the lower
+  index (stable sort), so results are deterministic.
   """
   q, r = l2_normalize(query), l2_normalize(reference)
-  n_ref = len(r) - (1 if exclude_self else 0)
+  if (query_groups is None) != (reference_groups is None):
+    raise ValueError('Give both query_groups and reference_groups, or neither.')
+  if query_groups is None:
+    n_ref = len(r) - (1 if exclude_self else 0)
+    where = f'for {len(r)} reference points'
+  else:
+    query_groups, reference_groups = np.asarray(query_groups), np.asarray(reference_groups)
+    if len(query_groups) != len(q) or len(reference_groups) != len(r):
+      raise ValueError(f'Groups must have one key per row: {len(query_groups)} for {len(q)} '
+                       f'queries, {len(reference_groups)} for {len(r)} reference rows.')
+    n_ref = len(r) - int(_count_in(reference_groups, query_groups).max(initial=0))
+    where = f'for {len(r)} reference points less each query\'s own group'
   if not 1 <= k <= n_ref:
-    raise ValueError(f'k={k} must be in [1, {n_ref}] for {len(r)} reference points.')
+    raise ValueError(f'k={k} must be in [1, {n_ref}] {where}.')
   out = np.empty((len(q), k), np.int64)
   for start in range(0, len(q), _BLOCK):
     sim = q[start:start + _BLOCK] @ r.T
     if exclude_self:
       rows = np.arange(len(sim))
       sim[rows, start + rows] = -np.inf
+    if query_groups is not None:
+      sim[query_groups[start:start + _BLOCK, None] == reference_groups[None]] = -np.inf
     out[start:start + _BLOCK] = np.argsort(-sim, axis=1, kind='stable')[:, :k]
   return out
 
 
-def sensor_mixing(x, y, k: int = 10) -> dict[str, float]:
+def _count_in(keys, values) -> np.ndarray:
+  """For each of `values`, how many times it occurs in `keys`."""
+  unique, counts = np.unique(keys, return_counts=True)
+  pos = np.minimum(np.searchsorted(unique, values), len(unique) - 1)
+  return np.where(unique[pos] == values, counts[pos], 0)
+
+
+def _pair_groups(grasp_x, grasp_y):
+  if (grasp_x is None) != (grasp_y is None):
+    raise ValueError('Give grasp keys for both sensors, or neither.')
+  return None if grasp_x is None else np.r_[np.asarray(grasp_x), np.asarray(grasp_y)]
+
+
+def sensor_mixing(x, y, k: int = 10, grasp_x=None, grasp_y=None) -> dict[str, Any]:
   """Share of each point's k nearest neighbours (pooled x and y, self excluded)
   that come from the other sensor, averaged over all points.
 
-  `ideal` is the expected share if sensor identity were independent of the
-  embedding: n_other / (n_total - 1) per point, averaged (n / (2n - 1) for
-  paired sets). `normalised` = observed / ideal: 0 means fully separated,
-  1 means as mixed as chance.
+  grasp_x / grasp_y: grasp keys of the rows (equal for rows of one grasp, e.g.
+  bootstrap.grasp_codes(tool, grasp_id)[0]); with them, rows of a point's own
+  grasp (its partner in the other sensor, either finger) are no neighbours,
+  so mixing does not re-count retrieval. `ideal` is the expected share if
+  sensor identity were independent of the embedding: per point the other
+  sensor's share of its candidate neighbours, averaged (n / (2n - 1) for
+  paired sets without grasp keys). `normalised` = observed / ideal: 0 means
+  fully separated, 1 means as mixed as chance.
   """
   n_x, n_y = len(x), len(y)
   pooled = np.concatenate([np.asarray(x), np.asarray(y)])
   sensor = np.r_[np.zeros(n_x, int), np.ones(n_y, int)]
-  nn = knn_indices(pooled, pooled, k, exclude_self=True)
+  groups = _pair_groups(grasp_x, grasp_y)
+  nn = knn_indices(pooled, pooled, k, exclude_self=True, query_groups=groups,
+                   reference_groups=groups)
   observed = float(np.mean(sensor[nn] != sensor[:, None]))
-  n_other = np.where(sensor == 0, n_y, n_x)
-  ideal = float(np.mean(n_other / (n_x + n_y - 1)))
-  return {'mixing': observed, 'ideal': ideal, 'normalised': observed / ideal, 'k': int(k)}
+  n_other = np.where(sensor == 0, n_y, n_x).astype(np.float64)
+  candidates = np.full(n_x + n_y, n_x + n_y - 1.0)
+  if groups is not None:
+    in_x, in_y = _count_in(groups[:n_x], groups), _count_in(groups[n_x:], groups)
+    n_other -= np.where(sensor == 0, in_y, in_x)
+    candidates -= in_x + in_y - 1
+  ideal = float(np.mean(n_other / candidates))
+  return {'mixing': observed, 'ideal': ideal, 'normalised': observed / ideal, 'k': int(k),
+          'same_grasp_excluded': groups is not None}
 
 
 def _vote(neighbour_labels: np.ndarray) -> np.ndarray:
@@ -183,35 +230,50 @@ def _vote(neighbour_labels: np.ndarray) -> np.ndarray:
   return out
 
 
-def knn_accuracy(query, query_labels, reference=None, reference_labels=None, k: int = 10) -> float:
-  """kNN (cosine, majority vote) accuracy; leave-one-out when reference is None."""
+def knn_accuracy(query, query_labels, reference=None, reference_labels=None, k: int = 10,
+                 query_groups=None, reference_groups=None) -> float:
+  """kNN (cosine, majority vote) accuracy; leave-one-out when reference is None.
+
+  Groups (e.g. grasp keys) keep each query's own group out of its
+  neighbours; leave-one-out uses query_groups for both sides.
+  """
   query_labels = np.asarray(query_labels)
   if reference is None:
-    nn = knn_indices(query, query, k, exclude_self=True)
+    nn = knn_indices(query, query, k, exclude_self=True, query_groups=query_groups,
+                     reference_groups=query_groups)
     predicted = _vote(query_labels[nn])
   else:
-    nn = knn_indices(query, reference, k)
+    nn = knn_indices(query, reference, k, query_groups=query_groups,
+                     reference_groups=reference_groups)
     predicted = _vote(np.asarray(reference_labels)[nn])
   return float(np.mean(predicted == query_labels))
 
 
-def tool_purity(x, y, tool, k: int = 10) -> dict[str, float]:
+def tool_purity(x, y, tool, k: int = 10, grasp=None) -> dict[str, Any]:
   """Leave-one-out kNN tool accuracy: pooled (both sensors), per sensor, and
   across (queries of one sensor, neighbours from the other only; mean of both
-  directions). `majority` is the share of the commonest tool, a chance level."""
+  directions). `majority` is the share of the commonest tool, a chance level.
+
+  x and y are paired rows with labels `tool`. grasp: their grasp keys (as in
+  sensor_mixing); with them, no point has a row of its own grasp (its
+  partner, or either finger) as a neighbour, in any of the five figures, so
+  purity measures whether *other* grasps of the tool are near.
+  """
   tool = np.asarray(tool)
   pooled = np.concatenate([np.asarray(x), np.asarray(y)])
-  b_to_g = knn_accuracy(x, tool, y, tool, k)
-  g_to_b = knn_accuracy(y, tool, x, tool, k)
+  pooled_groups = None if grasp is None else np.r_[np.asarray(grasp), np.asarray(grasp)]
+  b_to_g = knn_accuracy(x, tool, y, tool, k, grasp, grasp)
+  g_to_b = knn_accuracy(y, tool, x, tool, k, grasp, grasp)
   return {
-      'pooled': knn_accuracy(pooled, np.r_[tool, tool], k=k),
-      'bubble': knn_accuracy(x, tool, k=k),
-      'gelslim': knn_accuracy(y, tool, k=k),
+      'pooled': knn_accuracy(pooled, np.r_[tool, tool], k=k, query_groups=pooled_groups),
+      'bubble': knn_accuracy(x, tool, k=k, query_groups=grasp),
+      'gelslim': knn_accuracy(y, tool, k=k, query_groups=grasp),
       'across': 0.5 * (b_to_g + g_to_b),
       'B->G': b_to_g,
       'G->B': g_to_b,
       'majority': float(np.max(np.unique(tool, return_counts=True)[1]) / len(tool)),
       'k': int(k),
+      'same_grasp_excluded': grasp is not None,
   }
 
 
@@ -225,13 +287,22 @@ def alignment_report(bubble_feats: Mapping[str, Any], gelslim_feats: Mapping[str
   seeded subsample of at most `max_points` pairs (the same rows for both
   sensors), recorded as `num_pairs_subsample`. Alignment and the modality gap
   are cheap and use every pair. Uniformity is reported on the pooled set of
-  both sensors (the spread of the shared space) and per sensor.
+  both sensors (the spread of the shared space) and per sensor. When the
+  features carry 'tool' and 'grasp_id', mixing and purity leave each point's
+  own grasp out of its neighbours (sensor_mixing); k is capped by the
+  candidates left.
   """
   n = check_paired(bubble_feats, gelslim_feats, key)
   b = np.asarray(bubble_feats[key], np.float64)
   g = np.asarray(gelslim_feats[key], np.float64)
   idx = subsample_indices(n, max_points, seed)
   b_sub, g_sub = b[idx], g[idx]
+  grasp, largest = None, 1
+  if 'tool' in bubble_feats and 'grasp_id' in bubble_feats:
+    grasp = bootstrap.grasp_codes(bubble_feats['tool'], bubble_feats['grasp_id'])[0][idx]
+    largest = int(np.bincount(grasp).max())  # Rows per grasp in one sensor.
+  # Candidates per point: all others, less its grasp's other rows when excluded.
+  k_mix = min(k_mixing, 2 * len(idx) - 1 if grasp is None else 2 * (len(idx) - largest))
   report: dict[str, Any] = {
       'key': key,
       'num_pairs': int(n),
@@ -245,9 +316,10 @@ def alignment_report(bubble_feats: Mapping[str, Any], gelslim_feats: Mapping[str
           'gelslim': uniformity(g_sub),
       },
       'modality_gap': modality_gap(b, g),
-      'sensor_mixing': sensor_mixing(b_sub, g_sub, k=min(k_mixing, 2 * len(idx) - 1)),
+      'sensor_mixing': sensor_mixing(b_sub, g_sub, k=k_mix, grasp_x=grasp, grasp_y=grasp),
   }
   if 'tool' in bubble_feats:
-    k = min(k_tool, len(idx) - 1)
-    report['tool_purity'] = tool_purity(b_sub, g_sub, np.asarray(bubble_feats['tool'])[idx], k=k)
+    k = min(k_tool, len(idx) - largest)
+    report['tool_purity'] = tool_purity(b_sub, g_sub, np.asarray(bubble_feats['tool'])[idx], k=k,
+                                        grasp=grasp)
   return report
