@@ -13,7 +13,7 @@ import dataclasses
 import functools
 import json
 import os
-from typing import Any
+from typing import Any, Callable, Mapping
 
 import jax
 import jax.numpy as jnp
@@ -26,38 +26,93 @@ from cttp_jax.models import cttp as cttp_lib
 
 
 @dataclasses.dataclass(frozen=True)
+class BatchNormNet:
+  """An encoder's network as its BatchNorm running statistics see it.
+
+  forward(variables, x, sensor) -> (h, z), eval mode, where variables holds
+  'params' and ONE set of 'batch_stats'; it is hashable (a frozen dataclass),
+  so jitted functions take it as a static argument. sensor_stats maps each
+  sensor to the set it is embedded with now; mode names how those sets came
+  about: 'per_sensor' (one per sensor, kept in training), 'shared' (one for
+  all), or a mode set by evaluation.bn_stats.with_bn_stats.
+  """
+  forward: Callable
+  params: Any
+  sensor_stats: Mapping[str, Any]
+  mode: str
+
+
+@dataclasses.dataclass(frozen=True)
+class CTTPForward:
+  """CTTPModel.embed with one set of running statistics."""
+  model: cttp_lib.CTTPModel
+
+  def __call__(self, variables, x, sensor: str):
+    return self.model.apply(variables, x, sensor, method=cttp_lib.CTTPModel.embed)
+
+
+@functools.partial(jax.jit, static_argnums=(0, 3))
+def embed_with_sensor_stats(forward, variables, x, sensor: str):
+  """forward with variables = {"params", "batch_stats": {sensor: set}}."""
+  return forward({"params": variables["params"], "batch_stats": variables["batch_stats"][sensor]},
+                 x, sensor)
+
+
+@dataclasses.dataclass(frozen=True)
 class TrainedEncoder:
+  """A run's model and variables. bn_stats is None for the statistics the run
+  kept (variables as checkpointed); evaluation.bn_stats.with_bn_stats sets it,
+  and variables['batch_stats'] then holds one set per sensor."""
   model: cttp_lib.CTTPModel
   variables: Any
   config: ml_collections.ConfigDict
   step: int
   workdir: str
+  bn_stats: str | None = None
 
   @property
   def image_size(self) -> int:
     return int(self.config.data.image_size)
 
   def identity(self) -> dict[str, Any]:
-    """Names this encoder exactly: its training config and checkpoint step."""
+    """Names this encoder exactly: its training config and checkpoint step
+    (and the BatchNorm statistics mode, when one was chosen)."""
     from cttp_jax import metrics_writer  # pylint: disable=g-import-not-at-top
     config = metrics_writer.config_to_dict(self.config)
     config.pop("eval", None)  # Evaluation settings do not change the features.
-    return {"name": "cttp", "workdir": os.path.abspath(self.workdir), "step": self.step,
-            "config": config}
+    out = {"name": "cttp", "workdir": os.path.abspath(self.workdir), "step": self.step,
+           "config": config}
+    if self.bn_stats is not None:
+      out["bn_stats"] = self.bn_stats
+    return out
 
-  @functools.cached_property
-  def _embed_fn(self):
-    @functools.partial(jax.jit, static_argnums=2)
-    def embed(variables, x, sensor):
-      sensor_vars = cttp_lib.sensor_variables(self.model, variables["params"],
-                                              variables["batch_stats"], sensor)
-      return self.model.apply(sensor_vars, x, sensor, method=cttp_lib.CTTPModel.embed)
-    return embed
+  def _sensor_stats(self) -> dict[str, Any]:
+    """sensor -> the running statistics it is embedded with."""
+    stats = self.variables["batch_stats"]
+    if self.bn_stats is not None:
+      return stats
+    return {s: cttp_lib.sensor_variables(self.model, self.variables["params"], stats, s)
+            ["batch_stats"] for s in self.model.sensors}
+
+  def batch_norm(self) -> BatchNormNet | None:
+    """The network by its running statistics; None for a GroupNorm encoder."""
+    params, stats = self.variables["params"], self._sensor_stats()
+    if not jax.tree.leaves(stats):
+      return None
+    return BatchNormNet(CTTPForward(self.model), params, stats,
+                        self.bn_stats or self.model.bn_running)
+
+  def with_batch_stats(self, sensor_stats: Mapping[str, Any], mode: str) -> "TrainedEncoder":
+    """This run embedded with sensor_stats[sensor]; identity() gains bn_stats=mode."""
+    variables = {"params": self.variables["params"], "batch_stats": dict(sensor_stats)}
+    return dataclasses.replace(self, variables=variables, bn_stats=mode)
 
   def embed(self, images: np.ndarray, sensor: str, batch_size: int = 128
             ) -> tuple[np.ndarray, np.ndarray]:
     """(h, z) float32 numpy for preprocessed images [N, S, S, 3], in eval mode."""
-    return batched_embed(self._embed_fn, self.variables, images, sensor, batch_size)
+    fn = functools.partial(embed_with_sensor_stats, CTTPForward(self.model))
+    variables = {"params": self.variables["params"], "batch_stats": self._sensor_stats()}
+    return batched_embed(fn, variables, images, sensor, batch_size)
 
 
 def batched_embed(fn, variables, images: np.ndarray, sensor: str, batch_size: int

@@ -1,0 +1,214 @@
+"""Which BatchNorm running statistics an encoder is evaluated with.
+
+Cross-sensor figures depend on them (docs/training.md), so they are a
+reported variable with three values:
+
+  * shared: one set for both sensors, as a torch encoder called on each
+    sensor in turn. A run that kept one set already has it. For a run that
+    kept one set per sensor, the shared set is what one EMA updated
+    alternately by both sensors' batches would approach with the same
+    weights (up to a wobble of order 1 - momentum): the mean over sensors of
+    their running means, and the mean of their running variances (an EMA
+    averages per-batch variances; it never sees the gap between the sensors'
+    means). A layer only one sensor passes through (separate encoders) keeps
+    that sensor's set.
+  * per_sensor: the sets kept in training (CTTP with bn_running='per_sensor').
+    Normalising each sensor with its own data's statistics is a form of
+    test-time adaptation (AdaBN).
+  * recalibrated: recomputed per sensor on the train split before
+    evaluation: each BatchNorm layer's mean/variance is the exact population
+    mean/variance (not an EMA, variance divided by the count) of its input
+    over the split, per channel, computed layer by layer in eval mode with
+    the layers before it already recalibrated. Applies to every BatchNorm
+    encoder, the baselines included; it needs unlabelled frames of each sensor.
+
+T3 has no BatchNorm: its only mode is 'none'.
+
+    encoder = with_bn_stats(inference.load_run(workdir), 'shared', ds)
+"""
+
+from __future__ import annotations
+
+import functools
+from typing import Any, Mapping
+
+from flax import traverse_util
+import flax.linen as nn
+import jax
+import jax.numpy as jnp
+import numpy as np
+
+from cttp_jax.data import dataset as dataset_lib
+from cttp_jax.data import pipeline
+from cttp_jax.inference import BatchNormNet
+
+MODES = ("shared", "per_sensor", "recalibrated")
+NO_BATCH_NORM = "none"
+
+
+def _is_batch_norm_call(context) -> bool:
+  return isinstance(context.module, nn.BatchNorm) and context.method_name == "__call__"
+
+
+def layer_paths(net: BatchNormNet, sensor: str, image_shape) -> list[tuple[str, ...]]:
+  """Module paths of the BatchNorm layers embedding `sensor` calls, in call order
+  (each layer's input depends only on layers before it)."""
+  paths = []
+
+  def record(next_fun, args, kwargs, context):
+    if _is_batch_norm_call(context):
+      paths.append(tuple(context.module.path))
+    return next_fun(*args, **kwargs)
+
+  x = jax.ShapeDtypeStruct((1, *image_shape), jnp.float32)
+  variables = {"params": net.params, "batch_stats": net.sensor_stats[sensor]}
+  with nn.intercept_methods(record):
+    jax.eval_shape(lambda v, x: net.forward(v, x, sensor), variables, x)
+  return paths
+
+
+def shared_stats(net: BatchNormNet, image_shape) -> dict[str, Any]:
+  """sensor -> the shared set (module docstring): per layer, the mean over the
+  sensors that call it of their running mean and of their running variance."""
+  flat = {s: traverse_util.flatten_dict(stats) for s, stats in net.sensor_stats.items()}
+  users = {}
+  for sensor in net.sensor_stats:
+    for path in layer_paths(net, sensor, image_shape):
+      users.setdefault(path, []).append(sensor)
+  out = {s: dict(f) for s, f in flat.items()}
+  for path, sensors in users.items():
+    for stat in ("mean", "var"):
+      avg = jnp.mean(jnp.stack([flat[s][path + (stat,)] for s in sensors]), axis=0)
+      for s in sensors:
+        out[s][path + (stat,)] = avg
+  return {s: traverse_util.unflatten_dict(f) for s, f in out.items()}
+
+
+@functools.partial(jax.jit, static_argnames=("forward", "sensor", "path"))
+def _batch_moments(params, stats, x, valid, *, forward, sensor, path):
+  """(count, mean, sum of squared deviations) per channel of the input of the
+  BatchNorm at `path`, over the valid rows of x. Only the network up to that
+  layer is compiled: the rest does not reach the outputs."""
+  captured = []
+
+  def capture(next_fun, args, kwargs, context):
+    if _is_batch_norm_call(context) and tuple(context.module.path) == path:
+      captured.append(args[0])
+    return next_fun(*args, **kwargs)
+
+  with nn.intercept_methods(capture):
+    forward({"params": params, "batch_stats": stats}, x, sensor)
+  if len(captured) != 1:
+    raise ValueError(f"BatchNorm {'/'.join(path)} was called {len(captured)} times embedding "
+                     f"{sensor!r}; recalibration needs exactly one call.")
+  inputs = captured[0].astype(jnp.float32)
+  weight = jnp.broadcast_to(valid.reshape((-1,) + (1,) * (inputs.ndim - 2)), inputs.shape[:-1])
+  axes = tuple(range(inputs.ndim - 1))
+  count = jnp.sum(weight)
+  mean = jnp.sum(weight[..., None] * inputs, axis=axes) / count
+  m2 = jnp.sum(weight[..., None] * (inputs - mean) ** 2, axis=axes)
+  return count, mean, m2
+
+
+def layer_input_moments(net: BatchNormNet, stats, images: np.ndarray, sensor: str,
+                        path: tuple[str, ...], batch_size: int = 128) -> tuple[np.ndarray, ...]:
+  """Exact per-channel (mean, population variance), float64, of the input of the
+  BatchNorm at `path` over all images, embedding `sensor` with `stats` (eval
+  mode). Batches are merged with Chan et al.'s pairwise update."""
+  batch_size = min(batch_size, len(images))
+  n, mean, m2 = 0.0, 0.0, 0.0
+  for start in range(0, len(images), batch_size):
+    chunk = images[start:start + batch_size]
+    valid = np.zeros(batch_size, np.float32)
+    valid[:len(chunk)] = 1.0
+    if len(chunk) < batch_size:  # Pad to one shape: one compile.
+      chunk = np.concatenate([chunk, np.repeat(chunk[-1:], batch_size - len(chunk), axis=0)])
+    nb, mb, m2b = (np.asarray(a, np.float64) for a in _batch_moments(
+        net.params, stats, jnp.asarray(chunk, jnp.float32), jnp.asarray(valid),
+        forward=net.forward, sensor=sensor, path=path))
+    delta, total = mb - mean, n + nb
+    mean = mean + delta * nb / total
+    m2 = m2 + m2b + delta ** 2 * n * nb / total
+    n = total
+  return mean, m2 / n
+
+
+def recalibrate(net: BatchNormNet, images: Mapping[str, np.ndarray], batch_size: int = 128
+                ) -> dict[str, Any]:
+  """sensor -> its running statistics recomputed on images[sensor] (module
+  docstring), layer by layer in call order. Layers the sensor never calls
+  keep their values."""
+  missing = [s for s in net.sensor_stats if s not in images]
+  if missing:
+    raise ValueError(f"Recalibration needs images of every sensor; missing {missing}.")
+  out = {}
+  for sensor, stats in net.sensor_stats.items():
+    x = np.asarray(images[sensor], np.float32)
+    if x.ndim != 4 or not len(x):
+      raise ValueError(f"Recalibration needs [N, S, S, C] {sensor} images, got {x.shape}.")
+    flat = traverse_util.flatten_dict(stats)
+    for path in layer_paths(net, sensor, x.shape[1:]):
+      if path + ("mean",) not in flat:
+        raise ValueError(f"No running statistics at {'/'.join(path)} for {sensor!r}.")
+      mean, var = layer_input_moments(net, traverse_util.unflatten_dict(flat), x, sensor, path,
+                                      batch_size)
+      flat[path + ("mean",)] = jnp.asarray(mean, jnp.float32)
+      flat[path + ("var",)] = jnp.asarray(var, jnp.float32)
+    out[sensor] = traverse_util.unflatten_dict(flat)
+  return out
+
+
+def split_images(ds: dataset_lib.PairedDataset, split: str, image_size: int,
+                 batch_size: int = 128) -> dict[str, np.ndarray]:
+  """{sensor: [N, S, S, 3]} preprocessed images of a split, in dataset order."""
+  parts = {s: [] for s in ("bubble", "gelslim")}
+  for batch, valid in pipeline.eval_batches(ds, split, image_size, batch_size):
+    for s in parts:
+      parts[s].append(batch[s][:valid])
+  return {s: np.concatenate(p) for s, p in parts.items()}
+
+
+def bn_stats_mode(encoder) -> str:
+  """The statistics mode an encoder embeds with now ('none' without BatchNorm)."""
+  net = encoder.batch_norm()
+  return NO_BATCH_NORM if net is None else net.mode
+
+
+def available_modes(encoder) -> tuple[str, ...]:
+  """Modes with_bn_stats accepts for this encoder."""
+  net = encoder.batch_norm()
+  if net is None:
+    return (NO_BATCH_NORM,)
+  return MODES if net.mode == "per_sensor" else ("shared", "recalibrated")
+
+
+def with_bn_stats(encoder, mode: str, ds: dataset_lib.PairedDataset | None = None, *,
+                  batch_size: int = 128):
+  """`encoder` evaluated under BatchNorm statistics `mode` (module docstring);
+  its identity() gains bn_stats=mode, so its feature cache key differs.
+  'recalibrated' needs `ds` and uses its train split (for other frames, call
+  `recalibrate` and the encoder's with_batch_stats); 'none' returns an
+  encoder without BatchNorm (T3) unchanged."""
+  name = encoder.identity().get("name")
+  allowed = available_modes(encoder)
+  if mode not in allowed:
+    raise ValueError(f"BatchNorm statistics mode {mode!r} does not apply to {name}; it has "
+                     f"{allowed} (modes: {MODES}; 'per_sensor' needs a run trained with "
+                     "bn_running='per_sensor', 'none' an encoder without BatchNorm).")
+  if mode == NO_BATCH_NORM:
+    return encoder
+  if "bn_stats" in encoder.identity():
+    raise ValueError(f"{name} is already evaluated with {encoder.identity()['bn_stats']!r} "
+                     "statistics; start from the encoder as loaded.")
+  net = encoder.batch_norm()
+  image_shape = (encoder.image_size, encoder.image_size, 3)
+  if mode == "per_sensor":
+    stats = dict(net.sensor_stats)
+  elif mode == "shared":
+    stats = shared_stats(net, image_shape)
+  else:
+    if ds is None:
+      raise ValueError("'recalibrated' statistics need the dataset (ds) to recompute them on.")
+    stats = recalibrate(net, split_images(ds, "train", encoder.image_size, batch_size),
+                        batch_size)
+  return encoder.with_batch_stats(stats, mode)
