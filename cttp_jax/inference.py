@@ -29,9 +29,11 @@ from cttp_jax.models import cttp as cttp_lib
 class BatchNormNet:
   """An encoder's network as its BatchNorm running statistics see it.
 
-  forward(variables, x, sensor) -> (h, z), eval mode, where variables holds
-  'params' and ONE set of 'batch_stats'; it is hashable (a frozen dataclass),
-  so jitted functions take it as a static argument. sensor_stats maps each
+  forward(variables, x, sensor, train=False) -> (h, z), where variables holds
+  'params' and ONE set of 'batch_stats' (train=True: BatchNorm normalises with
+  batch statistics and the running ones are left as they are). It is
+  hashable (a frozen dataclass), so jitted functions take it as a static
+  argument. sensor_stats maps each
   sensor to the set it is embedded with now; mode names how those sets came
   about: 'per_sensor' (one per sensor, kept in training), 'shared' (one for
   all), or a mode set by evaluation.bn_stats.with_bn_stats.
@@ -47,8 +49,10 @@ class CTTPForward:
   """CTTPModel.embed with one set of running statistics."""
   model: cttp_lib.CTTPModel
 
-  def __call__(self, variables, x, sensor: str):
-    return self.model.apply(variables, x, sensor, method=cttp_lib.CTTPModel.embed)
+  def __call__(self, variables, x, sensor: str, train: bool = False):
+    out = self.model.apply(variables, x, sensor, train, method=cttp_lib.CTTPModel.embed,
+                           mutable=["batch_stats"] if train else False)
+    return out[0] if train else out
 
 
 @functools.partial(jax.jit, static_argnums=(0, 3))
@@ -69,6 +73,7 @@ class TrainedEncoder:
   step: int
   workdir: str
   bn_stats: str | None = None
+  bn_stats_detail: Mapping[str, Any] | None = None  # How they were made, for identity().
 
   @property
   def image_size(self) -> int:
@@ -84,6 +89,8 @@ class TrainedEncoder:
            "config": config}
     if self.bn_stats is not None:
       out["bn_stats"] = self.bn_stats
+    if self.bn_stats_detail:
+      out["bn_stats_detail"] = dict(self.bn_stats_detail)
     return out
 
   def _sensor_stats(self) -> dict[str, Any]:
@@ -102,10 +109,13 @@ class TrainedEncoder:
     return BatchNormNet(CTTPForward(self.model), params, stats,
                         self.bn_stats or self.model.bn_running)
 
-  def with_batch_stats(self, sensor_stats: Mapping[str, Any], mode: str) -> "TrainedEncoder":
-    """This run embedded with sensor_stats[sensor]; identity() gains bn_stats=mode."""
+  def with_batch_stats(self, sensor_stats: Mapping[str, Any], mode: str,
+                       detail: Mapping[str, Any] | None = None) -> "TrainedEncoder":
+    """This run embedded with sensor_stats[sensor]; identity() gains bn_stats=mode
+    (and bn_stats_detail, e.g. how they were recalibrated)."""
     variables = {"params": self.variables["params"], "batch_stats": dict(sensor_stats)}
-    return dataclasses.replace(self, variables=variables, bn_stats=mode)
+    return dataclasses.replace(self, variables=variables, bn_stats=mode,
+                               bn_stats_detail=dict(detail) if detail else None)
 
   def embed(self, images: np.ndarray, sensor: str, batch_size: int = 128
             ) -> tuple[np.ndarray, np.ndarray]:

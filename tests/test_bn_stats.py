@@ -34,17 +34,19 @@ def _tiny_resnet_encoder():
                                           meta, S)
 
 
-def _conv_outputs(encoder, stats, x, sensor):
-  """{conv path: output [N, H, W, C]} of an eval-mode forward, read with flax's
-  capture_intermediates on the encoder's module itself."""
+def _conv_outputs(encoder, stats, x, sensor, train=False):
+  """{conv path: output [N, H, W, C]} of a forward (train: flax's train-mode
+  BatchNorm, batch statistics), read with flax's capture_intermediates on the
+  encoder's module itself."""
   forward = encoder.bn_forward
   keep = dict(capture_intermediates=lambda module, _: isinstance(module, resnet.Conv),
-              mutable=['intermediates'])
+              mutable=['intermediates', 'batch_stats'] if train else ['intermediates'])
   variables = {'params': encoder.variables['params'], 'batch_stats': stats}
   if isinstance(forward, inference.CTTPForward):
-    apply = lambda v, x: forward.model.apply(v, x, sensor, method=cttp_lib.CTTPModel.embed, **keep)
+    apply = lambda v, x: forward.model.apply(v, x, sensor, train,
+                                             method=cttp_lib.CTTPModel.embed, **keep)
   else:  # The ImageNet path: torchvision normalisation, so the input map is x itself.
-    apply = lambda v, x: forward.model.apply(v, x, train=False, **keep)
+    apply = lambda v, x: forward.model.apply(v, x, train=train, **keep)
   _, state = jax.jit(apply)(variables, x)
   flat = traverse_util.flatten_dict(state['intermediates'])
   return {path[:-1]: np.asarray(out[0], np.float64) for path, out in flat.items()}
@@ -70,11 +72,11 @@ def _per_sensor_run(bn_running='per_sensor', share_encoder=True):
 
 @pytest.mark.parametrize('make', [lambda: encoders.random_init(tiny.get_config(), seed=0),
                                   _tiny_resnet_encoder], ids=['cttp_resnet', 'imagenet_path'])
-def test_recalibrated_stats_are_population_moments_of_layer_inputs(make):
+def test_layerwise_stats_are_population_moments_of_eval_mode_inputs(make):
   encoder = make()
   net = encoder.batch_norm()
   # 40 images in batches of 16: the padded last batch must not count.
-  recal = bn_stats.recalibrate(net, IMAGES, batch_size=16)
+  recal = bn_stats.recalibrate(net, IMAGES, batch_size=16, method='layerwise')
   for sensor, x in IMAGES.items():
     paths = bn_stats.layer_paths(net, sensor, x.shape[1:])
     assert len(paths) == 6
@@ -89,6 +91,32 @@ def test_recalibrated_stats_are_population_moments_of_layer_inputs(make):
       np.testing.assert_allclose(layer['var'], inputs.var(axis=(0, 1, 2)), rtol=2e-4,
                                  err_msg=str(path))
       assert not np.allclose(layer['var'], 1.0)  # Not the initial statistics.
+
+
+@pytest.mark.parametrize('make', [lambda: encoders.random_init(tiny.get_config(), seed=0),
+                                  _tiny_resnet_encoder], ids=['cttp_resnet', 'imagenet_path'])
+def test_train_pass_stats_are_population_moments_of_train_mode_inputs(make):
+  encoder = make()
+  net = encoder.batch_norm()
+  # 40 images in batches of about 16: 3 batches of 14, 13 and 13 rows, two padded.
+  recal = bn_stats.recalibrate(net, IMAGES, batch_size=16)
+  batches = np.array_split(np.random.default_rng(0).permutation(40), 3)  # As documented.
+  for sensor, x in IMAGES.items():
+    # Reference: flax's train-mode forward on each batch's rows alone (no padding).
+    convs = {}
+    for rows in batches:
+      out = _conv_outputs(encoder, net.sensor_stats[sensor], x[rows], sensor, train=True)
+      for path, value in out.items():
+        convs.setdefault(path, []).append(value)
+    for path in bn_stats.layer_paths(net, sensor, x.shape[1:]):
+      layer = recal[sensor]
+      for key in path:
+        layer = layer[key]
+      inputs = np.concatenate(convs[path[:-1] + (FEEDS[path[-1]],)])
+      np.testing.assert_allclose(layer['mean'], inputs.mean(axis=(0, 1, 2)), rtol=2e-4,
+                                 atol=2e-5, err_msg=str(path))
+      np.testing.assert_allclose(layer['var'], inputs.var(axis=(0, 1, 2)), rtol=2e-4,
+                                 err_msg=str(path))
 
 
 def test_shared_is_the_mean_of_the_per_sensor_sets():
@@ -149,6 +177,8 @@ def test_modes_that_do_not_apply_are_refused():
     bn_stats.with_bn_stats(ri, 'per_sensor')
   with pytest.raises(ValueError, match='need the dataset'):
     bn_stats.with_bn_stats(ri, 'recalibrated')
+  with pytest.raises(ValueError, match='method'):
+    bn_stats.recalibrate(ri.batch_norm(), IMAGES, method='ema')
   with pytest.raises(ValueError, match='already evaluated'):
     bn_stats.with_bn_stats(bn_stats.with_bn_stats(ri, 'shared'), 'shared')
 
@@ -161,6 +191,8 @@ def test_recalibrated_on_the_train_split(tiny_dataset_dir):
   assert len(images['bubble']) == ds.num_examples('train')
   net = recal.batch_norm()
   assert net.mode == 'recalibrated' and recal.identity()['bn_stats'] == 'recalibrated'
+  assert recal.identity()['bn_stats_detail'] == {'split': 'train', 'method': 'train_pass',
+                                                 'batch_size': 32}
   path = bn_stats.layer_paths(net, 'gelslim', images['gelslim'].shape[1:])[0]
   stem = net.sensor_stats['gelslim'][path[0]][path[1]]
   # The first layer's input depends on no other statistics: the stem conv of the images.

@@ -57,13 +57,17 @@ class JaxEncoder:
     return inference.BatchNormNet(self.bn_forward, self.variables["params"],
                                   self.variables["batch_stats"], self.bn_mode)
 
-  def with_batch_stats(self, sensor_stats: Mapping[str, Any], mode: str) -> "JaxEncoder":
-    """This encoder with sensor_stats[sensor]; identity() gains bn_stats=mode."""
+  def with_batch_stats(self, sensor_stats: Mapping[str, Any], mode: str,
+                       detail: Mapping[str, Any] | None = None) -> "JaxEncoder":
+    """This encoder with sensor_stats[sensor]; identity() gains bn_stats=mode
+    (and bn_stats_detail, e.g. how they were recalibrated)."""
     if self.bn_forward is None:
       raise ValueError(f"{self.name} has no BatchNorm statistics to replace.")
     variables = {"params": self.variables["params"], "batch_stats": dict(sensor_stats)}
-    return dataclasses.replace(self, variables=variables, bn_mode=mode,
-                               ident=dict(self.ident, bn_stats=mode))
+    ident = dict(self.ident, bn_stats=mode)
+    if detail:
+      ident["bn_stats_detail"] = dict(detail)
+    return dataclasses.replace(self, variables=variables, bn_mode=mode, ident=ident)
 
 
 def _batch_norm_encoder(name: str, image_size: int, forward: Callable, params,
@@ -119,10 +123,11 @@ class ImageNetForward:
   norm: tuple
   input_map: str
 
-  def __call__(self, variables, x, sensor: str):
+  def __call__(self, variables, x, sensor: str, train: bool = False):
     del sensor  # One network for both sensors, as the authors' baseline.
     h = self.model.apply(variables, imagenet_input(x, dict(self.norm), self.input_map),
-                         train=False)
+                         train=train, mutable=["batch_stats"] if train else False)
+    h = h[0] if train else h
     return h, h
 
 
