@@ -103,7 +103,9 @@ def imagenet_input(x, norm: Mapping[str, Any], input_map: str = "standardised"):
   normalisation, so torchvision weights see x itself (ImageNet-normalised
   pixels are z-scores too) and Keras' caffe-mode weights 255 * std * x (+ the
   small gap between the two mean conventions). No value saturates. 'clip' is
-  the former map, clip(0.5 + 0.25 x, 0, 1): it saturates every |x| > 2.
+  the former map, clip(0.5 + 0.25 x, 0, 1): it saturates every |x| > 2, which
+  on the demo train split at 128 px is 7.5% of GelSlim values (the contact
+  signal; they span -8.9 to +11.1) and 0.5% of Bubble values.
   """
   if input_map == "standardised":
     imagenet = convert.INPUT_NORMALISATION["torchvision"]  # ImageNet's RGB mean/std in [0, 1].

@@ -179,6 +179,8 @@ def knn_indices(query, reference, k: int, exclude_self: bool = False, query_grou
 def _count_in(keys, values) -> np.ndarray:
   """For each of `values`, how many times it occurs in `keys`."""
   unique, counts = np.unique(keys, return_counts=True)
+  if not len(unique):
+    return np.zeros(len(values), np.int64)
   pos = np.minimum(np.searchsorted(unique, values), len(unique) - 1)
   return np.where(unique[pos] == values, counts[pos], 0)
 
