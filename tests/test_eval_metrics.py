@@ -183,7 +183,7 @@ def test_sensor_mixing_excludes_own_grasp_brute_force():
   grasp, tool = _grasp_rows(rng)
   # Each grasp's rows in both sensors sit together: its partner is its nearest.
   centre = rng.normal(size=(15, 6))[grasp]
-  x, y = centre + 0.05 * rng.normal(size=centre.shape), centre + 0.05 * rng.normal(size=centre.shape)
+  x, y = (centre + 0.05 * rng.normal(size=centre.shape) for _ in range(2))
   pooled, sensor = np.concatenate([x, y]), np.r_[np.zeros(30), np.ones(30)]
   groups = np.r_[grasp, grasp]
   k = 5
@@ -210,7 +210,7 @@ def test_tool_purity_excludes_own_grasp_brute_force():
   grasp, tool = _grasp_rows(rng)
   # Grasps of a tool are loosely clustered; rows of one grasp nearly coincide.
   centre = 1.5 * rng.normal(size=(3, 6))[tool] + rng.normal(size=(15, 6))[grasp]
-  x, y = centre + 0.05 * rng.normal(size=centre.shape), centre + 0.05 * rng.normal(size=centre.shape)
+  x, y = (centre + 0.05 * rng.normal(size=centre.shape) for _ in range(2))
   k = 3
 
   def vote(labels):  # Majority; ties to the nearest tied label.

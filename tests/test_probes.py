@@ -287,12 +287,12 @@ def test_cross_sensor_pose_intervals_pool_grasps_of_both_directions():
   boot = dict(num_samples=200, seed=2)
   labels = (te['tool'], te['grasp_id'])
   for d in probes.DIRECTIONS:
-    np.testing.assert_allclose(out[d]['ci95']['theta_deg']['std'],
-                               bootstrap.pose_intervals(err[d], *labels, **boot)['theta_deg']['std'],
+    want = bootstrap.pose_intervals(err[d], *labels, **boot)
+    np.testing.assert_allclose(out[d]['ci95']['theta_deg']['std'], want['theta_deg']['std'],
                                rtol=1e-5)
   for name, (d1, d2) in (('within', ('B->B', 'G->G')), ('across', ('B->G', 'G->B'))):
-    want = bootstrap.pose_intervals(np.concatenate([err[d1], err[d2]]),
-                                    np.r_[labels[0], labels[0]], np.r_[labels[1], labels[1]], **boot)
+    tool, grasp_id = (np.r_[a, a] for a in labels)  # A grasp's rows in both directions.
+    want = bootstrap.pose_intervals(np.concatenate([err[d1], err[d2]]), tool, grasp_id, **boot)
     for axis in probes.POSE_AXES:
       for stat in ('mean', 'std'):
         np.testing.assert_allclose(out[name]['ci95'][axis][stat], want[axis][stat], rtol=1e-4,

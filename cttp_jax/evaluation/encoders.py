@@ -109,7 +109,8 @@ def imagenet_input(x, norm: Mapping[str, Any], input_map: str = "standardised"):
   """
   if input_map == "standardised":
     imagenet = convert.INPUT_NORMALISATION["torchvision"]  # ImageNet's RGB mean/std in [0, 1].
-    pixels = jnp.asarray(imagenet["mean"], jnp.float32) + jnp.asarray(imagenet["std"], jnp.float32) * x
+    mean, std = (jnp.asarray(imagenet[k], jnp.float32) for k in ("mean", "std"))
+    pixels = mean + std * x
   elif input_map == "clip":
     pixels = jnp.clip(0.5 + 0.25 * x, 0.0, 1.0)
   else:

@@ -5,9 +5,10 @@ linear layer, cross-entropy) trained with Adam 3e-4, batch 256, 20 epochs on
 unstandardised features; the pose head is an MLP D -> 256 -> 256 -> 3
 (y, z, theta) trained with MSE on standardised targets, one per finger.
 "Within sensor" = mean of B->B and G->G, "across sensors" = mean of B->G and
-G->B (train on one sensor's features, test on the other's). Every accuracy
-and pose figure of the cross-sensor functions carries a 95% bootstrap
-interval over test grasps (bootstrap.py).
+G->B (train on one sensor's features, test on the other's). The
+cross-sensor functions give every direction's and mean's accuracy and pose
+figures a 95% bootstrap interval over test grasps (bootstrap.py; the
+per-finger breakdown has none).
 
 Training: one jitted epoch (lax.scan over batches) reused for every epoch
 and every call of the same shapes. Shuffling is numpy-seeded and the last
