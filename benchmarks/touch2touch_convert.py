@@ -49,9 +49,9 @@ def main() -> None:
     write_tree(raw, tools, args.grasps)
     pairs = layout.discover(raw).pairs
     spec = records.RecordSpec()
-    layout.convert_pair(spec, (pairs[0], records.FINGER_NAMES))  # Warm caches.
+    layout.convert_pair(spec, pairs[0])  # Warm caches.
     start, start_cpu = time.perf_counter(), time.process_time()
-    num = sum(len(layout.convert_pair(spec, (p, records.FINGER_NAMES))[0]) for p in pairs)
+    num = sum(len(layout.convert_pair(spec, p)[0]) for p in pairs)
     convert_s, convert_cpu = time.perf_counter() - start, time.process_time() - start_cpu
 
     builder = builder_lib.Builder(data_dir=os.path.join(tmp, "tfds"), num_workers=args.workers)

@@ -76,11 +76,12 @@ def cmd_simulate(args) -> None:
         f"{len(items) / wall:.0f} pairs/s wall, {len(items) / cpu:.0f} pairs/s per core (CPU time)")
 
 
-def _print_summary(ds) -> None:
-  print(f"Built {ds.info.name}/{ds.info.config_name} {ds.info.version} at {ds.directory}")
+def _print_summary(builder) -> None:
+  info = builder.info
+  print(f"Built {info.name}/{info.config_name} {info.version} at {builder.data_path}")
   print(f"{'split':<22}{'examples':>10}{'tools':>7}{'grasps':>8}")
-  for split in ds.splits:
-    source = ds.source(split)
+  for split in info.splits:
+    source = builder.as_data_source(split=split)
     tools, grasps = set(), set()
     for i in range(len(source)):
       # Reading only labels: random access decodes the whole example, so this
@@ -92,13 +93,13 @@ def _print_summary(ds) -> None:
 
 
 def _finish_build(builder) -> None:
-  from cttp_jax.data import dataset as dataset_lib  # pylint: disable=g-import-not-at-top
-  from cttp_jax.data import stats as stats_lib  # pylint: disable=g-import-not-at-top
-  ds = dataset_lib.open_dataset(str(builder.data_path))
-  stats = stats_lib.load_or_compute_stats(ds)
-  _print_summary(ds)
-  print("normalisation (train): bubble mean {bubble_mean:.5f} std {bubble_std:.5f}; "
-        "gelslim mean {gelslim_mean} std {gelslim_std}".format(**stats))
+  """Summary of a finished build; the builder has written cttp_stats.json."""
+  from data_prep import norm_stats  # pylint: disable=g-import-not-at-top
+  _print_summary(builder)
+  stats, _ = norm_stats.ensure_stats(builder.data_path)
+  if stats:
+    print("normalisation (train): bubble mean {bubble_mean:.5f} std {bubble_std:.5f}; "
+          "gelslim mean {gelslim_mean} std {gelslim_std}".format(**stats))
 
 
 def _prepare_data_dir(path: str) -> str:

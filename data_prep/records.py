@@ -93,11 +93,27 @@ def validate_record(record: Mapping[str, Any], fields: Mapping[str, tuple[int, .
     if np.issubdtype(value.dtype, np.floating) and not np.all(np.isfinite(value)):
       bad = int(np.size(value) - np.count_nonzero(np.isfinite(value)))
       raise RecordError(f"{source}: field '{key}' has {bad} NaN/inf value(s)")
-    if key in _IMAGE_FIELDS and (value.min() < 0 or value.max() > 255):
-      raise RecordError(f"{source}: field '{key}' has values outside 0..255 "
-                        f"([{value.min()}, {value.max()}])")
+    if key in _IMAGE_FIELDS:
+      _check_image(value, key, source)
     out[key] = value
   return out
+
+
+def _check_image(value: np.ndarray, key: str, source: str) -> None:
+  """GelSlim frames are 8-bit camera images, stored as uint8 or as floats that
+  must hold whole numbers: rounding a fractional frame would silently change
+  the difference signal."""
+  if value.min() < 0 or value.max() > 255:
+    raise RecordError(f"{source}: field '{key}' has values outside 0..255 "
+                      f"([{value.min()}, {value.max()}])")
+  if np.issubdtype(value.dtype, np.floating):
+    fractional = value != np.round(value)
+    count = int(np.count_nonzero(fractional))
+    if count:
+      raise RecordError(
+          f"{source}: field '{key}' has {count} non-integer value(s) (e.g. "
+          f"{value[fractional].flat[0]!r}); expected whole numbers 0..255 (uint8, or floats "
+          "holding 8-bit pixel values), which are stored exactly")
 
 
 def check_pair(bubble: Mapping[str, np.ndarray], gelslim: Mapping[str, np.ndarray],
@@ -120,27 +136,25 @@ def encode_png(image_hwc: np.ndarray) -> bytes:
 
 
 def _to_uint8_image(chw: np.ndarray) -> np.ndarray:
-  if chw.dtype != np.uint8:
-    chw = np.clip(np.rint(chw), 0, 255).astype(np.uint8)
-  return np.ascontiguousarray(np.moveaxis(chw, 0, -1))
+  # Exact: validate_record has checked for whole numbers in 0..255.
+  return np.ascontiguousarray(np.moveaxis(chw.astype(np.uint8), 0, -1))
 
 
 def make_example(*, imprint: np.ndarray, depth_ref: np.ndarray, frame: np.ndarray,
                  frame_ref: np.ndarray, tool: str, finger: int, grasp_id: int,
-                 raw: Mapping[str, np.ndarray], encode_images: bool = True) -> dict[str, Any]:
+                 raw: Mapping[str, np.ndarray]) -> dict[str, Any]:
   """One finger's example in the dataset schema.
 
   `frame`, `frame_ref` are (H, W, 3) uint8 RGB; `raw` holds the scalars theta,
-  x, y, the per-finger quaternions (2, 7) and the per-grasp ones (7,). With
-  `encode_images`, frames are PNG-encoded here, which lets TFDS write the
-  dataset without TensorFlow.
+  x, y, the per-finger quaternions (2, 7) and the per-grasp ones (7,). Frames
+  are PNG-encoded here, which lets TFDS write the dataset without TensorFlow.
   """
   pose = pose_lib.inhand_pose_from_raw(float(raw["theta"]), float(raw["x"]), float(raw["y"]))
   return {
       "bubble": np.asarray(imprint, np.float32),
       "bubble_ref": np.asarray(depth_ref, np.float32),
-      "gelslim": encode_png(frame) if encode_images else frame,
-      "gelslim_ref": encode_png(frame_ref) if encode_images else frame_ref,
+      "gelslim": encode_png(frame),
+      "gelslim_ref": encode_png(frame_ref),
       "tool": tool,
       "finger": FINGER_NAMES[finger],
       "grasp_id": int(grasp_id),
@@ -159,8 +173,7 @@ def make_example(*, imprint: np.ndarray, depth_ref: np.ndarray, frame: np.ndarra
 
 
 def pair_to_examples(bubble: Mapping[str, np.ndarray], gelslim: Mapping[str, np.ndarray],
-                     tool: str, grasp_id: int, encode_images: bool = True
-                     ) -> list[tuple[int, dict[str, Any]]]:
+                     tool: str, grasp_id: int) -> list[tuple[int, dict[str, Any]]]:
   """One validated grasp pair (real file format) -> [(finger, example)]."""
   raw = {**{k: bubble[k] for k in ("theta", "x", "y", "bubbles_tr_quat", "finger_tr_quat",
                                    "tool_tr_quat", "grasp_frame_quat")},
@@ -170,5 +183,5 @@ def pair_to_examples(bubble: Mapping[str, np.ndarray], gelslim: Mapping[str, np.
       depth_ref=bubble["bubble_depth_ref"][finger, 0],
       frame=_to_uint8_image(gelslim["gelslim"][finger]),
       frame_ref=_to_uint8_image(gelslim["gelslim_ref"][finger]),
-      tool=tool, finger=finger, grasp_id=grasp_id, raw=raw, encode_images=encode_images))
+      tool=tool, finger=finger, grasp_id=grasp_id, raw=raw))
           for finger in range(len(FINGER_NAMES))]

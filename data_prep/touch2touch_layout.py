@@ -301,28 +301,21 @@ def example_key(tool: str, finger: str, grasp_id: int) -> str:
   return f"{tool}/{finger}/{grasp_id:05d}"
 
 
-def convert_pair(spec: records.RecordSpec, item: tuple[Pair, tuple[str, ...]]
+def convert_pair(spec: records.RecordSpec, pair: Pair
                  ) -> tuple[list[tuple[str, dict[str, Any]]], PairError | None]:
-  """(pair, finger names) -> ([(key, example)], None), or ([], error).
+  """pair -> ([(key, example)] for both fingers, None), or ([], error).
 
-  Returns the error rather than raising, so a process pool can hand it back
-  and the caller decides between fail-fast and skipping.
+  Both fingers of a grasp are always in one split. Returns the error rather
+  than raising, so a process pool can hand it back and the caller decides
+  between fail-fast and skipping.
   """
-  pair, fingers = item
   try:
     bubble, gelslim = read_pair(pair, spec)
   except PairError as e:
     return [], e
-  out = []
-  # Encode PNGs only for the fingers this split needs: a grasp's two fingers
-  # often land in different splits.
-  for finger, ex in records.pair_to_examples(bubble, gelslim, pair.tool, pair.grasp_id,
-                                             encode_images=False):
-    if ex["finger"] in fingers:
-      ex["gelslim"], ex["gelslim_ref"] = (records.encode_png(ex["gelslim"]),
-                                          records.encode_png(ex["gelslim_ref"]))
-      out.append((example_key(pair.tool, records.FINGER_NAMES[finger], pair.grasp_id), ex))
-  return out, None
+  return [(example_key(pair.tool, records.FINGER_NAMES[finger], pair.grasp_id), ex)
+          for finger, ex in records.pair_to_examples(bubble, gelslim, pair.tool, pair.grasp_id)
+          ], None
 
 
 def init_worker() -> None:

@@ -7,15 +7,44 @@ import functools
 import json
 import os
 from typing import Any
+import warnings
 
 import tensorflow_datasets as tfds
 
 REQUIRED_FEATURES = ("bubble", "bubble_ref", "gelslim", "gelslim_ref", "tool", "finger",
                      "grasp_id", "pose")
+# The builders' current VERSIONs (data_prep/builders/*; a test keeps them equal).
+# 2.0.0 made the splits grasp-level: in older builds a grasp's two fingers could
+# be in train and test.
+CURRENT_VERSIONS = {"synthetic_touch": "2.0.0", "touch2touch": "2.0.0"}
+REBUILD = {
+    "synthetic_touch": "cttp-data build synthetic --config {config} --data-dir {data_dir}",
+    "touch2touch": "cttp-data build touch2touch --manual-dir RAW --data-dir {data_dir}",
+}
 
 
 class DatasetError(ValueError):
   """A dataset directory is missing, incomplete or not a paired-touch dataset."""
+
+
+class OutdatedDatasetWarning(UserWarning):
+  """The dataset was built by an older builder version than the current one."""
+
+
+def _version_key(directory: str) -> tuple[int, ...] | None:
+  try:
+    return tuple(int(x) for x in os.path.basename(directory).split("."))
+  except ValueError:
+    return None
+
+
+def _newest_version(found: list[str]) -> str | None:
+  """The highest version folder when all of `found` are versions of one dataset
+  (a rebuild with a newer builder writes beside the old one)."""
+  keys = [_version_key(d) for d in found]
+  if None in keys or len({os.path.dirname(d) for d in found}) != 1:
+    return None
+  return max(zip(keys, found))[1]
 
 
 def resolve_dataset_dir(path: str) -> str:
@@ -33,7 +62,11 @@ def resolve_dataset_dir(path: str) -> str:
   if not found:
     raise DatasetError(f"No built dataset (dataset_info.json) under {path}")
   if len(found) > 1:
-    raise DatasetError(f"Several datasets under {path}; pass one of: " + ", ".join(sorted(found)))
+    newest = _newest_version(found)
+    if newest is None:
+      raise DatasetError(f"Several datasets under {path}; pass one of: " +
+                         ", ".join(sorted(found)))
+    return newest
   return found[0]
 
 
@@ -94,10 +127,36 @@ class PairedDataset:
                        "version": str(self.info.version), "splits": sizes}, sort_keys=True)
 
 
+def _data_dir(ds: PairedDataset) -> str:
+  """The --data-dir a dataset was built into: <data_dir>/<name>[/<config>]/<version>."""
+  levels = 3 if ds.info.config_name else 2
+  path = ds.directory
+  for _ in range(levels):
+    path = os.path.dirname(path)
+  return path
+
+
+def warn_if_outdated(ds: PairedDataset) -> bool:
+  """Warns (and returns True) when `ds` is older than its builder's current version."""
+  name, found = ds.info.name, str(ds.info.version)
+  current = CURRENT_VERSIONS.get(name)
+  if current is None or tfds.core.Version(found) >= tfds.core.Version(current):
+    return False
+  command = REBUILD[name].format(config=ds.info.config_name, data_dir=_data_dir(ds))
+  warnings.warn(
+      f"{ds.directory}: {name} version {found} is older than the current version {current}, "
+      f"whose splits are grasp-level (in {found} a grasp's two fingers could be in train and "
+      f"test, so results on it are inflated). Rebuild it: {command} (the new version is "
+      "written beside the old one and opened in its place)", OutdatedDatasetWarning,
+      stacklevel=3)
+  return True
+
+
 def open_dataset(path: str) -> PairedDataset:
   ds = PairedDataset(resolve_dataset_dir(path))
   missing = [f for f in REQUIRED_FEATURES if f not in ds.info.features]
   if missing:
     raise DatasetError(f"{ds.directory}: not a paired-touch dataset, missing feature(s) "
                        f"{', '.join(missing)}")
+  warn_if_outdated(ds)
   return ds

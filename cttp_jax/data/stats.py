@@ -3,7 +3,9 @@
 The authors normalise the Bubble imprint with one mean/std and the GelSlim
 difference image per channel. We compute the same quantities on whatever
 dataset is used (real or simulated) and store them as `cttp_stats.json` in the
-dataset's version directory, written atomically.
+dataset's version directory, written atomically. The builders write that file
+at build time (data_prep/norm_stats.py, in this format); this module reads it,
+and computes it for a dataset built without it.
 """
 
 from __future__ import annotations

@@ -10,6 +10,7 @@ import dataclasses
 
 import tensorflow_datasets as tfds
 
+from data_prep import norm_stats
 from data_prep import records
 from data_prep import schema
 from data_prep import splits as splits_lib
@@ -21,15 +22,19 @@ from data_prep.simulator import tools as tools_lib
 @dataclasses.dataclass
 class SyntheticTouchConfig(tfds.core.BuilderConfig):
   """Names a simulator preset (data_prep/simulator/presets.py)."""
-  split_seed: int = 42
+  split_seed: int = splits_lib.SEED
 
 
 class Builder(tfds.core.GeneratorBasedBuilder):
   """Simulated paired touches, one example per finger of each grasp."""
 
-  VERSION = tfds.core.Version("1.0.0")
+  VERSION = tfds.core.Version("2.0.0")
   RELEASE_NOTES = {
       "1.0.0": "Initial release: 12 tools, Bubble + GelSlim from one contact geometry.",
+      "2.0.0": "splits: grasp-level. One permutation per subset over all tools' grasps, "
+               "shared by both fingers, seed 0, as the authors split (docs/paper_settings.md "
+               "§1); 1.0.0 split each tool and finger apart, so a grasp's two fingers could "
+               "land in train and test. cttp_stats.json is written at build time.",
   }
   BUILDER_CONFIGS = [
       SyntheticTouchConfig(name="demo", description="12 tools x 84 grasps, reduced resolution (CPU demo)."),
@@ -68,14 +73,21 @@ class Builder(tfds.core.GeneratorBasedBuilder):
   def _split_generators(self, dl_manager: tfds.download.DownloadManager):
     del dl_manager  # Nothing to download: everything is rendered.
     grasps = range(self.sim_config.num_grasps)
+    backend = splits_lib.default_backend()
     assignment = splits_lib.assign_splits(
-        {tool: grasps for tool in tools_lib.TOOL_NAMES}, records.FINGER_NAMES,
-        tools_lib.UNSEEN_TOOLS, seed=self.builder_config.split_seed)
+        {tool: grasps for tool in tools_lib.TOOL_NAMES}, tools_lib.SEEN_TOOLS,
+        tools_lib.UNSEEN_TOOLS, seed=self.builder_config.split_seed, backend=backend)
+    self.info.metadata.update(splits_lib.split_metadata(backend, self.builder_config.split_seed))
     empty = [split for split, items in assignment.items() if not items]
     if empty:
       raise ValueError(f"Config {self.builder_config.name!r} has too few grasps: split(s) "
                        f"{', '.join(empty)} would be empty")
-    return {split: self._generate_examples(items) for split, items in assignment.items()}
+    return {split: self._generate_examples(grasps) for split, grasps in assignment.items()}
 
-  def _generate_examples(self, items):
+  def _generate_examples(self, grasps):
+    items = [(tool, finger, g) for tool, g in grasps for finger in records.FINGER_NAMES]
     yield from synthetic_examples.generate(self.builder_config.name, items, self._num_workers)
+
+  def download_and_prepare(self, **kwargs):
+    super().download_and_prepare(**kwargs)
+    norm_stats.ensure_stats(self.data_path)

@@ -19,6 +19,8 @@ from typing import Callable, Iterable, Iterator, Sequence
 import tensorflow_datasets as tfds
 from tqdm import tqdm
 
+from data_prep import files
+from data_prep import norm_stats
 from data_prep import records
 from data_prep import schema
 from data_prep import splits as splits_lib
@@ -37,10 +39,16 @@ def default_workers() -> int:
 class Builder(tfds.core.GeneratorBasedBuilder):
   """Real paired touches, one example per finger of each grasp."""
 
-  VERSION = tfds.core.Version("1.0.0")
+  VERSION = tfds.core.Version("2.0.0")
   RELEASE_NOTES = {
       "1.0.0": "Initial release: converter for the lab's raw .pt files, the authors' splits, "
                "optional test/{train_only,test_only} files as extra splits.",
+      "2.0.0": "splits: grasp-level. Exactly the authors' splits (docs/paper_settings.md §1): "
+               "one torch random_split permutation (seed 0) per subset over all tools' "
+               "grasps, shared by both fingers; 1.0.0 split each tool and finger apart, so a "
+               "grasp's two fingers could land in train and test. GelSlim frames with "
+               "non-integer values are rejected instead of rounded. cttp_stats.json is "
+               "written at build time and compared with the published statistics.",
   }
   MANUAL_DOWNLOAD_INSTRUCTIONS = """
   The Touch2Touch files are distributed by the MMint lab (https://www.mmintlab.com);
@@ -100,24 +108,14 @@ class Builder(tfds.core.GeneratorBasedBuilder):
       self._skipped[s.path] = s
     pairs = {(p.group, p.tool, p.grasp_id): p for p in tree.pairs}
 
-    train = tree.pairs_in(layout.TRAIN)
-    grasps_by_tool = collections.defaultdict(list)
-    for p in train:
-      grasps_by_tool[p.tool].append(p.grasp_id)
-    # Every grasp position takes part in the assignment, so skipping a bad file
-    # later never moves another grasp to a different split.
-    assignment = {split: [(layout.TRAIN, *item) for item in items]
-                  for split, items in splits_lib.assign_splits(
-                      grasps_by_tool, records.FINGER_NAMES, layout.UNSEEN_TOOLS).items()}
-    for group, split in EXTRA_SPLITS.items():
-      assignment[split] = [(group, p.tool, f, p.grasp_id) for p in tree.pairs_in(group)
-                           for f in records.FINGER_NAMES]
-
+    backend = splits_lib.default_backend()
+    assignment = self._assign_splits(tree, backend)
     self.info.metadata.update(
         tools_found=tree.tools,
         grasps_per_tool={g: dict(collections.Counter(p.tool for p in tree.pairs_in(g)))
                          for g in layout.GROUPS},
-        skip_bad=self._skip_bad)
+        skip_bad=self._skip_bad,
+        **splits_lib.split_metadata(backend))
     generators = {}
     for split, items in assignment.items():
       if items:
@@ -126,16 +124,32 @@ class Builder(tfds.core.GeneratorBasedBuilder):
         logging.warning("Split %s has no grasps (too few tools or grasps); leaving it out", split)
     return generators
 
+  def _assign_splits(self, tree: layout.RawTree, backend: str
+                     ) -> dict[str, list[tuple[str, str, int]]]:
+    """split -> [(group, tool, grasp_id)]; a grasp stands for both its fingers.
+
+    Every grasp position of train/ takes part in the assignment, so skipping a
+    bad pair later never moves another grasp to a different split. Tools
+    concatenate in label order: the authors' config order for the 12 known
+    tools, then any other (seen) tool."""
+    grasps_by_tool = collections.defaultdict(list)
+    for p in tree.pairs_in(layout.TRAIN):
+      grasps_by_tool[p.tool].append(p.grasp_id)
+    seen = [t for t in self._tool_names if t not in layout.UNSEEN_TOOLS]
+    unseen = [t for t in self._tool_names if t in layout.UNSEEN_TOOLS]
+    assignment = {split: [(layout.TRAIN, tool, g) for tool, g in grasps]
+                  for split, grasps in splits_lib.assign_splits(
+                      grasps_by_tool, seen, unseen, backend=backend).items()}
+    for group, split in EXTRA_SPLITS.items():
+      assignment[split] = [(group, p.tool, p.grasp_id) for p in tree.pairs_in(group)]
+    return assignment
+
   def _generate_examples(self, split: str, items, pairs):
-    """items: [(group, tool, finger, grasp_id)] -> (key, example) per finger."""
-    fingers = collections.defaultdict(list)
-    for group, tool, finger, grasp_id in items:
-      fingers[(group, tool, grasp_id)].append(finger)
-    work = [(pairs[k], tuple(f)) for k, f in fingers.items()]
+    """items: [(group, tool, grasp_id)] -> (key, example) for both fingers of each."""
+    work = [pairs[item] for item in items]
     results = self._convert(work)
-    for (pair, _), (examples, error) in tqdm(zip(work, results), total=len(work),
-                                             desc=f"convert {split}", unit=" grasps",
-                                             leave=False):
+    for pair, (examples, error) in tqdm(zip(work, results), total=len(work),
+                                        desc=f"convert {split}", unit=" grasps", leave=False):
       if error is not None:
         if not self._skip_bad:
           raise error
@@ -158,13 +172,18 @@ class Builder(tfds.core.GeneratorBasedBuilder):
     self.info.metadata["num_skipped_files"] = len(self._skipped)
     # Still inside TFDS's incomplete.* folder here: the report appears with
     # the dataset, atomically, or not at all.
-    from cttp_jax.data import stats as stats_lib  # pylint: disable=g-import-not-at-top
-    stats_lib.write_json_atomic(os.path.join(os.fspath(self.data_path), SKIP_REPORT), {
+    files.write_json_atomic(os.path.join(os.fspath(self.data_path), SKIP_REPORT), {
         "skip_bad": self._skip_bad,
         "num_skipped_files": len(self._skipped),
         "skipped": [{"file": s.path, "reason": s.reason}
                     for s in sorted(self._skipped.values(), key=lambda s: s.path)],
     })
+
+  def download_and_prepare(self, **kwargs):
+    super().download_and_prepare(**kwargs)
+    stats, computed = norm_stats.ensure_stats(self.data_path)
+    if computed:
+      norm_stats.warn_if_unlike_published(stats, os.fspath(self.data_path))
 
 
 @contextlib.contextmanager

@@ -1,0 +1,146 @@
+"""The train split's normalisation statistics, computed when a dataset is built.
+
+Written as `cttp_stats.json` in the dataset's version directory, in the format
+`cttp_jax.data.stats` reads (which computes the same file itself for a dataset
+built without it). The authors normalise the Bubble imprint with one mean/std
+and the GelSlim difference `(frame - reference) / 255` per channel
+(docs/paper_settings.md §1). Means and variances are merged chunk by chunk
+(Chan et al.'s pairwise update) in float64, so no sum of squares loses
+precision.
+"""
+
+from __future__ import annotations
+
+import json
+import logging
+import os
+from typing import Iterable, Mapping
+
+import numpy as np
+import tensorflow_datasets as tfds
+
+from data_prep import files
+
+STATS_FILE = "cttp_stats.json"
+STATS_VERSION = 1
+SPLIT = "train"
+MAX_EXAMPLES = 2000  # Evenly spaced examples of the split, as cttp_jax.data.stats takes.
+CHUNK = 16  # Examples per chunk: bounds memory at full resolution.
+# The published statistics (docs/paper_settings.md §1, the authors' config).
+PUBLISHED = {
+    "bubble_mean": (0.0048,),
+    "bubble_std": (0.0047,),
+    "gelslim_mean": (-0.0107, -0.0063, -0.0087),
+    "gelslim_std": (0.0687, 0.0428, 0.0576),
+}
+PUBLISHED_TOLERANCE = 0.10  # Relative difference that draws a warning.
+_CHANNELS = "RGB"
+
+
+class _Moments:
+  """Count, mean and sum of squared deviations per column, merged by chunks."""
+
+  def __init__(self, columns: int):
+    self.count = 0
+    self.mean = np.zeros(columns)
+    self.m2 = np.zeros(columns)
+
+  def add(self, values: np.ndarray) -> None:
+    """values: (rows, columns) float64."""
+    n_b = values.shape[0]
+    mean_b = values.mean(axis=0)
+    m2_b = ((values - mean_b) ** 2).sum(axis=0)
+    n = self.count + n_b
+    delta = mean_b - self.mean
+    self.mean = self.mean + delta * (n_b / n)
+    self.m2 = self.m2 + m2_b + delta**2 * (self.count * n_b / n)
+    self.count = n
+
+  @property
+  def std(self) -> np.ndarray:
+    return np.sqrt(self.m2 / self.count)
+
+
+def example_indices(num_examples: int, max_examples: int = MAX_EXAMPLES) -> np.ndarray:
+  """The examples the statistics use: all, or `max_examples` evenly spaced."""
+  return np.unique(np.linspace(0, num_examples - 1, min(num_examples, max_examples)).astype(int))
+
+
+def _chunks(source, indices: np.ndarray) -> Iterable[list]:
+  for start in range(0, len(indices), CHUNK):
+    yield [source[int(i)] for i in indices[start:start + CHUNK]]
+
+
+def compute_stats(source, split: str = SPLIT) -> dict:
+  """Statistics of a random-access source of decoded examples (numpy)."""
+  if len(source) == 0:
+    raise ValueError(f"split {split!r} is empty; no normalisation statistics")
+  indices = example_indices(len(source))
+  bubble, gelslim = _Moments(1), _Moments(3)
+  for examples in _chunks(source, indices):
+    bubble.add(np.concatenate([np.asarray(e["bubble"], np.float64).reshape(-1, 1)
+                               for e in examples]))
+    gelslim.add(np.concatenate([
+        (np.asarray(e["gelslim"], np.float64) - e["gelslim_ref"]).reshape(-1, 3) / 255
+        for e in examples]))
+  return {
+      "version": STATS_VERSION,
+      "split": split,
+      "num_examples": int(len(indices)),
+      "bubble_mean": float(bubble.mean[0]),
+      "bubble_std": float(bubble.std[0]),
+      "gelslim_mean": [float(x) for x in gelslim.mean],
+      "gelslim_std": [float(x) for x in gelslim.std],
+  }
+
+
+def _read(path: str) -> dict | None:
+  try:
+    with open(path) as f:
+      return json.load(f)
+  except (OSError, json.JSONDecodeError):
+    return None
+
+
+def ensure_stats(data_path: str) -> tuple[dict | None, bool]:
+  """(statistics, computed now) for a built dataset: read from `cttp_stats.json`,
+  or computed from its train split and written there. (None, False) when the
+  dataset has no train split or is not random-access (TFRecord)."""
+  data_path = os.fspath(data_path)
+  path = os.path.join(data_path, STATS_FILE)
+  stats = _read(path)
+  if stats is not None:
+    return stats, False
+  builder = tfds.builder_from_directory(data_path)
+  if SPLIT not in builder.info.splits:
+    logging.warning("%s has no %s split; no normalisation statistics written", data_path, SPLIT)
+    return None, False
+  if builder.info.file_format != tfds.core.FileFormat.ARRAY_RECORD:
+    return None, False  # The statistics need random access; cttp_jax reads array_record only.
+  stats = compute_stats(builder.as_data_source(SPLIT))
+  files.write_json_atomic(path, stats)
+  return stats, True
+
+
+def differences_from_published(stats: Mapping, tolerance: float = PUBLISHED_TOLERANCE
+                               ) -> list[str]:
+  """One line per statistic more than `tolerance` (relative) from the published value."""
+  lines = []
+  for key, published in PUBLISHED.items():
+    ours = np.atleast_1d(np.asarray(stats[key], np.float64))
+    for channel, (value, reference) in enumerate(zip(ours, published)):
+      name = key if len(published) == 1 else f"{key}[{channel}] ({_CHANNELS[channel]})"
+      off = abs(value - reference) / abs(reference)
+      if off > tolerance:
+        lines.append(f"{name} = {value:.4g}, published {reference:.4g} "
+                     f"({off:.0%} off, more than {tolerance:.0%})")
+  return lines
+
+
+def warn_if_unlike_published(stats: Mapping, where: str) -> list[str]:
+  """Logs a warning naming each statistic that differs from the published one."""
+  lines = differences_from_published(stats)
+  for line in lines:
+    logging.warning("%s: normalisation statistic %s (docs/paper_settings.md §1); check the "
+                    "files' units and format", where, line)
+  return lines
