@@ -112,7 +112,7 @@ def _check_image(value: np.ndarray, key: str, source: str) -> None:
     if count:
       raise RecordError(
           f"{source}: field '{key}' has {count} non-integer value(s) (e.g. "
-          f"{value[fractional].flat[0]!r}); expected whole numbers 0..255 (uint8, or floats "
+          f"{float(value[fractional].flat[0]):g}); expected whole numbers 0..255 (uint8, or floats "
           "holding 8-bit pixel values), which are stored exactly")
 
 

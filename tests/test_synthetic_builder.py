@@ -3,6 +3,8 @@ clean failure, and the cttp-data CLI's handling of bad input."""
 
 from __future__ import annotations
 
+import importlib.util
+import json
 import os
 import subprocess
 import sys
@@ -12,6 +14,7 @@ import numpy as np
 import pytest
 
 from cttp_jax.data import dataset as dataset_lib
+from cttp_jax.data import stats as stats_lib
 from data_prep import cli
 from data_prep import records
 from data_prep import synthetic_examples
@@ -26,15 +29,13 @@ SPLIT_NAMES = ("train", "unseen_grasps_val", "unseen_grasps_test", "unseen_tools
 
 
 def _expected_counts():
-  """Worked out from the recipe: 42 grasps per tool and finger."""
-  per_subset = TINY.num_grasps // 3  # 14 grasps in each interleaved subset.
-  train = round(0.8 * per_subset)  # 11
-  held_out = per_subset - train  # 3 -> 1 val, 2 test
-  seen = 9 * 2 * 3  # tools x fingers x subsets
-  return {"train": seen * train, "unseen_grasps_val": seen * (held_out // 2),
-          "unseen_grasps_test": seen * (held_out - held_out // 2),
-          "unseen_tools_val": 3 * 2 * (TINY.num_grasps // 2),
-          "unseen_tools_test": 3 * 2 * (TINY.num_grasps - TINY.num_grasps // 2)}
+  """Examples per split, worked out from the recipe (docs/paper_settings.md §1):
+  9 seen tools x 42 grasps = 378, in 3 subsets of 126: int(0.8 * 126) = 100
+  train grasps, 26 held out -> 13 val, 13 test. 3 unseen tools x 42 = 126, in
+  3 subsets of 42 -> 21 val, 21 test. Two fingers (examples) per grasp."""
+  assert TINY.num_grasps == 42
+  return {"train": 2 * 3 * 100, "unseen_grasps_val": 2 * 3 * 13, "unseen_grasps_test": 2 * 3 * 13,
+          "unseen_tools_val": 2 * 3 * 21, "unseen_tools_test": 2 * 3 * 21}
 
 
 def _keys(ds, split):
@@ -58,6 +59,25 @@ def test_split_counts_and_disjointness(tiny_dataset_dir):
   for split in SPLIT_NAMES:
     tools = {k[0] for k in keys[split]}
     assert tools <= unseen if split.startswith("unseen_tools") else not tools & unseen
+
+
+def assert_same_stats(written: dict, computed: dict) -> None:
+  """data_prep's cttp_stats.json against cttp_jax.data.stats: same fields, same values."""
+  assert written.keys() == computed.keys()
+  for key in ("version", "split", "num_examples"):
+    assert written[key] == computed[key], key
+  for key in ("bubble_mean", "bubble_std", "gelslim_mean", "gelslim_std"):
+    np.testing.assert_allclose(written[key], computed[key], rtol=1e-6, err_msg=key)
+
+
+def test_build_writes_the_statistics_cttp_jax_computes(tiny_dataset_dir):
+  ds = dataset_lib.open_dataset(tiny_dataset_dir)
+  with open(os.path.join(ds.directory, stats_lib.STATS_FILE)) as f:
+    written = json.load(f)
+  assert_same_stats(written, stats_lib.compute_stats(ds))
+  torch_installed = importlib.util.find_spec("torch") is not None
+  assert ds.metadata["split_permutation"] == ("torch" if torch_installed else "numpy")
+  assert ds.metadata["split_seed"] == 0
 
 
 def test_examples_hold_what_the_simulator_rendered(tiny_dataset_dir):
@@ -137,7 +157,7 @@ def test_failed_build_leaves_nothing(tmp_path, monkeypatch):
   with pytest.raises(Exception, match="simulated crash"):
     b.download_and_prepare()
   leftovers = [os.path.join(root, d) for root, dirs, _ in os.walk(tmp_path) for d in dirs
-               if d.startswith("incomplete") or d == "1.0.0"]
+               if d.startswith("incomplete") or d == "2.0.0"]
   assert not leftovers, leftovers
   with pytest.raises(dataset_lib.DatasetError, match="No built dataset"):
     dataset_lib.open_dataset(str(tmp_path))

@@ -13,6 +13,7 @@ from __future__ import annotations
 
 import dataclasses
 import json
+import logging
 import os
 import random
 import shutil
@@ -24,13 +25,16 @@ import pytest
 
 from cttp_jax.data import dataset as dataset_lib
 from cttp_jax.data import pipeline
+from cttp_jax.data import stats as stats_lib
 from data_prep import cli
+from data_prep import norm_stats
 from data_prep import records
 from data_prep import splits as splits_lib
 from data_prep import touch2touch_layout as layout
 from data_prep.builders.touch2touch import touch2touch_dataset_builder as builder_lib
 from data_prep.simulator import presets
 from data_prep.simulator import simulate
+from tests.test_synthetic_builder import assert_same_stats
 
 torch = pytest.importorskip("torch")
 tfds = pytest.importorskip("tensorflow_datasets")
@@ -39,7 +43,7 @@ FULL = presets.get_preset("full")
 TINY = presets.get_preset("tiny")
 TINY_SPEC = records.RecordSpec(bubble_shape=TINY.bubble.grid.shape,
                                gelslim_shape=TINY.gelslim.grid.shape)
-# 24 grasps is the fewest for which every split of the recipe is non-empty.
+# 32 seen grasps in all, so that every split of the recipe is non-empty.
 SEEN = {"pattern_01_2_lines_angle_1": 24, "pattern_37": 8}
 UNSEEN = "pattern_35"
 NUM_UNSEEN_GRASPS = 6
@@ -126,7 +130,7 @@ def leftovers(data_dir) -> list[str]:
   out = []
   for root, dirs, files in os.walk(data_dir):
     out += [os.path.join(root, f) for f in files]
-    out += [os.path.join(root, d) for d in dirs if d.startswith("incomplete") or d == "1.0.0"]
+    out += [os.path.join(root, d) for d in dirs if d.startswith("incomplete") or d == "2.0.0"]
   return out
 
 
@@ -206,30 +210,16 @@ def test_every_field_equals_the_written_values(full, full_examples):
   assert num_pairs == 2 * len(full.records)
 
 
-def recipe_counts(num_grasps: int) -> dict:
-  """Per finger, by hand: every 3rd grasp forms a subset; 80% of each (rounded)
-  is train and the rest is halved, val getting the smaller half."""
-  counts = dict.fromkeys(("train", "unseen_grasps_val", "unseen_grasps_test"), 0)
-  for start in range(3):
-    size = len(range(start, num_grasps, 3))
-    train = round(0.8 * size)
-    counts["train"] += train
-    counts["unseen_grasps_val"] += (size - train) // 2
-    counts["unseen_grasps_test"] += size - train - (size - train) // 2
-  return counts
-
-
 def test_split_counts_and_disjointness(full, full_examples):
   ds = dataset_lib.open_dataset(full.dataset_dir)
   assert set(ds.splits) == set(MAIN_SPLITS) | {"extra_train_only", "extra_test_only"}
-  # 24 grasps: subsets of 8 -> 6 train, 1 val, 1 test. 8 grasps: subsets of
-  # 3, 3, 2 -> 2 + 2 + 2 train, 0 val, 1 + 1 + 0 test. Two fingers each.
-  assert recipe_counts(24) == {"train": 18, "unseen_grasps_val": 3, "unseen_grasps_test": 3}
-  assert recipe_counts(8) == {"train": 6, "unseen_grasps_val": 0, "unseen_grasps_test": 2}
-  want = {s: sum(2 * recipe_counts(n)[s] for n in SEEN.values())
-          for s in ("train", "unseen_grasps_val", "unseen_grasps_test")}
-  want["unseen_tools_val"] = want["unseen_tools_test"] = 2 * NUM_UNSEEN_GRASPS // 2
-  want["extra_train_only"] = want["extra_test_only"] = 2 * 2
+  # By hand (docs/paper_settings.md §1): the 24 + 8 seen grasps, concatenated,
+  # give subsets of 11, 11, 10 -> int(0.8 n) = 8, 8, 8 train, held out 3, 3, 2
+  # -> 1, 1, 1 val and 2, 2, 1 test. The 6 unseen grasps: subsets of 2 -> 1 val,
+  # 1 test each. Two fingers (examples) per grasp.
+  want = {"train": 2 * 24, "unseen_grasps_val": 2 * 3, "unseen_grasps_test": 2 * 5,
+          "unseen_tools_val": 2 * 3, "unseen_tools_test": 2 * 3,
+          "extra_train_only": 2 * 2, "extra_test_only": 2 * 2}
   keys = {}
   for split, exs in full_examples.items():
     keys[split] = [(ds.tool_names[int(ex["tool"])], int(ex["finger"]), int(ex["grasp_id"]))
@@ -242,14 +232,20 @@ def test_split_counts_and_disjointness(full, full_examples):
                        | {(UNSEEN, f, g) for f in (0, 1) for g in range(NUM_UNSEEN_GRASPS)})
   for split in MAIN_SPLITS:
     tools = {k[0] for k in keys[split]}
-    if split == "unseen_grasps_val":  # pattern_37's 8 grasps leave it no val grasp.
-      assert tools == {"pattern_01_2_lines_angle_1"}
-    else:
-      assert tools == ({UNSEEN} if split.startswith("unseen_tools") else set(SEEN)), split
+    assert tools <= ({UNSEEN} if split.startswith("unseen_tools") else set(SEEN)), split
+  assert {k[0] for k in keys["train"]} == set(SEEN)
   assert {k[0] for k in keys["extra_test_only"]} == {"pattern_36"}
   assert ds.metadata["tools_found"] == sorted({*SEEN, UNSEEN, "pattern_36"})
+  assert ds.metadata["split_permutation"] == "torch" and ds.metadata["split_seed"] == 0
   report = json.load(open(os.path.join(full.dataset_dir, builder_lib.SKIP_REPORT)))
   assert report["num_skipped_files"] == 0 and report["skipped"] == []
+
+
+def test_build_writes_the_statistics_cttp_jax_computes(full):
+  ds = dataset_lib.open_dataset(full.dataset_dir)
+  with open(os.path.join(ds.directory, stats_lib.STATS_FILE)) as f:
+    written = json.load(f)
+  assert_same_stats(written, stats_lib.compute_stats(ds))
 
 
 def test_training_pipeline_reads_the_dataset(full):
@@ -302,6 +298,12 @@ def _nan_at(array, value=np.nan):
   return array
 
 
+def _fractional_at(array):
+  array = np.array(array, np.float32)
+  array.flat[7] = 100.5
+  return array
+
+
 def _corrupt(path, record):
   del record
   with open(path, "r+b") as f:
@@ -320,6 +322,8 @@ BAD_FILES = {
             "field 'bubble_depth_ref' has 1 NaN/inf"),
     "inf": ("gelslim", lambda p, r: _rewrite(p, r, gelslim=_nan_at(r["gelslim"], np.inf)),
             "field 'gelslim' has 1 NaN/inf"),
+    "fractional": ("gelslim", lambda p, r: _rewrite(p, r, gelslim_ref=_fractional_at(
+        r["gelslim_ref"])), "field 'gelslim_ref' has 1 non-integer value(s) (e.g. 100.5)"),
     "pose_disagrees": ("gelslim", lambda p, r: _rewrite(p, r, x=np.float32(r["x"] + 0.01)),
                        "field 'x' disagrees"),
     "corrupt": ("bubble", _corrupt, "unreadable or corrupt .pt file"),
@@ -380,6 +384,8 @@ def test_skip_bad_writes_the_rest_and_reports_every_file(tmp_path):
   BAD_FILES["pose_disagrees"][1](g2, written[(layout.TRAIN, BAD_TOOL, 2)][1])
   b4, g4 = paths(raw, grasp=4)
   BAD_FILES["nan"][1](b4, written[(layout.TRAIN, BAD_TOOL, 4)][0])
+  b5, g5 = paths(raw, grasp=5)
+  BAD_FILES["fractional"][1](g5, written[(layout.TRAIN, BAD_TOOL, 5)][1])
   unpaired = paths(raw, tool="pattern_36", grasp=0)
   os.remove(unpaired[1])  # pattern_36 now has 2 Bubble files but 1 GelSlim file.
   misnamed = os.path.join(raw, "test", "test_only", "bubbles", "oops.pt")
@@ -391,28 +397,69 @@ def test_skip_bad_writes_the_rest_and_reports_every_file(tmp_path):
   builder = build(raw, str(tmp_path / "tfds"), spec=TINY_SPEC, skip_bad=True)
   report = json.load(open(os.path.join(builder.data_path, builder_lib.SKIP_REPORT)))
   reasons = {s["file"]: s["reason"] for s in report["skipped"]}
-  assert set(reasons) == {b1, g1, b2, g2, b4, g4, misnamed, paths(raw, "pattern_36", 0)[0],
+  assert set(reasons) == {b1, g1, b2, g2, b4, g4, b5, g5, misnamed, paths(raw, "pattern_36", 0)[0],
                           paths(raw, "pattern_36", 1)[0], paths(raw, "pattern_36", 1)[1]}
   assert report["num_skipped_files"] == len(reasons) == builder.info.metadata["num_skipped_files"]
   assert "unreadable or corrupt" in reasons[b1] and b1 in reasons[g1]
   assert "field 'x' disagrees" in reasons[b2] == reasons[g2]
   assert "field 'bubble_depth_ref' has 1 NaN/inf" in reasons[b4] and b4 in reasons[g4]
+  assert "field 'gelslim_ref' has 1 non-integer value(s)" in reasons[g5] and g5 in reasons[b5]
   assert "2 Bubble file(s)" in reasons[paths(raw, "pattern_36", 1)[1]]
   assert "does not match <tool>_data_<idx>.pt" in reasons[misnamed]
   assert not [f for f in os.listdir(builder.data_path) if f.startswith(".tmp")]
 
   # The good grasps keep the splits they have without the bad files.
   ds = dataset_lib.open_dataset(os.fspath(builder.data_path))
-  assignment = splits_lib.assign_splits({BAD_TOOL: range(6)}, records.FINGER_NAMES,
-                                        layout.UNSEEN_TOOLS)
-  want = {split: [k for k in items if k[2] not in (1, 2, 4)]
-          for split, items in assignment.items()}
+  assignment = splits_lib.assign_splits({BAD_TOOL: range(6)}, [BAD_TOOL], layout.UNSEEN_TOOLS)
+  want = {split: sorted((t, f, g) for t, g in grasps if g not in (1, 2, 4, 5)
+                        for f in records.FINGER_NAMES)
+          for split, grasps in assignment.items()}
   assert set(ds.splits) == {s for s, items in want.items() if items}  # Empty ones left out.
   for split in ds.splits:
     source = ds.source(split)
     got = sorted((ds.tool_names[int(source[i]["tool"])], records.FINGER_NAMES[source[i]["finger"]],
                   int(source[i]["grasp_id"])) for i in range(len(source)))
     assert got == want[split]
+
+
+# docs/paper_settings.md §1, written out again here as the reference.
+PUBLISHED = {"bubble_mean": [0.0048], "bubble_std": [0.0047],
+             "gelslim_mean": [-0.0107, -0.0063, -0.0087], "gelslim_std": [0.0687, 0.0428, 0.0576]}
+
+
+def _names(key):
+  return [key] if len(PUBLISHED[key]) == 1 else [f"{key}[{c}]" for c in range(3)]
+
+
+def test_published_statistics_comparison_names_each_one_off_by_more_than_10_percent():
+  stats = {k: list(v) if len(v) > 1 else v[0] for k, v in PUBLISHED.items()}
+  assert norm_stats.differences_from_published(stats) == []
+  stats["bubble_std"] = 0.0047 * 1.2  # 20% off.
+  stats["bubble_mean"] = 0.0048 * 1.09  # 9%: within the tolerance.
+  stats["gelslim_mean"] = [-0.0107, -0.0063 * 0.85, -0.0087]  # 15% off.
+  stats["gelslim_std"] = [0.0687, 0.0428, -0.0576]
+  lines = norm_stats.differences_from_published(stats)
+  assert [line.split(" = ")[0] for line in lines] == [
+      "bubble_std", "gelslim_mean[1] (G)", "gelslim_std[2] (B)"]
+  assert "20% off" in lines[0] and "published 0.0047" in lines[0]
+
+
+def test_build_warns_where_statistics_differ_from_published(tmp_path, caplog):
+  raw, _ = small_tree(tmp_path)
+  with caplog.at_level(logging.WARNING):
+    builder = build(raw, str(tmp_path / "tfds"), spec=TINY_SPEC)
+  with open(os.path.join(builder.data_path, stats_lib.STATS_FILE)) as f:
+    stats = json.load(f)
+  expected = set()
+  for key, published in PUBLISHED.items():
+    ours = np.atleast_1d(stats[key])
+    for name, value, reference in zip(_names(key), ours, published):
+      if abs(value - reference) > 0.1 * abs(reference):
+        expected.add(name)
+  warned = {name for key in PUBLISHED for name in _names(key)
+            if f"normalisation statistic {name} " in caplog.text}
+  assert expected and warned == expected, caplog.text
+  assert os.fspath(builder.data_path) in caplog.text
 
 
 @pytest.mark.slow

@@ -10,8 +10,8 @@ from tensorflow_datasets import testing as tfds_testing
 
 from data_prep.builders.synthetic_touch import synthetic_touch_dataset_builder as builder_lib
 
-# 42 grasps per tool and finger (see test_synthetic_builder._expected_counts).
-SPLITS = {"train": 594, "unseen_grasps_val": 54, "unseen_grasps_test": 108,
+# 42 grasps per tool (see test_synthetic_builder._expected_counts).
+SPLITS = {"train": 600, "unseen_grasps_val": 78, "unseen_grasps_test": 78,
           "unseen_tools_val": 126, "unseen_tools_test": 126}
 
 
