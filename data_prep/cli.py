@@ -92,14 +92,19 @@ def _print_summary(builder) -> None:
     print(f"{split:<22}{len(source):>10}{len(tools):>7}{len(grasps):>8}")
 
 
+def _channels(values) -> str:
+  return "[" + ", ".join(f"{v:.5f}" for v in values) + "]"
+
+
 def _finish_build(builder) -> None:
   """Summary of a finished build; the builder has written cttp_stats.json."""
   from data_prep import norm_stats  # pylint: disable=g-import-not-at-top
   _print_summary(builder)
   stats, _ = norm_stats.ensure_stats(builder.data_path)
   if stats:
-    print("normalisation (train): bubble mean {bubble_mean:.5f} std {bubble_std:.5f}; "
-          "gelslim mean {gelslim_mean} std {gelslim_std}".format(**stats))
+    print(f"normalisation (train): bubble mean {stats['bubble_mean']:.5f} std "
+          f"{stats['bubble_std']:.5f}; gelslim mean {_channels(stats['gelslim_mean'])} std "
+          f"{_channels(stats['gelslim_std'])}")
 
 
 def _prepare_data_dir(path: str) -> str:

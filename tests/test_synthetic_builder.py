@@ -3,6 +3,7 @@ clean failure, and the cttp-data CLI's handling of bad input."""
 
 from __future__ import annotations
 
+import ast
 import importlib.util
 import json
 import os
@@ -80,6 +81,21 @@ def test_build_writes_the_statistics_cttp_jax_computes(tiny_dataset_dir):
   assert ds.metadata["split_seed"] == 0
 
 
+def test_data_prep_does_not_import_cttp_jax():
+  root = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
+  offenders = []
+  for folder, _, names in os.walk(os.path.join(root, "data_prep")):
+    for name in (n for n in names if n.endswith(".py")):
+      path = os.path.join(folder, name)
+      with open(path) as f:
+        tree = ast.parse(f.read(), path)
+      for node in ast.walk(tree):
+        modules = ([a.name for a in node.names] if isinstance(node, ast.Import)
+                   else [node.module or ""] if isinstance(node, ast.ImportFrom) else [])
+        offenders += [f"{path}: {m}" for m in modules if m.split(".")[0] == "cttp_jax"]
+  assert not offenders, offenders
+
+
 def test_examples_hold_what_the_simulator_rendered(tiny_dataset_dir):
   ds = dataset_lib.open_dataset(tiny_dataset_dir)
   source = ds.source("unseen_tools_val")
@@ -127,6 +143,7 @@ _NO_TF_BUILD = textwrap.dedent("""
     cli.main(['build', 'synthetic', '--config', 'tiny', '--data-dir', sys.argv[1],
               '--workers', '1'])
     assert 'tensorflow' not in sys.modules, 'the build imported TensorFlow'
+    assert 'cttp_jax' not in sys.modules, 'the build imported cttp_jax'
     print('BUILT_WITHOUT_TF')
 """)
 
