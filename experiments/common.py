@@ -64,12 +64,16 @@ def tsne_panel(title: str, eval_dir: str) -> tuple[str, dict, dict]:
 def ensure_dataset(data_dir: str | None, workdir: str, dataset_config: str,
                    num_workers: int | None = None) -> dataset_lib.PairedDataset:
   """The dataset at data_dir; without one, the simulated dataset in workdir/data
-  (built on first use, through the same builder as `cttp-data build`)."""
+  (built on first use, and again when the builder's version is newer than the
+  build's, through the same builder as `cttp-data build`)."""
   if data_dir:
     return dataset_lib.open_dataset(data_dir)
   data_dir = os.path.join(workdir, "data")
   try:
-    return dataset_lib.open_dataset(data_dir)
+    ds = dataset_lib.open_dataset(data_dir)
+    if not dataset_lib.warn_if_outdated(ds):
+      return ds
+    print(f"[data] rebuilding {ds.directory}: its builder version is outdated", flush=True)
   except dataset_lib.DatasetError:
     pass
   from data_prep.builders.synthetic_touch import synthetic_touch_dataset_builder as b  # pylint: disable=g-import-not-at-top
