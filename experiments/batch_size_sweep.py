@@ -80,8 +80,15 @@ def main(argv=None) -> None:
       run_dir = os.path.join(workdir, "runs", f"bs{bs}_seed{seed}")
       config = run_config(sweep, ds.directory, bs, seed, num_train)
       common.train_run(config, run_dir)
-      results = common.evaluate_run(run_dir, ds, config)
-      summaries.setdefault(bs, []).append(registry.summarise(results))
+      variants = common.evaluate_run(run_dir, ds, config, bn_modes=sweep.bn_modes,
+                                     other_mode_evals=sweep.other_mode_evals)
+      results = next(iter(variants.values()))  # The run's own BatchNorm statistics.
+      summary = registry.summarise(results)
+      for variant in variants.values():  # Other BatchNorm modes, prefixed by the mode.
+        if variant["bn_stats"] != results["bn_stats"]:
+          summary.update({f"{variant['bn_stats']}/{k}": v
+                          for k, v in registry.summarise(variant).items()})
+      summaries.setdefault(bs, []).append(summary)
       steps[bs] = train.total_steps(config, num_train)
       run_dirs.setdefault(bs, []).append(run_dir)
       print(f"[sweep] batch {bs} seed {seed}: {evaluate.summary_line(results)} "
@@ -108,11 +115,12 @@ def main(argv=None) -> None:
   io_util.write_json_atomic(os.path.join(workdir, "sweep_results.json"), {
       "meta": meta, "per_run": {str(bs): s for bs, s in summaries.items()},
       "aggregate": {str(bs): {k: list(v) for k, v in m.items()} for bs, m in agg.items()},
-      "verdict": sweep_report.verdict(agg)})
-  report = sweep_report.markdown_report(agg, meta,
+      "claims": sweep_report.claim_results(summaries),
+      "verdict": sweep_report.verdict(summaries)})
+  report = sweep_report.markdown_report(summaries, meta,
                                         {t: os.path.basename(p) for t, p in plots.items()})
   io_util.write_text_atomic(os.path.join(workdir, "sweep_report.md"), report)
-  print("\n".join(sweep_report.verdict(agg)))
+  print("\n".join(sweep_report.verdict(summaries)))
   print(f"[sweep] wrote {workdir}/sweep_report.md, sweep_results.json and "
         f"{', '.join(os.path.basename(p) for p in plots.values())} in "
         f"{time.perf_counter() - start:.0f} s")

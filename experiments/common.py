@@ -90,18 +90,23 @@ def train_run(config: ml_collections.ConfigDict, run_dir: str) -> None:
 
 
 def evaluate_run(run_dir: str, ds: dataset_lib.PairedDataset, config: ml_collections.ConfigDict,
-                 name: str = "CTTP") -> dict[str, Any]:
-  """results.json of the run trained with `config`: its config.evals but the t-SNE (the
-  experiments draw their own grid), computed once (features are cached too)."""
+                 name: str = "CTTP", bn_modes: Sequence[str] = (),
+                 other_mode_evals: Sequence[str] | None = None) -> dict[str, dict[str, Any]]:
+  """{variant: results} of the run trained with `config`, computed once (features are
+  cached too): its config.evals but the t-SNE (the experiments draw their own grid)
+  under its own BatchNorm statistics, and under each other mode of `bn_modes` the
+  evaluators `other_mode_evals` (evaluate.evaluate_bn_modes). The first entry is the
+  run's own mode."""
   out = os.path.join(run_dir, "eval")
   encoder = inference.load_run(run_dir)
   path = os.path.join(out, "results.json")
   if os.path.exists(path):
-    cached = evaluate.load_results(out).get(name)
-    if cached and cached.get("encoder", {}).get("step") == encoder.step:
+    cached = evaluate.load_results(out)
+    if cached and all(r.get("encoder", {}).get("step") == encoder.step for r in cached.values()):
       return cached
   evals = registry.select(config.evals, exclude=("tsne",))
-  results = evaluate.evaluate_encoder(encoder, ds, out, evals, name=name,
-                                      batch_size=config.eval_batch_size)
-  evaluate.write_report({name: results}, out)
+  results = evaluate.evaluate_bn_modes(encoder, ds, out, evals, bn_modes, name=name,
+                                       batch_size=config.eval_batch_size,
+                                       other_mode_evals=other_mode_evals)
+  evaluate.write_report(results, out)
   return results

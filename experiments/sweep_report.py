@@ -19,6 +19,7 @@ import numpy as np
 
 from cttp_jax import io_util
 from cttp_jax.evaluation import plots
+from experiments import claims
 
 # The paper's batch-size figure as docs/paper_settings.md §3 reports it (top-1 %).
 PAPER_ACROSS_AT = {"unseen_grasps": {256: 57.0}, "unseen_tools": {256: 73.0}}
@@ -67,85 +68,121 @@ def plot_tradeoff(agg: Mapping[int, Mapping[str, tuple]], path: str,
   return io_util.save_figure(fig, path, dpi=120, tight=False)
 
 
-def _trend(sizes, values) -> float:
-  """Correlation of a figure with log2(batch size)."""
-  if len(sizes) < 3 or np.std(values) == 0:
-    return 0.0
-  return float(np.corrcoef(np.log2(sizes), values)[0, 1])
+# BatchNorm-statistics variants a sweep reports: the run's own, then those prefixed in summaries.
+VARIANTS = (("", "per-sensor BN statistics (kept in training)"),
+            ("shared/", "shared BN statistics (the paper's literal setting)"))
+SETTINGS = ("unseen_grasps", "unseen_tools")
 
 
-def verdict(agg: Mapping[int, Mapping[str, tuple]]) -> list[str]:
-  """Plain sentences: does the paper's trade-off appear on this data?"""
-  sizes = sorted(agg)
-  largest, rest = sizes[-1], sizes[:-1]
+def _values(summaries, key):
+  return {bs: [r[key] for r in runs] for bs, runs in summaries.items() if key in runs[0]}
+
+
+def _halfwidths(summaries, key):
+  """{batch: [95% CI half-width per seed]} from the `<key>_ci_low/high` summary entries."""
+  return {bs: [(r[f"{key}_ci_high"] - r[f"{key}_ci_low"]) / 2 for r in runs]
+          for bs, runs in summaries.items() if f"{key}_ci_low" in runs[0]}
+
+
+def claim_results(summaries: Mapping[int, Sequence[Mapping[str, float]]]) -> dict[str, dict]:
+  """The paper's two claims, per setting and BatchNorm variant, as claims.compare_largest
+  results: 'within rises' (the largest batch above the others) and 'across drops'
+  (the largest batch below them)."""
+  out = {}
+  for prefix, _ in VARIANTS:
+    for setting in SETTINGS:
+      for kind, sign, claim in (("within", +1, "within rises"), ("across", -1, "across drops")):
+        key = f"{prefix}{setting}/{kind}"
+        values = _values(summaries, key)
+        if len(values) >= 2:
+          out[f"{prefix}{setting}/{claim}"] = claims.compare_largest(
+              values, _halfwidths(summaries, key), sign)
+  return out
+
+
+def _claim_sentence(name: str, result: Mapping[str, Any]) -> str:
+  return (f"{name}: {result['largest_mean']:.1f}% at batch {result['largest_batch']} against "
+          f"{result['smaller_mean']:.1f}% over the smaller batches (difference "
+          f"{result['difference']:+.1f} points, standard error {result['standard_error']:.1f}): "
+          f"**{result['verdict']}**.")
+
+
+def verdict(summaries: Mapping[int, Sequence[Mapping[str, float]]]) -> list[str]:
+  """Plain sentences: each half of the paper's claim, reproduced / not detected / contradicted."""
+  found = claim_results(summaries)
   lines = []
-  findings = {}
-  for setting in ("unseen_grasps", "unseen_tools"):
-    within = [_mean(agg, bs, f"{setting}/within") for bs in sizes]
-    across = [_mean(agg, bs, f"{setting}/across") for bs in sizes]
-    rises = _trend(sizes, within) > 0.5 and within[-1] > within[0] + 2
-    best_rest = max(across[:-1]) if rest else across[-1]
-    falls = bool(rest) and across[-1] < best_rest - 5
-    findings[setting] = (rises, falls)
-    name = setting.replace("_", " ")
+  for prefix, title in VARIANTS:
+    for setting in SETTINGS:
+      name = setting.replace("_", " ")
+      rises, drops = found.get(f"{prefix}{setting}/within rises"), found.get(
+          f"{prefix}{setting}/across drops")
+      if rises is None:
+        continue
+      lines.append(f"{name.capitalize()}, {title}. " + _claim_sentence(
+          "Paper: within-sensor accuracy rises with batch size. Measured", rises) + " " +
+          _claim_sentence("Paper: across-sensor accuracy drops at the largest batch (from "
+                          f"{PAPER_ACROSS_BAND[0]:.0f}-{PAPER_ACROSS_BAND[1]:.0f}% to "
+                          f"~{PAPER_ACROSS_AT[setting][256]:.0f}%). Measured", drops))
+  agg = aggregate(summaries)
+  sizes = sorted(agg)
+  if "unseen_grasps/mixing_z" in agg[sizes[0]]:
+    fmt = lambda key, bs, f: f"{f.format(agg[bs][key][0])} ± {f.format(agg[bs][key][1])}"
     lines.append(
-        f"{name.capitalize()}: within-sensor accuracy goes from {within[0]:.1f}% (batch {sizes[0]}) "
-        f"to {within[-1]:.1f}% (batch {largest}) — it {'rises' if rises else 'does not clearly rise'} "
-        f"with batch size (correlation with log batch {_trend(sizes, within):+.2f}). Across sensors "
-        f"it is {across[-1]:.1f}% at batch {largest} against a best of {best_rest:.1f}% below it, so it "
-        f"{'falls' if falls else 'does not fall'} at the largest batch "
-        f"(paper: {PAPER_ACROSS_BAND[0]:.0f}-{PAPER_ACROSS_BAND[1]:.0f}% up to 128, "
-        f"~{PAPER_ACROSS_AT[setting][256]:.0f}% at 256).")
-  mixing = [_mean(agg, bs, "unseen_grasps/mixing_z") for bs in sizes]
-  gap = [_mean(agg, bs, "unseen_grasps/modality_gap_z") for bs in sizes]
-  purity = [_mean(agg, bs, "unseen_grasps/tool_purity_h") for bs in sizes]
-  best_mixing = max(mixing[:-1]) if rest else mixing[-1]
-  least_gap = min(gap[:-1]) if rest else gap[-1]
-  alignment_breaks = bool(rest) and (mixing[-1] < best_mixing - 0.05 or gap[-1] > 1.5 * least_gap)
-  lines.append(
-      f"Alignment (unseen grasps, z): sensor mixing is {mixing[-1]:.2f} at batch {largest} against "
-      f"a best of {best_mixing:.2f} below it, and the modality gap {gap[-1]:.3f} against "
-      f"{least_gap:.3f}, so the sensors {'lose' if alignment_breaks else 'keep'} their alignment "
-      f"at the largest batch. Tool purity of h goes {purity[0]:.1f}% -> {purity[-1]:.1f}%.")
-  both = [s for s, (r, f) in findings.items() if r and f]
-  rises = [s for s, (r, _) in findings.items() if r]
-  if len(both) == 2:
-    lines.append("Verdict: the paper's trade-off appears — larger batches discriminate tools better "
-                 "within a sensor while cross-sensor transfer breaks at the largest batch.")
-  elif both:
-    lines.append(f"Verdict: the trade-off appears only for {both[0].replace('_', ' ')}.")
-  elif alignment_breaks and not rises:
-    lines.append("Verdict: only half of the paper's trade-off appears on this data: alignment "
-                 "between the sensors degrades at the largest batch, but within-sensor "
-                 "discrimination does not improve with batch size.")
-  else:
-    lines.append("Verdict: the paper's trade-off does not appear on this data.")
+        "Alignment (unseen grasps, z, per-sensor BN; mean ± std over seeds): sensor mixing "
+        + ", ".join(f"{fmt('unseen_grasps/mixing_z', bs, '{:.2f}')} at {bs}" for bs in sizes)
+        + "; modality gap "
+        + ", ".join(f"{fmt('unseen_grasps/modality_gap_z', bs, '{:.3f}')} at {bs}" for bs in sizes)
+        + ".")
+  lines.append("In one line: " + "; ".join(
+      f"{claim.replace('/', ' ').replace('_', ' ')} — {r['verdict']}" for claim, r in found.items()
+      if not claim.startswith("shared/")) + " (per-sensor BN).")
   return lines
 
 
-def markdown_report(agg: Mapping[int, Mapping[str, tuple]], meta: Mapping[str, Any],
+def _cell(summaries, bs: int, key: str, fmt: str = "{:.1f}") -> str:
+  """`mean ± std` over seeds, then the 95% interval of the mean where the runs have
+  bootstrap intervals (claims.mean_interval: seed spread plus test-grasp noise)."""
+  values = [r[key] for r in summaries[bs]]
+  text = fmt.format(np.mean(values))
+  if len(values) > 1:
+    text += f" ± {fmt.format(np.std(values, ddof=1))}"
+  halfwidths = _halfwidths({bs: summaries[bs]}, key).get(bs)
+  if halfwidths:
+    low, high = claims.mean_interval(values, halfwidths)
+    text += f" [{fmt.format(low)}, {fmt.format(high)}]"
+  return text
+
+
+def markdown_report(summaries: Mapping[int, Sequence[Mapping[str, float]]], meta: Mapping[str, Any],
                     plots: Mapping[str, str]) -> str:
+  agg = aggregate(summaries)
   sizes = sorted(agg)
   seeds = agg[sizes[0]]["unseen_grasps/within"][2]
-  cell = lambda bs, k, fmt="{:.1f}": (fmt.format(agg[bs][k][0]) + (
-      f" ± {fmt.format(agg[bs][k][1])}" if seeds > 1 else ""))
+  cell = lambda bs, k, fmt="{:.1f}": _cell(summaries, bs, k, fmt)
   lines = [f"# CTTP batch-size sweep ({meta['preset']} preset)", "",
            f"Dataset: `{meta['dataset']}` ({meta['source']} data). Every run saw "
            f"{meta['examples_per_run']:,} training pairs (so batch {sizes[0]} took "
            f"{meta['steps'][sizes[0]]} steps and batch {sizes[-1]} took {meta['steps'][sizes[-1]]}); "
-           f"{seeds} seed(s) per batch size; "
+           f"{seeds} seed(s) per batch size ({', '.join(str(s) for s in meta['seeds'])}); "
            f"linear probe on h with lr {meta['probe']['learning_rate']}, "
            f"{meta['probe']['epochs']} epochs, batch {meta['probe']['batch_size']}.", "",
            "## Tool classification (top-1 %) beside the paper", "",
-           "| batch | unseen grasps within | unseen grasps across | unseen tools within | "
+           "Each cell: mean ± standard deviation over seeds [95% interval of the mean, from the "
+           "seed spread and a bootstrap over test grasps (both fingers of a grasp together)]. "
+           "BN: the BatchNorm running statistics the encoder is evaluated with.", "",
+           "| batch | BN | unseen grasps within | unseen grasps across | unseen tools within | "
            "unseen tools across | paper across (grasps / tools) |",
-           "|---|---|---|---|---|---|"]
+           "|---|---|---|---|---|---|---|"]
   for bs in sizes:
     paper = (f"{PAPER_ACROSS_AT['unseen_grasps'][256]:.0f} / {PAPER_ACROSS_AT['unseen_tools'][256]:.0f}"
              if bs == 256 else f"{PAPER_ACROSS_BAND[0]:.0f}-{PAPER_ACROSS_BAND[1]:.0f}"
              if bs <= 128 else "-")
-    lines.append(f"| {bs} | {cell(bs, 'unseen_grasps/within')} | {cell(bs, 'unseen_grasps/across')} "
-                 f"| {cell(bs, 'unseen_tools/within')} | {cell(bs, 'unseen_tools/across')} | {paper} |")
+    for prefix, bn in (("", "per-sensor"), ("shared/", "shared")):
+      if f"{prefix}unseen_grasps/within" not in agg[bs]:
+        continue
+      lines.append(f"| {bs} | {bn} | " + " | ".join(
+          cell(bs, f"{prefix}{setting}/{kind}") for setting in SETTINGS
+          for kind in ("within", "across")) + f" | {paper} |")
   chance = agg[sizes[0]]
   lines += ["", f"Chance: {chance['unseen_grasps/chance'][0]:.1f}% (9 tools), "
             f"{chance['unseen_tools/chance'][0]:.1f}% (3 tools). The paper reports within-sensor "
@@ -167,7 +204,12 @@ def markdown_report(agg: Mapping[int, Mapping[str, tuple]], meta: Mapping[str, A
             "the other sensor, divided by its value for perfectly mixed sensors (1 = mixed, 0 = "
             "separated). Tool purity is leave-one-out 10-NN tool accuracy.", "",
             "## Does the trade-off appear?", ""]
-  lines += [f"- {line}" for line in verdict(agg)]
+  lines += [f"- {line}" for line in verdict(summaries)]
+  lines += ["", "Each claim compares the largest batch with the mean over the smaller batches; "
+            "the difference counts only beyond twice its standard error (the seed spread plus the "
+            "bootstrap variance over test grasps). Per-sensor BN statistics renormalise each "
+            "sensor with statistics of its own frames (test-time adaptation); shared statistics "
+            "are one set for both sensors, as the authors' single torch encoder has."]
   lines += ["", "Caveats, in plain words:",
             f"- This is {meta['source']} data at {meta['preset']} scale: {meta['examples_per_run']:,} "
             "pairs per run, a small ResNet at low resolution (see the config), not the authors' "

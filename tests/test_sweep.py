@@ -10,6 +10,7 @@ import pytest
 
 from cttp_jax.configs import loader
 from experiments import batch_size_sweep
+from experiments import claims
 from experiments import common
 from experiments import sweep_report as sweep
 
@@ -32,7 +33,9 @@ def test_tiny_sweep_writes_everything_and_resumes_without_retraining(tiny_datase
   assert set(results["aggregate"]) == {"16", "32"}
   assert results["meta"]["steps"] == {"16": 594 // 16, "32": 594 // 32}
   report = open(os.path.join(workdir, "sweep_report.md")).read()
-  assert "Does the trade-off appear?" in report and "Verdict:" in report
+  assert "Does the trade-off appear?" in report and "In one line:" in report
+  assert "| 16 | shared |" in report  # The shared BatchNorm statistics' row.
+  assert set(results["claims"]) >= {"unseen_grasps/within rises", "shared/unseen_grasps/across drops"}
   before = _checkpoint_state(workdir)
   mtimes = {p: os.path.getmtime(os.path.join(workdir, "runs", p, "eval", "results.json"))
             for p in before}
@@ -65,30 +68,56 @@ def test_bad_sweep_arguments(tmp_path):
     batch_size_sweep.main(["--preset", "tiny", "--workdir", str(tmp_path), "--batch-sizes", "0,16"])
 
 
-def _agg(within, across):
-  """Hand-made aggregates: one seed per batch size."""
+def _summaries(within, across, seeds=3, spread=1.0, halfwidth=2.0):
+  """Hand-made per-seed summaries: batch -> [summary per seed], values centred on the given
+  means with a seed spread of +-spread, and bootstrap intervals of +-halfwidth."""
   sizes = (16, 32, 64, 128, 256)
-  agg = {}
+  out = {}
   for bs, w, a in zip(sizes, within, across):
-    m = {}
-    for setting in ("unseen_grasps", "unseen_tools"):
-      m[f"{setting}/within"], m[f"{setting}/across"] = (w, 0, 1), (a, 0, 1)
-    m["unseen_grasps/mixing_z"] = (0.9, 0, 1)
-    m["unseen_grasps/modality_gap_z"] = (0.1, 0, 1)
-    m["unseen_grasps/tool_purity_h"] = (w, 0, 1)
-    agg[bs] = m
-  return agg
+    runs = []
+    for i in range(seeds):
+      offset = spread * (i - (seeds - 1) / 2)
+      m = {}
+      for setting in ("unseen_grasps", "unseen_tools"):
+        for kind, value in (("within", w + offset), ("across", a + offset)):
+          m[f"{setting}/{kind}"] = value
+          m[f"{setting}/{kind}_ci_low"] = value - halfwidth
+          m[f"{setting}/{kind}_ci_high"] = value + halfwidth
+      m["unseen_grasps/mixing_z"], m["unseen_grasps/modality_gap_z"] = 0.9, 0.1
+      runs.append(m)
+    out[bs] = runs
+  return out
 
 
-def test_verdict_reads_the_figures():
-  paper_like = sweep.verdict(_agg([60, 70, 75, 80, 85], [80, 82, 84, 83, 57]))
-  assert "rises" in paper_like[0] and "falls at the largest batch" in paper_like[0]
-  assert paper_like[-1].startswith("Verdict: the paper's trade-off appears")
-  flat = sweep.verdict(_agg([70, 70, 70, 70, 70], [60, 60, 60, 60, 61]))
-  assert "does not clearly rise" in flat[0] and "does not fall" in flat[0]
-  assert flat[-1] == "Verdict: the paper's trade-off does not appear on this data."
-  half = _agg([70, 68, 66, 64, 60], [60, 60, 60, 60, 50])
-  half[256]["unseen_grasps/mixing_z"] = (0.6, 0, 1)
-  lines = sweep.verdict(half)
-  assert "lose their alignment" in lines[2]
-  assert lines[-1].startswith("Verdict: only half of the paper's trade-off appears")
+def test_compare_largest_against_hand_computed_noise():
+  """Largest mean 71 vs 61; each side's variance of the mean is (seed variance 1 +
+  bootstrap variance (2 / 1.96)^2) / 3 = 0.6804, so the standard error is 1.1665."""
+  values = {16: [60.0, 62.0, 61.0], 256: [70.0, 71.0, 72.0]}
+  halfwidths = {16: [2.0] * 3, 256: [2.0] * 3}
+  up = claims.compare_largest(values, halfwidths, +1)
+  assert up["difference"] == pytest.approx(10.0)
+  assert up["standard_error"] == pytest.approx(1.16651, rel=1e-4)
+  assert up["verdict"] == "reproduced"
+  assert claims.compare_largest(values, halfwidths, -1)["verdict"] == "contradicted"
+  close = {16: [60.0, 62.0, 61.0], 256: [62.0, 63.0, 61.0]}  # +1 point < 2 x 1.1665.
+  assert claims.compare_largest(close, halfwidths, +1)["verdict"] == (
+      "not detected at this noise level")
+  low, high = claims.mean_interval([70.0, 71.0, 72.0], [2.0] * 3)
+  assert (low, high) == pytest.approx((71 - 1.959964 * 0.6804 ** 0.5, 71 + 1.959964 * 0.6804 ** 0.5),
+                                      rel=1e-4)
+  with pytest.raises(ValueError, match="at least two batch sizes"):
+    claims.compare_largest({16: [1.0]}, {}, +1)
+
+
+def test_verdict_uses_the_three_words():
+  paper_like = sweep.verdict(_summaries([60, 70, 75, 80, 85], [80, 82, 84, 83, 57]))
+  assert "rises with batch size. Measured" in paper_like[0]
+  assert paper_like[0].count("**reproduced**") == 2
+  flat = sweep.verdict(_summaries([70, 70, 70, 70, 70], [60, 60, 60, 60, 61]))
+  assert flat[0].count("**not detected at this noise level**") == 2
+  falling = sweep.verdict(_summaries([70, 70, 70, 70, 60], [60, 60, 60, 60, 70]))
+  assert falling[0].count("**contradicted**") == 2
+  assert falling[-1].startswith("In one line: unseen grasps within rises — contradicted")
+  found = sweep.claim_results(_summaries([60, 70, 75, 80, 85], [80, 82, 84, 83, 57]))
+  assert found["unseen_tools/across drops"]["largest_mean"] == pytest.approx(57.0)
+  assert found["unseen_tools/across drops"]["smaller_mean"] == pytest.approx(82.25)

@@ -24,6 +24,7 @@ import ml_collections
 from cttp_jax import inference
 from cttp_jax import io_util
 from cttp_jax.data import dataset as dataset_lib
+from cttp_jax.evaluation import bn_stats as bn_stats_lib
 from cttp_jax.evaluation import features as features_lib
 from cttp_jax.evaluation import registry
 from cttp_jax.evaluation import tables
@@ -51,13 +52,52 @@ def evaluate_checkpoint(workdir: str, config: ml_collections.ConfigDict, names: 
   return {"step": encoder.step, **results}
 
 
+def variant_name(name: str, mode: str) -> str:
+  """The results.json key of a method evaluated under BatchNorm statistics `mode`."""
+  return f"{name} ({mode} BN)" if mode != bn_stats_lib.NO_BATCH_NORM else name
+
+
+def evaluate_bn_modes(encoder: features_lib.Encoder, ds: dataset_lib.PairedDataset, out_dir: str,
+                      evals: ml_collections.ConfigDict, modes, *, batch_size: int = 128,
+                      name: str = "CTTP", other_mode_evals: Iterable[str] | None = None,
+                      refresh: bool = False) -> dict[str, dict[str, Any]]:
+  """`encoder` under its own BatchNorm statistics and each other mode of `modes`
+  (evaluation/bn_stats.py) that applies to it: {variant_name(name, mode): results},
+  each with 'method' and 'bn_stats', the encoder's own mode first. That one is
+  evaluated as loaded, in out_dir (its features cache is the notebook's); every
+  other mode in out_dir/bn_<mode>, with only the evaluators `other_mode_evals`
+  (default: all of `evals`).
+  """
+  native = bn_stats_lib.bn_stats_mode(encoder)
+  applicable = bn_stats_lib.available_modes(encoder)
+  out = {}
+  for mode in [native] + [m for m in modes if m in applicable and m != native]:
+    if mode == native:
+      variant, where, mode_evals = encoder, out_dir, evals
+    else:
+      variant = bn_stats_lib.with_bn_stats(encoder, mode, ds, batch_size=batch_size)
+      where = os.path.join(out_dir, f"bn_{mode}")
+      mode_evals = registry.select(evals, other_mode_evals) if other_mode_evals else evals
+    key = variant_name(name, mode)
+    results = evaluate_encoder(variant, ds, where, mode_evals, batch_size=batch_size, name=key,
+                               refresh=refresh)
+    out[key] = dict(results, method=name, bn_stats=mode)
+  return out
+
+
+def _for_table(results: Mapping[str, Any], part: str) -> dict[str, Any]:
+  """results[part] with the method's name and BatchNorm mode, where it has them."""
+  return {**results[part], **{k: results[k] for k in ("method", "bn_stats") if k in results}}
+
+
 def write_report(results_by_method: Mapping[str, Mapping[str, Any]], out_dir: str) -> dict[str, str]:
   """results.json plus paper-format tables (Markdown and LaTeX) of the results that have them."""
   os.makedirs(out_dir, exist_ok=True)
   io_util.write_json_atomic(os.path.join(out_dir, "results.json"), dict(results_by_method))
   written = tables.all_tables(
-      {m: r["classification"] for m, r in results_by_method.items() if "classification" in r},
-      {m: r["pose"] for m, r in results_by_method.items() if "pose" in r}, paper=True)
+      {m: _for_table(r, "classification") for m, r in results_by_method.items()
+       if "classification" in r},
+      {m: _for_table(r, "pose") for m, r in results_by_method.items() if "pose" in r}, paper=True)
   paths = {}
   for name, text in written.items():
     paths[name] = os.path.join(out_dir, name)

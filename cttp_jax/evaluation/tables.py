@@ -99,6 +99,11 @@ def _check_fmt(fmt: str) -> None:
 
 # ---- (a) Classification chart data ----
 
+def _display_name(key: str, result) -> str:
+  """A row's method name: result['method'] where the key also names a variant."""
+  return result.get('method', key) if hasattr(result, 'get') else key
+
+
 def classification_rows(results: Mapping[str, Mapping[str, Mapping]], *, paper: bool = False,
                         chance: bool = True) -> list[tuple[str, str, list[float | None]]]:
   """[(group, label, [grasps within, grasps across, tools within, tools across] in %)].
@@ -127,27 +132,61 @@ def classification_rows(results: Mapping[str, Mapping[str, Mapping]], *, paper: 
   return rows
 
 
+def _intervals(result: Mapping) -> list[tuple[float, float] | None]:
+  """The 95% intervals (in %) beside classification_rows' values; None where absent."""
+  out = []
+  for setting in SETTINGS:
+    r = result.get(setting) or {}
+    for kind in ('within', 'across'):
+      ci = r.get(f'{kind}_ci95')
+      out.append(None if ci is None else (100 * ci[0], 100 * ci[1]))
+  return out
+
+
+def _accuracy_cell(value: float | None, ci, fmt: str) -> str:
+  if value is None:
+    return _MISSING[fmt]
+  if ci is None:
+    return f'{value:.1f}'
+  if fmt == 'markdown':
+    return f'{value:.1f} [{ci[0]:.1f}, {ci[1]:.1f}]'
+  return f'{value:.1f} {{\\scriptsize [{ci[0]:.1f}, {ci[1]:.1f}]}}'
+
+
 def classification_table(results: Mapping[str, Mapping[str, Mapping]], fmt: str = 'markdown', *,
                          paper: bool = False, chance: bool = True,
                          caption: str = r'Tool classification, top-1 accuracy (\%)',
                          label: str = 'tab:classification') -> str:
   """Rows = methods, then chance, then the paper's; columns = unseen grasps
-  within/across, unseen tools within/across (top-1 %). caption is LaTeX."""
+  within/across, unseen tools within/across (top-1 %), each with its 95%
+  bootstrap interval where the results have one (`within_ci95`). A result
+  with 'bn_stats' adds a BatchNorm-statistics column, and its 'method' (when
+  given) is the name shown, so a method can have one row per variant.
+  caption is LaTeX."""
   _check_fmt(fmt)
   rows = classification_rows(results, paper=paper, chance=chance)
-  cell = lambda v: _MISSING[fmt] if v is None else f'{v:.1f}'
-  body = [(group, _row([_name(m, fmt)] + [cell(v) for v in values], fmt))
-          for group, m, values in rows]
+  with_bn = any('bn_stats' in r for r in results.values())
+  body = []
+  for group, key, values in rows:
+    result = results.get(key, {}) if group == 'ours' else {}
+    cis = _intervals(result) if result else [None] * 4
+    bn = [str(result.get('bn_stats', _MISSING[fmt]))] if with_bn else []
+    cells = [_accuracy_cell(v, ci, fmt) for v, ci in zip(values, cis)]
+    body.append((group, _row([_name(_display_name(key, result), fmt)] + bn + cells, fmt)))
   if fmt == 'markdown':
-    header = ['Method', 'Unseen grasps: within', 'Unseen grasps: across',
-              'Unseen tools: within', 'Unseen tools: across']
-    return '\n'.join([_row(header, fmt), '|---|---:|---:|---:|---:|', *(r for _, r in body)]) + '\n'
+    header = ['Method'] + (['BN statistics'] if with_bn else []) + [
+        'Unseen grasps: within', 'Unseen grasps: across', 'Unseen tools: within',
+        'Unseen tools: across']
+    rule = '|---|' + ('---|' if with_bn else '') + '---:|---:|---:|---:|'
+    return '\n'.join([_row(header, fmt), rule, *(r for _, r in body)]) + '\n'
+  first = 2 + with_bn  # The first accuracy column.
   lines = [LATEX_PREAMBLE, r'\begin{table}[h]', r'\begin{center}', rf'\caption{{{caption}}}',
-           rf'\label{{{label}}}', r'\begin{tabularx}{\columnwidth}{r *{4}{Y}}\toprule',
-           r' & \multicolumn{2}{c}{\textbf{Unseen Grasps}} & '
+           rf'\label{{{label}}}',
+           rf'\begin{{tabularx}}{{\columnwidth}}{{r {"l " if with_bn else ""}*{{4}}{{Y}}}}\toprule',
+           ' &' * with_bn + r' & \multicolumn{2}{c}{\textbf{Unseen Grasps}} & '
            r'\multicolumn{2}{c}{\textbf{Unseen Tools}} \\',
-           r'\cmidrule(lr){2-3} \cmidrule(lr){4-5}',
-           r'\textbf{Method} & Within & Across & Within & Across \\']
+           rf'\cmidrule(lr){{{first}-{first + 1}}} \cmidrule(lr){{{first + 2}-{first + 3}}}',
+           r'\textbf{Method} & ' + ('BN & ' if with_bn else '') + r'Within & Across & Within & Across \\']
   previous = None
   for group, row in body:
     if group != previous:  # A rule between ours, chance and the paper's rows.
@@ -160,10 +199,12 @@ def classification_table(results: Mapping[str, Mapping[str, Mapping]], fmt: str 
 
 # ---- (b) Pose tables ----
 
-def _pm(mean: float, std: float, fmt: str, bold: bool) -> str:
+def _pm(mean: float, std: float, fmt: str, bold: bool, mean_ci=None) -> str:
+  """`mean ± std`; in Markdown, the 95% interval of the mean follows where known."""
   if fmt == 'markdown':
     text = f'{mean:.2f} ± {std:.2f}'
-    return f'**{text}**' if bold else text
+    text = f'**{text}**' if bold else text
+    return text if mean_ci is None else f'{text} [{mean_ci[0]:.2f}, {mean_ci[1]:.2f}]'
   text = f'{mean:.2f} \\pm {std:.2f}'
   return f'$\\mathbf{{{text}}}$' if bold else f'${text}$'
 
@@ -179,10 +220,12 @@ def _pose_rows(results, setting, section, fmt, bold, theta_within, paper):
     if r is None:
       continue
     stats = r[section]
-    cells = [_pm(stats[a]['mean'], stats[a]['std'], fmt, method == bold) for a in POSE_AXES]
+    cis = stats.get('ci95', {})
+    cells = [_pm(stats[a]['mean'], stats[a]['std'], fmt, method == bold,
+                 cis.get(a, {}).get('mean')) for a in POSE_AXES]
     if theta_within:
       cells += [_share(stats.get('theta_within_5'), fmt), _share(stats.get('theta_within_10'), fmt)]
-    rows.append(_row([_name(method, fmt)] + cells, fmt))
+    rows.append(_row([_name(_display_name(method, by_setting), fmt)] + cells, fmt))
   if paper:
     if fmt == 'latex' and rows:
       rows.append(r'\addlinespace')

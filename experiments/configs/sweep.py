@@ -6,9 +6,11 @@ r"""The batch-size sweep (experiments/batch_size_sweep.py), one preset per argum
 
 Each run trains `train_config` with arguments
 batch_size=<each of batch_sizes>,seed=<each of seeds>,num_examples=<epochs x the
-train split>, so every run sees the same pairs whatever its batch size.
-Expected (demo): five runs of about a minute each on a 2-core CPU, a report
-matching docs/sweep_demo_report.md.
+train split>, so every run sees the same pairs whatever its batch size. Each
+run is evaluated with its own BatchNorm statistics (per sensor) and, for the
+evaluators `other_mode_evals`, under each mode of `bn_modes` too.
+Expected (demo): nine runs (batches 16, 128 and 256, three seeds each) of about
+a minute each on a 2-core CPU, a report matching docs/sweep_demo_report.md.
 """
 
 from experiments.configs import common
@@ -16,8 +18,14 @@ from experiments.configs import common
 
 def get_config(arg=None):
   c = common.preset_config(arg)
-  c.batch_sizes = (16, 32) if c.preset == "tiny" else (16, 32, 64, 128, 256)
-  c.seeds = (42,)
+  # The paper sweeps 16-256; the demo keeps 128, 256 and one batch below 64 so that
+  # three seeds each fit the README's time.
+  c.batch_sizes = {"demo": (16, 128, 256), "tiny": (16, 32),
+                   "paper": (16, 32, 64, 128, 256)}[c.preset]
+  c.seeds = (42,) if c.preset == "tiny" else (42, 43, 44)
   # Passes over the train split per run: the authors' 100 epochs for the paper.
   c.epochs = {"demo": 10.0, "tiny": 1.0, "paper": 100.0}[c.preset]
+  # BatchNorm statistics beside the run's own (evaluation/bn_stats.py), for the probe only.
+  c.bn_modes = ("shared",)
+  c.other_mode_evals = ("linear_probe",)
   return c

@@ -34,7 +34,10 @@ def evaluate(features: Mapping, config, context: base.Context) -> dict[str, Any]
 def summarise(results: Mapping[str, Any]) -> dict[str, float]:
   out = {}
   for setting, c in results[RESULT_KEY].items():
-    out[f"{setting}/within"] = 100 * c["within"]
-    out[f"{setting}/across"] = 100 * c["across"]
+    for kind in ("within", "across"):
+      out[f"{setting}/{kind}"] = 100 * c[kind]
+      if f"{kind}_ci95" in c:  # The 95% bootstrap interval over test grasps.
+        out[f"{setting}/{kind}_ci_low"], out[f"{setting}/{kind}_ci_high"] = (
+            100 * c[f"{kind}_ci95"][0], 100 * c[f"{kind}_ci95"][1])
     out[f"{setting}/chance"] = 100 * c["chance_uniform"]
   return out

@@ -7,6 +7,7 @@ writes the PNG there and its path as results['tsne_png'].
 from __future__ import annotations
 
 import os
+import re
 from typing import Any, Mapping
 
 from cttp_jax.evaluation import features as features_lib
@@ -31,7 +32,8 @@ def panel_features(features: Mapping) -> dict:
 def evaluate(features: Mapping, config, context: base.Context) -> dict[str, Any]:
   if not context.out_dir:
     raise ValueError("the tsne evaluator writes a PNG: it needs an output directory")
-  path = os.path.join(context.out_dir, f"tsne_{context.name.lower().replace(' ', '_')}.png")
+  stem = re.sub(r"[^a-z0-9]+", "_", context.name.lower()).strip("_")
+  path = os.path.join(context.out_dir, f"tsne_{stem}.png")
   both = panel_features(features)
   return {RESULT_KEY: tsne_lib.plot_tsne(
       both["bubble"], both["gelslim"], path, key=config.feature, tool_names=context.tool_names,

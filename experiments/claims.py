@@ -1,0 +1,60 @@
+"""Verdicts on the paper's two batch-size claims that noise cannot flatter.
+
+Each claim compares the largest batch with the mean over the smaller ones. The
+difference counts only when it exceeds twice its standard error, which adds
+two sources of noise: the spread over seeds (training noise) and the bootstrap
+interval over test grasps (which test grasps happened to be drawn).
+"""
+
+from __future__ import annotations
+
+import math
+from typing import Mapping, Sequence
+
+import numpy as np
+
+REPRODUCED = "reproduced"
+NOT_DETECTED = "not detected at this noise level"
+CONTRADICTED = "contradicted"
+Z_95 = 1.959964
+
+
+def _variance_of_mean(values: Sequence[float], halfwidths: Sequence[float]) -> float:
+  """Variance of the mean over runs: the seed spread plus the per-run bootstrap variance."""
+  n = len(values)
+  seed_var = float(np.var(values, ddof=1)) if n > 1 else 0.0
+  boot_var = float(np.mean([(h / Z_95) ** 2 for h in halfwidths])) if halfwidths else 0.0
+  return (seed_var + boot_var) / n
+
+
+def mean_interval(values: Sequence[float], halfwidths: Sequence[float]) -> tuple[float, float]:
+  """95% interval of the mean over runs (normal approximation, both noise sources)."""
+  half = Z_95 * math.sqrt(_variance_of_mean(values, halfwidths))
+  return float(np.mean(values)) - half, float(np.mean(values)) + half
+
+
+def compare_largest(values: Mapping[int, Sequence[float]], halfwidths: Mapping[int, Sequence[float]],
+                    paper_sign: int) -> dict:
+  """values: {batch: [figure per seed]}; halfwidths: {batch: [95% CI half-width per seed]}.
+
+  paper_sign is +1 where the paper says the largest batch is higher (within-sensor
+  accuracy rises), -1 where it says lower (across-sensor accuracy drops at 256).
+  """
+  sizes = sorted(values)
+  if len(sizes) < 2:
+    raise ValueError(f"a claim needs at least two batch sizes, got {sizes}")
+  largest, rest = sizes[-1], sizes[:-1]
+  rest_values = [v for bs in rest for v in values[bs]]
+  rest_halfwidths = [h for bs in rest for h in halfwidths.get(bs, [])]
+  difference = float(np.mean(values[largest]) - np.mean(rest_values))
+  se = math.sqrt(_variance_of_mean(values[largest], halfwidths.get(largest, []))
+                 + _variance_of_mean(rest_values, rest_halfwidths))
+  if abs(difference) <= 2 * se:
+    word = NOT_DETECTED
+  elif np.sign(difference) == paper_sign:
+    word = REPRODUCED
+  else:
+    word = CONTRADICTED
+  return {"verdict": word, "largest_batch": largest, "difference": difference,
+          "standard_error": se, "largest_mean": float(np.mean(values[largest])),
+          "smaller_mean": float(np.mean(rest_values))}
