@@ -89,19 +89,22 @@ def main(argv=None) -> None:
   evals = registry.select(config.evals, exclude=("tsne",))  # One t-SNE grid for all.
   for label, encoder in methods.items():
     out = os.path.join(workdir, "eval", label.lower().replace(" ", "_"))
-    results[label] = evaluate.evaluate_encoder(encoder, ds, out, evals, name=label,
-                                               batch_size=config.eval_batch_size)
-    panels.append(common.tsne_panel(label, out))
-    print(f"[baselines] {label}: {evaluate.summary_line(results[label])} "
-          f"({time.perf_counter() - start:.0f} s)", flush=True)
+    modes = preset.cttp_bn_modes if label == "CTTP" else preset.baseline_bn_modes
+    variants = evaluate.evaluate_bn_modes(encoder, ds, out, evals, modes, name=label,
+                                          batch_size=config.eval_batch_size)
+    results.update(variants)
+    panels.append(common.tsne_panel(label, out))  # The method's own statistics.
+    for key, r in variants.items():
+      print(f"[baselines] {key}: {evaluate.summary_line(r)} "
+            f"({time.perf_counter() - start:.0f} s)", flush=True)
 
-  classification = {m: r["classification"] for m, r in results.items()
-                    if m not in NOT_FOR_CLASSIFICATION}
-  pose = {m: r["pose"] for m, r in results.items() if m not in NOT_FOR_POSE}
+  classification = {m: evaluate.for_table(r, "classification") for m, r in results.items()
+                    if r["method"] not in NOT_FOR_CLASSIFICATION}
+  pose = {m: evaluate.for_table(r, "pose") for m, r in results.items()
+          if r["method"] not in NOT_FOR_POSE}
   written = tables.all_tables(classification, pose, paper=True)
   for name, text in written.items():
-    with open(os.path.join(workdir, f"baselines_{name}"), "w") as f:
-      f.write(text)
+    io_util.write_text_atomic(os.path.join(workdir, f"baselines_{name}"), text)
   series = {m: {k: (v, 0.0, 1) for k, v in registry.summarise(results[m]).items()}
             for m in classification}
   figure = plots.grouped_accuracy_bars(
@@ -116,6 +119,11 @@ def main(argv=None) -> None:
             f"All numbers below are measured on **{source}** data "
             f"(`{ds.directory}`) unless a row is marked (paper).", "",
             "## Tool classification (linear probe on h, top-1 %)", "",
+            "Each cell: accuracy [95% bootstrap interval over test grasps]. BN statistics: "
+            "per_sensor = one set per sensor kept in training (CTTP's default; test-time "
+            "adaptation), shared = one set for both sensors (the paper's setting: one torch "
+            "encoder), recalibrated = recomputed per sensor on unlabelled train frames (any "
+            "BatchNorm encoder; needs frames of the target sensor), none = no BatchNorm (T3).", "",
             written["classification.md"], "",
             f"![comparison]({os.path.basename(figure)})", "",
             "## In-hand pose, unseen grasps", "", written.get("pose_unseen_grasps.md", ""), "",
@@ -130,8 +138,7 @@ def main(argv=None) -> None:
              "classification (each on the task it was not pretrained on)."]
   for m, why in skipped.items():
     report.append(f"- {m}: {why}.")
-  with open(os.path.join(workdir, "baselines_report.md"), "w") as f:
-    f.write("\n".join(report) + "\n")
+  io_util.write_text_atomic(os.path.join(workdir, "baselines_report.md"), "\n".join(report) + "\n")
   print(f"[baselines] wrote {workdir}/baselines_report.md in {time.perf_counter() - start:.0f} s")
 
 

@@ -46,10 +46,15 @@ def test_cttp_eval_writes_results_tables_and_plots(tiny_run):
     assert {"within", "across"} <= set(results["pose"][setting])
   assert results["insertion_proxy"]["num_trials"] == 30
   assert "offline proxy" in results["insertion_proxy"]["note"]
-  assert "| CTTP |" in open(os.path.join(out, "classification.md")).read()
+  table = open(os.path.join(out, "classification.md")).read()
+  assert "| CTTP | per_sensor |" in table and "| CTTP | shared |" in table
   # Every evaluator of the tiny config's evals wrote its part, and nothing else is there.
   assert set(results) == {"feature", "classification", "pose", "alignment", "insertion_proxy",
-                          "knn", "retrieval", "tsne_png", "encoder"}
+                          "knn", "retrieval", "tsne_png", "encoder", "method", "bn_stats"}
+  assert results["bn_stats"] == "per_sensor"
+  with open(os.path.join(out, "results.json")) as f:  # The shared BN statistics too.
+    shared = json.load(f)["CTTP (shared BN)"]
+  assert shared["encoder"]["bn_stats"] == "shared" and "classification" in shared
   assert results["retrieval"]["split"] == "unseen_grasps_test"
   assert results["retrieval"]["z"]["gallery_size"] == 32  # tiny's gallery.
   assert set(results["knn"]["unseen_tools"]) >= {"B->B", "G->G", "B->G", "G->B", "within", "across"}
@@ -60,9 +65,9 @@ def test_cttp_eval_runs_only_the_named_evaluators(tiny_run, tmp_path, capsys):
   cttp_eval.main(["--workdir", tiny_run, "--out", out, "--evals", "retrieval,alignment"])
   with open(os.path.join(out, "results.json")) as f:
     results = json.load(f)["CTTP"]
-  assert set(results) == {"retrieval", "alignment", "encoder"}
+  assert set(results) == {"retrieval", "alignment", "encoder", "method", "bn_stats"}
   # No probe ran, so no table; only the test splits were embedded.
-  assert sorted(os.listdir(out)) == ["features", "results.json"]
+  assert sorted(os.listdir(out)) == ["bn_shared", "features", "results.json"]
   assert sorted(os.listdir(os.path.join(out, "features"))) == [
       "unseen_grasps_test.json", "unseen_grasps_test.npz", "unseen_tools_test.json",
       "unseen_tools_test.npz"]

@@ -115,3 +115,19 @@ def test_bad_arguments_and_all_tables():
   assert sorted(out) == ['classification.md', 'classification.tex', 'pose_unseen_grasps.md',
                          'pose_unseen_grasps.tex']
   assert tables.latex_escape(r'a_b & 50% {x}') == r'a\_b \& 50\% \{x\}'
+
+
+def test_classification_table_with_intervals_and_bn_statistics():
+  r = {s: {'within': 0.5, 'across': 0.25, 'within_ci95': [0.4, 0.6], 'across_ci95': [0.2, 0.3],
+           'chance_uniform': 0.1} for s in ('unseen_grasps', 'unseen_tools')}
+  results = {'CTTP': {**r, 'method': 'CTTP', 'bn_stats': 'per_sensor'},
+             'CTTP (shared BN)': {**r, 'method': 'CTTP', 'bn_stats': 'shared'}}
+  md = tables.classification_table(results, 'markdown').splitlines()
+  assert md[0] == ('| Method | BN statistics | Unseen grasps: within | Unseen grasps: across | '
+                   'Unseen tools: within | Unseen tools: across |')
+  assert md[2] == '| CTTP | per_sensor | 50.0 [40.0, 60.0] | 25.0 [20.0, 30.0] | 50.0 [40.0, 60.0] | 25.0 [20.0, 30.0] |'
+  assert md[3].startswith('| CTTP | shared | 50.0 [40.0, 60.0]')
+  assert md[4] == '| Chance (1/C) | – | 10.0 | 10.0 | 10.0 | 10.0 |'
+  tex = tables.classification_table(results, 'latex')
+  assert r'\textbf{Method} & BN & Within' in tex and r'50.0 {\scriptsize [40.0, 60.0]}' in tex
+  assert r'\cmidrule(lr){3-4} \cmidrule(lr){5-6}' in tex

@@ -30,12 +30,17 @@ def main(argv=None) -> dict:
   parser.add_argument("--step", type=int, help="checkpoint step (default: the latest)")
   parser.add_argument("--evals", help="comma-separated evaluators of the run's config.evals "
                       "(default: all of them)")
+  parser.add_argument("--bn-stats", default="shared",
+                      help="comma-separated BatchNorm statistics modes to evaluate beside the "
+                           "run's own: shared, per_sensor, recalibrated (default: shared; '' "
+                           "for none); see cttp_jax/evaluation/bn_stats.py")
   parser.add_argument("--refresh-features", action="store_true",
                       help="recompute cached features even if present")
   args = parser.parse_args(argv)
   from cttp_jax import inference  # pylint: disable=g-import-not-at-top
   from cttp_jax.data import dataset as dataset_lib  # pylint: disable=g-import-not-at-top
   from cttp_jax.evaluation import evaluate  # pylint: disable=g-import-not-at-top
+  from cttp_jax.evaluation import bn_stats  # pylint: disable=g-import-not-at-top
   from cttp_jax.evaluation import registry  # pylint: disable=g-import-not-at-top
   with common.exit_on_user_error(PROG):
     encoder = inference.load_run(args.workdir, args.step)
@@ -46,16 +51,21 @@ def main(argv=None) -> dict:
     registry.check(evals)
     ds = dataset_lib.open_dataset(args.data_dir or encoder.config.data.dir)
     out = args.out or os.path.join(args.workdir, "eval")
-    results = evaluate.evaluate_encoder(encoder, ds, out, evals,
-                                        batch_size=encoder.config.eval_batch_size,
-                                        refresh=args.refresh_features)
-    paths = evaluate.write_report({"CTTP": results}, out)
-  print(evaluate.summary_line(results))
+    modes = [m for m in args.bn_stats.split(",") if m]
+    unknown = sorted(set(modes) - set(bn_stats.MODES))
+    if unknown:
+      raise ValueError(f"--bn-stats: unknown mode(s) {', '.join(unknown)}; expected "
+                       f"{', '.join(bn_stats.MODES)}")
+    variants = evaluate.evaluate_bn_modes(encoder, ds, out, evals, modes,
+                                          batch_size=encoder.config.eval_batch_size,
+                                          refresh=args.refresh_features)
+    paths = evaluate.write_report(variants, out)
+  for key, results in variants.items():
+    print(f"{key}: {evaluate.summary_line(results)}")
   written = [os.path.join(out, "results.json"), *sorted(paths)]
-  if "tsne_png" in results:
-    written.append(results["tsne_png"])
+  written += [r["tsne_png"] for r in variants.values() if "tsne_png" in r]
   print(f"Wrote {', '.join(written)}")
-  return results
+  return variants
 
 
 def run() -> None:

@@ -52,9 +52,10 @@ def evaluate_checkpoint(workdir: str, config: ml_collections.ConfigDict, names: 
   return {"step": encoder.step, **results}
 
 
-def variant_name(name: str, mode: str) -> str:
-  """The results.json key of a method evaluated under BatchNorm statistics `mode`."""
-  return f"{name} ({mode} BN)" if mode != bn_stats_lib.NO_BATCH_NORM else name
+def variant_name(name: str, mode: str, native: str) -> str:
+  """The results.json key of a method evaluated under BatchNorm statistics `mode`: its
+  name for the statistics it has (`native`), `name (mode BN)` for another mode."""
+  return name if mode == native else f"{name} ({mode} BN)"
 
 
 def evaluate_bn_modes(encoder: features_lib.Encoder, ds: dataset_lib.PairedDataset, out_dir: str,
@@ -62,7 +63,7 @@ def evaluate_bn_modes(encoder: features_lib.Encoder, ds: dataset_lib.PairedDatas
                       name: str = "CTTP", other_mode_evals: Iterable[str] | None = None,
                       refresh: bool = False) -> dict[str, dict[str, Any]]:
   """`encoder` under its own BatchNorm statistics and each other mode of `modes`
-  (evaluation/bn_stats.py) that applies to it: {variant_name(name, mode): results},
+  (evaluation/bn_stats.py) that applies to it: {variant_name(...): results},
   each with 'method' and 'bn_stats', the encoder's own mode first. That one is
   evaluated as loaded, in out_dir (its features cache is the notebook's); every
   other mode in out_dir/bn_<mode>, with only the evaluators `other_mode_evals`
@@ -78,14 +79,14 @@ def evaluate_bn_modes(encoder: features_lib.Encoder, ds: dataset_lib.PairedDatas
       variant = bn_stats_lib.with_bn_stats(encoder, mode, ds, batch_size=batch_size)
       where = os.path.join(out_dir, f"bn_{mode}")
       mode_evals = registry.select(evals, other_mode_evals) if other_mode_evals else evals
-    key = variant_name(name, mode)
+    key = variant_name(name, mode, native)
     results = evaluate_encoder(variant, ds, where, mode_evals, batch_size=batch_size, name=key,
                                refresh=refresh)
     out[key] = dict(results, method=name, bn_stats=mode)
   return out
 
 
-def _for_table(results: Mapping[str, Any], part: str) -> dict[str, Any]:
+def for_table(results: Mapping[str, Any], part: str) -> dict[str, Any]:
   """results[part] with the method's name and BatchNorm mode, where it has them."""
   return {**results[part], **{k: results[k] for k in ("method", "bn_stats") if k in results}}
 
@@ -95,9 +96,9 @@ def write_report(results_by_method: Mapping[str, Mapping[str, Any]], out_dir: st
   os.makedirs(out_dir, exist_ok=True)
   io_util.write_json_atomic(os.path.join(out_dir, "results.json"), dict(results_by_method))
   written = tables.all_tables(
-      {m: _for_table(r, "classification") for m, r in results_by_method.items()
+      {m: for_table(r, "classification") for m, r in results_by_method.items()
        if "classification" in r},
-      {m: _for_table(r, "pose") for m, r in results_by_method.items() if "pose" in r}, paper=True)
+      {m: for_table(r, "pose") for m, r in results_by_method.items() if "pose" in r}, paper=True)
   paths = {}
   for name, text in written.items():
     paths[name] = os.path.join(out_dir, name)
