@@ -10,32 +10,22 @@ run trains nothing more.
 
 from __future__ import annotations
 
-import json
-import os
 import sys
 
 from cttp_jax import runtime
-from cttp_jax.cli import common
 from cttp_jax.cli import train as train_cli
-from cttp_jax.configs import loader
 
 PROG = "cttp-t3-train"
 
 
+def _train(config, workdir: str) -> dict:
+  from cttp_jax import t3_train  # pylint: disable=g-import-not-at-top
+  return t3_train.train(config, workdir)
+
+
 def main(argv=None) -> dict:
-  args, overrides = train_cli.parse_args(argv, PROG, __doc__)
-  with common.exit_on_user_error(PROG):
-    config = loader.load_config(args.config, overrides)
-    import jax  # pylint: disable=g-import-not-at-top
-    if args.multihost:
-      jax.distributed.initialize()
-    from cttp_jax import t3_train  # pylint: disable=g-import-not-at-top
-    if args.data_dir:
-      config.data.dir = os.path.abspath(args.data_dir)
-    summary = t3_train.train(config, os.path.abspath(args.workdir))
-    del summary["state"]
-    print(json.dumps(summary, indent=2))
-  return summary
+  """Trains (or resumes) the T3 run; prints and returns its summary."""
+  return train_cli.train_command(argv, PROG, __doc__, _train)
 
 
 def run() -> None:

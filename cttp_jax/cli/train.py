@@ -19,6 +19,7 @@ from __future__ import annotations
 import json
 import os
 import sys
+from typing import Callable
 
 from cttp_jax import runtime
 from cttp_jax.cli import common
@@ -54,26 +55,43 @@ def parse_args(argv, prog: str = PROG, doc: str = __doc__):
   return args, overrides
 
 
-def main(argv=None) -> dict:
-  """Trains (or resumes) the run; prints and returns its summary with the final retrieval."""
-  args, overrides = parse_args(argv)
-  with common.exit_on_user_error(PROG):
+def train_command(argv, prog: str, doc: str, train_fn: Callable, after: Callable | None = None
+                  ) -> dict:
+  """What every training command does: parse, load the config, train in --workdir with
+  `train_fn(config, workdir)`, then (on the lead process) `after(config, workdir, summary)`;
+  prints and returns the summary. Bad input ends in one line (cli/common.py)."""
+  args, overrides = parse_args(argv, prog, doc)
+  with common.exit_on_user_error(prog):
     config = loader.load_config(args.config, overrides)
     import jax  # pylint: disable=g-import-not-at-top
     if args.multihost:
       jax.distributed.initialize()
-    from cttp_jax.evaluation import evaluate  # pylint: disable=g-import-not-at-top
-    from cttp_jax import train  # pylint: disable=g-import-not-at-top
     if args.data_dir:
       config.data.dir = os.path.abspath(args.data_dir)
     workdir = os.path.abspath(args.workdir)
-    summary = train.train(config, workdir)
+    summary = train_fn(config, workdir)
     del summary["state"]
     if jax.process_index() == 0:
-      checked = evaluate.evaluate_checkpoint(workdir, config, ["retrieval"])
-      summary["retrieval"] = {"step": checked["step"], **checked["retrieval"]}
+      if after is not None:
+        after(config, workdir, summary)
       print(json.dumps(summary, indent=2))
   return summary
+
+
+def _final_retrieval(config, workdir: str, summary: dict) -> None:
+  from cttp_jax.evaluation import evaluate  # pylint: disable=g-import-not-at-top
+  checked = evaluate.evaluate_checkpoint(workdir, config, ["retrieval"])
+  summary["retrieval"] = {"step": checked["step"], **checked["retrieval"]}
+
+
+def _train(config, workdir: str) -> dict:
+  from cttp_jax import train  # pylint: disable=g-import-not-at-top
+  return train.train(config, workdir)
+
+
+def main(argv=None) -> dict:
+  """Trains (or resumes) the run; prints and returns its summary with the final retrieval."""
+  return train_command(argv, PROG, __doc__, _train, after=_final_retrieval)
 
 
 def run() -> None:

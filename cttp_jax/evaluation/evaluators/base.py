@@ -39,3 +39,22 @@ def head_kwargs(head: Mapping[str, Any], seed: int) -> dict[str, Any]:
   """Keyword arguments of probes.fit_linear_probe / fit_pose_head from settings."""
   return {**{k: head[k] for k in HEAD_FIELDS}, "seed": seed}
 
+
+
+def per_setting_heads(features: Mapping, config, fit_and_score) -> dict[str, Any]:
+  """{setting: fit_and_score(train_b, train_g, test_b, test_g, key=..., **head settings)}:
+  heads trained on each setting's training split, scored on its test split (the
+  linear probe and the pose heads, probes.cross_sensor_*)."""
+  out = {}
+  for setting, (train_split, test_split) in SETTINGS.items():
+    train, test = features[train_split], features[test_split]
+    out[setting] = fit_and_score(train["bubble"], train["gelslim"], test["bubble"],
+                                 test["gelslim"], key=config.feature,
+                                 **head_kwargs(config, config.seed))
+  return out
+
+
+def head_splits(config) -> tuple[str, ...]:
+  """The splits the per-setting heads read: both settings' training and test splits."""
+  del config
+  return SETTING_SPLITS

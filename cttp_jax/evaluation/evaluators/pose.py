@@ -15,17 +15,9 @@ RESULT_KEY = "pose"
 FIELDS = ("feature", "seed") + base.HEAD_FIELDS
 
 
-def splits(config) -> tuple[str, ...]:
-  del config
-  return base.SETTING_SPLITS
+splits = base.head_splits
 
 
 def evaluate(features: Mapping, config, context: base.Context) -> dict[str, Any]:
   del context
-  out = {}
-  for setting, (train_split, test_split) in base.SETTINGS.items():
-    train, test = features[train_split], features[test_split]
-    out[setting] = probes.cross_sensor_pose(
-        train["bubble"], train["gelslim"], test["bubble"], test["gelslim"], key=config.feature,
-        **base.head_kwargs(config, config.seed))
-  return {RESULT_KEY: out}
+  return {RESULT_KEY: base.per_setting_heads(features, config, probes.cross_sensor_pose)}
