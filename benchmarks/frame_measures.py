@@ -132,9 +132,10 @@ def bubble_tile(tile: np.ndarray) -> dict[str, float]:
     fitted by a line: edge_angle (deg, 90 = vertical), edge_offset (distance
     from the tile centre, positive when the centre is on the pressed side),
     edge_length, edge_rms (straightness).
-  - Bar: the largest top-hat component above half its 99.8th percentile:
-    bar_width = 2 area / perimeter, bar_length (its extent), bar_angle, and
-    bar_contrast = mean top-hat on it / step.
+  - Bar: of the components of the (1-pixel smoothed) top-hat above half its
+    99.8th percentile, the brightest that is at least 3 times longer than
+    wide: bar_width = 2 area / perimeter, bar_length (its extent), bar_angle,
+    and bar_contrast = mean top-hat on it / step.
   """
   gray = tile.mean(-1) if tile.ndim == 3 else tile
   n = gray.shape[1]
@@ -186,28 +187,40 @@ def _edge_measures(body, level, step, pct) -> dict[str, float]:
 
 
 def _bar_measures(bar, step, pct) -> dict[str, float]:
-  peak = np.percentile(bar, 99.8)
-  mask = _largest_component(bar > 0.5 * peak, bar)
-  if mask.sum() < 0.002 * bar.size:
+  smooth = _blur(bar, 1.0)  # Grain would otherwise form short bright specks.
+  mask = smooth > 0.5 * np.percentile(smooth, 99.8)
+  count, labels = cv2.connectedComponents(mask.astype(np.uint8), connectivity=8)
+  best, best_sum = None, 0.0
+  for k in range(1, count):
+    comp = labels == k
+    if comp.sum() < 0.002 * bar.size:
+      continue
+    ys, xs = np.nonzero(comp)
+    angle, _, _, length, _ = _line_fit(np.stack([xs, ys], 1).astype(np.float64))
+    width = _width_2a_over_p(comp)
+    total = float(smooth[comp].sum())
+    if length >= 3 * width and total > best_sum:  # A bar is long and thin.
+      best, best_sum = (comp, angle, length, width), total
+  if best is None:
     return dict.fromkeys(("bar_width", "bar_length", "bar_angle", "bar_contrast"), float("nan"))
-  ys, xs = np.nonzero(mask)
-  angle, _, _, length, _ = _line_fit(np.stack([xs, ys], 1).astype(np.float64))
-  return {"bar_width": _width_2a_over_p(mask) * pct, "bar_length": length * pct,
-          "bar_angle": float(angle), "bar_contrast": float(bar[mask].mean() / max(step, 1e-6))}
+  comp, angle, length, width = best
+  return {"bar_width": width * pct, "bar_length": length * pct, "bar_angle": float(angle),
+          "bar_contrast": float(bar[comp].mean() / max(step, 1e-6))}
 
 
 def noise_grain(gray: np.ndarray, background: np.ndarray, step: float, pct: float,
-                highpass_px: float = 6.0) -> dict[str, float]:
+                highpass_px: float = 3.0) -> dict[str, float]:
   """Grain of the unpressed background.
 
-  Method: residual r = tile - Gaussian(tile, 6 px) on the background (below
-  the body's half level, eroded by 3 px). noise = std(r) / step. Its
+  Method: residual r = tile - Gaussian(tile, 3 px) on the background (below
+  the body's half level, eroded by 6 px). noise = std(r) / step. Its
   autocorrelation, corrected for the mask (FFT of r times mask over FFT of the
   mask) and radially averaged, gives grain = the lag where it falls to 0.5.
   spectrum: the radially averaged power spectrum of r in 8 bands (cycles per
   tile), each as a share of the total.
   """
-  mask = cv2.erode(background.astype(np.uint8), _disc(7)).astype(np.float32)
+  # Keep clear of the body's edge by the high-pass width, where it would leak in.
+  mask = cv2.erode(background.astype(np.uint8), _disc(_odd(4 * highpass_px + 1))).astype(np.float32)
   nan = float("nan")
   if mask.sum() < 0.05 * mask.size:
     return {"noise": nan, "grain": nan, "spectrum": [nan] * 8}

@@ -97,14 +97,20 @@ def test_bubble_imprint_zero_outside_contact_and_grows_with_press():
 
 def test_gelslim_diff_zero_away_from_contact():
   params = gelslim_lib.GelSlimParams()
-  frame = gelslim_lib.render(_contact(y=3.0), 0.8, np.random.default_rng(0), params)
-  ref = gelslim_lib.reference(0, np.random.default_rng(1), params)
-  diff = np.abs(frame.astype(np.float32) - ref).sum(-1)[::-1, ::-1] / 255
+  # The same capture (same noise) with the rod pressed and with nothing in view:
+  # they differ only near the rod. (The diff against the session reference is
+  # not zero anywhere: its creep-blurred markers leave dark dots everywhere.)
+  pressed = gelslim_lib.render(_contact(y=3.0), 0.8, np.random.default_rng(0), params)
+  free = gelslim_lib.render(_contact(y=300.0), 0.8, np.random.default_rng(0), params)
+  change = np.abs(pressed.astype(np.float32) - free).sum(-1)[::-1, ::-1] / 255
   u, _ = params.grid.coords()
-  near = np.abs(u - 3.0) < 4.0
+  near = np.abs(u - 3.0) < 3.0
   far = np.abs(u - 3.0) > 7.0
-  assert diff[far].mean() < 0.03
-  assert diff[near].mean() > 5 * diff[far].mean()
+  assert change[far].mean() < 0.01
+  assert change[near].mean() > 10 * change[far].mean()
+  ref = gelslim_lib.reference(0, np.random.default_rng(1), params)
+  diff = (free.astype(np.float32) - ref) / 255
+  assert np.abs(diff.mean(axis=(0, 1))).max() < 0.01  # No contact: no change on average.
 
 
 def _moments(weight: np.ndarray, y: np.ndarray, z: np.ndarray):
@@ -125,23 +131,33 @@ def _axis_angle_error(a, b):
   return min(d, 180.0 - d)
 
 
+# Poses whose rod lies within 4 mm of the grasp centre: the GelSlim's view is
+# 21 x 15.75 mm, and the broad bands either side of a strip any closer to its
+# edge are clipped unevenly, which biases a centroid.
 @pytest.mark.parametrize("y,z,theta,finger", [(0.0, 0.0, 0.0, 0), (3.0, -2.0, 20.0, 0),
-                                              (-4.0, 4.0, -25.0, 0), (2.5, 1.0, 12.0, 1)])
+                                              (-3.0, 3.0, -25.0, 0), (2.5, 1.0, 12.0, 1),
+                                              (-2.0, -3.0, -15.0, 1)])
 def test_sensors_agree_on_contact_centroid_and_orientation(y, z, theta, finger):
   config = FULL
   c = _contact(y=y, z=z, theta=theta, finger=finger)
   rng = np.random.default_rng(1)
   imprint = bubble_lib.render(c, config.bubble_press_mm, rng, config.bubble)
-  frame = gelslim_lib.render(c, config.gelslim_press_mm, rng, config.gelslim)
-  ref = gelslim_lib.reference(finger, rng, config.gelslim)
+  # The GelSlim's change is taken against the same capture with nothing in
+  # view, which leaves out the markers' residual that every diff shows.
+  frame = gelslim_lib.render(c, config.gelslim_press_mm, np.random.default_rng(2), config.gelslim)
+  free = gelslim_lib.render(dataclasses.replace(c, y_mm=300.0), config.gelslim_press_mm,
+                            np.random.default_rng(2), config.gelslim)
 
-  def grasp_coords(grid):
+  def grasp_coords(grid, centre=(0.0, 0.0)):
+    # Image (u, v) from the grasp centre -> grasp (y, z); the left finger's
+    # image is flipped in v (contact.py).
     u, v = grid.coords()
-    return (-u if finger == 1 else u), -v
+    u, v = u + centre[0], v + centre[1]
+    return u, (v if finger == 1 else -v)
 
   # Bubble: the strongly pressed strip; GelSlim: the strip of large change,
   # after undoing the known 180 degree mounting rotation. Orientation is
-  # measured in a disc around the shared sensor centre (isotropic clipping);
+  # measured in a disc around the grasp centre (isotropic clipping);
   # the offset in the GelSlim's field of view, where clipping by the window's
   # edges keeps the strip's cross-section symmetric.
   half_rows, half_cols = np.array(config.gelslim.grid.extent_mm) / 2
@@ -152,12 +168,12 @@ def test_sensors_agree_on_contact_centroid_and_orientation(y, z, theta, finger):
     centre, _ = _moments(np.where(window, weight, 0.0), y, z)
     return centre, angle
 
-  b_y, b_z = grasp_coords(config.bubble.grid)
+  b_y, b_z = grasp_coords(config.bubble.grid, config.bubble.centre_mm[finger])
   b_window = (np.abs(b_z) < half_rows) & (np.abs(b_y) < half_cols)
   strip = imprint > 0.6 * imprint[b_window].max()
   b_centre, b_angle = measure(np.where(strip, imprint, 0.0), b_y, b_z)
   g_y, g_z = grasp_coords(config.gelslim.grid)
-  diff = np.abs(frame.astype(np.float32) - ref).sum(-1)[::-1, ::-1] / 255
+  diff = np.abs(frame.astype(np.float32) - free).sum(-1)[::-1, ::-1] / 255
   g_centre, g_angle = measure(np.where(diff > 0.15, diff, 0.0), g_y, g_z)
 
   # Truth: the rod's axis is the face's t axis, rotated by theta about x.
@@ -170,6 +186,39 @@ def test_sensors_agree_on_contact_centroid_and_orientation(y, z, theta, finger):
     assert abs(normal @ centre - offset_true) < tol_mm
   assert _axis_angle_error(b_angle, g_angle) < 4.0
   assert abs(normal @ (b_centre - g_centre)) < 1.0
+
+
+def test_both_sensors_show_the_face_edge_where_the_geometry_puts_it():
+  """A flat face with one ridge far from the profile row: the Bubble's imprint
+  rises sharply at the face's edge and falls gently on the far side; the
+  GelSlim's strongest change runs along the same edge."""
+  tool = tools_lib.Tool("test_one_ridge", "lines", "ridge", 1, 90.0, 1.0)  # Ridge along t = 0.
+  c = contact_lib.Contact(tool=tool, y_mm=0.0, z_mm=-8.0, theta_deg=0.0, finger=0)
+  bubble = FULL.bubble
+  imprint = bubble_lib.render(c, FULL.bubble_press_mm, np.random.default_rng(0), bubble)
+  u, v = bubble.grid.coords()
+  u = u + bubble.centre_mm[0][0]
+  v = v + bubble.centre_mm[0][1]
+  profile = imprint[np.abs(v[:, 0]) < 2.0].mean(0)  # Grasp z = 0: 8 mm from the ridge.
+  top = profile.max()
+  inner = tools_lib.EDGE_S + tools_lib.EDGE_ROUND
+  assert profile[u[0] < tools_lib.EDGE_S - 5].max() < 0.2 * top  # Off the face: free membrane.
+  assert profile[(u[0] > inner) & (u[0] < inner + 6)].min() > 0.6 * top
+  rise = np.ptp(u[0][(profile > 0.1 * top) & (profile < 0.9 * top) & (u[0] < inner + 3)])
+  fall = np.ptp(u[0][(profile > 0.1 * top) & (profile < 0.9 * top) & (u[0] > inner + 3)])
+  assert rise < 0.3 * fall
+  steepest_bubble = u[0][np.argmax(np.gradient(profile))]
+  gel = FULL.gelslim
+  pressed = gelslim_lib.render(c, FULL.gelslim_press_mm, np.random.default_rng(1), gel)
+  free = gelslim_lib.render(dataclasses.replace(c, y_mm=300.0), FULL.gelslim_press_mm,
+                            np.random.default_rng(1), gel)
+  change = np.abs(pressed.astype(np.float32) - free).sum(-1)[::-1, ::-1]
+  gu, gv = gel.grid.coords()
+  column = change[np.abs(gv[:, 0]) < 2.0].mean(0)
+  steepest_gel = gu[0][np.argmax(column)]
+  for x in (steepest_bubble, steepest_gel):
+    assert tools_lib.EDGE_S - 1.0 < x < inner + 1.0, x
+  assert abs(steepest_bubble - steepest_gel) < 2.5
 
 
 def test_gelslim_field_of_view_is_a_quarter_of_the_bubble():

@@ -26,17 +26,22 @@ from data_prep.simulator import tools as tools_lib
 @dataclasses.dataclass(frozen=True)
 class BubbleParams:
   grid: contact_lib.SensorGrid = contact_lib.SensorGrid((140, 175), 0.5)
-  dome_height_mm: float = 22.0
-  dome_semi_axes_mm: tuple[float, float] = (70.0, 85.0)  # (rows / v, cols / u).
+  # Where the Bubble's image centre (the dome's apex) lies from the grasp
+  # centre, (u, v) mm per finger (right, left): the GelSlim, centred on the
+  # grasp, sees the Bubble's view at the authors' alignment
+  # (`spatially_aligned_images`, ../shared/reference/README.md).
+  centre_mm: tuple[tuple[float, float], tuple[float, float]] = ((7.2, 1.5), (12.5, -0.2))
+  dome_height_mm: float = 30.0
+  dome_semi_axes_mm: tuple[float, float] = (48.0, 90.0)  # (rows / v, cols / u).
   camera_to_rim_mm: float = 60.0  # The camera sits inside, behind the dome.
-  membrane_sigma_mm: float = 1.0
-  # A pressurised membrane also deflects well beyond the contact (tension).
-  deflection_share: float = 0.3
-  deflection_sigma_mm: float = 8.0
+  membrane_sigma_mm: float = 1.1
+  # A pressurised membrane also deflects beyond the contact (tension): a skirt.
+  deflection_share: float = 0.45
+  deflection_sigma_mm: float = 4.0
   bulge_fraction: float = 0.06  # Share of pressed volume that bulges in view.
-  noise_mm: float = 0.45
-  correlated_noise_mm: float = 0.35
-  correlated_noise_sigma_mm: float = 2.5
+  noise_mm: float = 1.0
+  correlated_noise_mm: float = 0.6
+  correlated_noise_sigma_mm: float = 0.6
 
 
 def dome_mm(params: BubbleParams) -> np.ndarray:
@@ -70,7 +75,8 @@ def _wide_blur(x: np.ndarray, sigma_px: float, factor: int = 4) -> np.ndarray:
 def penetration_mm(contact: contact_lib.Contact, press_mm: float,
                    params: BubbleParams) -> np.ndarray:
   """Noise-free membrane indentation (mm) before compliance smoothing."""
-  relief, inside = contact_lib.face_on_grid(contact, params.grid)
+  relief, inside = contact_lib.face_on_grid(contact, params.grid,
+                                            params.centre_mm[contact.finger])
   dome = dome_mm(params)
   face_plane = params.dome_height_mm + tools_lib.max_relief(contact.tool) - press_mm
   return np.where(inside, np.maximum(dome + relief - face_plane, 0.0), 0.0).astype(np.float32)

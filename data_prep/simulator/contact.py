@@ -2,10 +2,18 @@
 
 Both sensors of a finger image the same contact, so they are rendered from one
 function: the tool face sampled on a sensor's pixel grid. Image coordinates are
-(u, v) in mm from the sensor centre, u to the right and v down. The grasp frame
-maps y -> u and z -> -v, so the peg's tip (+t) points to the top of the image.
-The left finger looks at the peg's other face from the opposite side, so its
-image is mirrored in u.
+(u, v) in mm from the grasp centre, u to the right and v down; a sensor's
+centre may sit away from it (see bubble.BubbleParams.centre_mm). The right
+finger's image maps the grasp frame's y -> u and z -> -v, so the handle's tip
+(+t) points to the top of the image.
+
+The left finger looks at the handle's other face from the opposite side, which
+alone would mirror its image in u; its sensors are also mounted rotated 180
+degrees about their viewing axis, so its image is the right finger's flipped
+in v instead (y -> u, z -> v). Both fingers' real Bubble frames show the
+pressed body on the same side of the edge (MMintLab/CTTP,
+tests/distinct_data_vis/bubbles_imgs_spatial_diff_{left,right}.png), which a
+mirror would not.
 """
 
 from __future__ import annotations
@@ -59,26 +67,22 @@ class Contact:
   z_mm: float
   theta_deg: float
   finger: int  # 0 = right, 1 = left.
+  # How far the face pivots on its grasped edge, away from the sensor (deg).
+  tilt_deg: float = 0.0
 
 
-def face_on_grid(contact: Contact, grid: SensorGrid) -> tuple[np.ndarray, np.ndarray]:
-  """Samples the tool face's relief (mm) and footprint on a sensor grid."""
+def face_on_grid(contact: Contact, grid: SensorGrid,
+                 centre_mm: tuple[float, float] = (0.0, 0.0)) -> tuple[np.ndarray, np.ndarray]:
+  """Samples the tool face's relief (mm) and footprint on a sensor grid whose
+  centre lies at `centre_mm` = (u, v) from the grasp centre, in image axes."""
   u, v = grid.coords()
-  y = -u if contact.finger == 1 else u
-  z = -v
+  u, v = u + np.float32(centre_mm[0]), v + np.float32(centre_mm[1])
+  y = u
+  z = v if contact.finger == 1 else -v
   a = np.radians(contact.theta_deg)
   c, s = np.float32(np.cos(a)), np.float32(np.sin(a))
   dy, dz = y - np.float32(contact.y_mm), z - np.float32(contact.z_mm)
   # Grasp frame -> face frame is the inverse rotation R(-theta).
   face_s = c * dy + s * dz
   face_t = -s * dy + c * dz
-  return tools_lib.face_relief(contact.tool, face_s, face_t)
-
-
-def image_point(contact: Contact, s_mm: float, t_mm: float) -> tuple[float, float]:
-  """Where face point (s, t) lands in a finger's image, as (u, v) in mm."""
-  a = np.radians(contact.theta_deg)
-  y = np.cos(a) * s_mm - np.sin(a) * t_mm + contact.y_mm
-  z = np.sin(a) * s_mm + np.cos(a) * t_mm + contact.z_mm
-  u = -y if contact.finger == 1 else y
-  return float(u), float(-z)
+  return tools_lib.face_relief(contact.tool, face_s, face_t, contact.tilt_deg)

@@ -1,16 +1,20 @@
 """GelSlim: an RGB camera looking at a lit elastomer pad with printed markers.
 
 Rendering follows the photometric model of GelSight simulators (Taxim, TACTO):
-  * Indentation: the gel is stiff and thin, so only the highest parts of the
-    tool face press in, by at most `press_mm`.
-  * Elastomer smoothing of the indented surface.
+  * Indentation: the flat face is pushed `press_mm` into the gel, ridges
+    deeper; the thin gel stiffens, so indentation saturates smoothly.
+  * Elastic response: the surface follows the contact closely (a narrow
+    smoothing) and slopes back up over about the gel's thickness around it
+    (a broad one), which turns the face's edge and each ridge into broad,
+    soft colour bands.
   * Shading of the surface normals under three coloured LEDs from three sides
     at low elevation (Lambertian), which paints edges in rainbow colours.
   * An LED illumination gradient across the pad (each LED is brightest near its
     own edge), plus vignetting.
   * Black marker dots on a grid that move with the gel's lateral displacement:
     outwards from pressed regions, plus a small shear from the tool's weight.
-  * Camera noise on both the contact frame and the reference frame.
+  * Camera noise on both the contact frame and the reference frame; the
+    reference is averaged while the gel creeps, so its markers are blurred.
 The output is rotated by 180 degrees relative to the Bubble, as on the real
 rig; the input pipeline rotates it back.
 """
@@ -24,28 +28,36 @@ import cv2
 import numpy as np
 
 from data_prep.simulator import contact as contact_lib
-from data_prep.simulator import tools as tools_lib
 
 
 @dataclasses.dataclass(frozen=True)
 class GelSlimParams:
-  # About a quarter of the Bubble's 70 x 87.5 mm field of view on each side.
-  grid: contact_lib.SensorGrid = contact_lib.SensorGrid((320, 427), 0.0547)
-  max_indent_mm: float = 1.2
-  gel_sigma_mm: float = 0.2
-  light_azimuths_deg: tuple[float, float, float] = (0.0, 120.0, 240.0)  # R, G, B.
+  # 21 x 15.75 mm, centred on the grasp: the authors' alignment pastes the
+  # GelSlim frame over 24 % x 22.5 % of the Bubble's 87.5 x 70 mm view.
+  grid: contact_lib.SensorGrid = contact_lib.SensorGrid((320, 427), 0.0492)
+  max_indent_mm: float = 1.0  # The thin gel stiffens: indentation saturates here.
+  # Elastic response: the contact itself stays sharp, the free gel around it
+  # slopes back up over about the gel's thickness.
+  gel_sigma_mm: float = 0.35
+  spread_share: float = 0.8
+  spread_sigma_mm: float = 1.1
+  light_azimuths_deg: tuple[float, float, float] = (300.0, 180.0, 60.0)  # R, G, B.
   light_elevation_deg: float = 30.0
-  ambient: float = 0.35
-  shading_gain: float = 0.3
+  ambient: float = 0.3
+  shading_gain: float = 0.85
   base_rgb: tuple[float, float, float] = (165.0, 125.0, 150.0)
   led_gradient: float = 0.22
   vignetting: float = 0.18
-  marker_pitch_mm: float = 1.2
-  marker_radius_mm: float = 0.2
+  marker_pitch_mm: float = 1.66
+  marker_radius_mm: float = 0.25
   marker_darkness: float = 0.85
   marker_displacement_gain: float = 0.15  # mm of travel per unit indentation slope.
   displacement_sigma_mm: float = 0.6
   shear_mm: float = 0.04
+  # The session's reference is averaged over frames while the gel creeps, so
+  # its markers are slightly blurred: in the diff each dot is dark with a
+  # faint bright rim.
+  reference_creep_mm: float = 0.11
   noise_dn: float = 1.6
 
   @property
@@ -110,10 +122,12 @@ def _light_dirs(params: GelSlimParams) -> np.ndarray:
 
 def indentation_mm(contact: contact_lib.Contact, press_mm: float, params: GelSlimParams,
                    grid: contact_lib.SensorGrid | None = None) -> np.ndarray:
-  """Gel indentation (mm) before smoothing: the face's top `press_mm`."""
+  """Gel indentation (mm) before the elastic response: the flat face pushed
+  `press_mm` in, ridges deeper, saturating smoothly at `max_indent_mm`."""
   relief, inside = contact_lib.face_on_grid(contact, grid or params.grid)
-  top = tools_lib.max_relief(contact.tool)
-  ind = np.clip(relief - (top - press_mm), 0.0, params.max_indent_mm)
+  depth = np.maximum(relief + np.float32(press_mm), 0.0)
+  limit = np.float32(params.max_indent_mm)
+  ind = limit * np.tanh(depth / limit)
   return np.where(inside, ind, 0.0).astype(np.float32)
 
 
@@ -133,11 +147,13 @@ def _marker_mask(u, v, params: GelSlimParams, finger: int) -> np.ndarray:
 
 
 @functools.lru_cache(maxsize=8)
-@functools.lru_cache(maxsize=8)
-def _marker_shading(params: GelSlimParams, finger: int) -> np.ndarray:
-  """1 - darkness * undisplaced marker mask (rows, cols), cached per pad."""
+def _marker_shading(params: GelSlimParams, finger: int, creep_mm: float = 0.0) -> np.ndarray:
+  """1 - darkness * undisplaced marker mask (rows, cols), cached per pad;
+  blurred by `creep_mm` for the averaged reference."""
   u, v = params.grid.coords()
   out = (1 - params.marker_darkness * _marker_mask(u, v, params, finger)).astype(np.float32)
+  if creep_mm > 0:
+    out = _blur(out, creep_mm / params.grid.pitch_mm)
   out.setflags(write=False)
   return out
 
@@ -161,8 +177,9 @@ def _displaced_markers(params: GelSlimParams, finger: int, disp_u, disp_v) -> np
 
 
 def _reference_frame(params: GelSlimParams, finger: int) -> np.ndarray:
-  """Noise-free unpressed frame: illumination times the undisplaced markers."""
-  frame = _illumination(params, finger) * _marker_shading(params, finger)[..., None]
+  """Noise-free unpressed frame: illumination times the (creep-blurred) markers."""
+  markers = _marker_shading(params, finger, params.reference_creep_mm)
+  frame = _illumination(params, finger) * markers[..., None]
   frame.setflags(write=False)
   return frame
 
@@ -219,7 +236,9 @@ def render(contact: contact_lib.Contact, press_mm: float, rng: np.random.Generat
   # half resolution and upsampled; markers and noise stay at full resolution.
   coarse = params.shading_grid
   ind = indentation_mm(contact, press_mm, params, coarse)
-  height = -_blur(ind, params.gel_sigma_mm / coarse.pitch_mm)  # Pressed is lower.
+  share = params.spread_share
+  height = -((1 - share) * _blur(ind, params.gel_sigma_mm / coarse.pitch_mm)  # Pressed is lower.
+             + share * _blur(ind, params.spread_sigma_mm / coarse.pitch_mm))
   shade = cv2.resize(_shade(height, coarse.pitch_mm, params), (cols, rows),
                      interpolation=cv2.INTER_LINEAR)
   disp_u, disp_v = _displacement(ind, coarse.pitch_mm, params)

@@ -34,10 +34,14 @@ class SimConfig:
   theta_range_deg: float = 30.0  # Angles span [-range, +range].
   y_range_mm: float = 5.0
   z_range_mm: float = 5.0
-  bubble_press_mm: float = 14.0
+  bubble_press_mm: float = 18.0
   bubble_press_jitter: float = 0.12  # Relative std of the squeeze depth.
-  gelslim_press_mm: float = 0.8
+  gelslim_press_mm: float = 1.0
   gelslim_press_jitter: float = 0.15
+  # Held near its edge, the handle pivots on it; the soft Bubble lets it turn
+  # much further than the stiff GelSlim (deg, mean and std per capture).
+  bubble_tilt_deg: tuple[float, float] = (6.0, 2.0)
+  gelslim_tilt_deg: tuple[float, float] = (2.0, 1.0)
   capture_pose_jitter_mm: float = 0.25  # Robot repeatability between recordings.
   capture_pose_jitter_deg: float = 0.3
   bubble: bubble_lib.BubbleParams = bubble_lib.BubbleParams()
@@ -84,13 +88,17 @@ def _frames(pose: dict[str, float]) -> dict[str, np.ndarray]:
     quat = np.array([0.0, 0.0, 0.0, 1.0]) if side > 0 else np.array([0.0, 0.0, 1.0, 0.0])
     fingers.append(pose_lib.compose(
         GRASP_FRAME_WORLD, np.concatenate([[side * FINGER_GAP_M / 2, 0.0, 0.0], quat])))
-  sensor_offset = lambda dz: np.array([0.0, 0.0, dz, 0.0, 0.0, 0.0, 1.0])
+  # The left finger's sensors are mounted turned 180 degrees about their viewing
+  # axis (the finger's x), see contact.py.
+  mounts = (np.array([0.0, 0.0, 0.0, 1.0]), pose_lib.quat_about_x(np.pi))
+  sensors = lambda dz: np.stack([pose_lib.compose(f, np.concatenate([[0.0, 0.0, dz], q]))
+                                 for f, q in zip(fingers, mounts)])
   return {
       "grasp_frame_quat": GRASP_FRAME_WORLD.copy(),
       "tool_tr_quat": pose_lib.compose(GRASP_FRAME_WORLD, tool_in_grasp),
       "finger_tr_quat": np.stack(fingers),
-      "bubbles_tr_quat": np.stack([pose_lib.compose(f, sensor_offset(0.045)) for f in fingers]),
-      "gelslim_tr_quat": np.stack([pose_lib.compose(f, sensor_offset(0.035)) for f in fingers]),
+      "bubbles_tr_quat": sensors(0.045),
+      "gelslim_tr_quat": sensors(0.035),
   }
 
 
@@ -101,14 +109,15 @@ def _intrinsics(grid: contact_lib.SensorGrid) -> np.ndarray:
                   np.float32)
 
 
-def _capture_contact(tool, pose, finger, rng, config) -> contact_lib.Contact:
+def _capture_contact(tool, pose, finger, rng, config, tilt_deg) -> contact_lib.Contact:
   jitter_mm, jitter_deg = config.capture_pose_jitter_mm, config.capture_pose_jitter_deg
   return contact_lib.Contact(
       tool=tool,
       y_mm=pose["y_mm"] + rng.normal(0, jitter_mm),
       z_mm=pose["z_mm"] + rng.normal(0, jitter_mm),
       theta_deg=pose["theta_deg"] + rng.normal(0, jitter_deg),
-      finger=finger)
+      finger=finger,
+      tilt_deg=max(rng.normal(*tilt_deg), 0.0))
 
 
 def grasp_metadata(config: SimConfig, grasp_index: int) -> dict[str, np.ndarray]:
@@ -149,11 +158,11 @@ def render_finger(config: SimConfig, tool_name: str, grasp_index: int, finger: i
   out["depth_ref"], out["frame_ref"] = _session_references(config, tool_index, finger)
   # The sensors were recorded in separate grasps: independent pose error and squeeze.
   rng = np.random.default_rng([config.seed, tool_index, grasp_index, finger, 0])
-  c = _capture_contact(tool, pose, finger, rng, config)
+  c = _capture_contact(tool, pose, finger, rng, config, config.bubble_tilt_deg)
   press = config.bubble_press_mm * (1 + config.bubble_press_jitter * rng.standard_normal())
   out["imprint"] = bubble_lib.render(c, press, rng, config.bubble)
   rng = np.random.default_rng([config.seed, tool_index, grasp_index, finger, 1])
-  c = _capture_contact(tool, pose, finger, rng, config)
+  c = _capture_contact(tool, pose, finger, rng, config, config.gelslim_tilt_deg)
   press = config.gelslim_press_mm * (1 + config.gelslim_press_jitter * rng.standard_normal())
   out["frame"] = gelslim_lib.render(c, max(press, 0.05), rng, config.gelslim)
   return out

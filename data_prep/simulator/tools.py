@@ -1,16 +1,21 @@
-"""The simulated tool set: 3D-printed pegs whose grasped faces carry patterns.
+"""The simulated tool set: 3D-printed handles whose grasped faces carry patterns.
 
-Each tool is a peg of rectangular cross-section (or a round rod) whose two
+Each tool is a handle of rectangular cross-section (or a round rod) whose two
 grasped side faces carry the same relief pattern. The names and the
-seen/unseen split follow the real Touch2Touch tools (docs/paper_settings.md §1), so that
-split logic and reports are identical for both sources. Several tools share a
-family (2 lines at three angles; 3 lines at two angles) so that telling them
-apart needs the pattern's orientation relative to the peg outline, not just
-the presence of lines.
+seen/unseen split follow the real Touch2Touch tools (docs/paper_settings.md §1),
+so that split logic and reports are identical for both sources. Several tools
+share a family (2 lines at three angles; 3 lines at two angles) so that
+telling them apart needs the pattern's orientation relative to the handle's
+edge, not just the presence of lines.
 
-Face coordinates (s, t) are in mm: s across the face, t along the peg axis,
-origin at the grasp centre. The peg's tip is at t = +TIP_T; the peg continues
-past the sensors' fields of view for t < 0.
+The fingers hold the handle near one of its long edges, as in the real frames
+(benchmarks/sim_vs_real.py, docs/simulator.md): the edge runs along the handle
+axis just beside the grasp centre, and the face extends past both sensors'
+views on the other side. The pattern sits on the face a few mm inside the edge.
+
+Face coordinates (s, t) are in mm: s across the face, t along the handle
+axis, origin at the grasp centre. The face covers EDGE_S < s < EDGE_S +
+FACE_WIDTH; the tip (t = TIP_T) lies beyond the sensors' fields of view.
 """
 
 from __future__ import annotations
@@ -19,11 +24,13 @@ import dataclasses
 
 import numpy as np
 
-FACE_WIDTH = 48.0  # mm, across the grasped face of a rectangular peg.
-TIP_T = 24.0  # mm from the grasp centre to the peg's tip.
-TIP_ROUND = 2.0  # mm, rounding radius of the face's edges.
-RIDGE_HEIGHT = 2.0  # mm that a ridge stands proud of the face.
-RIDGE_HALF_WIDTH = 1.6  # mm.
+EDGE_S = -3.0  # mm: the face's grasped long edge, just left of the grasp centre.
+FACE_WIDTH = 80.0  # mm across the face; its far edge lies outside the views.
+TIP_T = 60.0  # mm from the grasp centre to the handle's tip (out of view).
+EDGE_ROUND = 4.0  # mm, rounding radius of the face's edges.
+PATTERN_S = 3.0  # mm: the pattern's centre, this far right of the grasp centre.
+RIDGE_HEIGHT = 3.0  # mm that a ridge stands proud of the face.
+RIDGE_HALF_WIDTH = 1.5  # mm.
 GROOVE_DEPTH = 1.5  # mm that a groove is cut into the face.
 ROD_RADIUS = 8.0  # mm, for the round rod.
 
@@ -106,11 +113,15 @@ def _pattern_distance(tool: Tool, s: np.ndarray, t: np.ndarray) -> np.ndarray:
   raise ValueError(f"Tool {tool.name!r} has an unknown family {tool.family!r}")
 
 
-def face_relief(tool: Tool, s: np.ndarray, t: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+def face_relief(tool: Tool, s: np.ndarray, t: np.ndarray,
+                tilt_deg: float = 0.0) -> tuple[np.ndarray, np.ndarray]:
   """Height of the grasped face (mm, towards the sensor) and its footprint.
 
-  Returns (height, inside): `height` is relative to the flat face (ridges > 0,
-  grooves < 0, the rod's flanks < 0) and is only meaningful where `inside`.
+  Returns (height, inside): `height` is relative to the flat face at its
+  grasped edge (ridges > 0, grooves < 0, the rod's flanks < 0) and is only
+  meaningful where `inside`. Held near its edge, a handle pivots on it:
+  `tilt_deg` turns the face away from the sensor about the edge (the rod,
+  having no edge, does not tilt).
   """
   s = np.asarray(s, np.float32)
   t = np.asarray(t, np.float32)
@@ -119,13 +130,13 @@ def face_relief(tool: Tool, s: np.ndarray, t: np.ndarray) -> tuple[np.ndarray, n
     ss = np.clip(np.abs(s) / ROD_RADIUS, 0.0, 1.0)
     height = ROD_RADIUS * (np.sqrt(1.0 - ss * ss) - 1.0)
   else:
-    half = FACE_WIDTH / 2
-    inside = (np.abs(s) < half) & (t < TIP_T)
-    # Rounded edges: the face falls away within TIP_ROUND of its outline.
-    edge = np.minimum(half - np.abs(s), TIP_T - t)
-    e = np.clip(1.0 - edge / TIP_ROUND, 0.0, 1.0)
-    height = -TIP_ROUND * (1.0 - np.sqrt(1.0 - e * e))
-    dist = _pattern_distance(tool, s, t)
+    inside = (s > EDGE_S) & (s < EDGE_S + FACE_WIDTH) & (t < TIP_T)
+    # Rounded edges: the face falls away within EDGE_ROUND of its outline.
+    edge = np.minimum(np.minimum(s - EDGE_S, EDGE_S + FACE_WIDTH - s), TIP_T - t)
+    e = np.clip(1.0 - edge / EDGE_ROUND, 0.0, 1.0)
+    height = -EDGE_ROUND * (1.0 - np.sqrt(1.0 - e * e))
+    height = height - (s - np.float32(EDGE_S)) * np.float32(np.tan(np.radians(tilt_deg)))
+    dist = _pattern_distance(tool, s - np.float32(PATTERN_S), t)
     if tool.kind == "ridge":
       height = height + _ridge_profile(dist, RIDGE_HALF_WIDTH, RIDGE_HEIGHT)
     else:
