@@ -3,6 +3,7 @@ the grain training pipeline (determinism, resumption, sharding), eval batches.""
 
 from __future__ import annotations
 
+import dataclasses
 import os
 
 import numpy as np
@@ -92,8 +93,11 @@ def test_gelslim_is_rotated_into_the_bubble_frame():
                                 theta_deg=0.0, finger=0)
   rng = np.random.default_rng(0)
   imprint = bubble_lib.render(contact, full.bubble_press_mm, rng, full.bubble)
-  frame = gelslim_lib.render(contact, full.gelslim_press_mm, rng, full.gelslim)
-  ref = gelslim_lib.reference(0, rng, full.gelslim)
+  frame = gelslim_lib.render(contact, full.gelslim_press_mm, np.random.default_rng(1), full.gelslim)
+  # As reference, the same capture with nothing in view: the diff then holds
+  # only the rod (a session reference leaves marker residue everywhere).
+  ref = gelslim_lib.render(dataclasses.replace(contact, y_mm=300.0), full.gelslim_press_mm,
+                           np.random.default_rng(1), full.gelslim)
   identity = preprocess.Normalisation(0.0, 1.0, (0.0, 0.0, 0.0), (1.0, 1.0, 1.0))
   size = 64
   b = preprocess.preprocess_bubble(imprint, size, identity)[..., 0]
@@ -101,10 +105,11 @@ def test_gelslim_is_rotated_into_the_bubble_frame():
   cols = np.arange(size) - (size - 1) / 2
   b_col = (b * (b > 0.6 * b.max())).sum(0) @ cols / (b * (b > 0.6 * b.max())).sum()
   g_col = (g * (g > 0.15)).sum(0) @ cols / (g * (g > 0.15)).sum()
-  # In mm from the centre: each image spans its own sensor's field of view.
+  # In mm from each image's centre: each spans its own sensor's field of view,
+  # and the Bubble's centre sits right of the grasp centre (the GelSlim's).
   b_mm = b_col * full.bubble.grid.extent_mm[1] / size
   g_mm = g_col * full.gelslim.grid.extent_mm[1] / size
-  assert b_mm == pytest.approx(5.0, abs=1.0)
+  assert b_mm == pytest.approx(5.0 - full.bubble.centre_mm[0][0], abs=1.0)
   assert g_mm == pytest.approx(5.0, abs=0.5)
 
 

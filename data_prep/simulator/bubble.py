@@ -2,13 +2,17 @@
 
 The imprint is the reference depth minus the contact depth (metres), so
 positive means the membrane is pressed in. The model:
-  * The unpressed membrane is a dome; the tool's face is pushed `press_mm` into
-    it past the dome's apex, so the whole face plane flattens a broad patch.
+  * The unpressed membrane is a dome whose apex is the image centre, which
+    sits right of the grasp centre (BubbleParams.centre_mm). The tool's face
+    is pushed `press_mm` into it past the apex; held near its edge, the face
+    pivots on it, so the imprint is deepest along the edge (a sharp boundary)
+    and fades where the dome and the pivot take the face away (a soft one).
   * Membrane compliance: the thin latex cannot follow sharp relief, so the
-    penetration is heavily smoothed.
+    penetration is smoothed, and tension spreads part of it into a skirt
+    beyond the contact (over the face's edge, too).
   * The bubble holds a fixed amount of air: what is pressed in bulges out
     elsewhere, giving slightly negative imprint away from the contact.
-  * Depth-camera noise, white and spatially correlated.
+  * Depth-camera noise, mostly white per pixel.
 """
 
 from __future__ import annotations
