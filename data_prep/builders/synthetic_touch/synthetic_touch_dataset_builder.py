@@ -34,7 +34,14 @@ class Builder(tfds.core.GeneratorBasedBuilder):
       "2.0.0": "splits: grasp-level. One permutation per subset over all tools' grasps, "
                "shared by both fingers, seed 0, as the authors split (docs/paper_settings.md "
                "§1); 1.0.0 split each tool and finger apart, so a grasp's two fingers could "
-               "land in train and test. cttp_stats.json is written at build time.",
+               "land in train and test. cttp_stats.json is written at build time. "
+               "Simulator matched to the authors' real sample frames (docs/simulator.md, "
+               "benchmarks/sim_vs_real.py): the tool is held near its long edge so that edge "
+               "crosses both sensors' views; it pivots on the edge; the views follow the "
+               "authors' alignment; the left finger's images are flipped vertically (sensors "
+               "mounted turned 180 degrees) instead of mirrored; Bubble noise is mostly white; "
+               "GelSlim bands are broad and soft, with dark markers on a 1.66 mm grid. Images "
+               "differ from 1.0.0.",
   }
   BUILDER_CONFIGS = [
       SyntheticTouchConfig(name="demo", description="12 tools x 84 grasps, reduced resolution (CPU demo)."),
