@@ -21,7 +21,10 @@ import os
 import sys
 import time
 
+from typing import Mapping
+
 import ml_collections
+import numpy as np
 
 from cttp_jax import inference
 from cttp_jax import t3_train
@@ -33,6 +36,7 @@ from cttp_jax.evaluation import plots
 from cttp_jax.evaluation import registry
 from cttp_jax.evaluation import tables
 from cttp_jax.evaluation import tsne
+from experiments import claims
 from experiments import common
 
 MODES = {"T3 PT": "mae", "T3 Class PT": "class", "T3 Pose PT": "pose"}
@@ -42,7 +46,7 @@ NOT_FOR_POSE = ("T3 Pose PT",)
 
 def pretrained_t3(preset: ml_collections.ConfigDict, ds, mode: str, workdir: str,
                   seed: int) -> encoders.JaxEncoder:
-  """The T3 encoder pretrained in `mode`, from run WORKDIR/t3_<mode> (trained
+  """The T3 encoder pretrained in `mode`, from run `workdir`/t3_<mode> (trained
   once; an interrupted run resumes, a finished one is only loaded)."""
   config = loader.load_config(
       f"{loader.config_path('t3')}:{preset.t3},mode={mode},seed={seed}")
@@ -56,9 +60,91 @@ def pretrained_t3(preset: ml_collections.ConfigDict, ds, mode: str, workdir: str
                                                   "batch_size": config.train.global_batch_size})
 
 
+def seed_methods(preset, ds, config, workdir: str, seed: int, cttp_run: str | None,
+                 imagenet_weights: str | None) -> tuple[dict, dict]:
+  """The methods of one seed ({label: encoder}) and those skipped ({label: why});
+  every run of seed s lives in WORKDIR/seed<s>/."""
+  seed_dir = os.path.join(workdir, f"seed{seed}")
+  if not cttp_run:
+    cttp_run = os.path.join(seed_dir, "cttp")
+    common.train_run(config, cttp_run)
+  methods = {"CTTP": inference.load_run(cttp_run),
+             "ResNet RI": encoders.random_init(config, seed)}
+  skipped = {}
+  if imagenet_weights:
+    methods["ImageNet PT"] = encoders.imagenet(imagenet_weights, config.data.image_size)
+  else:
+    skipped["ImageNet PT"] = ("not run: no converted ImageNet weights were given "
+                              "(--imagenet-weights; see docs/baselines.md)")
+  for label, mode in MODES.items():
+    methods[label] = pretrained_t3(preset, ds, mode, seed_dir, seed)
+  return methods, skipped
+
+
+def evaluate_methods(methods: dict, ds, config, preset, seed_dir: str, start: float
+                     ) -> tuple[dict, list]:
+  """({variant: results} under each method's BatchNorm statistics modes, t-SNE panels)."""
+  results, panels = {}, []
+  evals = registry.select(config.evals, exclude=("tsne",))  # One t-SNE grid for all.
+  for label, encoder in methods.items():
+    out = os.path.join(seed_dir, "eval", label.lower().replace(" ", "_"))
+    modes = preset.cttp_bn_modes if label == "CTTP" else preset.baseline_bn_modes
+    variants = evaluate.evaluate_bn_modes(encoder, ds, out, evals, modes, name=label,
+                                          batch_size=config.eval_batch_size)
+    results.update(variants)
+    panels.append(common.tsne_panel(label, out))  # The method's own statistics.
+    for key, r in variants.items():
+      print(f"[baselines] {key} ({os.path.basename(seed_dir)}): {evaluate.summary_line(r)} "
+            f"({time.perf_counter() - start:.0f} s)", flush=True)
+  return results, panels
+
+
+def _mean_and_interval(values, intervals):
+  """(mean, 95% interval of the mean) over seeds: claims.mean_interval of the values with
+  each seed's bootstrap half-width."""
+  halfwidths = [(high - low) / 2 for low, high in intervals]
+  return float(np.mean(values)), list(claims.mean_interval(values, halfwidths))
+
+
+def seed_mean_classification(runs: list[Mapping]) -> dict:
+  """The classification results of several seeds as one table entry: within/across are
+  means over seeds with the 95% interval of the mean (seed spread and bootstrap)."""
+  out = {k: runs[0][k] for k in ("method", "bn_stats") if k in runs[0]}
+  for setting in tables.SETTINGS:
+    parts = [r[setting] for r in runs]
+    entry = {"chance_uniform": parts[0]["chance_uniform"], "seeds": len(runs)}
+    for kind in ("within", "across"):
+      entry[kind], entry[f"{kind}_ci95"] = _mean_and_interval(
+          [p[kind] for p in parts], [p[f"{kind}_ci95"] for p in parts])
+      entry[f"{kind}_per_seed"] = [p[kind] for p in parts]
+    out[setting] = entry
+  return out
+
+
+def seed_mean_pose(runs: list[Mapping]) -> dict:
+  """Pose results of several seeds: each axis' mean and std averaged over seeds, with the
+  95% interval of the mean error (seed spread and bootstrap)."""
+  out = {k: runs[0][k] for k in ("method", "bn_stats") if k in runs[0]}
+  for setting in tables.SETTINGS:
+    out[setting] = {}
+    for section in ("within", "across"):
+      parts = [r[setting][section] for r in runs]
+      entry = {"ci95": {}}
+      for axis in tables.POSE_AXES:
+        mean, ci = _mean_and_interval([p[axis]["mean"] for p in parts],
+                                      [p["ci95"][axis]["mean"] for p in parts])
+        entry[axis] = {"mean": mean, "std": float(np.mean([p[axis]["std"] for p in parts]))}
+        entry["ci95"][axis] = {"mean": ci}
+      for share in ("theta_within_5", "theta_within_10"):
+        entry[share] = float(np.mean([p[share] for p in parts]))
+      out[setting][section] = entry
+  return out
+
+
 def main(argv=None) -> None:
   parser = common.make_parser("cttp-baselines", __doc__)
-  parser.add_argument("--cttp-run", help="an existing cttp-train run to evaluate as CTTP")
+  parser.add_argument("--cttp-run", help="an existing cttp-train run to evaluate as CTTP "
+                      "(then one seed, the preset's first)")
   parser.add_argument("--imagenet-weights", help="a cttp-convert-weights output directory")
   args = parser.parse_args(argv)
   preset = common.load_preset("baselines", args.preset, "cttp-baselines")
@@ -67,79 +153,78 @@ def main(argv=None) -> None:
   workdir = os.path.abspath(args.workdir)
   os.makedirs(workdir, exist_ok=True)
   ds = common.ensure_dataset(args.data_dir, workdir, preset.dataset)
-  seed = preset.seed
-  config = common.training_config(preset.train_config, [f"data.dir={ds.directory}"], seed=seed)
+  seeds = preset.seeds[:1] if args.cttp_run else preset.seeds
+  per_seed, panels = {}, []
+  for seed in seeds:
+    config = common.training_config(preset.train_config, [f"data.dir={ds.directory}"], seed=seed)
+    methods, skipped = seed_methods(preset, ds, config, workdir, seed, args.cttp_run,
+                                    args.imagenet_weights)
+    per_seed[seed], seed_panels = evaluate_methods(methods, ds, config, preset,
+                                                   os.path.join(workdir, f"seed{seed}"), start)
+    panels = panels or seed_panels  # The t-SNE grid shows the first seed.
+  write_outputs(workdir, ds, preset, per_seed, panels, skipped)
+  print(f"[baselines] wrote {workdir}/baselines_report.md in {time.perf_counter() - start:.0f} s")
 
-  cttp_run = args.cttp_run or os.path.join(workdir, "cttp")
-  if not args.cttp_run:
-    common.train_run(config, cttp_run)
-  methods = {"CTTP": inference.load_run(cttp_run),
-             "ResNet RI": encoders.random_init(config, seed)}
-  skipped = {}
-  if args.imagenet_weights:
-    methods["ImageNet PT"] = encoders.imagenet(args.imagenet_weights, config.data.image_size)
-  else:
-    skipped["ImageNet PT"] = ("not run: no converted ImageNet weights were given "
-                              "(--imagenet-weights; see docs/baselines.md)")
-  for label, mode in MODES.items():
-    methods[label] = pretrained_t3(preset, ds, mode, workdir, seed)
-    print(f"[baselines] {label} ready ({time.perf_counter() - start:.0f} s)", flush=True)
 
-  results, panels = {}, []
-  evals = registry.select(config.evals, exclude=("tsne",))  # One t-SNE grid for all.
-  for label, encoder in methods.items():
-    out = os.path.join(workdir, "eval", label.lower().replace(" ", "_"))
-    modes = preset.cttp_bn_modes if label == "CTTP" else preset.baseline_bn_modes
-    variants = evaluate.evaluate_bn_modes(encoder, ds, out, evals, modes, name=label,
-                                          batch_size=config.eval_batch_size)
-    results.update(variants)
-    panels.append(common.tsne_panel(label, out))  # The method's own statistics.
-    for key, r in variants.items():
-      print(f"[baselines] {key}: {evaluate.summary_line(r)} "
-            f"({time.perf_counter() - start:.0f} s)", flush=True)
-
-  classification = {m: evaluate.for_table(r, "classification") for m, r in results.items()
-                    if r["method"] not in NOT_FOR_CLASSIFICATION}
-  pose = {m: evaluate.for_table(r, "pose") for m, r in results.items()
-          if r["method"] not in NOT_FOR_POSE}
+def write_outputs(workdir: str, ds, preset, per_seed: Mapping[int, Mapping], panels, skipped) -> None:
+  """Tables (means over seeds with intervals), the bar chart, t-SNE grid, JSON and report."""
+  runs = list(per_seed.values())
+  variants = list(runs[0])
+  classification = {v: seed_mean_classification([evaluate.for_table(r[v], "classification")
+                                                  for r in runs])
+                    for v in variants if runs[0][v]["method"] not in NOT_FOR_CLASSIFICATION}
+  pose = {v: seed_mean_pose([evaluate.for_table(r[v], "pose") for r in runs])
+          for v in variants if runs[0][v]["method"] not in NOT_FOR_POSE}
   written = tables.all_tables(classification, pose, paper=True)
   for name, text in written.items():
     io_util.write_text_atomic(os.path.join(workdir, f"baselines_{name}"), text)
-  series = {m: {k: (v, 0.0, 1) for k, v in registry.summarise(results[m]).items()}
-            for m in classification}
+  sweep_like = {v: [registry.summarise(r[v]) for r in runs] for v in classification}
+  series = {v: {k: (float(np.mean([s[k] for s in seeds])), float(np.std([s[k] for s in seeds])),
+                    len(seeds)) for k in seeds[0]} for v, seeds in sweep_like.items()}
+  source = ds.metadata.get("source", "real")
   figure = plots.grouped_accuracy_bars(
       series, os.path.join(workdir, "baselines_classification.png"),
-      f"CTTP vs baselines ({ds.metadata.get('source', 'real')} data, {preset.preset} preset)")
+      f"CTTP vs baselines ({source} data, {preset.preset} preset, {len(runs)} seed(s))")
   grid = tsne.tsne_grid(panels, os.path.join(workdir, "baselines_tsne.png"), key="h",
                         tool_names=ds.tool_names, max_points=400, max_iter=750)
   io_util.write_json_atomic(os.path.join(workdir, "baselines_results.json"),
-                              {"results": results, "skipped": skipped})
+                            {"per_seed": {str(s): r for s, r in per_seed.items()},
+                             "mean_over_seeds": {"classification": classification, "pose": pose},
+                             "skipped": skipped})
+  report = _report(ds, preset, per_seed, written, figure, grid, skipped)
+  io_util.write_text_atomic(os.path.join(workdir, "baselines_report.md"), report)
+
+
+def _report(ds, preset, per_seed, written, figure, grid, skipped) -> str:
   source = ds.metadata.get("source", "real")
-  report = [f"# CTTP vs baselines ({preset.preset} preset, {source} data)", "",
-            f"All numbers below are measured on **{source}** data "
-            f"(`{ds.directory}`) unless a row is marked (paper).", "",
-            "## Tool classification (linear probe on h, top-1 %)", "",
-            "Each cell: accuracy [95% bootstrap interval over test grasps]. BN statistics: "
-            "per_sensor = one set per sensor kept in training (CTTP's default; test-time "
-            "adaptation), shared = one set for both sensors (the paper's setting: one torch "
-            "encoder), recalibrated = recomputed per sensor on unlabelled train frames (any "
-            "BatchNorm encoder; needs frames of the target sensor), none = no BatchNorm (T3).", "",
-            written["classification.md"], "",
-            f"![comparison]({os.path.basename(figure)})", "",
-            "## In-hand pose, unseen grasps", "", written.get("pose_unseen_grasps.md", ""), "",
-            "## In-hand pose, unseen tools", "", written.get("pose_unseen_tools.md", ""), "",
-            "## Offline insertion proxy (Bubble-trained heads on GelSlim, unseen tools)", ""]
-  for m, r in results.items():
-    ins = r["insertion_proxy"]
-    report.append(f"- {m}: {ins['successes']}/{ins['num_trials']}")
-  report.append(f"\n({next(iter(results.values()))['insertion_proxy']['note']})")
-  report += ["", f"![t-SNE per method]({os.path.basename(grid)})", "",
-             "Fairness rule: T3 Class PT is shown only for pose and T3 Pose PT only for "
-             "classification (each on the task it was not pretrained on)."]
-  for m, why in skipped.items():
-    report.append(f"- {m}: {why}.")
-  io_util.write_text_atomic(os.path.join(workdir, "baselines_report.md"), "\n".join(report) + "\n")
-  print(f"[baselines] wrote {workdir}/baselines_report.md in {time.perf_counter() - start:.0f} s")
+  seeds = ", ".join(str(s) for s in per_seed)
+  lines = [f"# CTTP vs baselines ({preset.preset} preset, {source} data)", "",
+           f"All numbers below are measured on **{source}** data (`{ds.directory}`) unless a "
+           f"row is marked (paper): the mean over seeds {seeds}.", "",
+           "## Tool classification (linear probe on h, top-1 %)", "",
+           "Each cell: mean over seeds [95% interval of the mean, from the seed spread and a "
+           "bootstrap over test grasps]. BN statistics: per_sensor = one set per sensor kept in "
+           "training (CTTP's default; test-time adaptation), shared = one set for both sensors "
+           "(the paper's setting: one torch encoder), recalibrated = recomputed per sensor on "
+           "unlabelled train frames (any BatchNorm encoder; needs frames of the target sensor), "
+           "none = no BatchNorm (T3).", "",
+           written["classification.md"], "", f"![comparison]({os.path.basename(figure)})", "",
+           "## In-hand pose, unseen grasps", "", written.get("pose_unseen_grasps.md", ""), "",
+           "## In-hand pose, unseen tools", "", written.get("pose_unseen_tools.md", ""), "",
+           "Pose cells: signed error, mean ± std (averaged over seeds) [95% interval of the mean "
+           "error].", "",
+           "## Offline insertion proxy (Bubble-trained heads on GelSlim, unseen tools)", ""]
+  first = next(iter(per_seed.values()))
+  for variant in first:
+    counts = [r[variant]["insertion_proxy"]["successes"] for r in per_seed.values()]
+    lines.append(f"- {variant}: {', '.join(str(c) for c in counts)} of "
+                 f"{first[variant]['insertion_proxy']['num_trials']} (per seed)")
+  lines += [f"\n({next(iter(first.values()))['insertion_proxy']['note']})", "",
+            f"![t-SNE per method]({os.path.basename(grid)})", "",
+            "Fairness rule: T3 Class PT is shown only for pose and T3 Pose PT only for "
+            "classification (each on the task it was not pretrained on)."]
+  lines += [f"- {m}: {why}." for m, why in skipped.items()]
+  return "\n".join(lines) + "\n"
 
 
 def run() -> None:

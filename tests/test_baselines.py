@@ -30,13 +30,18 @@ def test_tiny_baselines_report(tiny_dataset_dir, tmp_path):
   baselines.main(["--preset", "tiny", "--workdir", workdir, "--data-dir", tiny_dataset_dir])
   with open(os.path.join(workdir, "baselines_results.json")) as f:
     saved = json.load(f)
-  assert set(saved["results"]) == {"CTTP", "ResNet RI", "T3 PT", "T3 Class PT", "T3 Pose PT"}
+  assert set(saved["per_seed"]["42"]) == {"CTTP", "CTTP (shared BN)", "ResNet RI",
+                                          "ResNet RI (recalibrated BN)", "T3 PT", "T3 Class PT",
+                                          "T3 Pose PT"}
+  mean = saved["mean_over_seeds"]["classification"]["ResNet RI (recalibrated BN)"]
+  assert mean["bn_stats"] == "recalibrated" and len(mean["unseen_grasps"]["within_ci95"]) == 2
   assert "ImageNet PT" in saved["skipped"]
   classification = open(os.path.join(workdir, "baselines_classification.md")).read()
   pose = open(os.path.join(workdir, "baselines_pose_unseen_grasps.md")).read()
   # The fairness rule: each label-pretrained T3 is judged on the other task only.
-  assert "| T3 Pose PT |" in classification and "| T3 Class PT |" not in classification
-  assert "T3 Class PT" in pose and "| T3 Pose PT |" not in pose.split("(paper)")[0]
+  assert "| T3 Pose PT | none |" in classification and "| T3 Class PT |" not in classification
+  assert "| CTTP | per_sensor |" in classification and "| CTTP | shared |" in classification
+  assert "T3 Class PT" in pose and "| T3 Pose PT" not in pose.split("(paper)")[0]
   for name in ("baselines_report.md", "baselines_classification.png", "baselines_tsne.png"):
     assert os.path.exists(os.path.join(workdir, name))
   assert "simulator" in open(os.path.join(workdir, "baselines_report.md")).read()

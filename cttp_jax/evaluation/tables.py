@@ -214,6 +214,7 @@ def _share(value: float | None, fmt: str) -> str:
 
 
 def _pose_rows(results, setting, section, fmt, bold, theta_within, paper):
+  with_bn = any('bn_stats' in r for r in results.values())
   rows = []
   for method, by_setting in results.items():
     r = by_setting.get(setting)
@@ -225,12 +226,13 @@ def _pose_rows(results, setting, section, fmt, bold, theta_within, paper):
                  cis.get(a, {}).get('mean')) for a in POSE_AXES]
     if theta_within:
       cells += [_share(stats.get('theta_within_5'), fmt), _share(stats.get('theta_within_10'), fmt)]
-    rows.append(_row([_name(_display_name(method, by_setting), fmt)] + cells, fmt))
+    bn = [str(by_setting.get('bn_stats', _MISSING[fmt]))] if with_bn else []
+    rows.append(_row([_name(_display_name(method, by_setting), fmt)] + bn + cells, fmt))
   if paper:
     if fmt == 'latex' and rows:
       rows.append(r'\addlinespace')
     for method, axes in PAPER_POSE[setting][section].items():
-      cells = [_pm(m, s, fmt, False) for m, s in axes]
+      cells = ([_MISSING[fmt]] if with_bn else []) + [_pm(m, s, fmt, False) for m, s in axes]
       if theta_within:
         cells += [_MISSING[fmt]] * 2
       rows.append(_row([_name(f'{method} (paper)', fmt)] + cells, fmt))
@@ -254,7 +256,9 @@ def pose_table(results: Mapping[str, Mapping[str, Mapping]], setting: str = 'uns
   sections = [(t, _pose_rows(results, setting, s, fmt, bold, theta_within, paper))
               for s, t in SECTIONS]
   if fmt == 'markdown':
-    header = ['Method', 'y error (mm)', 'z error (mm)', 'θ error (°)']
+    with_bn = any('bn_stats' in r for r in results.values())
+    header = ['Method'] + (['BN statistics'] if with_bn else []) + [
+        'y error (mm)', 'z error (mm)', 'θ error (°)']
     header += ['θ within 5° (%)', 'θ within 10° (%)'] if theta_within else []
     blank = [''] * (len(header) - 1)
     lines = [f'In-hand pose estimation errors for {title} (signed error, mean ± std)', '',
@@ -262,8 +266,9 @@ def pose_table(results: Mapping[str, Mapping[str, Mapping]], setting: str = 'uns
     for section_title, rows in sections:
       lines += [_row([f'**{section_title}**'] + blank, fmt), *rows]
     return '\n'.join(lines) + '\n'
-  num_cols = 4 + 2 * theta_within
-  header = [r'\textbf{Method}', r'$y$ Error (mm)', r'$z$ Error (mm)', r'$\theta$ Error ($^{\circ}$)']
+  with_bn = any('bn_stats' in r for r in results.values())
+  num_cols = 4 + 2 * theta_within + with_bn
+  header = [r'\textbf{Method}'] + (['BN'] if with_bn else []) + [r'$y$ Error (mm)', r'$z$ Error (mm)', r'$\theta$ Error ($^{\circ}$)']
   header += [r'$\theta$ within $5^{\circ}$ (\%)', r'$\theta$ within $10^{\circ}$ (\%)'] if theta_within else []
   caption = caption or f'In-Hand Pose Estimation Errors for {title}'
   label = label or f'tab:ihp_{setting}'

@@ -4,7 +4,7 @@ r"""CTTP against the paper's baselines (experiments/baselines.py), one preset pe
   cttp-baselines --preset paper --data-dir DATA --workdir runs/baselines_paper \
       --imagenet-weights converted/resnet50_torchvision        # GPU
 
-CTTP trains `train_config` at its own length with `seed`; the T3 baselines are
+CTTP trains `train_config` at its own length with each of `seeds`; the T3 baselines are
 the T3 config `t3` (an argument of cttp_jax/configs/t3.py, which holds the
 steps and batch of each size), pretrained in each mode.
 Expected (demo): the figures of docs/baselines.md (CTTP 57.4 % within / 33.3 % across
@@ -16,7 +16,7 @@ from experiments.configs import common
 
 def get_config(arg=None):
   c = common.preset_config(arg)
-  c.seed = 42
+  c.seeds = (42,) if c.preset == "tiny" else (42, 43, 44)
   # The argument of cttp_jax/configs/t3.py; tiny T3 sees the tiny dataset's 16 px.
   c.t3 = {"demo": "size=demo", "tiny": "size=tiny,image_size=16", "paper": "size=paper"}[c.preset]
   # BatchNorm statistics beside each method's own (evaluation/bn_stats.py): CTTP keeps
