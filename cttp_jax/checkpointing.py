@@ -18,7 +18,7 @@ from cttp_jax import metrics_writer
 ITEMS = ("state", "data", "config")
 # Config sections of evaluation only: they change neither training nor features,
 # so a run resumes whatever they say ("eval": runs saved before config.evals).
-EVAL_KEYS = ("evals", "eval_batch_size", "eval")
+EVAL_KEYS = ("evals", "eval_batch_size", "eval", "train_evals")
 
 
 class ConfigMismatch(ValueError):

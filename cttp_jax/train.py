@@ -195,6 +195,27 @@ def input_config(config: ml_collections.ConfigDict) -> pipeline.InputConfig:
                               num_threads=d.num_threads, prefetch=d.prefetch)
 
 
+def periodic_evals(config: ml_collections.ConfigDict, ds: dataset_lib.PairedDataset,
+                   model: cttp_lib.CTTPModel) -> training_loop.EvalHook:
+  """An eval hook running the evaluators config.train_evals.names (entries of
+  config.evals) on the first config.train_evals.max_examples rows of each split
+  they read, with the current state's encoder; their flat figures (registry.summarise)
+  are logged as `eval/<figure>` beside the training metrics, for learning curves."""
+  from cttp_jax import inference  # pylint: disable=g-import-not-at-top  (inference imports train)
+  from cttp_jax.evaluation import registry  # pylint: disable=g-import-not-at-top
+  evals = registry.select(config.evals, config.train_evals.names)
+  registry.check(evals)  # Before training starts.
+
+  def hook(step, state):
+    del step
+    encoder = inference.from_state(model, state, config)
+    results = registry.run_evals(encoder, ds, evals, batch_size=config.eval_batch_size,
+                                 max_examples=config.train_evals.max_examples)
+    return {f"eval/{k}": v for k, v in registry.summarise(results).items()}
+
+  return hook
+
+
 def train(config: ml_collections.ConfigDict, workdir: str,
           eval_hook: training_loop.EvalHook | None = None) -> dict[str, Any]:
   """Trains (or resumes) a CTTP run in `workdir`; returns a summary dict.
@@ -214,6 +235,8 @@ def train(config: ml_collections.ConfigDict, workdir: str,
 
   model = create_model(config)
   tx = make_optimizer(config, steps)
+  if eval_hook is None and config.get("train_evals") and config.train_evals.names:
+    eval_hook = periodic_evals(config, ds, model)
   os.makedirs(workdir, exist_ok=True)
   data_iter = iter(pipeline.train_dataset(ds, config.data.train_split, input_config(config)))
   result = training_loop.run(

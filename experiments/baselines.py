@@ -235,4 +235,4 @@ def run() -> None:
 
 
 if __name__ == "__main__":
-  main(sys.argv[1:])
+  run()

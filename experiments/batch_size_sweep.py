@@ -134,4 +134,4 @@ def run() -> None:
 
 
 if __name__ == "__main__":
-  main(sys.argv[1:])
+  run()

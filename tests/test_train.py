@@ -260,3 +260,18 @@ def test_paper_config_is_the_authors_setting():
   assert c.model.share_encoder and c.model.bn_mode == "per_sensor"
   assert (c.model.head_hidden_dim, c.model.head_out_dim) == (2048, 64)
   assert demo.get_config().data.image_size < 224
+
+
+def test_periodic_evals_are_logged_as_learning_curves(tiny_dataset_dir, tmp_path):
+  """config.train_evals runs evaluators during training; their figures land in metrics.jsonl."""
+  config = _tiny_config(tiny_dataset_dir, num_examples=160, log_every_steps=5,
+                        checkpoint_every_steps=10)
+  config.train_evals.names = ("knn", "retrieval")
+  config.train_evals.max_examples = 48
+  train.train(config, str(tmp_path))
+  logged = [m for m in metrics_writer.read_metrics(str(tmp_path)) if "eval/retrieval/z_R@1" in m]
+  assert [m["step"] for m in logged] == [5, 10]
+  assert all(0 <= m["eval/unseen_grasps/knn_within"] <= 100 for m in logged)
+  config.train_evals.names = ("bogus",)
+  with pytest.raises(ValueError, match="unknown evaluator 'bogus'"):
+    train.train(config, str(tmp_path / "other"))

@@ -67,6 +67,9 @@ def base_config() -> ml_collections.ConfigDict:
 
   c.eval_batch_size = 128  # Rows per embedding call when evaluating.
   c.evals = evals_config()
+  # Evaluators of c.evals run during training at every log step, on the first
+  # max_examples rows of each split they read (learning curves); none by default.
+  c.train_evals = ml_collections.ConfigDict({"names": (), "max_examples": 256})
   return c
 
 

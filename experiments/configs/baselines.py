@@ -7,8 +7,9 @@ r"""CTTP against the paper's baselines (experiments/baselines.py), one preset pe
 CTTP trains `train_config` at its own length with each of `seeds`; the T3 baselines are
 the T3 config `t3` (an argument of cttp_jax/configs/t3.py, which holds the
 steps and batch of each size), pretrained in each mode.
-Expected (demo): the figures of docs/baselines.md (CTTP 57.4 % within / 33.3 % across
-sensors on unseen grasps), in about 7 minutes on a 2-core CPU with --cttp-run runs/demo.
+Expected (demo): the figures of docs/baselines.md (three seeds per method, each method
+under its own and one other BatchNorm-statistics mode); see that page for the measured
+time on a 2-core CPU.
 """
 
 from experiments.configs import common
