@@ -10,10 +10,11 @@ import pytest
 
 from cttp_jax import inference
 from cttp_jax import train as train_lib
+from cttp_jax.configs import loader
 from cttp_jax.configs import tiny
 from cttp_jax.data import dataset as dataset_lib
 from cttp_jax.evaluation import bn_stats, encoders, features
-from cttp_jax.models import convert, resnet, t3 as t3_lib
+from cttp_jax.models import convert, resnet
 from cttp_jax.models import cttp as cttp_lib
 
 S = 16
@@ -166,7 +167,8 @@ def test_shared_keeps_layers_only_one_sensor_calls():
 
 
 def test_modes_that_do_not_apply_are_refused():
-  t3_encoder = encoders.t3({}, t3_lib.t3_tiny_config(), 'mae', {})
+  t3 = loader.load_config(loader.config_path('t3') + ':size=tiny')
+  t3_encoder = encoders.t3({}, dict(t3.model.to_dict(), image_size=t3.data.image_size), 'mae', {})
   assert bn_stats.bn_stats_mode(t3_encoder) == 'none'
   assert bn_stats.with_bn_stats(t3_encoder, 'none') is t3_encoder
   with pytest.raises(ValueError, match='t3_mae'):
