@@ -11,7 +11,6 @@ from __future__ import annotations
 
 import dataclasses
 import functools
-import json
 import os
 from typing import Any, Callable, Mapping
 
@@ -21,6 +20,7 @@ import ml_collections
 import numpy as np
 
 from cttp_jax import checkpointing
+from cttp_jax import metrics_writer
 from cttp_jax import train as train_lib
 from cttp_jax.models import cttp as cttp_lib
 
@@ -82,7 +82,6 @@ class TrainedEncoder:
   def identity(self) -> dict[str, Any]:
     """Names this encoder exactly: its training config and checkpoint step
     (and the BatchNorm statistics mode, when one was chosen)."""
-    from cttp_jax import metrics_writer  # pylint: disable=g-import-not-at-top
     config = metrics_writer.config_to_dict(self.config)
     for key in checkpointing.EVAL_KEYS:  # Evaluation settings do not change the features.
       config.pop(key, None)
@@ -156,11 +155,7 @@ def batched_embed(fn, variables, images: np.ndarray, sensor: str, batch_size: in
 
 def load_run(workdir: str, step: int | None = None) -> TrainedEncoder:
   """The encoder of run `workdir` at `step` (default: its latest checkpoint)."""
-  config_path = os.path.join(workdir, "config.json")
-  if not os.path.exists(config_path):
-    raise FileNotFoundError(f"{workdir}: not a training run (no config.json)")
-  with open(config_path) as f:
-    config = ml_collections.ConfigDict(json.load(f))
+  config = metrics_writer.read_config(workdir)
   model = train_lib.create_model(config)
   tx = train_lib.make_optimizer(config, total_steps=1)  # Only its state's structure matters.
   abstract = jax.eval_shape(lambda: train_lib.init_state(model, tx, config))

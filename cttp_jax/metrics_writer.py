@@ -23,6 +23,15 @@ def write_config(workdir: str, config: ml_collections.ConfigDict) -> None:
   io_util.write_json_atomic(os.path.join(workdir, CONFIG_FILE), config_to_dict(config))
 
 
+def read_config(workdir: str) -> ml_collections.ConfigDict:
+  """The config a run in `workdir` was started with (its config.json)."""
+  path = os.path.join(workdir, CONFIG_FILE)
+  if not os.path.exists(path):
+    raise FileNotFoundError(f"{workdir}: not a training run (no {CONFIG_FILE})")
+  with open(path) as f:
+    return ml_collections.ConfigDict(json.load(f))
+
+
 def read_metrics(workdir: str) -> list[dict[str, Any]]:
   path = os.path.join(workdir, METRICS_FILE)
   if not os.path.exists(path):

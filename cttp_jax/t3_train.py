@@ -16,7 +16,6 @@ uses exactly the values it started with.
 from __future__ import annotations
 
 import functools
-import json
 import os
 from typing import Any, Callable, Mapping
 
@@ -28,6 +27,7 @@ import numpy as np
 import optax
 
 from cttp_jax import checkpointing
+from cttp_jax import metrics_writer
 from cttp_jax import train as train_lib
 from cttp_jax import training_loop
 from cttp_jax.data import dataset as dataset_lib
@@ -149,11 +149,7 @@ def train(config: ml_collections.ConfigDict, workdir: str,
 def load_backbone(workdir: str, step: int | None = None) -> tuple[Any, ml_collections.ConfigDict, int]:
   """(T3Model params, the run's config, step) from run `workdir`'s checkpoint
   (default: the latest)."""
-  config_file = os.path.join(workdir, "config.json")
-  if not os.path.exists(config_file):
-    raise FileNotFoundError(f"{workdir}: not a training run (no config.json)")
-  with open(config_file) as f:
-    config = ml_collections.ConfigDict(json.load(f))
+  config = metrics_writer.read_config(workdir)
   pretrainer = pretrainer_lib.make_pretrainer(config)
   tx = train_lib.make_optimizer(config, total_steps=1)  # Only its state's structure matters.
   abstract = jax.eval_shape(state_initializer(pretrainer, tx, config, (np.zeros(3), np.ones(3))))
