@@ -56,6 +56,18 @@ def run_config(sweep: ml_collections.ConfigDict, data_dir: str, batch_size: int,
                                 num_examples=examples_per_run(sweep, num_train))
 
 
+def run_summary(variants: dict) -> dict[str, float]:
+  """One run's flat figures: its own BatchNorm statistics' unprefixed, every other
+  mode's prefixed by the mode (`shared/unseen_grasps/within`)."""
+  own = next(iter(variants.values()))
+  summary = registry.summarise(own)
+  for variant in variants.values():
+    if variant["bn_stats"] != own["bn_stats"]:
+      summary.update({f"{variant['bn_stats']}/{k}": v
+                      for k, v in registry.summarise(variant).items()})
+  return summary
+
+
 def main(argv=None) -> None:
   parser = common.make_parser("cttp-sweep", __doc__)
   parser.add_argument("--batch-sizes", type=_sizes, help="e.g. 16,32,64,128,256")
@@ -83,12 +95,7 @@ def main(argv=None) -> None:
       variants = common.evaluate_run(run_dir, ds, config, bn_modes=sweep.bn_modes,
                                      other_mode_evals=sweep.other_mode_evals)
       results = next(iter(variants.values()))  # The run's own BatchNorm statistics.
-      summary = registry.summarise(results)
-      for variant in variants.values():  # Other BatchNorm modes, prefixed by the mode.
-        if variant["bn_stats"] != results["bn_stats"]:
-          summary.update({f"{variant['bn_stats']}/{k}": v
-                          for k, v in registry.summarise(variant).items()})
-      summaries.setdefault(bs, []).append(summary)
+      summaries.setdefault(bs, []).append(run_summary(variants))
       steps[bs] = train.total_steps(config, num_train)
       run_dirs.setdefault(bs, []).append(run_dir)
       print(f"[sweep] batch {bs} seed {seed}: {evaluate.summary_line(results)} "
