@@ -99,11 +99,12 @@ def evaluate_methods(methods: dict, ds, config, preset, seed_dir: str, start: fl
   return results, panels
 
 
-def _mean_and_interval(values, intervals):
+def _mean_and_interval(values, intervals, bounds=(-np.inf, np.inf)):
   """(mean, 95% interval of the mean) over seeds: claims.mean_interval of the values with
-  each seed's bootstrap half-width."""
+  each seed's bootstrap half-width, clipped to `bounds` (an accuracy's [0, 1])."""
   halfwidths = [(high - low) / 2 for low, high in intervals]
-  return float(np.mean(values)), list(claims.mean_interval(values, halfwidths))
+  low, high = claims.mean_interval(values, halfwidths)
+  return float(np.mean(values)), [float(max(low, bounds[0])), float(min(high, bounds[1]))]
 
 
 def seed_mean_classification(runs: list[Mapping]) -> dict:
@@ -115,7 +116,7 @@ def seed_mean_classification(runs: list[Mapping]) -> dict:
     entry = {"chance_uniform": parts[0]["chance_uniform"], "seeds": len(runs)}
     for kind in ("within", "across"):
       entry[kind], entry[f"{kind}_ci95"] = _mean_and_interval(
-          [p[kind] for p in parts], [p[f"{kind}_ci95"] for p in parts])
+          [p[kind] for p in parts], [p[f"{kind}_ci95"] for p in parts], bounds=(0.0, 1.0))
       entry[f"{kind}_per_seed"] = [p[kind] for p in parts]
     out[setting] = entry
   return out
