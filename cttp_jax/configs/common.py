@@ -10,6 +10,7 @@ Each config file's `get_config(arg)` reads `arg` with `loader.parse_arg`:
 
 import ml_collections
 
+from cttp_jax import names
 from cttp_jax.configs import loader
 
 
@@ -34,7 +35,7 @@ def base_config() -> ml_collections.ConfigDict:
 
   c.model = ml_collections.ConfigDict()
   c.model.encoder = ml_collections.ConfigDict({"name": "resnet50", "width": 64})
-  c.model.sensors = ("bubble", "gelslim")
+  c.model.sensors = names.SENSORS
   c.model.share_encoder = True  # One ResNet for both sensors, as the authors.
   c.model.bn_mode = "per_sensor"  # Encoder called once per sensor batch.
   # Running BatchNorm statistics per sensor, so evaluation normalises each

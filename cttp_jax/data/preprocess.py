@@ -16,9 +16,10 @@ import cv2
 import grain
 import numpy as np
 
+from cttp_jax import names
 from cttp_jax.data import stats as stats_lib
 
-POSE_KEYS = ("y_mm", "z_mm", "theta_deg")
+POSE_KEYS = names.POSE_FIELDS
 
 
 def _resize(image: np.ndarray, size: int) -> np.ndarray:
@@ -86,7 +87,7 @@ class PairedAugment(grain.transforms.RandomMap):
   def random_map(self, example: dict[str, np.ndarray], rng: np.random.Generator):
     k, flip = int(rng.integers(4)), bool(rng.integers(2))
     out = dict(example)
-    for key in ("bubble", "gelslim"):
+    for key in names.SENSORS:
       x = np.rot90(example[key], k, axes=(0, 1))
       out[key] = np.ascontiguousarray(x[:, ::-1] if flip else x)
     return out

@@ -21,11 +21,12 @@ from typing import Any, Mapping, Protocol, Sequence
 
 import numpy as np
 
+from cttp_jax import names
 from cttp_jax.data import dataset as dataset_lib
 from cttp_jax.data import pipeline
 from cttp_jax import io_util
 
-SENSORS = ("bubble", "gelslim")
+SENSORS = names.SENSORS
 LABELS = ("tool", "finger", "pose", "grasp_id")
 
 

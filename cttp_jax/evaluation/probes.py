@@ -27,10 +27,11 @@ import jax.numpy as jnp
 import numpy as np
 import optax
 
+from cttp_jax import names
 from cttp_jax.evaluation import bootstrap
 from cttp_jax.models.heads import MLPHead
 
-POSE_AXES = ('y_mm', 'z_mm', 'theta_deg')
+POSE_AXES = names.POSE_FIELDS
 DIRECTIONS = {'B->B': ('bubble', 'bubble'), 'G->G': ('gelslim', 'gelslim'),
               'B->G': ('bubble', 'gelslim'), 'G->B': ('gelslim', 'bubble')}
 MEANS = {'within': ('B->B', 'G->G'), 'across': ('B->G', 'G->B')}
@@ -234,7 +235,7 @@ def cross_sensor_classification(train_b: Mapping, train_g: Mapping, test_b: Mapp
   boot_kw = dict(num_samples=bootstrap_samples, seed=seed)
   out: dict[str, Any] = {}
   correct = {}
-  for src in ('bubble', 'gelslim'):
+  for src in names.SENSORS:
     train_idx, _, classes = remap_labels(train[src]['tool'])
     if num_classes is not None and num_classes != len(classes):
       raise ValueError(f'Expected {num_classes} classes, {src} train has {len(classes)}.')
@@ -351,7 +352,7 @@ def cross_sensor_pose(train_b: Mapping, train_g: Mapping, test_b: Mapping, test_
   boot_kw = dict(num_samples=bootstrap_samples, seed=seed)
   out: dict[str, Any] = {}
   errors, grasps = {}, {}
-  for src in ('bubble', 'gelslim'):
+  for src in names.SENSORS:
     heads = fit_pose_per_finger(train[src], key, seed=seed, **pose_kw)
     for direction, (s, dst) in DIRECTIONS.items():
       if s == src:

@@ -18,10 +18,12 @@ from __future__ import annotations
 
 from typing import Any, Mapping, Sequence
 
+from cttp_jax import names
+
 SETTINGS = ('unseen_grasps', 'unseen_tools')
 SETTING_TITLES = {'unseen_grasps': 'Unseen Grasps', 'unseen_tools': 'Unseen Tools'}
 SECTIONS = (('within', 'Generalization Within Sensor'), ('across', 'Generalization Across Sensors'))
-POSE_AXES = ('y_mm', 'z_mm', 'theta_deg')
+POSE_AXES = names.POSE_FIELDS
 LATEX_PREAMBLE = ('% Needs \\usepackage{tabularx,booktabs} and '
                   '\\newcolumntype{Y}{>{\\centering\\arraybackslash}X}')
 

@@ -26,6 +26,8 @@ import flax.linen as nn
 import jax.numpy as jnp
 import numpy as np
 
+from cttp_jax import names
+
 # MAE/timm initialise every Linear with xavier_uniform and zero bias.
 dense_init = nn.initializers.xavier_uniform()
 # MAE's cls and mask tokens: normal(std=0.02).
@@ -160,7 +162,7 @@ class T3Model(nn.Module):
   trunk_depth: int = 9
   mlp_ratio: float = 4.0
   posemb: str = 'sincos2d'
-  sensors: tuple[str, ...] = ('bubble', 'gelslim')
+  sensors: tuple[str, ...] = names.SENSORS
   dtype: Any = jnp.float32
 
   def setup(self):
