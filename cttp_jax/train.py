@@ -21,6 +21,7 @@ import optax
 from jax.sharding import Mesh
 
 from cttp_jax import losses
+from cttp_jax import metrics_writer
 from cttp_jax import training_loop
 from cttp_jax.data import dataset as dataset_lib
 from cttp_jax.data import pipeline
@@ -244,6 +245,11 @@ def train(config: ml_collections.ConfigDict, workdir: str,
       step_fn=compile_step(model, tx, config.loss.name, mesh), data_iter=data_iter,
       num_steps=steps, prepare_batch=lambda batch: shard_batch(batch, mesh, model.sensors),
       mesh=mesh, eval_hook=eval_hook, desc="cttp-train")
-  return {"steps": steps, "start_step": result.start_step,
-          "final_loss": result.last_metrics.get("loss"), "workdir": workdir,
-          "state": result.state}
+  summary = {"steps": steps, "start_step": result.start_step,
+             "final_loss": result.last_metrics.get("loss"), "workdir": workdir,
+             "state": result.state}
+  if config.get("train_evals") and config.train_evals.names and jax.process_index() == 0:
+    from cttp_jax.evaluation import plots  # pylint: disable=g-import-not-at-top
+    summary["learning_curves"] = plots.learning_curves(
+        metrics_writer.read_metrics(workdir), os.path.join(workdir, "learning_curves.png"))
+  return summary

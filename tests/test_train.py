@@ -272,6 +272,7 @@ def test_periodic_evals_are_logged_as_learning_curves(tiny_dataset_dir, tmp_path
   logged = [m for m in metrics_writer.read_metrics(str(tmp_path)) if "eval/retrieval/z_R@1" in m]
   assert [m["step"] for m in logged] == [5, 10]
   assert all(0 <= m["eval/unseen_grasps/knn_within"] <= 100 for m in logged)
+  assert os.path.getsize(os.path.join(str(tmp_path), "learning_curves.png")) > 0
   config.train_evals.names = ("bogus",)
   with pytest.raises(ValueError, match="unknown evaluator 'bogus'"):
     train.train(config, str(tmp_path / "other"))

@@ -46,3 +46,26 @@ def grouped_accuracy_bars(series: Mapping[str, Mapping[str, tuple]], path: str, 
   ax.set_title(title)
   fig.tight_layout()
   return io_util.save_figure(fig, path, dpi=120, tight=False)
+
+
+def learning_curves(metrics, path: str, prefix: str = "eval/", title: str = "") -> str | None:
+  """One panel per figure logged as `<prefix><figure>` (config.train_evals), against the
+  training step, beside the training loss; None when nothing was logged with `prefix`."""
+  keys = sorted({k for m in metrics for k in m if k.startswith(prefix)})
+  if not keys:
+    return None
+  panels = ["loss"] + keys
+  cols = min(4, len(panels))
+  rows = -(-len(panels) // cols)
+  fig, axes = plt.subplots(rows, cols, figsize=(3.2 * cols, 2.6 * rows), squeeze=False)
+  for ax, key in zip(axes.flat, panels):
+    points = [(m["step"], m[key]) for m in metrics if key in m]
+    ax.plot(*zip(*points), "-o", markersize=2.5)
+    ax.set_title(key[len(prefix):] if key.startswith(prefix) else key, fontsize=8)
+    ax.set_xlabel("step", fontsize=8)
+    ax.tick_params(labelsize=7)
+  for ax in list(axes.flat)[len(panels):]:
+    ax.axis("off")
+  fig.suptitle(title or "Learning curves (evaluators on a fixed subset)", fontsize=10)
+  fig.tight_layout()
+  return io_util.save_figure(fig, path, dpi=110, tight=False)
