@@ -43,9 +43,21 @@ def _sizes(text: str) -> tuple[int, ...]:
   return sizes
 
 
-def examples_per_run(sweep: ml_collections.ConfigDict, num_train: int) -> int:
-  """Pairs every run sees, whatever its batch size: `sweep.epochs` passes over train."""
-  return int(round(sweep.epochs * num_train))
+SCHEDULES = ("examples", "steps")
+
+
+def examples_per_run(sweep: ml_collections.ConfigDict, num_train: int,
+                     batch_size: int | None = None) -> int:
+  """Pairs a run sees. Schedule 'examples' (the paper's): `sweep.epochs` passes over
+  train whatever the batch size, so larger batches take fewer steps. Schedule 'steps':
+  every batch size takes the steps that batch `sweep.reference_batch` takes under
+  'examples', so larger batches see more pairs and the number of updates is held."""
+  examples = int(round(sweep.epochs * num_train))
+  if sweep.schedule == "examples" or batch_size is None:
+    return examples
+  if sweep.schedule != "steps":
+    raise ValueError(f"sweep schedule must be one of {SCHEDULES}, got {sweep.schedule!r}")
+  return (examples // sweep.reference_batch) * batch_size
 
 
 def run_config(sweep: ml_collections.ConfigDict, data_dir: str, batch_size: int, seed: int,
@@ -53,7 +65,13 @@ def run_config(sweep: ml_collections.ConfigDict, data_dir: str, batch_size: int,
   """The training config of one run, from the training config's own arguments."""
   return common.training_config(sweep.train_config, [f"data.dir={data_dir}"],
                                 batch_size=batch_size, seed=seed,
-                                num_examples=examples_per_run(sweep, num_train))
+                                num_examples=examples_per_run(sweep, num_train, batch_size))
+
+
+def run_name(sweep: ml_collections.ConfigDict, batch_size: int, seed: int) -> str:
+  """A run's folder under WORKDIR/runs; schedule 'steps' runs are kept apart."""
+  suffix = "" if sweep.schedule == "examples" else f"_{sweep.schedule}"
+  return f"bs{batch_size}_seed{seed}{suffix}"
 
 
 def run_summary(variants: dict) -> dict[str, float]:
@@ -72,8 +90,13 @@ def main(argv=None) -> None:
   parser = common.make_parser("cttp-sweep", __doc__)
   parser.add_argument("--batch-sizes", type=_sizes, help="e.g. 16,32,64,128,256")
   parser.add_argument("--seeds", type=_sizes, help="e.g. 42,43,44 for error bars")
+  parser.add_argument("--schedule", choices=SCHEDULES,
+                      help="examples: the same pairs per run (the paper's, default); steps: the "
+                           "same optimiser steps per run (those of the preset's reference batch)")
   args = parser.parse_args(argv)
   sweep = common.load_preset("sweep", args.preset, "cttp-sweep")
+  if args.schedule:
+    sweep.schedule = args.schedule
 
   start = time.perf_counter()
   workdir = os.path.abspath(args.workdir)
@@ -89,7 +112,7 @@ def main(argv=None) -> None:
     for seed in seeds:
       if num_train < bs:
         raise SystemExit(f"cttp-sweep: error: batch size {bs} exceeds the {num_train} train pairs")
-      run_dir = os.path.join(workdir, "runs", f"bs{bs}_seed{seed}")
+      run_dir = os.path.join(workdir, "runs", run_name(sweep, bs, seed))
       config = run_config(sweep, ds.directory, bs, seed, num_train)
       common.train_run(config, run_dir)
       variants = common.evaluate_run(run_dir, ds, config, bn_modes=sweep.bn_modes,
@@ -116,6 +139,7 @@ def main(argv=None) -> None:
   meta = {"preset": sweep.preset, "dataset": ds.directory,
           "source": ds.metadata.get("source", "real"),
           "examples_per_run": examples_per_run(sweep, num_train), "steps": steps,
+          "schedule": sweep.schedule, "reference_batch": sweep.reference_batch,
           "seeds": list(seeds), "batch_sizes": list(batch_sizes),
           "probe": {k: probe[k] for k in ("learning_rate", "epochs", "batch_size")},
           "runs": run_dirs}

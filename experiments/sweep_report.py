@@ -159,10 +159,16 @@ def markdown_report(summaries: Mapping[int, Sequence[Mapping[str, float]]], meta
   sizes = sorted(agg)
   seeds = agg[sizes[0]]["unseen_grasps/within"][2]
   cell = lambda bs, k, fmt="{:.1f}": _cell(summaries, bs, k, fmt)
+  if meta.get("schedule", "examples") == "steps":
+    length = (f"Schedule 'steps': every run took {meta['steps'][sizes[0]]} optimiser steps (those "
+              f"of batch {meta['reference_batch']} over {meta['examples_per_run']:,} pairs), so "
+              f"larger batches saw more pairs")
+  else:
+    length = (f"Every run saw {meta['examples_per_run']:,} training pairs (so batch {sizes[0]} "
+              f"took {meta['steps'][sizes[0]]} steps and batch {sizes[-1]} took "
+              f"{meta['steps'][sizes[-1]]})")
   lines = [f"# CTTP batch-size sweep ({meta['preset']} preset)", "",
-           f"Dataset: `{meta['dataset']}` ({meta['source']} data). Every run saw "
-           f"{meta['examples_per_run']:,} training pairs (so batch {sizes[0]} took "
-           f"{meta['steps'][sizes[0]]} steps and batch {sizes[-1]} took {meta['steps'][sizes[-1]]}); "
+           f"Dataset: `{meta['dataset']}` ({meta['source']} data). {length}; "
            f"{seeds} seed(s) per batch size ({', '.join(str(s) for s in meta['seeds'])}); "
            f"linear probe on h with lr {meta['probe']['learning_rate']}, "
            f"{meta['probe']['epochs']} epochs, batch {meta['probe']['batch_size']}.", "",

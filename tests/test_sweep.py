@@ -121,3 +121,19 @@ def test_verdict_uses_the_three_words():
   found = sweep.claim_results(_summaries([60, 70, 75, 80, 85], [80, 82, 84, 83, 57]))
   assert found["unseen_tools/across drops"]["largest_mean"] == pytest.approx(57.0)
   assert found["unseen_tools/across drops"]["smaller_mean"] == pytest.approx(82.25)
+
+
+def test_steps_schedule_holds_the_number_of_updates():
+  """Schedule 'steps' on the 1,206-pair demo split at 10 epochs: batch 128 takes
+  12,060 // 128 = 94 steps under 'examples', so every batch size takes 94 steps."""
+  sweep = common.load_preset("sweep", "demo", "test")
+  assert batch_size_sweep.examples_per_run(sweep, 1206, 16) == 12060  # 'examples': fixed pairs.
+  sweep.schedule = "steps"
+  for bs in (16, 128, 256):
+    config = batch_size_sweep.run_config(sweep, "/data", bs, 42, 1206)
+    assert config.train.num_examples == 94 * bs
+    assert config.train.num_examples // bs == 94
+  assert batch_size_sweep.run_name(sweep, 16, 42) == "bs16_seed42_steps"
+  sweep.schedule = "epochs"
+  with pytest.raises(ValueError, match="schedule must be one of"):
+    batch_size_sweep.examples_per_run(sweep, 1206, 16)

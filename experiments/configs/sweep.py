@@ -25,6 +25,10 @@ def get_config(arg=None):
   c.seeds = (42,) if c.preset == "tiny" else (42, 43, 44)
   # Passes over the train split per run: the authors' 100 epochs for the paper.
   c.epochs = {"demo": 10.0, "tiny": 1.0, "paper": 100.0}[c.preset]
+  # examples: every run sees epochs x the train split (the paper's fixed epochs); steps:
+  # every run takes the steps of `reference_batch` under 'examples' (cttp-sweep --schedule).
+  c.schedule = "examples"
+  c.reference_batch = 128  # The authors' batch.
   # BatchNorm statistics beside the run's own (evaluation/bn_stats.py), for the probe only.
   c.bn_modes = ("shared",)
   c.other_mode_evals = ("linear_probe",)
