@@ -4,10 +4,7 @@ statistics, eval hook and backbone, and kill-and-resume (slow)."""
 from __future__ import annotations
 
 import os
-import signal
-import subprocess
 import sys
-import time
 
 import jax
 import numpy as np
@@ -21,6 +18,7 @@ from cttp_jax import train
 from cttp_jax.configs import t3 as t3_configs
 from cttp_jax.data import dataset as dataset_lib
 from cttp_jax.models import t3_pretrainer
+from tests import kill_resume
 
 REPO = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
 CONFIG_ARG = "size=tiny,image_size=16"
@@ -112,16 +110,7 @@ def test_killed_t3_run_resumes_identically(tiny_dataset_dir, tmp_path, mode):
          f"--data-dir={tiny_dataset_dir}", f"--workdir={killed}",
          f"--config.train.num_steps={steps}", f"--config.train.checkpoint_every_steps={every}",
          "--config.train.log_every_steps=10"]
-  proc = subprocess.Popen(cmd, cwd=REPO, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
-  ckpt = os.path.join(killed, "checkpoints", str(2 * every))
-  deadline = time.time() + 300
-  while not os.path.isdir(ckpt) and time.time() < deadline and proc.poll() is None:
-    time.sleep(0.005)
-  proc.send_signal(signal.SIGKILL)
-  proc.wait()
-  saved = sorted(int(d) for d in os.listdir(os.path.join(killed, "checkpoints")) if d.isdigit())
-  assert saved and saved[-1] < steps, f"the run was not killed midway: {saved}"
-  subprocess.run(cmd, cwd=REPO, check=True, capture_output=True, timeout=600)
+  kill_resume.kill_midway_and_resume(cmd, killed, 2 * every, steps)
 
   reference = str(tmp_path / "reference")
   config = _config(tiny_dataset_dir, mode, num_steps=steps, checkpoint_every_steps=every,

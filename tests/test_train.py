@@ -5,11 +5,9 @@ from __future__ import annotations
 
 import json
 import os
-import signal
 import socket
 import subprocess
 import sys
-import time
 
 import jax
 import jax.numpy as jnp
@@ -23,6 +21,7 @@ from cttp_jax import train
 from cttp_jax.configs import demo
 from cttp_jax.configs import paper
 from cttp_jax.configs import tiny
+from tests import kill_resume
 
 SCRIPTS = os.path.join(os.path.dirname(__file__), "scripts")
 REPO = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
@@ -146,16 +145,7 @@ def test_killed_run_resumes_identically(tiny_dataset_dir, tmp_path):
   killed = str(tmp_path / "killed")
   cmd = [sys.executable, "-m", "cttp_jax.cli.train", f"--config={REPO}/cttp_jax/configs/tiny.py",
          f"--data-dir={tiny_dataset_dir}", f"--workdir={killed}"] + overrides
-  proc = subprocess.Popen(cmd, cwd=REPO, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
-  ckpt = os.path.join(killed, "checkpoints", str(2 * every))
-  deadline = time.time() + 300
-  while not os.path.isdir(ckpt) and time.time() < deadline and proc.poll() is None:
-    time.sleep(0.005)
-  proc.send_signal(signal.SIGKILL)
-  proc.wait()
-  saved = sorted(int(d) for d in os.listdir(os.path.join(killed, "checkpoints")) if d.isdigit())
-  assert saved and saved[-1] < steps, f"the run was not killed midway: {saved}"
-  subprocess.run(cmd, cwd=REPO, check=True, capture_output=True, timeout=600)
+  kill_resume.kill_midway_and_resume(cmd, killed, 2 * every, steps)
 
   reference = str(tmp_path / "reference")
   config = _tiny_config(tiny_dataset_dir, num_examples=16 * steps,
