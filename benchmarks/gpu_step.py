@@ -29,7 +29,6 @@ from __future__ import annotations
 
 import argparse
 import json
-import os
 import time
 
 # TFLOP/s by device kind substring: {compute: peak}.

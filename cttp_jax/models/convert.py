@@ -25,7 +25,6 @@ symmetric paddings already.
 """
 
 import functools
-import json
 import os
 import re
 from typing import Any, Callable, Mapping
