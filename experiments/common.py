@@ -17,7 +17,6 @@ from cttp_jax import inference
 from cttp_jax import train
 from cttp_jax.configs import loader
 from cttp_jax.data import dataset as dataset_lib
-from cttp_jax.data import stats as stats_lib
 from cttp_jax.evaluation import evaluate
 from cttp_jax.evaluation import features as features_lib
 from cttp_jax.evaluation import registry
@@ -79,9 +78,7 @@ def ensure_dataset(data_dir: str | None, workdir: str, dataset_config: str,
   from data_prep.builders.synthetic_touch import synthetic_touch_dataset_builder as b  # pylint: disable=g-import-not-at-top
   builder = b.Builder(config=dataset_config, data_dir=data_dir, num_workers=num_workers)
   builder.download_and_prepare()
-  ds = dataset_lib.open_dataset(str(builder.data_path))
-  stats_lib.load_or_compute_stats(ds)
-  return ds
+  return dataset_lib.open_dataset(str(builder.data_path))  # The build wrote cttp_stats.json.
 
 
 def train_run(config: ml_collections.ConfigDict, run_dir: str) -> None:
