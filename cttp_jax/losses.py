@@ -15,6 +15,8 @@ import jax.numpy as jnp
 _MASK = -1e9
 
 LOSSES = ('nt_xent', 'clip_infonce')
+# Not contrastive: the head's outputs read as tool logits (the supervised upper bounds).
+SUPERVISED = 'tool_cross_entropy'
 
 
 def l2_normalize(x, axis: int = -1, eps: float = 1e-12):
@@ -91,6 +93,16 @@ def contrastive_loss(name: str, z, temperature):
   if name == 'clip_infonce':
     return multi_sensor_clip_infonce(z, temperature)
   raise ValueError(f'Unknown contrastive loss {name!r}; expected one of {LOSSES}.')
+
+
+def tool_cross_entropy(logits, labels, sensor_weights):
+  """Mean softmax cross-entropy of [N, K, C] logits against [N] integer labels,
+  over the sensors k whose weight (a [K] vector of 0/1) is 1."""
+  _check_multi(logits)
+  per = -jnp.take_along_axis(jax.nn.log_softmax(logits, axis=-1),
+                             labels[:, None, None].astype(jnp.int32), axis=-1)[..., 0]
+  w = jnp.asarray(sensor_weights, logits.dtype)
+  return jnp.sum(per.mean(axis=0) * w) / jnp.sum(w)
 
 
 def similarity_stats(z):

@@ -111,9 +111,12 @@ def init_state(model: cttp_lib.CTTPModel, tx: optax.GradientTransformation,
 
 def train_step(state: TrainState, batch: Mapping[str, jax.Array], rng: jax.Array, *,
                model: cttp_lib.CTTPModel, tx: optax.GradientTransformation,
-               loss_name: str) -> tuple[TrainState, dict[str, jax.Array]]:
-  """One contrastive update. Pure: the same inputs give the same outputs.
+               loss_name: str, supervised_sensors: tuple[str, ...] = ()
+               ) -> tuple[TrainState, dict[str, jax.Array]]:
+  """One update. Pure: the same inputs give the same outputs.
 
+  Contrastive, or with loss_name losses.SUPERVISED the head's outputs are tool
+  logits against batch['tool'], on the sensors `supervised_sensors` only.
   A non-finite loss or gradient leaves the state unchanged and sets
   metrics['nonfinite'], so no NaN ever reaches parameters or checkpoints.
   """
@@ -124,7 +127,11 @@ def train_step(state: TrainState, batch: Mapping[str, jax.Array], rng: jax.Array
   def loss_fn(params):
     out, batch_stats = cttp_lib.apply_model(model, params, state.batch_stats, inputs, train=True)
     z = cttp_lib.stack_embeddings(out["z"], model.sensors)
-    loss = losses.contrastive_loss(loss_name, z, out["temperature"])
+    if loss_name == losses.SUPERVISED:
+      weights = [float(s in supervised_sensors) for s in model.sensors]
+      loss = losses.tool_cross_entropy(z, batch["tool"], weights)
+    else:
+      loss = losses.contrastive_loss(loss_name, z, out["temperature"])
     return loss, (batch_stats, z, out["temperature"])
 
   (loss, (batch_stats, z, temperature)), grads = jax.value_and_grad(loss_fn, has_aux=True)(
@@ -143,7 +150,7 @@ def train_step(state: TrainState, batch: Mapping[str, jax.Array], rng: jax.Array
   return new_state, metrics
 
 
-def compile_step(model, tx, loss_name: str, mesh: Mesh):
+def compile_step(model, tx, loss_name: str, mesh: Mesh, supervised_sensors: tuple[str, ...] = ()):
   """jit(train_step) with the state replicated, the batch sharded, state donated.
 
   The rng for each step is folded from the state's key and step inside the
@@ -151,7 +158,8 @@ def compile_step(model, tx, loss_name: str, mesh: Mesh):
   """
   def step(state, batch):
     rng = jax.random.fold_in(jax.random.wrap_key_data(state.rng), state.step)
-    return train_step(state, batch, rng, model=model, tx=tx, loss_name=loss_name)
+    return train_step(state, batch, rng, model=model, tx=tx, loss_name=loss_name,
+                      supervised_sensors=supervised_sensors)
 
   return training_loop.jit_step(step, mesh)
 
@@ -188,6 +196,23 @@ def total_steps(config: ml_collections.ConfigDict, num_train_examples: int | Non
   return steps
 
 
+def supervised_sensors(config: ml_collections.ConfigDict, ds: dataset_lib.PairedDataset
+                       ) -> tuple[str, ...]:
+  """The sensors whose tool labels train a supervised run (config.loss.sensors,
+  default all); () for a contrastive run. Checks the head can hold every tool."""
+  if config.loss.name != losses.SUPERVISED:
+    return ()
+  sensors = tuple(config.loss.get("sensors", None) or config.model.sensors)
+  unknown = [s for s in sensors if s not in config.model.sensors]
+  if unknown:
+    raise ValueError(f"config.loss.sensors has {unknown}, not among config.model.sensors "
+                     f"{tuple(config.model.sensors)}")
+  if config.model.head_out_dim < len(ds.tool_names):
+    raise ValueError(f"config.model.head_out_dim is {config.model.head_out_dim}: a supervised "
+                     f"run needs one logit per tool ({len(ds.tool_names)} in {ds.directory})")
+  return sensors
+
+
 def input_config(config: ml_collections.ConfigDict) -> pipeline.InputConfig:
   d = config.data
   return pipeline.InputConfig(image_size=d.image_size,
@@ -197,21 +222,31 @@ def input_config(config: ml_collections.ConfigDict) -> pipeline.InputConfig:
 
 
 def periodic_evals(config: ml_collections.ConfigDict, ds: dataset_lib.PairedDataset,
-                   model: cttp_lib.CTTPModel) -> training_loop.EvalHook:
+                   model: cttp_lib.CTTPModel, num_steps: int) -> training_loop.EvalHook:
   """An eval hook running the evaluators config.train_evals.names (entries of
-  config.evals) on the first config.train_evals.max_examples rows of each split
-  they read, with the current state's encoder; their flat figures (registry.summarise)
+  config.evals) at every logged step (or at config.train_evals.num_points of them,
+  evenly spaced over the `num_steps`), on the first config.train_evals.max_examples rows of each split
+  they read (config.train_evals.split_map: read validation rows in place of the
+  unseen-grasps test split), with the current state's encoder; their flat figures (registry.summarise)
   are logged as `eval/<figure>` beside the training metrics, for learning curves."""
   from cttp_jax import inference  # pylint: disable=g-import-not-at-top  (inference imports train)
   from cttp_jax.evaluation import registry  # pylint: disable=g-import-not-at-top
   evals = registry.select(config.evals, config.train_evals.names)
   registry.check(evals)  # Before training starts.
 
+  points = config.train_evals.get("num_points", 0)
+  every = config.train.log_every_steps
+
   def hook(step, state):
-    del step
+    # With num_points, only at the log steps that cross one of `points` evenly
+    # spaced marks (and the last step), so the curves cost the same whatever the length.
+    if points and step != num_steps and (step * points) // num_steps == (
+        max(step - every, 0) * points) // num_steps:
+      return {}
     encoder = inference.from_state(model, state, config)
     results = registry.run_evals(encoder, ds, evals, batch_size=config.eval_batch_size,
-                                 max_examples=config.train_evals.max_examples)
+                                 max_examples=config.train_evals.max_examples,
+                                 split_map=dict(config.train_evals.get("split_map", {})))
     return {f"eval/{k}": v for k, v in registry.summarise(results).items()}
 
   return hook
@@ -237,13 +272,15 @@ def train(config: ml_collections.ConfigDict, workdir: str,
   model = create_model(config)
   tx = make_optimizer(config, steps)
   if eval_hook is None and config.get("train_evals") and config.train_evals.names:
-    eval_hook = periodic_evals(config, ds, model)
+    eval_hook = periodic_evals(config, ds, model, steps)
   os.makedirs(workdir, exist_ok=True)
   data_iter = iter(pipeline.train_dataset(ds, config.data.train_split, input_config(config)))
+  supervised = supervised_sensors(config, ds)
+  keys = model.sensors + (("tool",) if supervised else ())
   result = training_loop.run(
       config, workdir, init_state=lambda: init_state(model, tx, config),
-      step_fn=compile_step(model, tx, config.loss.name, mesh), data_iter=data_iter,
-      num_steps=steps, prepare_batch=lambda batch: shard_batch(batch, mesh, model.sensors),
+      step_fn=compile_step(model, tx, config.loss.name, mesh, supervised), data_iter=data_iter,
+      num_steps=steps, prepare_batch=lambda batch: shard_batch(batch, mesh, keys),
       mesh=mesh, eval_hook=eval_hook, desc="cttp-train")
   summary = {"steps": steps, "start_step": result.start_step,
              "final_loss": result.last_metrics.get("loss"), "workdir": workdir,

@@ -124,12 +124,16 @@ class _Logger:
 
   def log(self, done: int, host: list[dict[str, float]], state) -> dict[str, float]:
     elapsed = time.perf_counter() - self.window_start
-    record = dict(host[-1], step=done, compile_s=self.compile_s)
+    # train_s: this window's training seconds, beside eval_s (the eval hook's), so
+    # the curves' share of a run's time can be read back from metrics.jsonl.
+    record = dict(host[-1], step=done, compile_s=self.compile_s, train_s=elapsed)
     if self.window_steps:
       record["pairs_per_s"] = self.window_steps * self.batch_size / max(elapsed, 1e-9)
     record["loss"] = float(np.mean([m["loss"] for m in host]))
+    eval_start = time.perf_counter()
     extra = self.eval_hook(done, state) if self.eval_hook is not None else None
     if extra:
+      record["eval_s"] = time.perf_counter() - eval_start
       clash = sorted(set(extra) & set(record))
       if clash:
         raise ValueError(f"eval_hook returned metric names the training step uses: {clash}")

@@ -226,7 +226,7 @@ def build_parser() -> argparse.ArgumentParser:
   sub = parser.add_subparsers(dest="command", required=True)
 
   sim = sub.add_parser("simulate", help="render grasps and print the simulator's speed")
-  sim.add_argument("--config", default="full", help="simulator preset: tiny, demo or full")
+  sim.add_argument("--config", default="full", help="simulator preset: tiny, demo, large or full")
   sim.add_argument("--tools", help="comma-separated tool names (default: all 12)")
   sim.add_argument("--grasps", type=positive_int, default=10, help="grasps per tool")
   sim.set_defaults(fn=cmd_simulate)
@@ -234,7 +234,7 @@ def build_parser() -> argparse.ArgumentParser:
   build = sub.add_parser("build", help="build a TFDS dataset")
   build_sub = build.add_subparsers(dest="dataset", required=True)
   syn = build_sub.add_parser("synthetic", help="the simulated paired dataset")
-  syn.add_argument("--config", default="demo", help="tiny, demo or full")
+  syn.add_argument("--config", default="demo", help="tiny, demo, large or full")
   syn.add_argument("--data-dir", required=True, help="TFDS data directory to write into")
   syn.add_argument("--workers", type=positive_int, default=os.cpu_count() or 1,
                    help="rendering processes")
@@ -256,7 +256,7 @@ def build_parser() -> argparse.ArgumentParser:
 
   raw = sub.add_parser("simulate-raw",
                        help="write simulated grasps in the real Touch2Touch .pt layout (needs torch)")
-  raw.add_argument("--config", default="full", help="simulator preset: tiny, demo or full")
+  raw.add_argument("--config", default="full", help="simulator preset: tiny, demo, large or full")
   raw.add_argument("--out", required=True, help="folder to create (the manual dir to build from)")
   raw.add_argument("--tools", help="comma-separated tool names (default: all 12)")
   raw.add_argument("--grasps", type=positive_int, default=24, help="grasps per tool")

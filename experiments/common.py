@@ -61,13 +61,14 @@ def tsne_panel(title: str, eval_dir: str) -> tuple[str, dict, dict]:
 
 
 def ensure_dataset(data_dir: str | None, workdir: str, dataset_config: str,
-                   num_workers: int | None = None) -> dataset_lib.PairedDataset:
-  """The dataset at data_dir; without one, the simulated dataset in workdir/data
-  (built on first use, and again when the builder's version is newer than the
-  build's, through the same builder as `cttp-data build`)."""
+                   num_workers: int | None = None, build_dir: str | None = None
+                   ) -> dataset_lib.PairedDataset:
+  """The dataset at data_dir; without one, the simulated dataset in `build_dir`
+  (default workdir/data; built on first use, and again when the builder's version
+  is newer than the build's, through the same builder as `cttp-data build`)."""
   if data_dir:
     return dataset_lib.open_dataset(data_dir)
-  data_dir = os.path.join(workdir, "data")
+  data_dir = build_dir or os.path.join(workdir, "data")
   try:
     ds = dataset_lib.open_dataset(data_dir)
     if not dataset_lib.warn_if_outdated(ds):
@@ -88,12 +89,13 @@ def train_run(config: ml_collections.ConfigDict, run_dir: str) -> None:
 
 def evaluate_run(run_dir: str, ds: dataset_lib.PairedDataset, config: ml_collections.ConfigDict,
                  name: str = "CTTP", bn_modes: Sequence[str] = (),
-                 other_mode_evals: Sequence[str] | None = None) -> dict[str, dict[str, Any]]:
+                 other_mode_evals: Sequence[str] | None = None,
+                 evals: Sequence[str] | None = None) -> dict[str, dict[str, Any]]:
   """{variant: results} of the run trained with `config`, computed once (features are
   cached too): its config.evals but the t-SNE (the experiments draw their own grid)
   under its own BatchNorm statistics, and under each other mode of `bn_modes` the
   evaluators `other_mode_evals` (evaluate.evaluate_bn_modes). The first entry is the
-  run's own mode."""
+  run's own mode. `evals` names a subset of config.evals to run instead."""
   out = os.path.join(run_dir, "eval")
   encoder = inference.load_run(run_dir)
   path = os.path.join(out, "results.json")
@@ -101,8 +103,8 @@ def evaluate_run(run_dir: str, ds: dataset_lib.PairedDataset, config: ml_collect
     cached = evaluate.load_results(out)
     if cached and all(r.get("encoder", {}).get("step") == encoder.step for r in cached.values()):
       return cached
-  evals = registry.select(config.evals, exclude=("tsne",))
-  results = evaluate.evaluate_bn_modes(encoder, ds, out, evals, bn_modes, name=name,
+  selected = registry.select(config.evals, evals, exclude=("tsne",))
+  results = evaluate.evaluate_bn_modes(encoder, ds, out, selected, bn_modes, name=name,
                                        batch_size=config.eval_batch_size,
                                        other_mode_evals=other_mode_evals)
   evaluate.write_report(results, out)

@@ -204,3 +204,36 @@ def test_similarity_stats_match_numpy():
   np.testing.assert_allclose(stats['negative_cosine'], neg, rtol=1e-5, atol=1e-6)
   same = np.repeat(_random((4, 1, 3), 1), 2, axis=1)
   np.testing.assert_allclose(similarity_stats(same)['positive_cosine'], 1.0, rtol=1e-6)
+
+
+def _numpy_tool_cross_entropy(logits, labels, weights):
+  """Written out: per sensor, the mean over examples of -log softmax[label]."""
+  n, k, _ = logits.shape
+  per_sensor = []
+  for j in range(k):
+    total = 0.0
+    for i in range(n):
+      row = logits[i, j].astype(np.float64)
+      log_z = np.log(np.sum(np.exp(row - row.max()))) + row.max()
+      total += log_z - row[labels[i]]
+    per_sensor.append(total / n)
+  w = np.asarray(weights, np.float64)
+  return float(np.sum(np.asarray(per_sensor) * w) / w.sum())
+
+
+@pytest.mark.parametrize("weights", [(1.0, 1.0), (1.0, 0.0), (0.0, 1.0)])
+def test_tool_cross_entropy_matches_numpy(weights):
+  rng = np.random.default_rng(0)
+  logits = rng.normal(size=(7, 2, 12)).astype(np.float32) * 3
+  labels = rng.integers(0, 12, size=7)
+  got = losses.tool_cross_entropy(jnp.asarray(logits), jnp.asarray(labels), weights)
+  np.testing.assert_allclose(float(got), _numpy_tool_cross_entropy(logits, labels, weights),
+                             rtol=1e-5)
+
+
+def test_tool_cross_entropy_ignores_unweighted_sensor():
+  rng = np.random.default_rng(1)
+  logits = rng.normal(size=(5, 2, 12)).astype(np.float32)
+  labels = jnp.asarray(rng.integers(0, 12, size=5))
+  grad = jax.grad(lambda x: losses.tool_cross_entropy(x, labels, (1.0, 0.0)))(jnp.asarray(logits))
+  assert np.all(np.asarray(grad[:, 1]) == 0) and np.any(np.asarray(grad[:, 0]) != 0)

@@ -14,9 +14,10 @@ from cttp_jax import names
 from cttp_jax.configs import loader
 
 
-def parse_run_arg(arg: str | None, batch_size: int) -> ml_collections.ConfigDict:
-  """The arguments every training config takes, over that config's batch size."""
-  return loader.parse_arg(arg, batch_size=batch_size, seed=42, num_examples=0)
+def parse_run_arg(arg: str | None, batch_size: int, **extra) -> ml_collections.ConfigDict:
+  """The arguments every training config takes, over that config's batch size,
+  plus the config's own (`extra`: name=default)."""
+  return loader.parse_arg(arg, batch_size=batch_size, seed=42, num_examples=0, **extra)
 
 
 def base_config() -> ml_collections.ConfigDict:
@@ -70,7 +71,11 @@ def base_config() -> ml_collections.ConfigDict:
   c.evals = evals_config()
   # Evaluators of c.evals run during training at every log step, on the first
   # max_examples rows of each split they read (learning curves); none by default.
-  c.train_evals = ml_collections.ConfigDict({"names": (), "max_examples": 256})
+  # Their unseen-grasps figures are on validation grasps (split_map), so a preset
+  # chosen from the curves never looked at the test split.
+  c.train_evals = ml_collections.ConfigDict({
+      "names": (), "max_examples": 256,
+      "split_map": {"unseen_grasps_test": "unseen_grasps_val"}})
   return c
 
 

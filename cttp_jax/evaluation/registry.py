@@ -96,25 +96,29 @@ def run_evals(encoder: features_lib.Encoder, ds: dataset_lib.PairedDataset,
               evals: ml_collections.ConfigDict, *, batch_size: int = 128,
               cache_dir: str | None = None, refresh: bool = False,
               max_examples: int | None = None, out_dir: str | None = None,
-              name: str = "CTTP") -> dict[str, Any]:
+              name: str = "CTTP", split_map: Mapping[str, str] | None = None) -> dict[str, Any]:
   """Embeds the splits `evals` reads with `encoder`, then runs its evaluators.
 
   Features are cached in `cache_dir` (see features.py) or, without one, kept in
   memory; `max_examples` keeps each split's first rows only, a fixed subset
   cheap enough to evaluate during training (uncached). `out_dir` is where
-  evaluators that draw write their files; `name` titles them.
+  evaluators that draw write their files; `name` titles them. `split_map`
+  ({read split: split read instead}, uncached only) feeds an evaluator another
+  split under the name it reads, e.g. validation rows for a test split during training.
   """
   check(evals)  # Before any embedding work.
   splits = required_splits(evals)
   if cache_dir is not None:
-    if max_examples is not None:
-      raise ValueError("run_evals: max_examples subsets are never cached; pass no cache_dir")
+    if max_examples is not None or split_map:
+      raise ValueError("run_evals: max_examples subsets and split_map are never cached; "
+                       "pass no cache_dir")
     feats = features_lib.all_features(encoder, ds, splits, cache_dir, refresh=refresh,
                                       batch_size=batch_size)
   else:
-    for split in splits:  # Fail on a missing split before any embedding work.
+    source = {s: (split_map or {}).get(s, s) for s in splits}
+    for split in source.values():  # Fail on a missing split before any embedding work.
       ds.num_examples(split)
-    feats = {s: features_lib.compute_features(encoder, ds, s, batch_size, max_examples)
+    feats = {s: features_lib.compute_features(encoder, ds, source[s], batch_size, max_examples)
              for s in splits}
   context = base.Context(name=name, out_dir=out_dir, tool_names=ds.tool_names)
   return evaluate_features(feats, evals, context)

@@ -2,6 +2,8 @@
 
   full: the real sizes (12 tools x 1344 grasps x 2 fingers, full resolution).
   demo: CPU-friendly (12 x 84 grasps, half-resolution Bubble, GelSlim at 3/8).
+  large: the demo's resolution with 4x its grasps (12 x 336): the scaling
+    study's and the reference sweep's data (docs/scaling.md).
   tiny: for tests (12 x 42 grasps, small images).
 Lower resolutions keep the same physical fields of view (larger pixels).
 """
@@ -35,6 +37,7 @@ def _preset(num_positions: int, bubble_shape, gelslim_shape, seed: int = 0) -> s
 PRESETS = {
     "full": simulate.SimConfig(num_positions=64),
     "demo": _preset(4, (70, 88), (120, 160)),
+    "large": _preset(16, (70, 88), (120, 160)),
     "tiny": _preset(2, (35, 44), (60, 80)),
 }
 

@@ -3,6 +3,8 @@ its training config.
 
   demo:  simulate and build the demo dataset, CPU-sized CTTP, minutes per run.
   tiny:  the same chain on the tiny dataset and model, seconds per run (tests).
+  reference: the CPU scale at which CTTP is studied (docs/scaling.md): the large
+         simulated dataset, cttp_jax/configs/reference.py, about 2 hours per sweep.
   paper: the authors' settings (cttp_jax/configs/paper.py) on the full simulated
          or the real dataset, for a GPU.
 """
@@ -13,7 +15,8 @@ from cttp_jax.configs import loader
 
 # preset -> (synthetic_touch config built when no --data-dir is given,
 #            training config: a name in cttp_jax/configs, optionally ":arg").
-PRESETS = {"demo": ("demo", "demo"), "tiny": ("tiny", "tiny"), "paper": ("full", "paper")}
+PRESETS = {"demo": ("demo", "demo"), "tiny": ("tiny", "tiny"), "paper": ("full", "paper"),
+           "reference": ("large", "reference")}
 
 
 def preset_config(arg: str | None) -> ml_collections.ConfigDict:

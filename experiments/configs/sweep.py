@@ -20,11 +20,12 @@ def get_config(arg=None):
   c = common.preset_config(arg)
   # The paper sweeps 16-256; the demo keeps 128, 256 and one batch below 64 so that
   # three seeds each fit the README's time.
-  c.batch_sizes = {"demo": (16, 128, 256), "tiny": (16, 32),
+  c.batch_sizes = {"demo": (16, 128, 256), "tiny": (16, 32), "reference": (16, 128, 256),
                    "paper": (16, 32, 64, 128, 256)}[c.preset]
   c.seeds = (42,) if c.preset == "tiny" else (42, 43, 44)
   # Passes over the train split per run: the authors' 100 epochs for the paper.
-  c.epochs = {"demo": 10.0, "tiny": 1.0, "paper": 100.0}[c.preset]
+  # Reference: 10 epochs of the large dataset, where CTTP's curves flatten (docs/scaling.md).
+  c.epochs = {"demo": 10.0, "tiny": 1.0, "reference": 10.0, "paper": 100.0}[c.preset]
   # examples: every run sees epochs x the train split (the paper's fixed epochs); steps:
   # every run takes the steps of `reference_batch` under 'examples' (cttp-sweep --schedule).
   c.schedule = "examples"

@@ -45,6 +45,7 @@ class Builder(tfds.core.GeneratorBasedBuilder):
   }
   BUILDER_CONFIGS = [
       SyntheticTouchConfig(name="demo", description="12 tools x 84 grasps, reduced resolution (CPU demo)."),
+      SyntheticTouchConfig(name="large", description="12 tools x 336 grasps at the demo's resolution (reference sweep)."),
       SyntheticTouchConfig(name="full", description="12 tools x 1344 grasps at the real sensors' resolution."),
       SyntheticTouchConfig(name="tiny", description="12 tools x 42 grasps, small images (tests)."),
   ]

@@ -1,0 +1,48 @@
+r"""Supervised upper bounds: a CTTP config's model trained on tool labels.
+
+  cttp-train --config cttp_jax/configs/supervised.py:sensors=bubble --data-dir DATA --workdir W
+  cttp-train --config cttp_jax/configs/supervised.py:sensors=both,base=tiny,batch_size=32 ...
+  cttp-eval --workdir W --data-dir DATA
+
+The same encoder, data, image size and training length as the base config
+(`base`: reference (default) or tiny; every other argument goes to it), but the
+projection head's outputs are tool logits trained with cross-entropy
+(losses.tool_cross_entropy) instead of the contrastive loss. Argument `sensors`:
+  bubble, gelslim: labels of that sensor only, its within-sensor ceiling (both
+      sensors still run through the encoder with per-sensor BatchNorm; only the
+      named one gets a gradient);
+  both (default): one classifier for both sensors' frames, a ceiling for
+      across-sensor transfer.
+Expected: docs/scaling.md "Upper bounds" (the linear probe on h of cttp-eval).
+"""
+
+from cttp_jax import losses
+from cttp_jax import names
+from cttp_jax.configs import loader
+from cttp_jax.configs import reference
+from cttp_jax.configs import tiny
+
+BASES = {"reference": reference, "tiny": tiny}
+NUM_TOOLS = 12  # One logit per tool of the simulated and the real datasets.
+
+
+def get_config(arg=None):
+  own = {"sensors": "both", "base": "reference"}
+  rest = []
+  for item in (arg or "").split(","):
+    key = item.partition("=")[0].strip()
+    if key in own:
+      own[key] = item.partition("=")[2].strip()
+    elif item.strip():
+      rest.append(item)
+  if own["sensors"] not in ("both",) + names.SENSORS:
+    raise loader.ConfigError(f"config argument 'sensors' must be both or one of "
+                             f"{', '.join(names.SENSORS)}; got {own['sensors']!r}")
+  if own["base"] not in BASES:
+    raise loader.ConfigError(f"config argument 'base' must be one of {', '.join(BASES)}; "
+                             f"got {own['base']!r}")
+  c = BASES[own["base"]].get_config(",".join(rest))
+  c.loss.name = losses.SUPERVISED
+  c.loss.sensors = names.SENSORS if own["sensors"] == "both" else (own["sensors"],)
+  c.model.head_out_dim = NUM_TOOLS
+  return c

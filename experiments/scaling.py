@@ -1,0 +1,175 @@
+r"""The scaling study: where CTTP converges on a CPU, with its upper bounds.
+
+  cttp-scaling --preset cpu --workdir runs/scaling     # docs/scaling.md
+  cttp-scaling --preset tiny --workdir /tmp/scaling    # the same code in seconds
+
+Each variant of the preset (experiments/configs/scaling.py) trains one run with
+learning curves on validation grasps (config.train_evals), is evaluated on the
+test splits, and gives one row of WORKDIR/scaling_report.md: the setting, the
+compute (pairs seen, steps, training and curve-evaluation seconds), the linear
+probe's within/across accuracy on unseen grasps with its grasp-bootstrap
+interval and per direction, retrieval, sensor mixing, and whether each curve
+has flattened. WORKDIR/scaling_curves.png overlays the curves. Datasets are built
+once into --data-root (default WORKDIR/data/<config>); runs resume, and a
+finished run is not retrained.
+"""
+
+from __future__ import annotations
+
+import os
+import sys
+import time
+from typing import Any, Mapping, Sequence
+
+import matplotlib
+
+matplotlib.use("Agg")
+import matplotlib.pyplot as plt  # pylint: disable=g-import-not-at-top
+import numpy as np
+
+from cttp_jax import io_util
+from cttp_jax import losses
+from cttp_jax import metrics_writer
+from cttp_jax import train
+from cttp_jax.evaluation import registry
+from experiments import common
+
+DIRECTIONS = ("B->B", "G->G", "B->G", "G->B")
+
+
+def curve(metrics: Sequence[Mapping[str, float]], key: str) -> tuple[np.ndarray, np.ndarray]:
+  """(steps, values) of the learning-curve figure `key` (logged as eval/<key>)."""
+  points = [(m["step"], m[f"eval/{key}"]) for m in metrics if f"eval/{key}" in m]
+  steps, values = zip(*points) if points else ((), ())
+  return np.asarray(steps, float), np.asarray(values, float)
+
+
+def has_flattened(values: np.ndarray) -> bool | None:
+  """Whether the last quarter of a curve's points has the mean of the quarter
+  before, within twice the standard error of the difference (their spread
+  estimates the noise); None with fewer than 8 points."""
+  if len(values) < 8:
+    return None
+  q = len(values) // 4
+  last, before = values[-q:], values[-2 * q:-q]
+  se = np.sqrt(np.var(last, ddof=1) / q + np.var(before, ddof=1) / q)
+  return bool(abs(last.mean() - before.mean()) <= 2 * max(se, 1e-9))
+
+
+def run_row(name: str, spec: str, config, run_dir: str, results: Mapping[str, Any],
+            num_train: int, curve_keys: Sequence[str]) -> dict[str, Any]:
+  """One variant's figures: setting, compute, test accuracies, curve convergence."""
+  metrics = metrics_writer.read_metrics(run_dir)
+  probe = results["classification"]["unseen_grasps"]
+  summary = registry.summarise(results)
+  row = {"name": name, "config": spec, "train_pairs": num_train,
+         "image_size": config.data.image_size, "width": config.model.encoder.width,
+         "epochs": config.train.num_epochs, "learning_rate": config.optim.learning_rate,
+         "objective": config.loss.name, "steps": train.total_steps(config, num_train),
+         "pairs_seen": train.total_steps(config, num_train) * config.train.global_batch_size,
+         "train_s": float(sum(m.get("train_s", 0.0) for m in metrics)),
+         "curve_eval_s": float(sum(m.get("eval_s", 0.0) for m in metrics)),
+         "within": 100 * probe["within"], "within_ci95": [100 * x for x in probe["within_ci95"]],
+         "across": 100 * probe["across"], "across_ci95": [100 * x for x in probe["across_ci95"]],
+         **{d: 100 * probe[d]["accuracy"] for d in DIRECTIONS},
+         "retrieval_R@1": summary.get("unseen_grasps/retrieval_R@1"),
+         "mixing_z": summary.get("unseen_grasps/mixing_z")}
+  if config.loss.name == losses.SUPERVISED:
+    row["objective"] = f"supervised ({'+'.join(config.loss.sensors)})"
+  row["flattened"] = {key: has_flattened(curve(metrics, key)[1]) for key in curve_keys}
+  return row
+
+
+def plot_curves(curves: Mapping[str, Mapping[str, tuple]], path: str) -> str:
+  """One panel per curve figure, a line per variant, against pairs seen."""
+  keys = list(next(iter(curves.values())))
+  fig, axes = plt.subplots(1, len(keys), figsize=(4.2 * len(keys), 3.6), squeeze=False)
+  for ax, key in zip(axes[0], keys):
+    for name, per_key in curves.items():
+      pairs, values = per_key[key]
+      if len(values):
+        ax.plot(pairs / 1000, values, "-", label=name, linewidth=1.2)
+    ax.set_title(f"{key} (validation grasps)", fontsize=9)
+    ax.set_xlabel("pairs seen (thousands)", fontsize=8)
+    ax.tick_params(labelsize=7)
+  axes[0][0].legend(fontsize=6.5)
+  fig.suptitle("CTTP scaling study: learning curves (kNN on h, retrieval and mixing on z)",
+               fontsize=10)
+  fig.tight_layout()
+  return io_util.save_figure(fig, path, dpi=110, tight=False)
+
+
+def _flat_word(value) -> str:
+  return {True: "yes", False: "no", None: "-"}[value]
+
+
+def markdown_table(rows: Sequence[Mapping[str, Any]]) -> str:
+  head = ("| variant | objective | train pairs | px | width | epochs | lr | steps | pairs seen "
+          "| train s | curve eval s | within [95% CI] | across [95% CI] | B->B | G->G | B->G "
+          "| G->B | R@1 | mixing z | curves flat (kNN w/a, R@1, mixing) |")
+  lines = [head, "|" + "---|" * (head.count("|") - 1)]
+  for r in rows:
+    ci = lambda k: f"{r[k]:.1f} [{r[k + '_ci95'][0]:.1f}, {r[k + '_ci95'][1]:.1f}]"
+    flat = ", ".join(_flat_word(v) for v in r["flattened"].values())
+    lines.append(
+        f"| {r['name']} | {r['objective']} | {r['train_pairs']} | {r['image_size']} | {r['width']} "
+        f"| {r['epochs']} | {r['learning_rate']:g} | {r['steps']} | {r['pairs_seen']} "
+        f"| {r['train_s']:.0f} | {r['curve_eval_s']:.0f} | {ci('within')} | {ci('across')} | "
+        + " | ".join(f"{r[d]:.1f}" for d in DIRECTIONS)
+        + f" | {r['retrieval_R@1']:.1f} | {r['mixing_z']:.2f} | {flat} |")
+  return "\n".join(lines)
+
+
+def main(argv=None) -> None:
+  parser = common.make_parser("cttp-scaling", __doc__)
+  parser.set_defaults(preset="cpu")
+  parser.add_argument("--data-root", help="where each dataset config is built "
+                      "(default WORKDIR/data): <root>/<config>/synthetic_touch/...")
+  parser.add_argument("--only", help="comma-separated variant names to run (default: all)")
+  args = parser.parse_args(argv)
+  if args.data_dir:
+    parser.error("--data-dir: the study builds its datasets; use --data-root")
+  study = common.load_preset("scaling", args.preset, "cttp-scaling")
+  workdir = os.path.abspath(args.workdir)
+  data_root = os.path.abspath(args.data_root or os.path.join(workdir, "data"))
+  only = set(args.only.split(",")) if args.only else None
+  start = time.perf_counter()
+  rows, curves = [], {}
+  for name, dataset, spec in study.variants:
+    if only and name not in only:
+      continue
+    ds = common.ensure_dataset(None, workdir, dataset, build_dir=os.path.join(data_root, dataset))
+    config = common.training_config(spec, [f"data.dir={ds.directory}"])
+    config.train_evals.names = tuple(study.curve_evals)
+    run_dir = os.path.join(workdir, "runs", name)
+    common.train_run(config, run_dir)
+    results = next(iter(common.evaluate_run(run_dir, ds, config, evals=study.evals).values()))
+    num_train = ds.num_examples("train")
+    rows.append(run_row(name, spec, config, run_dir, results, num_train, study.curve_metrics))
+    metrics = metrics_writer.read_metrics(run_dir)
+    per_key = {}
+    for key in study.curve_metrics:
+      steps, values = curve(metrics, key)
+      per_key[key] = (steps * config.train.global_batch_size, values)
+    curves[name] = per_key
+    r = rows[-1]
+    print(f"[scaling] {name}: within {r['within']:.1f} across {r['across']:.1f} "
+          f"({time.perf_counter() - start:.0f} s)", flush=True)
+  plot = plot_curves(curves, os.path.join(workdir, "scaling_curves.png"))
+  io_util.write_json_atomic(os.path.join(workdir, "scaling_results.json"),
+                            {"preset": study.preset, "rows": rows})
+  io_util.write_text_atomic(os.path.join(workdir, "scaling_report.md"),
+                            f"# Scaling study ({study.preset})\n\n{markdown_table(rows)}\n\n"
+                            f"![curves]({os.path.basename(plot)})\n")
+  print(f"[scaling] wrote {workdir}/scaling_report.md in {time.perf_counter() - start:.0f} s")
+
+
+def run() -> None:
+  """cttp-scaling: the console entry; the runtime first (cttp_jax/runtime.py)."""
+  from cttp_jax import runtime  # pylint: disable=g-import-not-at-top
+  runtime.setup()
+  main(sys.argv[1:])
+
+
+if __name__ == "__main__":
+  run()
