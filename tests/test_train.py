@@ -266,3 +266,94 @@ def test_periodic_evals_are_logged_as_learning_curves(tiny_dataset_dir, tmp_path
   config.train_evals.names = ("bogus",)
   with pytest.raises(ValueError, match="unknown evaluator 'bogus'"):
     train.train(config, str(tmp_path / "other"))
+
+
+def test_curves_at_evenly_spaced_points_and_timed(tiny_dataset_dir, tmp_path):
+  """train_evals.num_points: evaluations only at the log steps crossing each of
+  num_points marks (and the last step); every log records train_s, evals eval_s."""
+  config = _tiny_config(tiny_dataset_dir, num_examples=320, log_every_steps=2,
+                        checkpoint_every_steps=20)
+  config.train_evals.names = ("knn",)
+  config.train_evals.max_examples = 32
+  config.train_evals.num_points = 3
+  train.train(config, str(tmp_path))
+  metrics = metrics_writer.read_metrics(str(tmp_path))
+  # 20 steps, marks at 20/3, 40/3, 20: the first log steps at or past them.
+  assert [m["step"] for m in metrics if "eval/unseen_grasps/knn_within" in m] == [8, 14, 20]
+  assert all(m["train_s"] > 0 for m in metrics)
+  assert all(("eval_s" in m) == ("eval/unseen_grasps/knn_within" in m) for m in metrics)
+
+
+def test_train_evals_read_validation_grasps(tiny_dataset_dir):
+  """split_map feeds the unseen-grasps evaluators validation rows under the test name."""
+  from cttp_jax.data import dataset as dataset_lib
+  from cttp_jax.data import pipeline
+  from cttp_jax.evaluation import registry
+  ds = dataset_lib.open_dataset(tiny_dataset_dir)
+  seen = []
+
+  class Recorder:
+    image_size = 16
+
+    def identity(self):
+      return {"name": "recorder"}
+
+    def embed(self, images, sensor, batch_size):
+      del batch_size
+      if sensor == "bubble":
+        seen.append(images)
+      flat = images.reshape(len(images), -1)[:, :8]
+      return flat, flat
+
+  config = _tiny_config(tiny_dataset_dir)
+  evals = registry.select(config.evals, ("retrieval",))  # Reads unseen_grasps_test only.
+  split_map = dict(config.train_evals.split_map)
+  assert split_map == {"unseen_grasps_test": "unseen_grasps_val"}
+  registry.run_evals(Recorder(), ds, evals, batch_size=32, split_map=split_map)
+  val = pipeline.preprocessed_split(ds, "unseen_grasps_val", 16)
+  test = pipeline.preprocessed_split(ds, "unseen_grasps_test", 16)
+  assert len(seen) == 1 and len(seen[0]) == len(val)
+  np.testing.assert_array_equal(seen[0], np.stack([val[i]["bubble"] for i in range(len(val))]))
+  assert not np.array_equal(seen[0][0], test[0]["bubble"])
+  with pytest.raises(ValueError, match="never cached"):
+    registry.run_evals(Recorder(), ds, evals, cache_dir="/tmp/x", split_map=split_map)
+
+
+def test_supervised_step_is_cross_entropy_of_the_named_sensor(tiny_dataset_dir):
+  """loss tool_cross_entropy: the step's loss is numpy's cross-entropy of the head's
+  outputs on the named sensor's labels; the other sensor only updates its BN statistics."""
+  from cttp_jax import losses
+  from cttp_jax.configs import supervised
+  from cttp_jax.models import cttp as cttp_lib
+  config = supervised.get_config("base=tiny,sensors=gelslim")
+  config.data.dir = tiny_dataset_dir
+  model = train.create_model(config)
+  tx = train.make_optimizer(config, total_steps=1)
+  state = train.init_state(model, tx, config)
+  batch = _batch(model, config.data.image_size)
+  labels = np.arange(16) % 12
+  _, metrics = train.train_step(state, {**batch, "tool": jnp.asarray(labels)}, jax.random.key(0),
+                                model=model, tx=tx, loss_name=losses.SUPERVISED,
+                                supervised_sensors=("gelslim",))
+  out, _ = cttp_lib.apply_model(model, state.params, state.batch_stats, batch, train=True)
+  logits = np.asarray(out["z"]["gelslim"], np.float64)
+  log_z = np.log(np.exp(logits - logits.max(1, keepdims=True)).sum(1)) + logits.max(1)
+  expected = np.mean(log_z - logits[np.arange(16), labels])
+  np.testing.assert_allclose(float(metrics["loss"]), expected, rtol=1e-5)
+
+
+def test_supervised_run_trains_and_checks_its_head(tiny_dataset_dir, tmp_path):
+  from cttp_jax.configs import supervised
+  config = supervised.get_config("base=tiny")
+  config.data.dir = tiny_dataset_dir
+  summary = train.train(config, str(tmp_path / "run"))
+  assert summary["steps"] == 20 and np.isfinite(summary["final_loss"])
+  losses_logged = [m["loss"] for m in metrics_writer.read_metrics(str(tmp_path / "run"))]
+  assert losses_logged[-1] < losses_logged[0]  # Cross-entropy on labels falls in 20 steps.
+  config.model.head_out_dim = 8
+  with pytest.raises(ValueError, match="one logit per tool"):
+    train.train(config, str(tmp_path / "small_head"))
+  config.model.head_out_dim = 12
+  config.loss.sensors = ("digit",)
+  with pytest.raises(ValueError, match="config.loss.sensors"):
+    train.train(config, str(tmp_path / "bad_sensor"))

@@ -19,7 +19,8 @@ def get_config(arg=None):
   c = common.preset_config(arg)
   c.seeds = (42,) if c.preset == "tiny" else (42, 43, 44)
   # The argument of cttp_jax/configs/t3.py; tiny T3 sees the tiny dataset's 16 px.
-  c.t3 = {"demo": "size=demo", "tiny": "size=tiny,image_size=16", "paper": "size=paper"}[c.preset]
+  c.t3 = {"demo": "size=demo", "tiny": "size=tiny,image_size=16", "paper": "size=paper",
+          "reference": "size=demo"}[c.preset]
   # BatchNorm statistics beside each method's own (evaluation/bn_stats.py): CTTP keeps
   # per-sensor statistics and is also shown with shared ones; the ResNet baselines have
   # one set and are also shown recalibrated per sensor, which CTTP's per-sensor set is akin to.

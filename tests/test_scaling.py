@@ -1,0 +1,50 @@
+"""The scaling study: its convergence rule, and the tiny preset end to end."""
+
+from __future__ import annotations
+
+import json
+import os
+
+import numpy as np
+import pytest
+
+from experiments import scaling
+
+
+def test_a_rising_curve_has_not_flattened():
+  assert scaling.has_flattened(np.linspace(10, 50, 16) + np.tile([0.5, -0.5], 8)) is False
+
+
+def test_a_noisy_plateau_has_flattened():
+  rng = np.random.default_rng(0)
+  curve = np.concatenate([np.linspace(10, 40, 8), 40 + rng.normal(0, 2, 12)])
+  assert scaling.has_flattened(curve) is True
+
+
+def test_too_few_points_say_nothing():
+  assert scaling.has_flattened(np.arange(7.0)) is None
+
+
+def test_flattening_matches_a_written_out_two_window_test():
+  values = np.array([1, 3, 2, 5, 6, 5, 7, 7.5, 8, 7.8, 8.2, 8.1])
+  last, before = values[-3:], values[-6:-3]
+  se = np.sqrt(last.var(ddof=1) / 3 + before.var(ddof=1) / 3)
+  assert scaling.has_flattened(values) == (abs(last.mean() - before.mean()) <= 2 * se)
+
+
+@pytest.mark.slow
+def test_tiny_study_end_to_end(tmp_path):
+  """Both tiny variants train, log curves, are evaluated, and land in the report."""
+  scaling.main(["--preset", "tiny", "--workdir", str(tmp_path)])
+  rows = json.load(open(tmp_path / "scaling_results.json"))["rows"]
+  assert [r["name"] for r in rows] == ["reference", "supervised_both"]
+  assert rows[0]["objective"] == "nt_xent"
+  assert rows[1]["objective"] == "supervised (bubble+gelslim)"
+  for r in rows:
+    assert r["steps"] == 20 and r["pairs_seen"] == 320 and r["train_s"] > 0
+    assert r["within_ci95"][0] <= r["within"] <= r["within_ci95"][1]
+  report = (tmp_path / "scaling_report.md").read_text()
+  assert report.count("\n| reference |") == 1 and "| supervised_both |" in report
+  assert os.path.getsize(tmp_path / "scaling_curves.png") > 0
+  scaling.main(["--preset", "tiny", "--workdir", str(tmp_path)])  # Resumes: nothing retrained.
+  assert json.load(open(tmp_path / "scaling_results.json"))["rows"] == rows
