@@ -31,6 +31,8 @@ from cttp_jax import io_util
 from cttp_jax import losses
 from cttp_jax import metrics_writer
 from cttp_jax import train
+from cttp_jax.evaluation import encoders
+from cttp_jax.evaluation import evaluate
 from cttp_jax.evaluation import registry
 from experiments import common
 
@@ -69,15 +71,41 @@ def run_row(name: str, spec: str, config, run_dir: str, results: Mapping[str, An
          "pairs_seen": train.total_steps(config, num_train) * config.train.global_batch_size,
          "train_s": float(sum(m.get("train_s", 0.0) for m in metrics)),
          "curve_eval_s": float(sum(m.get("eval_s", 0.0) for m in metrics)),
-         "within": 100 * probe["within"], "within_ci95": [100 * x for x in probe["within_ci95"]],
-         "across": 100 * probe["across"], "across_ci95": [100 * x for x in probe["across_ci95"]],
-         **{d: 100 * probe[d]["accuracy"] for d in DIRECTIONS},
-         "retrieval_R@1": summary.get("unseen_grasps/retrieval_R@1"),
+         **_probe_figures(probe), "retrieval_R@1": summary.get("unseen_grasps/retrieval_R@1"),
          "mixing_z": summary.get("unseen_grasps/mixing_z")}
   if config.loss.name == losses.SUPERVISED:
     row["objective"] = f"supervised ({'+'.join(config.loss.sensors)})"
   row["flattened"] = {key: has_flattened(curve(metrics, key)[1]) for key in curve_keys}
   return row
+
+
+RAW_PIXELS = "raw_pixels"  # Spec "raw_pixels:<training config>": its image size and evals.
+
+
+def raw_pixels_row(name: str, spec: str, ds, run_dir: str, evals: Sequence[str]) -> dict[str, Any]:
+  """The row of a linear probe (and kNN, ...) on the flattened preprocessed frames,
+  at the image size and with the evaluator settings of the training config in `spec`."""
+  config = common.training_config(spec.partition(":")[2] or "reference")
+  encoder = encoders.raw_pixels(config.data.image_size)
+  out = os.path.join(run_dir, "eval")
+  results = next(iter(evaluate.evaluate_bn_modes(
+      encoder, ds, out, registry.select(config.evals, evals), (), name="raw pixels",
+      batch_size=config.eval_batch_size).values()))
+  probe = results["classification"]["unseen_grasps"]
+  summary = registry.summarise(results)
+  return {"name": name, "config": spec, "train_pairs": ds.num_examples("train"),
+          "image_size": config.data.image_size, "width": 0, "epochs": 0, "learning_rate": 0.0,
+          "objective": "none (raw pixels)", "steps": 0, "pairs_seen": 0, "train_s": 0.0,
+          "curve_eval_s": 0.0, **_probe_figures(probe),
+          "retrieval_R@1": summary.get("unseen_grasps/retrieval_R@1"),
+          "mixing_z": summary.get("unseen_grasps/mixing_z"), "flattened": {}}
+
+
+def _probe_figures(probe: Mapping[str, Any]) -> dict[str, Any]:
+  """Percent within/across with their intervals and every direction, of one setting."""
+  return {"within": 100 * probe["within"], "within_ci95": [100 * x for x in probe["within_ci95"]],
+          "across": 100 * probe["across"], "across_ci95": [100 * x for x in probe["across_ci95"]],
+          **{d: 100 * probe[d]["accuracy"] for d in DIRECTIONS}}
 
 
 def plot_curves(curves: Mapping[str, Mapping[str, tuple]], path: str) -> str:
@@ -110,7 +138,7 @@ def markdown_table(rows: Sequence[Mapping[str, Any]]) -> str:
   lines = [head, "|" + "---|" * (head.count("|") - 1)]
   for r in rows:
     ci = lambda k: f"{r[k]:.1f} [{r[k + '_ci95'][0]:.1f}, {r[k + '_ci95'][1]:.1f}]"
-    flat = ", ".join(_flat_word(v) for v in r["flattened"].values())
+    flat = ", ".join(_flat_word(v) for v in r["flattened"].values()) or "-"
     lines.append(
         f"| {r['name']} | {r['objective']} | {r['train_pairs']} | {r['image_size']} | {r['width']} "
         f"| {r['epochs']} | {r['learning_rate']:g} | {r['steps']} | {r['pairs_seen']} "
@@ -139,12 +167,15 @@ def main(argv=None) -> None:
     if only and name not in only:
       continue
     ds = common.ensure_dataset(None, workdir, dataset, build_dir=os.path.join(data_root, dataset))
+    num_train = ds.num_examples("train")
+    run_dir = os.path.join(workdir, "runs", name)
+    if spec.startswith(RAW_PIXELS):  # The floor: nothing to train.
+      rows.append(raw_pixels_row(name, spec, ds, run_dir, study.evals))
+      continue
     config = common.training_config(spec, [f"data.dir={ds.directory}"])
     config.train_evals.names = tuple(study.curve_evals)
-    run_dir = os.path.join(workdir, "runs", name)
     common.train_run(config, run_dir)
     results = next(iter(common.evaluate_run(run_dir, ds, config, evals=study.evals).values()))
-    num_train = ds.num_examples("train")
     rows.append(run_row(name, spec, config, run_dir, results, num_train, study.curve_metrics))
     metrics = metrics_writer.read_metrics(run_dir)
     per_key = {}

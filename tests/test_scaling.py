@@ -37,10 +37,12 @@ def test_tiny_study_end_to_end(tmp_path):
   """Both tiny variants train, log curves, are evaluated, and land in the report."""
   scaling.main(["--preset", "tiny", "--workdir", str(tmp_path)])
   rows = json.load(open(tmp_path / "scaling_results.json"))["rows"]
-  assert [r["name"] for r in rows] == ["reference", "supervised_both"]
+  assert [r["name"] for r in rows] == ["reference", "supervised_both", "raw_pixels"]
+  assert rows[2]["objective"] == "none (raw pixels)" and rows[2]["pairs_seen"] == 0
+  rows_trained = rows[:2]
   assert rows[0]["objective"] == "nt_xent"
   assert rows[1]["objective"] == "supervised (bubble+gelslim)"
-  for r in rows:
+  for r in rows_trained:
     assert r["steps"] == 20 and r["pairs_seen"] == 320 and r["train_s"] > 0
     assert r["within_ci95"][0] <= r["within"] <= r["within_ci95"][1]
   report = (tmp_path / "scaling_report.md").read_text()

@@ -5,6 +5,7 @@ and an identity for the feature cache:
   * ResNet RI: the CTTP architecture at random initialisation.
   * ImageNet PT: a converted ImageNet ResNet-50 (cttp-convert-weights).
   * T3 (MAE / Class / Pose PT): the transformer's cls feature (z = h).
+  * Raw pixels: the preprocessed frame itself, flattened (the probes' floor).
 The ResNets expose their BatchNorm statistics (`batch_norm()`), so
 evaluation.bn_stats can evaluate them under another statistics mode; they
 start with one set for both sensors ('shared'). T3 has no BatchNorm ('none').
@@ -168,3 +169,16 @@ def t3(backbone_params, model_cfg: dict, mode: str, ident: dict) -> JaxEncoder:
 
   return JaxEncoder(f"t3_{mode}", int(model_cfg["image_size"]), {"params": backbone_params}, fn,
                     dict(ident, mode=mode, model=model_cfg))
+
+
+@functools.partial(jax.jit, static_argnums=2)
+def _flatten(variables, x, sensor):
+  del variables, sensor
+  h = x.reshape(x.shape[0], -1)
+  return h, h
+
+
+def raw_pixels(image_size: int) -> JaxEncoder:
+  """h = z = the preprocessed [S, S, 3] sensor tensor flattened: a linear probe on it
+  is the floor that any learned encoder must beat. No parameters, no BatchNorm."""
+  return JaxEncoder("raw_pixels", int(image_size), {}, _flatten, {"image_size": int(image_size)})

@@ -7,7 +7,8 @@ r"""The scaling study (experiments/scaling.py), one preset per argument.
 arguments). Each changes one axis of the reference run (cttp_jax/configs/reference.py
 at batch 128: the `large` dataset, 32 px, width 16, 10 epochs, lr 3e-4); the
 `supervised_*` rows are the upper bounds of cttp_jax/configs/supervised.py on the
-same data and model. Every run logs learning curves on validation grasps
+same data and model, and `raw_pixels` a linear probe on the flattened frames (the
+floor; "raw_pixels:<config>" takes that config's image size and evaluator settings). Every run logs learning curves on validation grasps
 (config.train_evals) and is then evaluated with `evals`.
 Expected (cpu): the table and curves of docs/scaling.md.
 """
@@ -23,10 +24,12 @@ _CPU = (
     ("supervised_bubble", "large", "supervised:sensors=bubble"),
     ("supervised_gelslim", "large", "supervised:sensors=gelslim"),
     ("supervised_both", "large", "supervised:sensors=both"),
+    ("raw_pixels", "large", "raw_pixels:reference"),
 )
 _TINY = (
     ("reference", "tiny", "tiny"),
     ("supervised_both", "tiny", "supervised:base=tiny"),
+    ("raw_pixels", "tiny", "raw_pixels:tiny"),
 )
 
 
