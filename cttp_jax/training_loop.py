@@ -105,7 +105,8 @@ def restore_or_init(manager, init_state: Callable[[], Any], data_iter, mesh: Mes
   abstract = jax.eval_shape(init_state)
   abstract = jax.tree.map(lambda x: jax.ShapeDtypeStruct(x.shape, x.dtype, sharding=replicated),
                           abstract)
-  state, start_step = checkpointing.restore_latest(manager, abstract, data_iter, config)
+  state, start_step = checkpointing.restore_latest(manager, abstract, data_iter, config,
+                                                   move_damaged=jax.process_index() == 0)
   if state is None:
     return jax.device_put(init_state(), replicated), 0
   return state, start_step

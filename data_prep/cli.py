@@ -5,6 +5,10 @@
   cttp-data build touch2touch --manual-dir RAW --data-dir DIR   # the lab's .pt files
   cttp-data simulate-raw --config full --out RAW  # simulated grasps in the real .pt layout
   cttp-data show --config demo --out sheet.png    # contact sheet PNG
+  cttp-data verify DIR                            # reads every record of every shard
+
+Errors in the input (a bad name, an unwritable directory, a damaged dataset)
+end in one line, `cttp-data: error: ...`; --debug shows their traceback.
 """
 
 from __future__ import annotations
@@ -111,7 +115,12 @@ def _prepare_data_dir(path: str) -> str:
   path = os.path.abspath(os.path.expanduser(path))
   if os.path.exists(path) and not os.path.isdir(path):
     raise CliError(f"--data-dir {path} exists and is not a directory")
-  os.makedirs(path, exist_ok=True)
+  try:
+    os.makedirs(path, exist_ok=True)
+  except OSError as e:
+    raise CliError(f"--data-dir {path}: cannot create it ({e.strerror})") from None
+  if not os.access(path, os.W_OK):
+    raise CliError(f"--data-dir {path} is not writable")
   return path
 
 
@@ -220,9 +229,34 @@ def cmd_show(args) -> None:
   print(f"Wrote {path}")
 
 
+def cmd_verify(args) -> None:
+  from data_prep import verify  # pylint: disable=g-import-not-at-top
+  found = []
+  for root, dirs, files in os.walk(os.path.abspath(args.dir)):
+    dirs[:] = sorted(d for d in dirs if not d.startswith("incomplete.") and d != "downloads")
+    if verify.INFO_FILE in files:
+      found.append(root)
+  if not found:
+    raise CliError(f"{args.dir}: no built dataset ({verify.INFO_FILE}) under it")
+  problems = []
+  for directory in found:
+    try:
+      shards = list(verify.shards(directory))
+      damaged = verify.check_dataset(directory, full=True)
+    except ValueError as e:
+      damaged = [str(e)]
+      shards = []
+    problems += damaged
+    print(f"{directory}: {len(shards)} shard(s), {len(damaged)} damaged")
+  if problems:
+    raise CliError("damaged dataset: " + "; ".join(problems))
+  print("All shards hold the records dataset_info.json lists, and every record reads.")
+
+
 def build_parser() -> argparse.ArgumentParser:
   parser = argparse.ArgumentParser(prog="cttp-data", description=__doc__,
                                    formatter_class=argparse.RawDescriptionHelpFormatter)
+  parser.add_argument("--debug", action="store_true", help="tracebacks for errors in the input")
   sub = parser.add_subparsers(dest="command", required=True)
 
   sim = sub.add_parser("simulate", help="render grasps and print the simulator's speed")
@@ -269,12 +303,22 @@ def build_parser() -> argparse.ArgumentParser:
   show.add_argument("--grasps", help="comma-separated grasp indices")
   show.add_argument("--finger", type=int, choices=(0, 1), default=0)
   show.set_defaults(fn=cmd_show)
+
+  check = sub.add_parser("verify", help="check every shard of the datasets under DIR against "
+                                        "their dataset_info.json, reading every record")
+  check.add_argument("dir", metavar="DIR", help="a dataset version directory or any parent")
+  check.set_defaults(fn=cmd_verify)
   return parser
 
 
 def main(argv=None) -> None:
   args = build_parser().parse_args(argv)
-  args.fn(args)
+  try:
+    args.fn(args)
+  except (PermissionError, FileExistsError, NotADirectoryError, IsADirectoryError) as e:
+    if args.debug:
+      raise
+    raise CliError(f"{e.filename}: {e.strerror}") from None
 
 
 if __name__ == "__main__":

@@ -4,12 +4,16 @@ from __future__ import annotations
 
 import dataclasses
 import functools
+import hashlib
 import json
 import os
 from typing import Any
 import warnings
 
 import tensorflow_datasets as tfds
+
+# The shard check is the data side's (no cttp_jax import there), shared with `cttp-data verify`.
+from data_prep import verify as verify_lib
 
 REQUIRED_FEATURES = ("bubble", "bubble_ref", "gelslim", "gelslim_ref", "tool", "finger",
                      "grasp_id", "pose")
@@ -126,6 +130,16 @@ class PairedDataset:
     return json.dumps({"name": self.info.name, "config": self.info.config_name,
                        "version": str(self.info.version), "splits": sizes}, sort_keys=True)
 
+  def record(self) -> dict[str, Any]:
+    """What results record of the dataset they were computed on: its directory, name,
+    config, version and a sha256 over `fingerprint()` and every shard's name and size."""
+    digest = hashlib.sha256(self.fingerprint().encode())
+    for split, path, expected, _ in verify_lib.shards(self.directory):
+      size = os.path.getsize(path) if os.path.exists(path) else -1
+      digest.update(f"{split}/{os.path.basename(path)}/{expected}/{size}".encode())
+    return {"dir": self.directory, "name": self.info.name, "config": self.info.config_name,
+            "version": str(self.info.version), "fingerprint": digest.hexdigest()}
+
 
 def _data_dir(ds: PairedDataset) -> str:
   """The --data-dir a dataset was built into: <data_dir>/<name>[/<config>]/<version>."""
@@ -152,11 +166,29 @@ def warn_if_outdated(ds: PairedDataset) -> bool:
   return True
 
 
+def _rebuild_command(ds: PairedDataset) -> str:
+  template = REBUILD.get(ds.info.name)
+  if template is None:
+    return "rebuild it"
+  return "rebuild it: " + template.format(config=ds.info.config_name, data_dir=_data_dir(ds))
+
+
+def check_shards(ds: PairedDataset) -> None:
+  """Raises DatasetError naming each damaged shard and its split (the cheap check of
+  data_prep/verify.py: every shard opens and holds the records dataset_info.json says)."""
+  problems = verify_lib.check_dataset(ds.directory)
+  if problems:
+    raise DatasetError(f"{ds.directory}: damaged dataset: {'; '.join(problems)}. Restore the "
+                       f"files or {_rebuild_command(ds)}")
+
+
 def open_dataset(path: str) -> PairedDataset:
+  """The dataset at `path`, its features and shards checked (DatasetError otherwise)."""
   ds = PairedDataset(resolve_dataset_dir(path))
   missing = [f for f in REQUIRED_FEATURES if f not in ds.info.features]
   if missing:
     raise DatasetError(f"{ds.directory}: not a paired-touch dataset, missing feature(s) "
                        f"{', '.join(missing)}")
+  check_shards(ds)
   warn_if_outdated(ds)
   return ds
