@@ -30,6 +30,7 @@ from cttp_jax import checkpointing
 from cttp_jax import metrics_writer
 from cttp_jax import train as train_lib
 from cttp_jax import training_loop
+from cttp_jax import workdir_lock
 from cttp_jax.data import dataset as dataset_lib
 from cttp_jax.data import pipeline
 from cttp_jax.models import t3_pretrainer as pretrainer_lib
@@ -104,12 +105,19 @@ def compile_step(pretrainer, tx, config: ml_collections.ConfigDict, mesh):
   return training_loop.jit_step(step, mesh)
 
 
-def _check(config: ml_collections.ConfigDict, ds: dataset_lib.PairedDataset) -> None:
+def check_config(config: ml_collections.ConfigDict) -> None:
+  """Validates a T3 config whole, before any data is read; errors name the key."""
+  train_lib.check_training_config(config)
   if config.pretraining.mode not in pretrainer_lib.MODES:
     raise ValueError(f"config.pretraining.mode must be one of {pretrainer_lib.MODES}, "
                      f"got {config.pretraining.mode!r}")
-  if config.train.num_steps <= 0:
-    raise ValueError(f"config.train.num_steps must be positive, got {config.train.num_steps}")
+  train_lib.check_positive(config, ("train.num_steps", "pretraining.num_classes"))
+  if not 0 <= config.pretraining.mask_ratio < 1:
+    raise ValueError("config.pretraining.mask_ratio must be in [0, 1), got "
+                     f"{config.pretraining.mask_ratio}")
+
+
+def _check_dataset(config: ml_collections.ConfigDict, ds: dataset_lib.PairedDataset) -> None:
   if len(ds.tool_names) != config.pretraining.num_classes:
     raise ValueError(f"{ds.directory} has {len(ds.tool_names)} tools but "
                      f"config.pretraining.num_classes is {config.pretraining.num_classes}; "
@@ -121,11 +129,16 @@ def train(config: ml_collections.ConfigDict, workdir: str,
   """Pretrains (or resumes, or skips a finished) T3 run in `workdir`; returns a summary.
 
   `eval_hook(step, state)` runs at every logged step; its dict is logged too.
+  Checks and the workdir lock as CTTP's `train.train`.
   """
-  if not config.data.dir:
-    raise ValueError("config.data.dir is empty: pass --data-dir (a built dataset directory)")
+  check_config(config)
   ds = dataset_lib.open_dataset(config.data.dir)
-  _check(config, ds)
+  _check_dataset(config, ds)
+  with workdir_lock.hold(workdir, enabled=jax.process_index() == 0):
+    return _train_locked(config, ds, workdir, eval_hook)
+
+
+def _train_locked(config, ds, workdir, eval_hook) -> dict[str, Any]:
   mesh = training_loop.make_mesh()
   training_loop.check_batch_divides(config.train.global_batch_size, mesh)
   pretrainer = pretrainer_lib.make_pretrainer(config)

@@ -23,9 +23,11 @@ from jax.sharding import Mesh
 from cttp_jax import losses
 from cttp_jax import metrics_writer
 from cttp_jax import training_loop
+from cttp_jax import workdir_lock
 from cttp_jax.data import dataset as dataset_lib
 from cttp_jax.data import pipeline
 from cttp_jax.models import cttp as cttp_lib
+from cttp_jax.models import resnet as resnet_lib
 # The shared sharding helpers, under the names callers of this module use.
 from cttp_jax.training_loop import (DATA_AXIS, TrainingDiverged, check_batch_divides,  # pylint: disable=unused-import
                                     make_mesh, shard_batch)
@@ -217,6 +219,58 @@ def periodic_evals(config: ml_collections.ConfigDict, ds: dataset_lib.PairedData
   return hook
 
 
+def check_positive(config: ml_collections.ConfigDict, keys) -> None:
+  """Raises ValueError naming the first of `keys` (dotted) that is not a positive integer."""
+  for key in keys:
+    value = config
+    for part in key.split("."):
+      value = value[part]
+    if isinstance(value, bool) or not isinstance(value, int) or value <= 0:
+      raise ValueError(f"config.{key} must be a positive integer, got {value!r}")
+
+
+def check_training_config(config: ml_collections.ConfigDict) -> None:
+  """What every trainer's config needs, checked before any data is read or file written."""
+  if not config.data.dir:
+    raise ValueError("config.data.dir is empty: pass --data-dir (a built dataset directory)")
+  check_positive(config, ("data.image_size", "data.num_threads", "data.prefetch",
+                          "train.global_batch_size", "train.log_every_steps",
+                          "train.checkpoint_every_steps", "train.keep_checkpoints"))
+  if config.optim.warmup_steps < 0:
+    raise ValueError(f"config.optim.warmup_steps must be >= 0, got {config.optim.warmup_steps}")
+  make_optimizer(config, total_steps=1)  # Its own checks name the optim.* keys.
+  if config.get("train_evals") and config.train_evals.names:
+    from cttp_jax.evaluation import registry  # pylint: disable=g-import-not-at-top
+    registry.check(registry.select(config.evals, config.train_evals.names))
+
+
+def check_config(config: ml_collections.ConfigDict) -> None:
+  """Validates a CTTP config whole; each error names its key (config.loss.temperature ...)."""
+  check_training_config(config)
+  loss, model = config.loss, config.model
+  if loss.name not in losses.LOSSES:
+    raise ValueError(f"config.loss.name must be one of {', '.join(losses.LOSSES)}, "
+                     f"got {loss.name!r}")
+  low, high = cttp_lib.CTTPModel.min_temperature, cttp_lib.CTTPModel.max_temperature
+  if not isinstance(loss.temperature, (int, float)) or loss.temperature <= 0:
+    raise ValueError(f"config.loss.temperature must be > 0, got {loss.temperature!r}")
+  if not low <= loss.temperature <= high:
+    raise ValueError(f"config.loss.temperature must be in [{low}, {high}] (the model's "
+                     f"temperature bounds), got {loss.temperature}")
+  if model.encoder.get("name") not in resnet_lib.ARCHITECTURES:
+    raise ValueError(f"config.model.encoder.name must be one of "
+                     f"{', '.join(resnet_lib.ARCHITECTURES)}, got {model.encoder.get('name')!r}")
+  _dtype(model.get("dtype", "float32"))
+  for key, allowed in (("bn_mode", cttp_lib.BN_MODES), ("bn_running", cttp_lib.BN_RUNNING)):
+    if model.get(key, allowed[0]) not in allowed:
+      raise ValueError(f"config.model.{key} must be one of {', '.join(allowed)}, "
+                       f"got {model[key]!r}")
+  if config.train.num_examples:
+    total_steps(config)
+  else:  # Its length needs the split's size; check it as if the split were one batch.
+    total_steps(config, config.train.global_batch_size)
+
+
 def train(config: ml_collections.ConfigDict, workdir: str,
           eval_hook: training_loop.EvalHook | None = None) -> dict[str, Any]:
   """Trains (or resumes) a CTTP run in `workdir`; returns a summary dict.
@@ -224,11 +278,18 @@ def train(config: ml_collections.ConfigDict, workdir: str,
   Resumption is exact: the checkpoint holds the train state (params, batch
   statistics, optimiser state, step, RNG), the grain iterator state and the
   config, and the step is deterministic. `eval_hook(step, state)` runs at
-  every logged step and its dict is logged with the training metrics.
+  every logged step and its dict is logged with the training metrics. The
+  config is checked whole first, then the dataset's shards; the run then
+  holds `workdir`'s lock (cttp_jax/workdir_lock.py), so a second run on it
+  fails at once.
   """
-  if not config.data.dir:
-    raise ValueError("config.data.dir is empty: pass --data-dir (a built dataset directory)")
+  check_config(config)
   ds = dataset_lib.open_dataset(config.data.dir)
+  with workdir_lock.hold(workdir, enabled=jax.process_index() == 0):
+    return _train_locked(config, ds, workdir, eval_hook)
+
+
+def _train_locked(config, ds, workdir, eval_hook) -> dict[str, Any]:
   num_train = ds.num_examples(config.data.train_split)
   steps = total_steps(config, num_train)
   mesh = make_mesh()

@@ -1,4 +1,8 @@
-"""What the console commands share: one-line errors, for the command line and for bad input."""
+"""What the console commands share: one-line errors, for the command line and for bad input.
+
+Every command's parser has --debug: with it, an error in the input shows its
+traceback instead of the one line `prog: error: message`.
+"""
 
 from __future__ import annotations
 
@@ -6,10 +10,17 @@ import argparse
 import contextlib
 import sys
 
+from cttp_jax import workdir_lock
+
 # Input a user can fix. loader.ConfigError, dataset.DatasetError,
-# checkpointing.ConfigMismatch and train's config checks are ValueErrors; a
-# missing run or checkpoint is a FileNotFoundError.
-USER_ERRORS = (ValueError, FileNotFoundError)
+# checkpointing.ConfigMismatch and the trainers' config checks are ValueErrors;
+# a missing run or checkpoint is a FileNotFoundError; an unwritable or
+# misplaced path one of the other OSErrors; a run directory in use is locked;
+# a run whose every checkpoint is damaged has none usable (checked by name, so
+# that parsing arguments does not import orbax).
+USER_ERRORS = (ValueError, FileNotFoundError, PermissionError, FileExistsError,
+               NotADirectoryError, IsADirectoryError, workdir_lock.WorkdirLocked)
+_USER_ERROR_NAMES = ("NoUsableCheckpoint",)
 
 
 class ArgumentParser(argparse.ArgumentParser):
@@ -18,6 +29,8 @@ class ArgumentParser(argparse.ArgumentParser):
   def __init__(self, prog: str, description: str, **kwargs):
     super().__init__(prog=prog, description=description,
                      formatter_class=argparse.RawDescriptionHelpFormatter, **kwargs)
+    self.add_argument("--debug", action="store_true",
+                      help="show the traceback of an error in the input")
 
   def error(self, message: str):
     fail(self.prog, message)
@@ -29,10 +42,27 @@ def fail(prog: str, message) -> None:
   raise SystemExit(2)
 
 
+def warn(prog: str, message) -> None:
+  """Prints `prog: warning: message` on stderr."""
+  sys.stderr.write(f"{prog}: warning: {message}\n")
+
+
+def is_user_error(error: BaseException) -> bool:
+  return isinstance(error, USER_ERRORS) or type(error).__name__ in _USER_ERROR_NAMES
+
+
+def _message(error: BaseException) -> str:
+  if isinstance(error, OSError) and error.filename and error.strerror:
+    return f"{error.filename}: {error.strerror}"
+  return str(error)
+
+
 @contextlib.contextmanager
-def exit_on_user_error(prog: str):
-  """Turns a USER_ERRORS exception raised inside into `fail(prog, ...)`: no traceback."""
+def exit_on_user_error(prog: str, debug: bool = False):
+  """Turns a user error raised inside into `fail(prog, ...)`, no traceback (unless `debug`)."""
   try:
     yield
-  except USER_ERRORS as e:
-    fail(prog, e)
+  except Exception as e:  # pylint: disable=broad-except
+    if debug or not is_user_error(e):
+      raise
+    fail(prog, _message(e))

@@ -31,7 +31,9 @@ def main(argv=None) -> dict:
   try:
     meta = convert.convert(args.source, args.in_path, args.out, bgr_to_rgb=not args.keep_bgr,
                            overwrite=args.overwrite)
-  except (convert.ConversionError, FileNotFoundError, FileExistsError) as e:
+  except (convert.ConversionError, FileNotFoundError, FileExistsError, PermissionError) as e:
+    if args.debug:
+      raise
     common.fail(PROG, e)
   norm = {k: v for k, v in meta["input_normalisation"].items() if k != "formula"}
   print(f"Wrote {args.out}: {meta['architecture']} {meta['model_kwargs']}, input {norm}",

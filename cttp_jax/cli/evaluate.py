@@ -8,6 +8,9 @@ Runs the evaluators of the run's config.evals (all, or those named by
 paper-format tables (classification.md/.tex, pose_unseen_grasps.md/.tex,
 pose_unseen_tools.md/.tex) where their results were computed, a t-SNE PNG, and
 the cached features (RUN/eval/features/<split>.npz) the notebook reads.
+results.json records the dataset evaluated (directory, name, version,
+fingerprint) and the checkpoint step; a --data-dir other than the run's
+training dataset is allowed, with a warning.
 """
 
 from __future__ import annotations
@@ -42,7 +45,7 @@ def main(argv=None) -> dict:
   from cttp_jax.evaluation import evaluate  # pylint: disable=g-import-not-at-top
   from cttp_jax.evaluation import bn_stats  # pylint: disable=g-import-not-at-top
   from cttp_jax.evaluation import registry  # pylint: disable=g-import-not-at-top
-  with common.exit_on_user_error(PROG):
+  with common.exit_on_user_error(PROG, args.debug):
     encoder = inference.load_run(args.workdir, args.step)
     if "evals" not in encoder.config:
       raise ValueError(f"{args.workdir} was trained before config.evals existed; retrain it "
@@ -50,6 +53,7 @@ def main(argv=None) -> dict:
     evals = registry.select(encoder.config.evals, args.evals.split(",") if args.evals else None)
     registry.check(evals)
     ds = dataset_lib.open_dataset(args.data_dir or encoder.config.data.dir)
+    _warn_if_other_dataset(ds, encoder.config.data.dir)
     out = args.out or os.path.join(args.workdir, "eval")
     modes = [m for m in args.bn_stats.split(",") if m]
     unknown = sorted(set(modes) - set(bn_stats.MODES))
@@ -66,6 +70,18 @@ def main(argv=None) -> dict:
   written += [r["tsne_png"] for r in variants.values() if "tsne_png" in r]
   print(f"Wrote {', '.join(written)}")
   return variants
+
+
+def _warn_if_other_dataset(ds, trained_on: str) -> None:
+  from cttp_jax.data import dataset as dataset_lib  # pylint: disable=g-import-not-at-top
+  try:
+    same = dataset_lib.resolve_dataset_dir(trained_on) == ds.directory
+  except dataset_lib.DatasetError:  # The training data has moved or gone.
+    same = False
+  if not same:
+    common.warn(PROG, f"evaluating on {ds.directory} ({ds.info.name} {ds.info.version}), not "
+                f"the dataset the run was trained on ({trained_on}); results.json records "
+                "which one was evaluated")
 
 
 def run() -> None:

@@ -10,8 +10,12 @@ reads it). Each `--config.a.b=value` then sets one field, parsed by the type
 of the value it replaces (cttp_jax/configs/loader.py).
 
 Rerunning the same command on the same workdir resumes from its last
-checkpoint. For several hosts, pass --multihost (or set the JAX_COORDINATOR_*
+checkpoint; a damaged newest checkpoint is moved aside for the newest good one.
+A run holds its workdir's lock: a second run on it stops at once, naming the
+first. For several hosts, pass --multihost (or set the JAX_COORDINATOR_*
 environment) on every host: jax.distributed.initialize() is called first.
+Errors in the input end in one line, `cttp-train: error: ...` (--debug: with
+the traceback); the whole config is checked before any data is read.
 """
 
 from __future__ import annotations
@@ -61,7 +65,7 @@ def train_command(argv, prog: str, doc: str, train_fn: Callable, after: Callable
   `train_fn(config, workdir)`, then (on the lead process) `after(config, workdir, summary)`;
   prints and returns the summary. Bad input ends in one line (cli/common.py)."""
   args, overrides = parse_args(argv, prog, doc)
-  with common.exit_on_user_error(prog):
+  with common.exit_on_user_error(prog, args.debug):
     config = loader.load_config(args.config, overrides)
     import jax  # pylint: disable=g-import-not-at-top
     if args.multihost:

@@ -33,11 +33,14 @@ from cttp_jax.evaluation import tables
 def evaluate_encoder(encoder: features_lib.Encoder, ds: dataset_lib.PairedDataset, out_dir: str,
                      evals: ml_collections.ConfigDict, *, batch_size: int = 128,
                      name: str = "CTTP", refresh: bool = False) -> dict[str, Any]:
-  """The evaluators of `evals`, features cached in out_dir/features; returns results."""
+  """The evaluators of `evals`, features cached in out_dir/features; returns results,
+  with what they were computed from: results['encoder'] (the encoder's identity) and
+  results['inputs'] (the dataset's directory, name, version and fingerprint; the step)."""
   results = registry.run_evals(encoder, ds, evals, batch_size=batch_size,
                                cache_dir=os.path.join(out_dir, "features"), refresh=refresh,
                                out_dir=out_dir, name=name)
   results["encoder"] = encoder.identity()
+  results["inputs"] = {"dataset": ds.record(), "checkpoint_step": results["encoder"].get("step")}
   return results
 
 
