@@ -11,7 +11,6 @@ and the newest good checkpoint is used instead (docs/training.md, Reliability).
 from __future__ import annotations
 
 import os
-import re
 from typing import Any, Callable
 import warnings
 
@@ -86,13 +85,20 @@ def damage(step_dir: str) -> str | None:
   return None
 
 
-def _restore_problem(error: Exception, step_dir: str) -> str:
-  """One line naming the file of `step_dir` a restore failed on, and why."""
-  text = str(error)
-  paths = re.findall(re.escape(step_dir) + r"[^\s\"',)]*", text)
-  first_line = next((line for line in text.splitlines() if line.strip()), type(error).__name__)
-  reason = first_line.strip()[:300]
-  return f"{paths[0] if paths else step_dir}: restore failed ({reason})"
+def _restore_problem(error: BaseException, step_dir: str) -> str:
+  """One line saying which file of `step_dir` a restore failed on, and why: the
+  innermost error of the chain that names a path in it (tensorstore's names the
+  array and the file), else the outermost."""
+  chain = []
+  while error is not None and error not in chain:
+    chain.append(error)
+    error = error.__cause__ or error.__context__
+  lines = [next((l.strip() for l in str(e).splitlines() if l.strip()), type(e).__name__)
+           for e in chain]
+  naming = [line for line in lines if step_dir in line]
+  if naming:
+    return f"restore failed: {naming[-1][:400]}"
+  return f"{step_dir}: restore failed: {lines[0][:400]}"
 
 
 def move_aside(step_dir: str) -> str:
