@@ -1,0 +1,345 @@
+"""Fault injection: each case of docs/training.md's reliability table, done for real
+(a checkpoint damaged on disk, a shard cut short, two runs on one workdir, bad
+config values, an unwritable directory), and the behaviour it must end in."""
+
+from __future__ import annotations
+
+import glob
+import json
+import os
+import shutil
+import subprocess
+import sys
+import time
+
+import jax
+import numpy as np
+import pytest
+
+from cttp_jax import checkpointing
+from cttp_jax import inference
+from cttp_jax import metrics_writer
+from cttp_jax import train
+from cttp_jax import workdir_lock
+from cttp_jax.cli import evaluate as evaluate_cli
+from cttp_jax.cli import train as train_cli
+from cttp_jax.configs import tiny
+from cttp_jax.data import dataset as dataset_lib
+from data_prep import cli as data_cli
+
+REPO = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
+TINY = os.path.join(REPO, "cttp_jax", "configs", "tiny.py")
+
+
+def _config(data_dir):
+  config = tiny.get_config()  # 20 steps, a checkpoint every 5, the last 2 kept (15, 20).
+  config.data.dir = data_dir
+  return config
+
+
+@pytest.fixture(scope="module")
+def finished_run(tiny_dataset_dir, tmp_path_factory):
+  """An uninterrupted tiny run (checkpoints 15 and 20): the reference and the source
+  of every damaged copy."""
+  workdir = str(tmp_path_factory.mktemp("finished") / "run")
+  train.train(_config(tiny_dataset_dir), workdir)
+  return workdir
+
+
+def _copy(run, tmp_path) -> str:
+  target = str(tmp_path / "run")
+  shutil.copytree(run, target)
+  return target
+
+
+def _params(workdir):
+  params = inference.load_run(workdir).variables["params"]
+  return {jax.tree_util.keystr(k): np.asarray(v)
+          for k, v in jax.tree_util.tree_flatten_with_path(params)[0]}
+
+
+def _assert_same_params(workdir, reference):
+  want, got = _params(reference), _params(workdir)
+  assert want.keys() == got.keys()
+  for key in want:
+    np.testing.assert_array_equal(got[key], want[key], err_msg=key)
+
+
+def _halve(path):
+  os.truncate(path, os.path.getsize(path) // 2)
+
+
+def _one_line_error(capsys, prog, main, argv) -> str:
+  """Runs a command's main in-process; it must end in exactly one `prog: error:` line."""
+  with pytest.raises(SystemExit) as exit_info:
+    main(argv)
+  assert exit_info.value.code == 2
+  err = [line for line in capsys.readouterr().err.splitlines() if line.strip()]
+  assert len(err) == 1 and err[0].startswith(f"{prog}: error: "), err
+  return err[0]
+
+
+# ---- damaged checkpoints ----
+
+def test_deleted_metadata_falls_back_to_the_previous_checkpoint(finished_run, tiny_dataset_dir,
+                                                               tmp_path):
+  workdir = _copy(finished_run, tmp_path)
+  os.remove(os.path.join(workdir, "checkpoints", "20", "state", "_METADATA"))
+  with pytest.warns(checkpointing.DamagedCheckpointWarning,
+                    match=r"step 20: .*20/state/_METADATA: missing; moved to .*20\.corrupt\. "
+                          r"Using step 15"):
+    summary = train.train(_config(tiny_dataset_dir), workdir)
+  assert summary["start_step"] == 15 and summary["steps"] == 20
+  assert sorted(os.listdir(os.path.join(workdir, "checkpoints"))) == ["15", "20", "20.corrupt"]
+  _assert_same_params(workdir, finished_run)  # Bit-identical to the uninterrupted run.
+  assert [m["step"] for m in metrics_writer.read_metrics(workdir)] == [5, 10, 15, 20]
+
+
+def test_halved_data_files_fall_back_naming_the_file(finished_run, tiny_dataset_dir, tmp_path):
+  workdir = _copy(finished_run, tmp_path)
+  step_dir = os.path.join(workdir, "checkpoints", "20")
+  for path in glob.glob(os.path.join(step_dir, "state", "**", "d", "*"), recursive=True):
+    _halve(path)
+  with pytest.warns(checkpointing.DamagedCheckpointWarning,
+                    match=r"step 20: restore failed: .*20/state/.*Using step 15.*moved aside"):
+    summary = train.train(_config(tiny_dataset_dir), workdir)
+  assert summary["start_step"] == 15
+  assert os.path.isdir(step_dir + ".corrupt")
+  _assert_same_params(workdir, finished_run)
+
+
+def test_no_good_checkpoint_lists_every_one_tried(finished_run, tiny_dataset_dir, tmp_path,
+                                                  capsys):
+  workdir = _copy(finished_run, tmp_path)
+  for step in ("15", "20"):
+    os.remove(os.path.join(workdir, "checkpoints", step, "_CHECKPOINT_METADATA"))
+  line = _one_line_error(capsys, "cttp-train", train_cli.main,
+                         [f"--config={TINY}", f"--data-dir={tiny_dataset_dir}",
+                          f"--workdir={workdir}"])
+  assert "no checkpoint can be restored" in line
+  assert "step 20: " in line and "step 15: " in line and "_CHECKPOINT_METADATA: missing" in line
+  # Moved aside, never deleted.
+  assert sorted(os.listdir(os.path.join(workdir, "checkpoints"))) == ["15.corrupt", "20.corrupt"]
+
+
+def test_loading_a_run_skips_a_damaged_checkpoint_and_leaves_it(finished_run, tmp_path):
+  workdir = _copy(finished_run, tmp_path)
+  os.remove(os.path.join(workdir, "checkpoints", "20", "state", "manifest.ocdbt"))
+  with pytest.warns(checkpointing.DamagedCheckpointWarning, match="Using step 15"):
+    encoder = inference.load_run(workdir)
+  assert encoder.step == 15
+  assert sorted(os.listdir(os.path.join(workdir, "checkpoints"))) == ["15", "20"]  # Read-only.
+
+
+def test_a_changed_config_is_still_refused_not_taken_for_damage(finished_run, tiny_dataset_dir,
+                                                                tmp_path):
+  workdir = _copy(finished_run, tmp_path)
+  config = _config(tiny_dataset_dir)
+  config.optim.learning_rate = 1e-3
+  with pytest.raises(checkpointing.ConfigMismatch, match="optim.learning_rate: 0.0003 -> 0.001"):
+    train.train(config, workdir)
+  assert sorted(os.listdir(os.path.join(workdir, "checkpoints"))) == ["15", "20"]
+
+
+# ---- the workdir lock ----
+
+def _hold_lock_in_another_process(workdir):
+  code = ("import sys, time; from cttp_jax import workdir_lock\n"
+          "with workdir_lock.hold(sys.argv[1]):\n  print('held', flush=True); time.sleep(120)")
+  proc = subprocess.Popen([sys.executable, "-c", code, workdir], cwd=REPO,
+                          stdout=subprocess.PIPE, text=True)
+  assert proc.stdout.readline().strip() == "held"
+  return proc
+
+
+def test_a_second_run_on_a_locked_workdir_fails_at_once(tiny_dataset_dir, tmp_path, capsys):
+  workdir = str(tmp_path / "run")
+  holder = _hold_lock_in_another_process(workdir)
+  try:
+    start = time.perf_counter()
+    line = _one_line_error(capsys, "cttp-train", train_cli.main,
+                           [f"--config={TINY}", f"--data-dir={tiny_dataset_dir}",
+                            f"--workdir={workdir}"])
+    assert time.perf_counter() - start < 20  # Before any data is preprocessed.
+  finally:
+    holder.kill()
+    holder.wait()
+  assert f"is in use by another run: PID {holder.pid} on " in line
+  assert os.listdir(workdir) == [workdir_lock.LOCK_FILE]  # Nothing written.
+
+
+def test_a_lock_left_by_a_dead_process_is_taken_over(tmp_path):
+  workdir = str(tmp_path / "run")
+  holder = _hold_lock_in_another_process(workdir)
+  holder.kill()  # SIGKILL: its record stays in the lock file, the kernel drops its flock.
+  holder.wait()
+  with pytest.warns(workdir_lock.StaleLockWarning,
+                    match=rf"taking over the lock left by PID {holder.pid} .*no longer running"):
+    with workdir_lock.hold(workdir):
+      with open(os.path.join(workdir, workdir_lock.LOCK_FILE)) as f:
+        assert json.load(f)["pid"] == os.getpid()
+  with open(os.path.join(workdir, workdir_lock.LOCK_FILE)) as f:
+    assert not f.read()  # Released cleanly: no holder left behind.
+
+
+def _train_cmd(workdir, data_dir, config=TINY):
+  return [sys.executable, "-m", "cttp_jax.cli.train", f"--config={config}",
+          f"--data-dir={data_dir}", f"--workdir={workdir}"]
+
+
+@pytest.mark.slow
+def test_two_trainings_on_one_workdir(tiny_dataset_dir, tmp_path):
+  """The table's two cases: a second `cttp-train` (same config, then another batch
+  size) while the first runs fails at once; the first ends normally."""
+  workdir = str(tmp_path / "run")
+  first = subprocess.Popen(_train_cmd(workdir, tiny_dataset_dir), cwd=REPO,
+                           stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True)
+  lock = os.path.join(workdir, workdir_lock.LOCK_FILE)
+  deadline = time.time() + 120
+  while not (os.path.exists(lock) and os.path.getsize(lock)) and time.time() < deadline:
+    time.sleep(0.05)
+  for config in (TINY, TINY + ":batch_size=32"):
+    second = subprocess.run(_train_cmd(workdir, tiny_dataset_dir, config), cwd=REPO,
+                            capture_output=True, text=True, timeout=120)
+    assert second.returncode == 2, second.stderr[-2000:]
+    last = second.stderr.strip().splitlines()[-1]
+    assert last.startswith(f"cttp-train: error: {workdir} is in use by another run: "
+                           f"PID {first.pid}"), last
+  assert first.wait(timeout=300) == 0, first.stderr.read()[-2000:]
+  assert sorted(os.listdir(os.path.join(workdir, "checkpoints"))) == ["15", "20"]
+  assert [m["step"] for m in metrics_writer.read_metrics(workdir)] == [5, 10, 15, 20]
+
+
+# ---- damaged datasets ----
+
+@pytest.fixture
+def damaged_dataset(tiny_dataset_dir, tmp_path):
+  """A copy of the tiny dataset whose train shard is cut to half."""
+  copy = str(tmp_path / "data")
+  shutil.copytree(tiny_dataset_dir, copy)
+  shard, = glob.glob(os.path.join(copy, "*-train.array_record-*"))
+  _halve(shard)
+  return copy, shard
+
+
+def test_a_halved_shard_is_named_before_training(damaged_dataset, tmp_path, capsys):
+  data_dir, shard = damaged_dataset
+  workdir = str(tmp_path / "run")
+  line = _one_line_error(capsys, "cttp-train", train_cli.main,
+                         [f"--config={TINY}", f"--data-dir={data_dir}", f"--workdir={workdir}"])
+  assert f"damaged dataset: split 'train' shard {shard}: unreadable array_record file" in line
+  assert "cttp-data build synthetic --config tiny" in line  # How to rebuild it.
+  assert not os.path.exists(workdir)  # Nothing written.
+
+
+def test_cttp_data_verify_reads_every_record(damaged_dataset, tiny_dataset_dir, tmp_path, capsys):
+  data_cli.main(["verify", tiny_dataset_dir])
+  assert "0 damaged" in capsys.readouterr().out
+  data_dir, shard = damaged_dataset
+  with pytest.raises(SystemExit, match=rf"cttp-data: error: damaged dataset: split 'train' "
+                                       rf"shard {shard}"):
+    data_cli.main(["verify", data_dir])
+  # Damage inside a shard (a chunk overwritten) passes the cheap check of open_dataset
+  # and is found by reading every record.
+  inside = str(tmp_path / "inside")
+  shutil.copytree(tiny_dataset_dir, inside)
+  shard, = glob.glob(os.path.join(inside, "*-unseen_tools_val.array_record-*"))
+  with open(shard, "r+b") as f:
+    f.seek(os.path.getsize(shard) // 2)
+    f.write(b"\0" * 100)
+  dataset_lib.open_dataset(inside)
+  with pytest.raises(SystemExit, match=r"split 'unseen_tools_val' shard .*: damaged \(Corrupted"):
+    data_cli.main(["verify", inside])
+
+
+def test_an_unwritable_data_dir_is_one_line(tmp_path, capsys):
+  parent = tmp_path / "read_only"
+  parent.mkdir()
+  parent.chmod(0o500)
+  target = str(parent / "data")
+  if os.access(str(parent), os.W_OK):  # Root ignores permissions; /sys refuses even root.
+    target = "/sys/cttp_test/data"
+  with pytest.raises(SystemExit) as exit_info:
+    data_cli.main(["build", "synthetic", "--config", "tiny", "--data-dir", target])
+  assert str(exit_info.value).startswith(f"cttp-data: error: --data-dir {target}: cannot create")
+  assert "Traceback" not in capsys.readouterr().err
+
+
+# ---- evaluation records its inputs ----
+
+def test_eval_on_another_dataset_warns_and_records_it(finished_run, tiny_dataset_dir, tmp_path,
+                                                      capsys):
+  workdir = _copy(finished_run, tmp_path)
+  other = str(tmp_path / "other")
+  shutil.copytree(tiny_dataset_dir, other)
+  argv = ["--workdir", workdir, "--evals", "retrieval", "--bn-stats", ""]
+  evaluate_cli.main(argv + ["--data-dir", other])
+  err = capsys.readouterr().err
+  assert (f"cttp-eval: warning: evaluating on {other} (synthetic_touch 2.0.0), not the dataset "
+          f"the run was trained on ({tiny_dataset_dir})") in err
+  with open(os.path.join(workdir, "eval", "results.json")) as f:
+    inputs = json.load(f)["CTTP"]["inputs"]
+  assert inputs["checkpoint_step"] == 20
+  assert inputs["dataset"]["dir"] == other
+  assert (inputs["dataset"]["name"], inputs["dataset"]["version"]) == ("synthetic_touch", "2.0.0")
+  evaluate_cli.main(argv)  # The training dataset: no warning, the same fingerprint (same files).
+  assert "warning" not in capsys.readouterr().err
+  with open(os.path.join(workdir, "eval", "results.json")) as f:
+    own = json.load(f)["CTTP"]["inputs"]["dataset"]
+  assert own["dir"] == tiny_dataset_dir and own["fingerprint"] == inputs["dataset"]["fingerprint"]
+
+
+# ---- errors, not tracebacks; the config checked before the data ----
+
+@pytest.mark.parametrize("override,message", [
+    ("loss.temperature=0", "config.loss.temperature must be > 0, got 0.0"),
+    ("loss.temperature=2.0", "config.loss.temperature must be in [0.01, 1.0]"),
+    ("loss.name=bogus", "config.loss.name must be one of nt_xent, clip_infonce, got 'bogus'"),
+    ("train.log_every_steps=0", "config.train.log_every_steps must be a positive integer, got 0"),
+    ("model.bn_mode=mixed", "config.model.bn_mode must be one of per_sensor, joint"),
+    ("optim.schedule=linear", "config.optim.schedule must be 'constant' or 'cosine'"),
+])
+def test_a_bad_config_value_is_one_line_naming_the_key(tiny_dataset_dir, tmp_path, capsys,
+                                                       override, message):
+  workdir = str(tmp_path / "run")
+  line = _one_line_error(capsys, "cttp-train", train_cli.main,
+                         [f"--config={TINY}", f"--data-dir={tiny_dataset_dir}",
+                          f"--workdir={workdir}", f"--config.{override}"])
+  assert message in line
+  assert not os.path.exists(workdir)  # Refused before any file is written.
+
+
+def test_data_errors_are_one_line_and_debug_shows_the_traceback(tiny_dataset_dir, tmp_path,
+                                                                capsys):
+  argv = [f"--config={TINY}", f"--data-dir={tiny_dataset_dir}",
+          f"--workdir={tmp_path / 'run'}", "--config.data.train_split=nosuch"]
+  line = _one_line_error(capsys, "cttp-train", train_cli.main, argv)
+  assert "dataset has no split 'nosuch'" in line
+  missing = _one_line_error(capsys, "cttp-train", train_cli.main,
+                            [f"--config={TINY}", f"--data-dir={tmp_path / 'absent'}",
+                             f"--workdir={tmp_path / 'run'}"])
+  assert f"Dataset directory {tmp_path / 'absent'} does not exist" in missing
+  with pytest.raises(dataset_lib.DatasetError, match="no split 'nosuch'"):
+    train_cli.main(argv + ["--debug"])
+
+
+@pytest.mark.slow
+def test_t3_falls_back_to_the_previous_checkpoint(tiny_dataset_dir, tmp_path):
+  """T3 runs share the loop, so the same fallback; the same parameters as uninterrupted."""
+  from cttp_jax import t3_train  # pylint: disable=g-import-not-at-top
+  from cttp_jax.configs import loader  # pylint: disable=g-import-not-at-top
+  config = loader.load_config(loader.config_path("t3") + ":size=tiny,mode=mae",
+                              ["train.num_steps=10", "train.checkpoint_every_steps=5",
+                               "train.log_every_steps=5"])
+  config.data.dir = tiny_dataset_dir
+  config.pretraining.num_classes = len(dataset_lib.open_dataset(tiny_dataset_dir).tool_names)
+  reference, damaged = str(tmp_path / "reference"), str(tmp_path / "damaged")
+  t3_train.train(config, reference)
+  shutil.copytree(reference, damaged)
+  os.remove(os.path.join(damaged, "checkpoints", "10", "state", "_METADATA"))
+  with pytest.warns(checkpointing.DamagedCheckpointWarning, match="Using step 5"):
+    summary = t3_train.train(config, damaged)
+  assert summary["start_step"] == 5
+  want, got = (t3_train.load_backbone(d)[0] for d in (reference, damaged))
+  for a, b in zip(jax.tree.leaves(want), jax.tree.leaves(got)):
+    np.testing.assert_array_equal(a, b)
