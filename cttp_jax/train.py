@@ -225,8 +225,10 @@ def check_positive(config: ml_collections.ConfigDict, keys) -> None:
     value = config
     for part in key.split("."):
       value = value[part]
-    if isinstance(value, bool) or not isinstance(value, int) or value <= 0:
-      raise ValueError(f"config.{key} must be a positive integer, got {value!r}")
+    if isinstance(value, bool) or not isinstance(value, int):
+      raise ValueError(f"config.{key} must be an integer, got {value!r}")
+    if value <= 0:
+      raise ValueError(f"config.{key} must be positive, got {value}")
 
 
 def check_training_config(config: ml_collections.ConfigDict) -> None:
