@@ -285,9 +285,9 @@ def check_config(config: ml_collections.ConfigDict) -> None:
   """Validates a CTTP config whole; each error names its key (config.loss.temperature ...)."""
   check_training_config(config)
   loss, model = config.loss, config.model
-  if loss.name not in losses.LOSSES:
-    raise ValueError(f"config.loss.name must be one of {', '.join(losses.LOSSES)}, "
-                     f"got {loss.name!r}")
+  if loss.name not in losses.LOSSES + (losses.SUPERVISED,):
+    raise ValueError(f"config.loss.name must be one of "
+                     f"{', '.join(losses.LOSSES + (losses.SUPERVISED,))}, got {loss.name!r}")
   low, high = cttp_lib.CTTPModel.min_temperature, cttp_lib.CTTPModel.max_temperature
   if not isinstance(loss.temperature, (int, float)) or loss.temperature <= 0:
     raise ValueError(f"config.loss.temperature must be > 0, got {loss.temperature!r}")
