@@ -60,17 +60,31 @@ def examples_per_run(sweep: ml_collections.ConfigDict, num_train: int,
   return (examples // sweep.reference_batch) * batch_size
 
 
+LR_SCALINGS = {"none": 0.0, "sqrt": 0.5, "linear": 1.0}  # Exponent of batch / reference_batch.
+
+
 def run_config(sweep: ml_collections.ConfigDict, data_dir: str, batch_size: int, seed: int,
                num_train: int) -> ml_collections.ConfigDict:
-  """The training config of one run, from the training config's own arguments."""
-  return common.training_config(sweep.train_config, [f"data.dir={data_dir}"],
-                                batch_size=batch_size, seed=seed,
-                                num_examples=examples_per_run(sweep, num_train, batch_size))
+  """The training config of one run, from the training config's own arguments.
+
+  With sweep.lr_scaling 'linear' or 'sqrt' the config's learning rate is
+  multiplied by (batch / reference_batch) or its square root; 'none' keeps it
+  for every batch, as the authors did."""
+  config = common.training_config(sweep.train_config, [f"data.dir={data_dir}"],
+                                  batch_size=batch_size, seed=seed,
+                                  num_examples=examples_per_run(sweep, num_train, batch_size))
+  scaling = sweep.get("lr_scaling", "none")
+  if scaling not in LR_SCALINGS:
+    raise ValueError(f"sweep lr_scaling must be one of {', '.join(LR_SCALINGS)}, got {scaling!r}")
+  config.optim.learning_rate *= (batch_size / sweep.reference_batch) ** LR_SCALINGS[scaling]
+  return config
 
 
 def run_name(sweep: ml_collections.ConfigDict, batch_size: int, seed: int) -> str:
-  """A run's folder under WORKDIR/runs; schedule 'steps' runs are kept apart."""
+  """A run's folder under WORKDIR/runs; schedule 'steps' and scaled-rate runs are kept apart."""
   suffix = "" if sweep.schedule == "examples" else f"_{sweep.schedule}"
+  if sweep.get("lr_scaling", "none") != "none":
+    suffix += f"_lr{sweep.lr_scaling}"
   return f"bs{batch_size}_seed{seed}{suffix}"
 
 
@@ -93,10 +107,15 @@ def main(argv=None) -> None:
   parser.add_argument("--schedule", choices=SCHEDULES,
                       help="examples: the same pairs per run (the paper's, default); steps: the "
                            "same optimiser steps per run (those of the preset's reference batch)")
+  parser.add_argument("--lr-scaling", choices=tuple(LR_SCALINGS),
+                      help="scale the learning rate with batch / reference batch: none (the "
+                           "authors', default), sqrt or linear")
   args = parser.parse_args(argv)
   sweep = common.load_preset("sweep", args.preset, "cttp-sweep")
   if args.schedule:
     sweep.schedule = args.schedule
+  if args.lr_scaling:
+    sweep.lr_scaling = args.lr_scaling
 
   start = time.perf_counter()
   workdir = os.path.abspath(args.workdir)
@@ -140,6 +159,7 @@ def main(argv=None) -> None:
           "source": ds.metadata.get("source", "real"),
           "examples_per_run": examples_per_run(sweep, num_train), "steps": steps,
           "schedule": sweep.schedule, "reference_batch": sweep.reference_batch,
+          "lr_scaling": sweep.get("lr_scaling", "none"),
           "seeds": list(seeds), "batch_sizes": list(batch_sizes),
           "probe": {k: probe[k] for k in ("learning_rate", "epochs", "batch_size")},
           "runs": run_dirs}

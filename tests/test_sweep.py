@@ -137,3 +137,17 @@ def test_steps_schedule_holds_the_number_of_updates():
   sweep.schedule = "epochs"
   with pytest.raises(ValueError, match="schedule must be one of"):
     batch_size_sweep.examples_per_run(sweep, 1206, 16)
+
+
+@pytest.mark.parametrize("scaling,factor", [("none", 1.0), ("sqrt", 2 ** 0.5), ("linear", 2.0)])
+def test_learning_rate_scaling_with_batch(scaling, factor):
+  sweep = common.load_preset("sweep", "demo", "test")
+  sweep.lr_scaling = scaling
+  base = batch_size_sweep.run_config(sweep, "/data", 128, 42, 1206).optim.learning_rate
+  scaled = batch_size_sweep.run_config(sweep, "/data", 256, 42, 1206).optim.learning_rate
+  assert base == pytest.approx(3e-4) and scaled == pytest.approx(3e-4 * factor)
+  suffix = "" if scaling == "none" else f"_lr{scaling}"
+  assert batch_size_sweep.run_name(sweep, 256, 42) == f"bs256_seed42{suffix}"
+  sweep.lr_scaling = "cubic"
+  with pytest.raises(ValueError, match="lr_scaling must be one of none, sqrt, linear"):
+    batch_size_sweep.run_config(sweep, "/data", 256, 42, 1206)

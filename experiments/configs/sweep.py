@@ -30,6 +30,9 @@ def get_config(arg=None):
   # every run takes the steps of `reference_batch` under 'examples' (cttp-sweep --schedule).
   c.schedule = "examples"
   c.reference_batch = 128  # The authors' batch.
+  # Learning rate x (batch / reference_batch)^p: none (p = 0, the authors'), sqrt, linear
+  # (cttp-sweep --lr-scaling).
+  c.lr_scaling = "none"
   # BatchNorm statistics beside the run's own (evaluation/bn_stats.py), for the probe only.
   c.bn_modes = ("shared",)
   c.other_mode_evals = ("linear_probe",)
