@@ -24,12 +24,13 @@ from cttp_jax.evaluation.evaluators import base
 from cttp_jax.evaluation.evaluators import insertion
 from cttp_jax.evaluation.evaluators import knn
 from cttp_jax.evaluation.evaluators import linear_probe
+from cttp_jax.evaluation.evaluators import partners
 from cttp_jax.evaluation.evaluators import pose
 from cttp_jax.evaluation.evaluators import retrieval
 from cttp_jax.evaluation.evaluators import tsne
 
 EVALUATORS = {"retrieval": retrieval, "knn": knn, "linear_probe": linear_probe, "pose": pose,
-              "alignment": alignment, "insertion": insertion, "tsne": tsne}
+              "alignment": alignment, "insertion": insertion, "tsne": tsne, "partners": partners}
 
 
 class EvalConfigError(ValueError):
