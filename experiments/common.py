@@ -99,11 +99,13 @@ def evaluate_run(run_dir: str, ds: dataset_lib.PairedDataset, config: ml_collect
   out = os.path.join(run_dir, "eval")
   encoder = inference.load_run(run_dir)
   path = os.path.join(out, "results.json")
-  if os.path.exists(path):
-    cached = evaluate.load_results(out)
-    if cached and all(r.get("encoder", {}).get("step") == encoder.step for r in cached.values()):
-      return cached
   selected = registry.select(config.evals, evals, exclude=("tsne",))
+  wanted = {registry.get_evaluator(n).RESULT_KEY for n in selected}
+  if os.path.exists(path):  # Reused when of this step and holding every evaluator asked for.
+    cached = evaluate.load_results(out)
+    if cached and all(r.get("encoder", {}).get("step") == encoder.step and wanted <= set(r)
+                      for r in cached.values()):
+      return cached
   results = evaluate.evaluate_bn_modes(encoder, ds, out, selected, bn_modes, name=name,
                                        batch_size=config.eval_batch_size,
                                        other_mode_evals=other_mode_evals)

@@ -71,7 +71,7 @@ def run_row(name: str, spec: str, config, run_dir: str, results: Mapping[str, An
          "pairs_seen": train.total_steps(config, num_train) * config.train.global_batch_size,
          "train_s": float(sum(m.get("train_s", 0.0) for m in metrics)),
          "curve_eval_s": float(sum(m.get("eval_s", 0.0) for m in metrics)),
-         **_probe_figures(probe), "retrieval_R@1": summary.get("unseen_grasps/retrieval_R@1"),
+         **_probe_figures(probe), **_partner_figures(summary), "retrieval_R@1": summary.get("unseen_grasps/retrieval_R@1"),
          "mixing_z": summary.get("unseen_grasps/mixing_z")}
   if config.loss.name == losses.SUPERVISED:
     row["objective"] = f"supervised ({'+'.join(config.loss.sensors)})"
@@ -96,7 +96,7 @@ def raw_pixels_row(name: str, spec: str, ds, run_dir: str, evals: Sequence[str])
   return {"name": name, "config": spec, "train_pairs": ds.num_examples("train"),
           "image_size": config.data.image_size, "width": 0, "epochs": 0, "learning_rate": 0.0,
           "objective": "none (raw pixels)", "steps": 0, "pairs_seen": 0, "train_s": 0.0,
-          "curve_eval_s": 0.0, **_probe_figures(probe),
+          "curve_eval_s": 0.0, **_probe_figures(probe), **_partner_figures(summary),
           "retrieval_R@1": summary.get("unseen_grasps/retrieval_R@1"),
           "mixing_z": summary.get("unseen_grasps/mixing_z"), "flattened": {}}
 
@@ -106,6 +106,11 @@ def _probe_figures(probe: Mapping[str, Any]) -> dict[str, Any]:
   return {"within": 100 * probe["within"], "within_ci95": [100 * x for x in probe["within_ci95"]],
           "across": 100 * probe["across"], "across_ci95": [100 * x for x in probe["across_ci95"]],
           **{d: 100 * probe[d]["accuracy"] for d in DIRECTIONS}}
+
+
+def _partner_figures(summary: Mapping[str, float]) -> dict[str, float | None]:
+  """Shares (%) of nearest other-sensor neighbours of the same tool / a near pose of another."""
+  return {k: summary.get(f"partners/{k}") for k in ("same_tool", "near_pose_other_tool")}
 
 
 def plot_curves(curves: Mapping[str, Mapping[str, tuple]], path: str) -> str:
@@ -131,10 +136,15 @@ def _flat_word(value) -> str:
   return {True: "yes", False: "no", None: "-"}[value]
 
 
+def _num(value, fmt: str = "{:.1f}") -> str:
+  return "-" if value is None else fmt.format(value)
+
+
 def markdown_table(rows: Sequence[Mapping[str, Any]]) -> str:
   head = ("| variant | objective | train pairs | px | width | epochs | lr | steps | pairs seen "
           "| train s | curve eval s | within [95% CI] | across [95% CI] | B->B | G->G | B->G "
-          "| G->B | R@1 | mixing z | curves flat (kNN w/a, R@1, mixing) |")
+          "| G->B | R@1 | mixing z | NN same tool | NN near pose, other tool "
+          "| curves flat (kNN w/a, R@1, mixing) |")
   lines = [head, "|" + "---|" * (head.count("|") - 1)]
   for r in rows:
     ci = lambda k: f"{r[k]:.1f} [{r[k + '_ci95'][0]:.1f}, {r[k + '_ci95'][1]:.1f}]"
@@ -144,7 +154,8 @@ def markdown_table(rows: Sequence[Mapping[str, Any]]) -> str:
         f"| {r['epochs']} | {r['learning_rate']:g} | {r['steps']} | {r['pairs_seen']} "
         f"| {r['train_s']:.0f} | {r['curve_eval_s']:.0f} | {ci('within')} | {ci('across')} | "
         + " | ".join(f"{r[d]:.1f}" for d in DIRECTIONS)
-        + f" | {r['retrieval_R@1']:.1f} | {r['mixing_z']:.2f} | {flat} |")
+        + f" | {_num(r['retrieval_R@1'])} | {_num(r['mixing_z'], '{:.2f}')} "
+        f"| {_num(r['same_tool'])} | {_num(r['near_pose_other_tool'])} | {flat} |")
   return "\n".join(lines)
 
 

@@ -41,7 +41,7 @@ def get_config(arg=None):
   c = loader.parse_arg(None, preset=preset)
   c.variants = variants[preset]
   # Per run after training: the probe's and kNN's tool accuracy, retrieval, alignment.
-  c.evals = ("linear_probe", "knn", "retrieval", "alignment")
+  c.evals = ("linear_probe", "knn", "retrieval", "alignment", "partners")
   # The evaluators of the learning curves (config.train_evals.names of every run).
   c.curve_evals = ("knn", "retrieval", "alignment")
   # Converged: the mean of the last quarter of a curve's points is within twice
