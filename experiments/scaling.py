@@ -46,6 +46,17 @@ def curve(metrics: Sequence[Mapping[str, float]], key: str) -> tuple[np.ndarray,
   return np.asarray(steps, float), np.asarray(values, float)
 
 
+def training_seconds(metrics: Sequence[Mapping[str, float]], batch_size: int) -> float:
+  """Seconds spent in training steps, from each log window's steps and pairs/s
+  (compilation and evaluation excluded, as the loop times them)."""
+  total, previous = 0.0, 0
+  for m in metrics:
+    if m.get("pairs_per_s"):
+      total += (m["step"] - previous) * batch_size / m["pairs_per_s"]
+    previous = m["step"]
+  return float(total)
+
+
 def has_flattened(values: np.ndarray) -> bool | None:
   """Whether the last quarter of a curve's points has the mean of the quarter
   before, within twice the standard error of the difference (their spread
@@ -69,7 +80,7 @@ def run_row(name: str, spec: str, config, run_dir: str, results: Mapping[str, An
          "epochs": config.train.num_epochs, "learning_rate": config.optim.learning_rate,
          "objective": config.loss.name, "steps": train.total_steps(config, num_train),
          "pairs_seen": train.total_steps(config, num_train) * config.train.global_batch_size,
-         "train_s": float(sum(m.get("train_s", 0.0) for m in metrics)),
+         "train_s": training_seconds(metrics, config.train.global_batch_size),
          "curve_eval_s": float(sum(m.get("eval_s", 0.0) for m in metrics)),
          **_probe_figures(probe), **_partner_figures(summary), "retrieval_R@1": summary.get("unseen_grasps/retrieval_R@1"),
          "mixing_z": summary.get("unseen_grasps/mixing_z")}

@@ -50,3 +50,9 @@ def test_tiny_study_end_to_end(tmp_path):
   assert os.path.getsize(tmp_path / "scaling_curves.png") > 0
   scaling.main(["--preset", "tiny", "--workdir", str(tmp_path)])  # Resumes: nothing retrained.
   assert json.load(open(tmp_path / "scaling_results.json"))["rows"] == rows
+
+
+def test_training_seconds_from_windows():
+  metrics = [{"step": 10, "pairs_per_s": 100.0}, {"step": 30, "pairs_per_s": 200.0},
+             {"step": 35}]  # A window without a rate (e.g. only compilation) adds nothing.
+  assert scaling.training_seconds(metrics, 16) == pytest.approx(10 * 16 / 100 + 20 * 16 / 200)
