@@ -195,7 +195,9 @@ def markdown_report(summaries: Mapping[int, Sequence[Mapping[str, float]]], meta
             "accuracy rising with batch size; docs/paper_settings.md §3 gives its across-sensor figures.", "",
             "## Alignment and discrimination (unseen grasps test, z unless noted)", "",
             "| batch | retrieval R@1 (%) | sensor mixing (z) | sensor mixing (h) | tool purity h (%) "
-            "| alignment | modality gap | insertion proxy /30 |", "|---|---|---|---|---|---|---|---|"]
+            "| alignment | modality gap | insertion proxy /30 | NN same tool (%) "
+            "| NN near pose, other tool (%) |", "|---|---|---|---|---|---|---|---|---|---|"]
+  optional = lambda bs, k: cell(bs, k) if k in agg[bs] else "-"
   for bs in sizes:
     lines.append(f"| {bs} | {cell(bs, 'unseen_grasps/retrieval_R@1')} | "
                  f"{cell(bs, 'unseen_grasps/mixing_z', '{:.2f}')} | "
@@ -203,12 +205,19 @@ def markdown_report(summaries: Mapping[int, Sequence[Mapping[str, float]]], meta
                  f"{cell(bs, 'unseen_grasps/tool_purity_h')} | "
                  f"{cell(bs, 'unseen_grasps/alignment_z', '{:.3f}')} | "
                  f"{cell(bs, 'unseen_grasps/modality_gap_z', '{:.3f}')} | "
-                 f"{cell(bs, 'insertion_successes', '{:.0f}')} |")
+                 f"{cell(bs, 'insertion_successes', '{:.0f}')} | "
+                 f"{optional(bs, 'partners/same_tool')} | "
+                 f"{optional(bs, 'partners/near_pose_other_tool')} |")
   gallery = int(chance["unseen_grasps/gallery_size"][0])
   lines += ["", f"Retrieval is on a fixed gallery of {gallery} pairs (chance R@1 {100 / gallery:.1f}%). "
             "Sensor mixing is the share of each embedding's 10 nearest neighbours that come from "
             "the other sensor, divided by its value for perfectly mixed sensors (1 = mixed, 0 = "
-            "separated). Tool purity is leave-one-out 10-NN tool accuracy.", "",
+            "separated). Tool purity is leave-one-out 10-NN tool accuracy. NN: each frame's "
+            "nearest frame of the other sensor (whole test split, z) is of the same tool, or "
+            "of another tool at a near pose (y, z within 3.5 mm, theta within 3 degrees)"
+            + (f"; a random frame gives {chance['partners/chance_same_tool'][0]:.1f}% and "
+               f"{chance['partners/chance_near_pose_other_tool'][0]:.1f}%"
+               if "partners/chance_same_tool" in chance else "") + ".", "",
             "## Does the trade-off appear?", ""]
   lines += [f"- {line}" for line in verdict(summaries)]
   lines += ["", "Each claim compares the largest batch with the mean over the smaller batches; "
