@@ -129,10 +129,11 @@ def plot_curves(curves: Mapping[str, Mapping[str, tuple]], path: str) -> str:
   keys = list(next(iter(curves.values())))
   fig, axes = plt.subplots(1, len(keys), figsize=(4.2 * len(keys), 3.6), squeeze=False)
   for ax, key in zip(axes[0], keys):
-    for name, per_key in curves.items():
+    for i, (name, per_key) in enumerate(curves.items()):
       pairs, values = per_key[key]
-      if len(values):
-        ax.plot(pairs / 1000, values, "-", label=name, linewidth=1.2)
+      if len(values):  # The first variant (the reference) widest: others may retrace it.
+        ax.plot(pairs / 1000, values, "--" if name.startswith("supervised") else "-",
+                label=name, linewidth=3.0 if i == 0 else 1.2, alpha=0.6 if i == 0 else 1.0)
     ax.set_title(f"{key} (validation grasps)", fontsize=9)
     ax.set_xlabel("pairs seen (thousands)", fontsize=8)
     ax.tick_params(labelsize=7)

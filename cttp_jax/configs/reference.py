@@ -33,5 +33,6 @@ def get_config(arg=None):
   c.evals = common.evals_config(probe_learning_rate=3e-3, probe_epochs=100, pose_epochs=100)
   # Learning curves on validation grasps: kNN within/across, retrieval, sensor mixing.
   c.train_evals.names = ("knn", "retrieval", "alignment")
-  c.train_evals.num_points = 12  # Evenly spaced: about 10% of a run's time (docs/scaling.md).
+  # Evenly spaced; 12 points cost 14% of the training time at batch 128, so 8 (docs/scaling.md).
+  c.train_evals.num_points = 8
   return common.train_on_examples(c, arg.num_examples)
