@@ -12,27 +12,55 @@ what the probe reads, the second would collapse. Prints both G->G accuracies
 on unseen grasps.
 """
 import sys
+
 import numpy as np
 
-from cttp_jax.data import dataset, pipeline, preprocess, stats
+from cttp_jax.data import dataset, preprocess, stats
 from cttp_jax.evaluation import probes
-ds = dataset.open_dataset(sys.argv[1])
-norm = preprocess.Normalisation.from_stats(stats.load_or_compute_stats(ds))
-def load(split, ref_mode):
-  src = ds.source(split); X, y, refs = [], [], {}
-  for i in range(len(src)):
-    e = src[i]
-    refs.setdefault((int(e['finger'])), {}).setdefault(int(e['tool']), e['gelslim_ref'])
-  for i in range(len(src)):
-    e = src[i]; f = int(e['finger'])
-    if ref_mode == 'own': ref = e['gelslim_ref']
-    else:  # Another tool's session reference (same finger): the next tool in the same split.
-      tools = sorted(refs[f]); t = int(e['tool']); ref = refs[f][tools[(tools.index(t) + 1) % len(tools)]]
-    X.append(preprocess.preprocess_gelslim(e['gelslim'], ref, 32, norm).reshape(-1)); y.append(int(e['tool']))
-  return np.stack(X), np.array(y)
-for mode in ['own', 'other']:
-  Xtr, ytr = load('train', mode); Xte, yte = load('unseen_grasps_test', mode)
-  tr_idx, te_idx, classes = probes.remap_labels(ytr, yte)
-  params, predict = probes.fit_linear_probe(Xtr, tr_idx, len(classes), learning_rate=3e-3, epochs=100)
-  pred = np.asarray(predict(params, Xte)).argmax(-1)
-  print(mode, 'G->G raw pixels', round(100 * float((pred == te_idx).mean()), 1), flush=True)
+
+IMAGE_SIZE = 32
+
+
+def session_references(source) -> dict[tuple[int, int], np.ndarray]:
+  """(finger, tool) -> that session's GelSlim reference frame."""
+  refs = {}
+  for i in range(len(source)):
+    e = source[i]
+    refs.setdefault((int(e["finger"]), int(e["tool"])), e["gelslim_ref"])
+  return refs
+
+
+def pixels(ds, split: str, norm, swap_reference: bool) -> tuple[np.ndarray, np.ndarray]:
+  """Flattened preprocessed GelSlim differences and tool labels; with swap_reference,
+  each frame is differenced with the next tool's reference of its finger."""
+  source = ds.source(split)
+  refs = session_references(source)
+  x, y = [], []
+  for i in range(len(source)):
+    e = source[i]
+    finger, tool = int(e["finger"]), int(e["tool"])
+    reference = e["gelslim_ref"]
+    if swap_reference:
+      tools = sorted(t for f, t in refs if f == finger)
+      reference = refs[(finger, tools[(tools.index(tool) + 1) % len(tools)])]
+    x.append(preprocess.preprocess_gelslim(e["gelslim"], reference, IMAGE_SIZE, norm).reshape(-1))
+    y.append(tool)
+  return np.stack(x), np.array(y)
+
+
+def main(data_dir: str) -> None:
+  ds = dataset.open_dataset(data_dir)
+  norm = preprocess.Normalisation.from_stats(stats.load_or_compute_stats(ds))
+  for swap in (False, True):
+    x_train, y_train = pixels(ds, "train", norm, swap)
+    x_test, y_test = pixels(ds, "unseen_grasps_test", norm, swap)
+    train_idx, test_idx, classes = probes.remap_labels(y_train, y_test)
+    params, predict = probes.fit_linear_probe(x_train, train_idx, len(classes),
+                                              learning_rate=3e-3, epochs=100)
+    accuracy = float((np.asarray(predict(params, x_test)).argmax(-1) == test_idx).mean())
+    which = "another tool's reference" if swap else "own session reference"
+    print(f"G->G raw-pixel probe, {which}: {100 * accuracy:.1f}%", flush=True)
+
+
+if __name__ == "__main__":
+  main(sys.argv[1])
