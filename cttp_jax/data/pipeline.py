@@ -58,7 +58,9 @@ def preprocessor(ds: dataset_lib.PairedDataset, image_size: int) -> preprocess_l
   return preprocess_lib.Preprocess(image_size=image_size, norm=norm)
 
 
-@functools.lru_cache(maxsize=8)
+# Every split of two datasets at two sizes (a study's variants), so a process that
+# trains and evaluates several runs preprocesses each split once.
+@functools.lru_cache(maxsize=20)
 def _cached_split(ds: dataset_lib.PairedDataset, split: str, image_size: int) -> _StackedExamples:
   source = ds.source(split)
   fn = preprocessor(ds, image_size)
