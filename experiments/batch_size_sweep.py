@@ -145,6 +145,7 @@ def main(argv=None) -> None:
     tsne_panels.append(common.tsne_panel(f"batch {bs}", os.path.join(run_dirs[bs][0], "eval")))
 
   agg = sweep_report.aggregate(summaries)
+  curves = sweep_report.plot_learning_curves(run_dirs, os.path.join(workdir, "sweep_curves.png"))
   plots = {
       "Classification accuracy by batch size": sweep_report.plot_accuracy_bars(
           agg, os.path.join(workdir, "sweep_accuracy.png")),
@@ -154,6 +155,8 @@ def main(argv=None) -> None:
           tsne_panels, os.path.join(workdir, "sweep_tsne.png"), key="h",
           tool_names=ds.tool_names, max_points=400, max_iter=750),
   }
+  if curves:
+    plots["Learning curves per batch size"] = curves
   probe = common.training_config(sweep.train_config).evals.linear_probe
   meta = {"preset": sweep.preset, "dataset": ds.directory,
           "source": ds.metadata.get("source", "real"),

@@ -18,6 +18,7 @@ import matplotlib.pyplot as plt  # pylint: disable=g-import-not-at-top
 import numpy as np
 
 from cttp_jax import io_util
+from cttp_jax import metrics_writer
 from cttp_jax.evaluation import plots
 from experiments import claims
 
@@ -72,6 +73,45 @@ def plot_tradeoff(agg: Mapping[int, Mapping[str, tuple]], path: str,
 VARIANTS = (("", "per-sensor BN statistics (kept in training)"),
             ("shared/", "shared BN statistics (the paper's literal setting)"))
 SETTINGS = ("unseen_grasps", "unseen_tools")
+
+
+CURVE_KEYS = ("unseen_grasps/knn_within", "unseen_grasps/knn_across",
+              "unseen_grasps/retrieval_R@1", "unseen_grasps/mixing_z")
+
+
+def plot_learning_curves(run_dirs: Mapping[int, Sequence[str]], path: str,
+                         keys: Sequence[str] = CURVE_KEYS) -> str | None:
+  """The runs' learning curves (config.train_evals, validation grasps) against pairs
+  seen: per batch size the mean over seeds, shaded between the lowest and highest
+  seed. None when no run logged curves."""
+  curves = {}
+  for bs, dirs in sorted(run_dirs.items()):
+    per_seed = [metrics_writer.read_metrics(d) for d in dirs]
+    for key in keys:
+      points = [np.array([(m["step"], m[f"eval/{key}"]) for m in ms if f"eval/{key}" in m])
+                for ms in per_seed]
+      if all(len(p) for p in points):
+        # Seeds may have been evaluated at other steps: each is read at the steps of
+        # the one with the fewest points (linear interpolation).
+        steps = min(points, key=len)[:, 0]
+        values = np.array([np.interp(steps, p[:, 0], p[:, 1]) for p in points])
+        curves.setdefault(key, {})[bs] = (steps * bs, values)
+  if not curves:
+    return None
+  fig, axes = plt.subplots(1, len(curves), figsize=(4.2 * len(curves), 3.6), squeeze=False)
+  colours = plt.cm.viridis(np.linspace(0, 0.9, len(run_dirs)))
+  for ax, (key, per_bs) in zip(axes[0], curves.items()):
+    for colour, (bs, (pairs, values)) in zip(colours, per_bs.items()):
+      ax.plot(pairs / 1000, values.mean(0), color=colour, label=f"batch {bs}")
+      ax.fill_between(pairs / 1000, values.min(0), values.max(0), color=colour, alpha=0.2)
+    ax.set_title(f"{key} (validation grasps)", fontsize=9)
+    ax.set_xlabel("pairs seen (thousands)", fontsize=8)
+    ax.tick_params(labelsize=7)
+  axes[0][0].legend(fontsize=7)
+  fig.suptitle("Learning curves per batch size: mean over seeds, band = lowest to highest seed",
+               fontsize=10)
+  fig.tight_layout()
+  return io_util.save_figure(fig, path, dpi=110, tight=False)
 
 
 def _values(summaries, key):

@@ -151,3 +151,23 @@ def test_learning_rate_scaling_with_batch(scaling, factor):
   sweep.lr_scaling = "cubic"
   with pytest.raises(ValueError, match="lr_scaling must be one of none, sqrt, linear"):
     batch_size_sweep.run_config(sweep, "/data", 256, 42, 1206)
+
+
+def _write_metrics(path, steps, value):
+  os.makedirs(path, exist_ok=True)
+  with open(os.path.join(path, "metrics.jsonl"), "w") as f:
+    for step in steps:
+      f.write(json.dumps({"step": step, "loss": 1.0,
+                          **({"eval/unseen_grasps/knn_within": value + step} if value else {})})
+              + "\n")
+
+
+def test_learning_curves_per_batch_size(tmp_path):
+  """Seeds logged at different steps are read at the sparsest seed's steps; no curves: None."""
+  _write_metrics(tmp_path / "a", [10, 20, 30, 40], 1.0)
+  _write_metrics(tmp_path / "b", [20, 40], 3.0)
+  path = sweep.plot_learning_curves({16: [str(tmp_path / "a"), str(tmp_path / "b")]},
+                                    str(tmp_path / "curves.png"), keys=("unseen_grasps/knn_within",))
+  assert path and os.path.getsize(path) > 0
+  _write_metrics(tmp_path / "c", [10, 20], 0.0)
+  assert sweep.plot_learning_curves({16: [str(tmp_path / "c")]}, str(tmp_path / "none.png")) is None
