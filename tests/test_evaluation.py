@@ -50,7 +50,7 @@ def test_cttp_eval_writes_results_tables_and_plots(tiny_run):
   assert "| CTTP | per_sensor |" in table and "| CTTP | shared |" in table
   # Every evaluator of the tiny config's evals wrote its part, and nothing else is there.
   assert set(results) == {"feature", "classification", "pose", "alignment", "insertion_proxy",
-                          "knn", "retrieval", "tsne_png", "encoder", "inputs", "method",
+                          "knn", "retrieval", "partners", "tsne_png", "encoder", "inputs", "method",
                           "bn_stats"}
   assert results["bn_stats"] == "per_sensor"
   with open(os.path.join(out, "results.json")) as f:  # The shared BN statistics too.
