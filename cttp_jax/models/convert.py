@@ -77,21 +77,25 @@ def normalise_input(x, norm: Mapping[str, Any]):
 
 
 @functools.cache
-def expected_shapes() -> dict[tuple[str, ...], tuple[int, ...]]:
-  """Our ResNet-50's variables, flattened: ('params'|'batch_stats', ...) -> shape.
-  Shapes do not depend on variant or input size, so one trace serves both."""
-  model = make_resnet(ARCHITECTURE)
+def expected_shapes(architecture: str = ARCHITECTURE, arch_kwargs: tuple = ()
+                    ) -> dict[tuple[str, ...], tuple[int, ...]]:
+  """Our ResNet's variables, flattened: ('params'|'batch_stats', ...) -> shape.
+  arch_kwargs: make_resnet's shape-setting kwargs (width, stage_sizes,
+  small_input_stem) as sorted (key, value) pairs. Shapes do not depend on
+  variant or input size, so one trace serves both."""
+  model = make_resnet(architecture, **dict(arch_kwargs))
   variables = jax.eval_shape(lambda: model.init(
       jax.random.key(0, impl='rbg'), jnp.zeros((1, 64, 64, 3)), train=False))
   return {k: tuple(v.shape) for k, v in traverse_util.flatten_dict(variables).items()}
 
 
 def _to_variables(flat: Mapping[tuple[str, ...], np.ndarray], unmapped: list[str],
-                  where: str, source_name: Callable[[tuple[str, ...]], str]
+                  where: str, source_name: Callable[[tuple[str, ...]], str],
+                  architecture: str = ARCHITECTURE, arch_kwargs: tuple = ()
                   ) -> tuple[dict, dict]:
   """Checks a flat {path: array} against our tree and nests it. source_name
   names the source weight behind a flax path, for the error message."""
-  expected = expected_shapes()
+  expected = expected_shapes(architecture, arch_kwargs)
 
   def both(k):
     return f"{source_name(k)} (-> {'/'.join(k)})"
@@ -104,9 +108,15 @@ def _to_variables(flat: Mapping[tuple[str, ...], np.ndarray], unmapped: list[str
       ('unmapped source weights', unmapped), ('missing source weights', missing),
       ('shape mismatches', wrong)) if items]
   if problems:
-    raise ConversionError(f'{where} does not map onto ResNet-50:\n  ' + '\n  '.join(problems))
+    raise ConversionError(f'{where} does not map onto {_arch_title(architecture, arch_kwargs)}:'
+                          '\n  ' + '\n  '.join(problems))
   tree = traverse_util.unflatten_dict({k: np.asarray(v, np.float32) for k, v in flat.items()})
   return tree['params'], tree['batch_stats']
+
+
+def _arch_title(architecture: str, arch_kwargs: tuple) -> str:
+  title = architecture.replace('resnet', 'ResNet-')
+  return f'{title} ({", ".join(f"{k}={v}" for k, v in arch_kwargs)})' if arch_kwargs else title
 
 
 # ---- torchvision (v1.5) ----
@@ -134,8 +144,9 @@ def _torch_module(prefix: str) -> tuple[str, ...] | None:
   return (f'stage{m[1]}_block{int(m[2]) + 1}', layer or m[3].replace('bn', 'norm'))
 
 
-def _torch_name(path: tuple[str, ...]) -> str:
-  """Inverse of _torch_module, for error messages."""
+def torchvision_name(path: tuple[str, ...]) -> str:
+  """Inverse of _torch_module: our variable ('params'|'batch_stats', *module,
+  leaf) -> its torchvision state-dict key (error messages, the export)."""
   _, *module, leaf = path
   if len(module) == 1:
     prefix = 'conv1' if module[0] == 'stem_conv' else 'bn1'
@@ -150,6 +161,16 @@ def torchvision_resnet50_to_flax(state_dict: Mapping[str, Any], *,
                                  where: str = 'state dict') -> tuple[dict, dict]:
   """torchvision `resnet50().state_dict()` (numpy or torch values) -> (params,
   batch_stats) for make_resnet('resnet50', variant='v1.5')."""
+  return torchvision_resnet_to_flax(state_dict, where=where)
+
+
+def torchvision_resnet_to_flax(state_dict: Mapping[str, Any], architecture: str = ARCHITECTURE,
+                               *, where: str = 'state dict', **arch_kwargs
+                               ) -> tuple[dict, dict]:
+  """A torchvision-layout ResNet state dict (numpy or torch values) -> (params,
+  batch_stats) for make_resnet(architecture, **arch_kwargs); arch_kwargs set
+  the shapes (width, stage_sizes, small_input_stem) where they are not
+  torchvision's own, as in an export of a small run (cttp_jax/models/export.py)."""
   flat, unmapped = {}, []
   for key, value in state_dict.items():
     if key in _TORCH_DROPPED:
@@ -174,7 +195,26 @@ def torchvision_resnet50_to_flax(state_dict: Mapping[str, Any], *,
         unmapped.append(key)
         continue
     flat[(collection, *module, name)] = value
-  return _to_variables(flat, unmapped, where, _torch_name)
+  return _to_variables(flat, unmapped, where, torchvision_name, architecture,
+                       tuple(sorted((k, tuple(v) if isinstance(v, list) else v)
+                                    for k, v in arch_kwargs.items())))
+
+
+def flax_to_torchvision(params: Mapping[str, Any], batch_stats: Mapping[str, Any],
+                        num_batches_tracked: int = 0) -> dict[str, np.ndarray]:
+  """The inverse of torchvision_resnet_to_flax: our ResNet's (params,
+  batch_stats) -> a torchvision state dict without `fc` (HWIO -> OIHW).
+  torchvision's BatchNorm also keeps `num_batches_tracked`, which
+  load_state_dict(strict=True) requires; eval mode never reads it."""
+  flat = traverse_util.flatten_dict({'params': params, 'batch_stats': batch_stats})
+  out = {}
+  for path, value in flat.items():
+    value = np.asarray(value, np.float32)
+    out[torchvision_name(path)] = value.transpose(3, 2, 0, 1) if value.ndim == 4 else value
+    if path[-1] == 'mean':
+      out[torchvision_name(path).replace('running_mean', 'num_batches_tracked')] = np.asarray(
+          num_batches_tracked, np.int64)
+  return out
 
 
 def load_torch_state_dict(path: str) -> dict[str, np.ndarray]:
