@@ -3,14 +3,20 @@
     encoder = inference.load_run("runs/demo")
     h, z = encoder.embed(images, "bubble")      # preprocessed NHWC float32
 
-Used by evaluation and notebooks. The run's own config (saved in its
-checkpoint) rebuilds the model, so no config file is needed.
+    frames = inference.load_encoder("runs/demo")          # or an export, encoder.pt
+    out = frames.embed("gelslim", rgb_uint8, reference=unpressed)   # raw frames
+    out["h"], out["z"]                                    # [N, D] float32
+
+Used by evaluation, notebooks and `cttp-embed`. The run's own config (saved
+in its checkpoint) rebuilds the model, so no config file is needed; raw
+frames get the run's preprocessing (data/frames.py).
 """
 
 from __future__ import annotations
 
 import dataclasses
 import functools
+import json
 import os
 from typing import Any, Callable, Mapping
 
@@ -22,6 +28,8 @@ import numpy as np
 from cttp_jax import checkpointing
 from cttp_jax import metrics_writer
 from cttp_jax import train as train_lib
+from cttp_jax.data import frames as frames_lib
+from cttp_jax.data import preprocess as preprocess_lib
 from cttp_jax.models import cttp as cttp_lib
 
 
@@ -164,3 +172,62 @@ def load_run(workdir: str, step: int | None = None) -> TrainedEncoder:
   variables = {"params": state.params, "batch_stats": state.batch_stats}
   return TrainedEncoder(model=model, variables=variables, config=config, step=int(step),
                         workdir=workdir)
+
+
+def run_preprocessing(workdir: str, config: ml_collections.ConfigDict) -> dict[str, Any]:
+  """The preprocessing a run was trained with: its preprocessing.json, or for a
+  run from before that file, the one of the dataset its config names."""
+  path = os.path.join(workdir, preprocess_lib.RUN_FILE)
+  if os.path.exists(path):
+    with open(path) as f:
+      return json.load(f)
+  from cttp_jax.data import dataset as dataset_lib  # pylint: disable=g-import-not-at-top
+  from cttp_jax.data import pipeline  # pylint: disable=g-import-not-at-top
+  try:
+    ds = dataset_lib.open_dataset(config.data.dir)
+  except dataset_lib.DatasetError as e:
+    raise FileNotFoundError(
+        f"{workdir} has no {preprocess_lib.RUN_FILE} (a run from before it was written) and "
+        f"the dataset its config names cannot be opened for its statistics: {e}") from e
+  return pipeline.describe_preprocessing(ds, config.data.image_size)
+
+
+@dataclasses.dataclass(frozen=True)
+class FrameEncoder:
+  """A run's (or an export's) encoder on frames as the sensors produce them.
+  run_identity names the run (TrainedEncoder.identity(); an export's adds its path)."""
+  encoder: TrainedEncoder
+  preprocessing: Mapping[str, Any]
+  run_identity: Mapping[str, Any]
+
+  def identity(self) -> dict[str, Any]:
+    return dict(self.run_identity)
+
+  def embed(self, sensor: str, frames, reference=None, batch_size: int = 64
+            ) -> dict[str, np.ndarray]:
+    """{"h": [N, D], "z": [N, d]} float32 for N raw frames of `sensor`
+    (data/frames.py says what each sensor's frames and reference are)."""
+    if not isinstance(batch_size, int) or batch_size <= 0:
+      raise frames_lib.FrameError(f"batch_size: expected a positive integer, got {batch_size!r}")
+    images = frames_lib.prepare(sensor, frames, reference, self.preprocessing)
+    h, z = self.encoder.embed(images, sensor, batch_size=min(batch_size, len(images)))
+    return {"h": h, "z": z}
+
+
+def load_encoder(run_or_export: str, step: int | None = None) -> FrameEncoder:
+  """A run directory (at `step`, default its latest checkpoint) or a file
+  written by cttp-export (.pt, .safetensors) -> FrameEncoder."""
+  if os.path.isdir(run_or_export):
+    encoder = load_run(run_or_export, step)
+    return FrameEncoder(encoder, run_preprocessing(run_or_export, encoder.config),
+                        encoder.identity())
+  if not os.path.isfile(run_or_export):
+    raise FileNotFoundError(f"{run_or_export}: no run directory or export file there")
+  from cttp_jax.models import export as export_lib  # pylint: disable=g-import-not-at-top
+  model, variables, meta = export_lib.to_flax(run_or_export)
+  run = meta["run"]
+  encoder = TrainedEncoder(model=model, variables=variables,
+                           config=ml_collections.ConfigDict(run["config"]), step=int(run["step"]),
+                           workdir=run_or_export)
+  return FrameEncoder(encoder, meta["preprocessing"],
+                      {**run, "export": os.path.abspath(run_or_export)})

@@ -20,12 +20,14 @@ import ml_collections
 import optax
 from jax.sharding import Mesh
 
+from cttp_jax import io_util
 from cttp_jax import losses
 from cttp_jax import metrics_writer
 from cttp_jax import training_loop
 from cttp_jax import workdir_lock
 from cttp_jax.data import dataset as dataset_lib
 from cttp_jax.data import pipeline
+from cttp_jax.data import preprocess as preprocess_lib
 from cttp_jax.models import cttp as cttp_lib
 from cttp_jax.models import resnet as resnet_lib
 # The shared sharding helpers, under the names callers of this module use.
@@ -337,6 +339,9 @@ def _train_locked(config, ds, workdir, eval_hook) -> dict[str, Any]:
   if eval_hook is None and config.get("train_evals") and config.train_evals.names:
     eval_hook = periodic_evals(config, ds, model, steps)
   os.makedirs(workdir, exist_ok=True)
+  if jax.process_index() == 0:  # What raw frames need to be embedded (cttp_jax/inference.py).
+    io_util.write_json_atomic(os.path.join(workdir, preprocess_lib.RUN_FILE),
+                              pipeline.describe_preprocessing(ds, config.data.image_size))
   data_iter = iter(pipeline.train_dataset(ds, config.data.train_split, input_config(config)))
   supervised = supervised_sensors(config, ds)
   keys = model.sensors + (("tool",) if supervised else ())

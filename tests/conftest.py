@@ -28,3 +28,15 @@ def tiny_dataset_dir(tmp_path_factory) -> str:
   ds = dataset_lib.open_dataset(str(builder.data_path))
   stats_lib.load_or_compute_stats(ds)
   return ds.directory
+
+
+@pytest.fixture(scope="session")
+def tiny_trained_run(tiny_dataset_dir, tmp_path_factory) -> str:
+  """A 2-step `tiny` run on the tiny dataset (for the export and embedding tests)."""
+  from cttp_jax import train
+  from cttp_jax.configs import tiny
+  workdir = str(tmp_path_factory.mktemp("tiny_run"))
+  config = tiny.get_config("num_examples=32")
+  config.data.dir = tiny_dataset_dir
+  train.train(config, workdir)
+  return workdir

@@ -58,6 +58,12 @@ def preprocessor(ds: dataset_lib.PairedDataset, image_size: int) -> preprocess_l
   return preprocess_lib.Preprocess(image_size=image_size, norm=norm)
 
 
+def describe_preprocessing(ds: dataset_lib.PairedDataset, image_size: int) -> dict:
+  """preprocess.describe() of this dataset's statistics and frame shapes."""
+  return preprocess_lib.describe(preprocessor(ds, image_size).norm, image_size,
+                                 ds.bubble_shape, ds.gelslim_shape)
+
+
 @functools.lru_cache(maxsize=8)
 def _cached_split(ds: dataset_lib.PairedDataset, split: str, image_size: int) -> _StackedExamples:
   source = ds.source(split)

@@ -20,6 +20,8 @@ from cttp_jax import names
 from cttp_jax.data import stats as stats_lib
 
 POSE_KEYS = names.POSE_FIELDS
+RUN_FILE = "preprocessing.json"  # describe()'s record, written into each run's workdir.
+DESCRIPTION_VERSION = 1
 
 
 def _resize(image: np.ndarray, size: int) -> np.ndarray:
@@ -42,6 +44,39 @@ class Normalisation:
   def from_stats(cls, stats: Mapping[str, Any]) -> "Normalisation":
     return cls(float(stats["bubble_mean"]), float(stats["bubble_std"]),
                tuple(stats["gelslim_mean"]), tuple(stats["gelslim_std"]))
+
+
+def describe(norm: Normalisation, image_size: int, bubble_shape: tuple[int, int],
+             gelslim_shape: tuple[int, int]) -> dict[str, Any]:
+  """This module's preprocessing as JSON: what a run was trained on, so that
+  raw frames (cttp_jax/inference.py) and exports (models/export.py) get the same."""
+  return {
+      "version": DESCRIPTION_VERSION,
+      "image_size": int(image_size),
+      "resize": "OpenCV INTER_AREA when shrinking, INTER_LINEAR when enlarging, to "
+                "image_size x image_size",
+      "layout": "NHWC float32 (JAX); NCHW for PyTorch: x.transpose(0, 3, 1, 2)",
+      "bubble": {
+          "raw_shape": [int(v) for v in bubble_shape],
+          "input": "imprint = reference depth - depth, metres, (H, W)",
+          "steps": ["resize", "(x - mean) / std", "repeat to 3 channels"],
+          "mean": float(norm.bubble_mean), "std": float(norm.bubble_std),
+          "channel_repeat": 3},
+      "gelslim": {
+          "raw_shape": [int(v) for v in gelslim_shape],
+          "input": "RGB frame and its unpressed reference, 0..255, (H, W, 3)",
+          "steps": ["(frame - reference) / 255", "rotate 180 degrees", "resize",
+                    "(x - mean) / std per channel"],
+          "rotate_degrees": 180,
+          "mean": [float(v) for v in norm.gelslim_mean],
+          "std": [float(v) for v in norm.gelslim_std]},
+  }
+
+
+def normalisation_of(description: Mapping[str, Any]) -> Normalisation:
+  """The Normalisation a describe() record holds."""
+  b, g = description["bubble"], description["gelslim"]
+  return Normalisation(float(b["mean"]), float(b["std"]), tuple(g["mean"]), tuple(g["std"]))
 
 
 def preprocess_bubble(imprint: np.ndarray, size: int, norm: Normalisation) -> np.ndarray:
