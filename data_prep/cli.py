@@ -6,6 +6,8 @@
   cttp-data simulate-raw --config full --out RAW  # simulated grasps in the real .pt layout
   cttp-data show --config demo --out sheet.png    # contact sheet PNG
   cttp-data verify DIR                            # reads every record of every shard
+  cttp-data publish --data-dir DIR --out RELEASE  # a release: card, checksums, Croissant
+  cttp-data verify RELEASE                        # checksums, TFDS and Croissant reads
 
 Errors in the input (a bad name, an unwritable directory, a damaged dataset)
 end in one line, `cttp-data: error: ...`; --debug shows their traceback.
@@ -229,8 +231,31 @@ def cmd_show(args) -> None:
   print(f"Wrote {path}")
 
 
+def cmd_publish(args) -> None:
+  from data_prep import publish  # pylint: disable=g-import-not-at-top
+  try:
+    version_dir = publish.publish(args.data_dir, os.path.abspath(args.out))
+  except publish.PublishError as e:
+    raise CliError(str(e)) from None
+  print(f"Wrote the release {args.out} (dataset {version_dir}); check it with "
+        f"cttp-data verify {args.out}")
+
+
+def _verify_release(path: str) -> None:
+  from data_prep import publish  # pylint: disable=g-import-not-at-top
+  problems = publish.verify_release(path)
+  if problems:
+    more = f" (and {len(problems) - 1} more: {'; '.join(problems[1:4])})" if len(problems) > 1 else ""
+    raise CliError(f"release {path}: {problems[0]}{more}")
+  print(f"{path}: checksums match, TFDS and Croissant read it.")
+
+
 def cmd_verify(args) -> None:
+  from data_prep import publish  # pylint: disable=g-import-not-at-top
   from data_prep import verify  # pylint: disable=g-import-not-at-top
+  if os.path.exists(os.path.join(args.dir, publish.CHECKSUMS)):
+    _verify_release(args.dir)
+    return
   found = []
   for root, dirs, files in os.walk(os.path.abspath(args.dir)):
     dirs[:] = sorted(d for d in dirs if not d.startswith("incomplete.") and d != "downloads")
@@ -304,8 +329,16 @@ def build_parser() -> argparse.ArgumentParser:
   show.add_argument("--finger", type=int, choices=(0, 1), default=0)
   show.set_defaults(fn=cmd_show)
 
+  pub = sub.add_parser("publish", help="prepare a built dataset for sharing (data card, "
+                                      "CITATIONS.bib, SHA256SUMS, Croissant)")
+  pub.add_argument("--data-dir", required=True, help="a built dataset (version directory or parent)")
+  pub.add_argument("--out", required=True, help="release folder to create")
+  pub.set_defaults(fn=cmd_publish)
+
   check = sub.add_parser("verify", help="check every shard of the datasets under DIR against "
-                                        "their dataset_info.json, reading every record")
+                                        "their dataset_info.json, reading every record; for a "
+                                        "release (with SHA256SUMS), also its checksums and "
+                                        "TFDS and Croissant reads")
   check.add_argument("dir", metavar="DIR", help="a dataset version directory or any parent")
   check.set_defaults(fn=cmd_verify)
   return parser

@@ -17,7 +17,7 @@ from cttp_jax.data import dataset as dataset_lib
 from cttp_jax.data import frames as frames_lib
 from cttp_jax.evaluation import features as features_lib
 
-SPLIT = "test"
+SPLIT = "unseen_grasps_test"
 ROWS = 6  # Whole grasps: both fingers of a grasp are in one split.
 TOL = 1e-5
 
