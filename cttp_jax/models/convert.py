@@ -210,7 +210,8 @@ def flax_to_torchvision(params: Mapping[str, Any], batch_stats: Mapping[str, Any
   out = {}
   for path, value in flat.items():
     value = np.asarray(value, np.float32)
-    out[torchvision_name(path)] = value.transpose(3, 2, 0, 1) if value.ndim == 4 else value
+    out[torchvision_name(path)] = np.ascontiguousarray(
+        value.transpose(3, 2, 0, 1) if value.ndim == 4 else value)
     if path[-1] == 'mean':
       out[torchvision_name(path).replace('running_mean', 'num_batches_tracked')] = np.asarray(
           num_batches_tracked, np.int64)

@@ -73,7 +73,8 @@ def _flax_arch_kwargs(arch: Mapping[str, Any]) -> dict[str, Any]:
 def _head_state(head_params: Mapping[str, Any]) -> dict[str, np.ndarray]:
   out = {}
   for layer, index in (("dense1", 0), ("dense2", 2)):
-    out[f"{index}.weight"] = np.asarray(head_params[layer]["kernel"], np.float32).T
+    out[f"{index}.weight"] = np.ascontiguousarray(np.asarray(head_params[layer]["kernel"],
+                                                             np.float32).T)
     if "bias" in head_params[layer]:
       out[f"{index}.bias"] = np.asarray(head_params[layer]["bias"], np.float32)
   return out
@@ -170,7 +171,8 @@ def export(encoder, preprocessing: Mapping[str, Any], out: str, fmt: str = "torc
     _atomic(out, lambda tmp: torch.save(bundle, tmp))
   else:
     from safetensors import numpy as st  # pylint: disable=g-import-not-at-top
-    flat = {f"head.{k}": v for k, v in head.items()}
+    # save_file writes each array's buffer as it lies: C order only.
+    flat = {f"head.{k}": np.ascontiguousarray(v) for k, v in head.items()}
     flat.update({f"encoder.{n}.{k}": np.ascontiguousarray(v)
                  for n, sd in encoders.items() for k, v in sd.items()})
     _atomic(out, lambda tmp: st.save_file(flat, tmp, metadata={"cttp_export": text}))
