@@ -54,27 +54,28 @@ def test_embed_on_raw_frames_equals_the_dataset_path(reference):
                              atol=1e-4)
 
 
-def _write_pt_tree(rows, tool_names, root):
-  """The rows as Touch2Touch .pt records (both fingers of each grasp in one file)."""
+def _write_pt_tree(rows, tool_names, root) -> dict[str, int]:
+  """The rows as Touch2Touch .pt records (both fingers of a grasp in one file);
+  returns the row index of each `<file>#<finger>` name cttp-embed gives."""
   import torch  # pylint: disable=g-import-not-at-top
   from data_prep import touch2touch_layout as layout  # pylint: disable=g-import-not-at-top
   grasps = {}
-  for r in rows:
-    grasps.setdefault((tool_names[int(r["tool"])], int(r["grasp_id"])), {})[int(r["finger"])] = r
+  for i, r in enumerate(rows):
+    grasps.setdefault((tool_names[int(r["tool"])], int(r["grasp_id"])), {})[int(r["finger"])] = i
   names = {}
   for (tool, grasp), fingers in grasps.items():
-    ordered = [fingers[f] for f in sorted(fingers)]
-    chw = lambda key: torch.from_numpy(np.stack([np.moveaxis(r[key], -1, 0) for r in ordered])
+    order = [fingers[f] for f in sorted(fingers)]  # Finger 0 (right), then 1 (left).
+    chw = lambda key: torch.from_numpy(np.stack([np.moveaxis(rows[i][key], -1, 0) for i in order])
                                        .astype(np.float32))
     g_path = layout.file_path(root, "gelslims", tool, grasp)
     b_path = layout.file_path(root, "bubbles", tool, grasp)
-    os.makedirs(os.path.dirname(g_path), exist_ok=True)
-    os.makedirs(os.path.dirname(b_path), exist_ok=True)
+    for path in (g_path, b_path):
+      os.makedirs(os.path.dirname(path), exist_ok=True)
     torch.save({"gelslim": chw("gelslim"), "gelslim_ref": chw("gelslim_ref")}, g_path)
-    torch.save({"bubble_imprint": torch.from_numpy(np.stack([r["bubble"][None] for r in ordered]))},
-               b_path)
-    for finger, r in zip(("right", "left"), ordered):
-      names[(finger, tool, grasp)] = r
+    torch.save({"bubble_imprint": torch.from_numpy(np.stack([rows[i]["bubble"][None]
+                                                             for i in order]))}, b_path)
+    for finger, i in zip(("right", "left"), order):
+      names[f"{g_path}#{finger}"] = names[f"{b_path}#{finger}"] = i
   return names
 
 
@@ -82,9 +83,7 @@ def test_cttp_embed_on_pt_files_equals_the_dataset_path(reference, tiny_trained_
   pytest.importorskip("torch")
   encoder, ds, feats, rows = reference
   raw = str(tmp_path / "raw")
-  _write_pt_tree(rows, ds.tool_names, raw)
-  index = {(ds.tool_names[int(r["tool"])], int(r["grasp_id"]), ("right", "left")[int(r["finger"])]): i
-           for i, r in enumerate(rows)}
+  row_of = _write_pt_tree(rows, ds.tool_names, raw)
   for sensor in ("gelslim", "bubble"):
     out = str(tmp_path / f"{sensor}.npz")
     embed_cli.main(["--run", tiny_trained_run, "--sensor", sensor, "--input", raw, "--out", out,
@@ -94,10 +93,7 @@ def test_cttp_embed_on_pt_files_equals_the_dataset_path(reference, tiny_trained_
       assert json.loads(str(data["identity"]))["step"] == encoder.identity()["step"]
       assert len(data["names"]) == ROWS  # The other sensor's files are passed over.
       for name, h, z in zip(data["names"], data["h"], data["z"]):
-        path, finger = str(name).rsplit("#", 1)
-        tool = os.path.basename(os.path.dirname(path)).rsplit("_", 1)[-1]
-        grasp = int(os.path.basename(path)[len("data_"):-len(".pt")])
-        row = index[(tool, grasp, finger)]
+        row = row_of[str(name)]
         np.testing.assert_allclose(h, feats[sensor]["h"][row], atol=TOL, rtol=0)
         np.testing.assert_allclose(z, feats[sensor]["z"][row], atol=TOL, rtol=0)
 
