@@ -56,7 +56,7 @@ def make_encoder(encoder_kwargs, bn_running, seed=0) -> inference.TrainedEncoder
   rng = np.random.default_rng(seed)
   last = "norm3" if encoder_kwargs["name"] == "resnet50" else "norm2"
   params = _randomise(variables["params"], rng, last)
-  stats = _randomise(variables["batch_stats"], rng, last)
+  stats = _randomise(variables.get("batch_stats", {}), rng, last)  # None for GroupNorm.
   if bn_running == "per_sensor":
     stats = {s: _randomise(variables["batch_stats"], rng, last) for s in model.sensors}
   return inference.TrainedEncoder(model=model, variables={"params": params, "batch_stats": stats},
