@@ -58,6 +58,12 @@ def preprocessor(ds: dataset_lib.PairedDataset, image_size: int) -> preprocess_l
   return preprocess_lib.Preprocess(image_size=image_size, norm=norm)
 
 
+def describe_preprocessing(ds: dataset_lib.PairedDataset, image_size: int) -> dict:
+  """preprocess.describe() of this dataset's statistics and frame shapes."""
+  return preprocess_lib.describe(preprocessor(ds, image_size).norm, image_size,
+                                 ds.bubble_shape, ds.gelslim_shape)
+
+
 # Every split of two datasets at two sizes (a study's variants), so a process that
 # trains and evaluates several runs preprocesses each split once.
 @functools.lru_cache(maxsize=20)
