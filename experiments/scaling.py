@@ -21,10 +21,6 @@ import sys
 import time
 from typing import Any, Mapping, Sequence
 
-import matplotlib
-
-matplotlib.use("Agg")
-import matplotlib.pyplot as plt  # pylint: disable=g-import-not-at-top
 import numpy as np
 
 from cttp_jax import io_util
@@ -33,6 +29,7 @@ from cttp_jax import metrics_writer
 from cttp_jax import train
 from cttp_jax.evaluation import encoders
 from cttp_jax.evaluation import evaluate
+from cttp_jax.evaluation import plots
 from cttp_jax.evaluation import registry
 from experiments import common
 
@@ -125,23 +122,18 @@ def _partner_figures(summary: Mapping[str, float]) -> dict[str, float | None]:
 
 
 def plot_curves(curves: Mapping[str, Mapping[str, tuple]], path: str) -> str:
-  """One panel per curve figure, a line per variant, against pairs seen."""
-  keys = list(next(iter(curves.values())))
-  fig, axes = plt.subplots(1, len(keys), figsize=(4.2 * len(keys), 3.6), squeeze=False)
-  for ax, key in zip(axes[0], keys):
-    for i, (name, per_key) in enumerate(curves.items()):
-      pairs, values = per_key[key]
-      if len(values):  # The first variant (the reference) widest: others may retrace it.
-        ax.plot(pairs / 1000, values, "--" if name.startswith("supervised") else "-",
-                label=name, linewidth=3.0 if i == 0 else 1.2, alpha=0.6 if i == 0 else 1.0)
-    ax.set_title(f"{key} (validation grasps)", fontsize=9)
-    ax.set_xlabel("pairs seen (thousands)", fontsize=8)
-    ax.tick_params(labelsize=7)
-  axes[0][0].legend(fontsize=6.5)
-  fig.suptitle("CTTP scaling study: learning curves (kNN on h, retrieval and mixing on z)",
-               fontsize=10)
-  fig.tight_layout()
-  return io_util.save_figure(fig, path, dpi=110, tight=False)
+  """One panel per curve figure, a line per variant, against pairs seen; the first
+  variant (the reference) widest, since others may retrace it."""
+  panels = {}
+  for i, (name, per_key) in enumerate(curves.items()):
+    style = {"linestyle": "--" if name.startswith("supervised") else "-",
+             "linewidth": 3.0 if i == 0 else 1.2, "alpha": 0.6 if i == 0 else 1.0}
+    for key, (pairs, values) in per_key.items():
+      lines = panels.setdefault(f"{key} (validation grasps)", [])
+      if len(values):
+        lines.append((name, pairs / 1000, values, None, style))
+  return plots.curve_panels(panels, path, "CTTP scaling study: learning curves (kNN on h, "
+                            "retrieval and mixing on z)")
 
 
 def _flat_word(value) -> str:

@@ -98,20 +98,13 @@ def plot_learning_curves(run_dirs: Mapping[int, Sequence[str]], path: str,
         curves.setdefault(key, {})[bs] = (steps * bs, values)
   if not curves:
     return None
-  fig, axes = plt.subplots(1, len(curves), figsize=(4.2 * len(curves), 3.6), squeeze=False)
   colours = plt.cm.viridis(np.linspace(0, 0.9, len(run_dirs)))
-  for ax, (key, per_bs) in zip(axes[0], curves.items()):
-    for colour, (bs, (pairs, values)) in zip(colours, per_bs.items()):
-      ax.plot(pairs / 1000, values.mean(0), color=colour, label=f"batch {bs}")
-      ax.fill_between(pairs / 1000, values.min(0), values.max(0), color=colour, alpha=0.2)
-    ax.set_title(f"{key} (validation grasps)", fontsize=9)
-    ax.set_xlabel("pairs seen (thousands)", fontsize=8)
-    ax.tick_params(labelsize=7)
-  axes[0][0].legend(fontsize=7)
-  fig.suptitle("Learning curves per batch size: mean over seeds, band = lowest to highest seed",
-               fontsize=10)
-  fig.tight_layout()
-  return io_util.save_figure(fig, path, dpi=110, tight=False)
+  panels = {f"{key} (validation grasps)": [
+      (f"batch {bs}", pairs / 1000, values.mean(0), (values.min(0), values.max(0)),
+       {"color": colour}) for colour, (bs, (pairs, values)) in zip(colours, per_bs.items())]
+      for key, per_bs in curves.items()}
+  return plots.curve_panels(panels, path, "Learning curves per batch size: mean over seeds, "
+                            "band = lowest to highest seed")
 
 
 def _values(summaries, key):

@@ -69,3 +69,21 @@ def learning_curves(metrics, path: str, prefix: str = "eval/", title: str = "") 
   fig.suptitle(title or "Learning curves (evaluators on a fixed subset)", fontsize=10)
   fig.tight_layout()
   return io_util.save_figure(fig, path, dpi=110, tight=False)
+
+
+def curve_panels(panels, path: str, title: str, xlabel: str = "pairs seen (thousands)") -> str:
+  """One panel per entry of `panels` ({panel title: [(label, x, y, band, plot kwargs)]}),
+  side by side; `band` is None or (low, high) arrays shaded around the line."""
+  fig, axes = plt.subplots(1, len(panels), figsize=(4.2 * len(panels), 3.6), squeeze=False)
+  for ax, (panel, lines) in zip(axes[0], panels.items()):
+    for label, x, y, band, kwargs in lines:
+      ax.plot(x, y, label=label, **kwargs)
+      if band is not None:
+        ax.fill_between(x, band[0], band[1], color=kwargs.get("color"), alpha=0.2)
+    ax.set_title(panel, fontsize=9)
+    ax.set_xlabel(xlabel, fontsize=8)
+    ax.tick_params(labelsize=7)
+  axes[0][0].legend(fontsize=6.5)
+  fig.suptitle(title, fontsize=10)
+  fig.tight_layout()
+  return io_util.save_figure(fig, path, dpi=110, tight=False)
