@@ -5,6 +5,12 @@ take z of shape [N, K, D] (example n seen by K sensors). All similarities are
 cosine similarities divided by the temperature, computed in float32 whatever
 the input dtype, since bf16 logits lose the small differences that matter in
 a softmax over a batch.
+
+Negative subsampling (`num_negatives` k > 0 in `contrastive_loss`): each anchor
+keeps k negatives drawn uniformly, per step, from its own candidates (other
+examples); its positives are always kept. A batch of 256 then trains against
+the negatives of a smaller batch while BatchNorm and the steps stay those of
+256. k = all is the full loss exactly.
 """
 
 import jax
@@ -14,7 +20,7 @@ import jax.numpy as jnp
 # masked entries contribute exp(-1e9) = 0 and never produce inf - inf or 0 * inf.
 _MASK = -1e9
 
-LOSSES = ('nt_xent', 'clip_infonce')
+LOSSES = ('nt_xent', 'clip_infonce', 'sigmoid')
 # Not contrastive: the head's outputs read as tool logits (the supervised upper bounds).
 SUPERVISED = 'tool_cross_entropy'
 
@@ -55,44 +61,129 @@ def clip_infonce(z_a, z_b, temperature):
   return 0.5 * (a_to_b + b_to_a)
 
 
-def multi_sensor_nt_xent(z, temperature):
+def multi_sensor_nt_xent(z, temperature, keep=None):
   """NT-Xent for K >= 2 sensors; equals `nt_xent` for K = 2.
 
   Anchors are all N*K embeddings. For anchor a and each of its K-1 positives p
   (same example, other sensor): -log(exp(s_ap) / sum_{j != a} exp(s_aj)).
-  Averaged over the positives, then over the anchors.
+  Averaged over the positives, then over the anchors. `keep` ([NK, NK] bool,
+  rows and columns ordered n*K + k, as `negatives_kept`) drops the negatives it
+  marks False from the denominators.
   """
   _check_multi(z)
   n, k, _ = z.shape
   flat = l2_normalize(z.reshape(n * k, -1))  # row n*K + k
   eye = jnp.eye(n * k, dtype=jnp.float32)
   logits = flat @ flat.T / jnp.asarray(temperature, jnp.float32) + _MASK * eye
+  if keep is not None:
+    example = jnp.repeat(jnp.arange(n), k)
+    logits = jnp.where((example[:, None] == example[None, :]) | keep, logits, _MASK)
   log_p = jax.nn.log_softmax(logits, axis=-1)
   example = jnp.repeat(jnp.arange(n), k)
   positive = (example[:, None] == example[None, :]).astype(jnp.float32) - eye
   return -jnp.mean(jnp.sum(log_p * positive, axis=-1) / (k - 1))
 
 
-def multi_sensor_clip_infonce(z, temperature):
+def _cross_logits(z, temperature):
+  """[K, K, N, N]: entry (k, l, n, m) is cos(z[n, k], z[m, l]) / t."""
+  zn = l2_normalize(z)
+  return jnp.einsum('nkd,mld->klnm', zn, zn) / jnp.asarray(temperature, jnp.float32)
+
+
+def _off_diagonal_mean(per_pair):
+  """Mean of a [K, K] array over its ordered pairs k != l."""
+  k = per_pair.shape[0]
+  return jnp.sum(per_pair * (1.0 - jnp.eye(k, dtype=jnp.float32))) / (k * (k - 1))
+
+
+def multi_sensor_clip_infonce(z, temperature, keep=None):
   """Mean over ordered sensor pairs (k, l), k != l, of the cross-entropy of
-  the rows of z[:, k] @ z[:, l].T / t; equals `clip_infonce` for K = 2."""
+  the rows of z[:, k] @ z[:, l].T / t; equals `clip_infonce` for K = 2.
+  `keep` ([K, K, N, N] bool, as `negatives_kept`) drops the negatives m != n
+  it marks False from row (k, l, n)."""
   _check_multi(z)
   n, k, _ = z.shape
-  zn = l2_normalize(z)
-  logits = jnp.einsum('nkd,mld->klnm', zn, zn) / jnp.asarray(temperature, jnp.float32)
+  logits = _cross_logits(z, temperature)
+  if keep is not None:
+    logits = jnp.where(jnp.eye(n, dtype=bool) | keep, logits, _MASK)
   log_p = jax.nn.log_softmax(logits, axis=-1)  # over the sensor-l candidates m
   ce = -jnp.mean(jnp.diagonal(log_p, axis1=2, axis2=3), axis=-1)  # [K, K]
-  off_diagonal = 1.0 - jnp.eye(k, dtype=jnp.float32)
-  return jnp.sum(ce * off_diagonal) / (k * (k - 1))
+  return _off_diagonal_mean(ce)
 
 
-def contrastive_loss(name: str, z, temperature):
-  """Dispatch by config name; z is [N, K, D]."""
+def multi_sensor_sigmoid(z, temperature, bias, keep=None):
+  """SigLIP's sigmoid loss (Zhai et al. 2023) over ordered sensor pairs (k, l), k != l.
+
+  Every pair (n, m) is its own binary problem with logit cos(z[n, k], z[m, l]) / t + b,
+  label +1 when n = m and -1 otherwise: -(1/N) sum_{n, m} log sigmoid(label * logit).
+  Mean over the sensor pairs. `keep` ([K, K, N, N] bool) drops the negative terms it
+  marks False.
+  """
+  _check_multi(z)
+  n = z.shape[0]
+  logits = _cross_logits(z, temperature) + jnp.asarray(bias, jnp.float32)
+  eye = jnp.eye(n, dtype=bool)
+  terms = -jax.nn.log_sigmoid(jnp.where(eye, logits, -logits))
+  if keep is not None:
+    terms = jnp.where(eye | keep, terms, 0.0)
+  return _off_diagonal_mean(jnp.sum(terms, axis=(2, 3)) / n)
+
+
+def available_negatives(name: str, n: int, k: int) -> int:
+  """Negatives per anchor for N examples of K sensors: NT-Xent's come from every
+  sensor, (N-1)K; the cross-sensor losses' from the other sensor only, N-1."""
+  _check_name(name)
+  return (n - 1) * k if name == 'nt_xent' else n - 1
+
+
+def check_num_negatives(name: str, num_negatives, batch_size: int, num_sensors: int) -> None:
+  """Raises ValueError naming config.loss.num_negatives unless 0 (all) or 1..available."""
+  if isinstance(num_negatives, bool) or not isinstance(num_negatives, int) or num_negatives < 0:
+    raise ValueError('config.loss.num_negatives must be an integer >= 0 (0: all), got '
+                     f'{num_negatives!r}')
+  available = available_negatives(name, batch_size, num_sensors)
+  if num_negatives > available:
+    raise ValueError(f'config.loss.num_negatives is {num_negatives}, but {name} at batch '
+                     f'{batch_size} has only {available} negatives per anchor')
+
+
+def negatives_kept(name: str, rng, n: int, k: int, num_negatives: int):
+  """Which negatives each anchor keeps: `num_negatives` of its candidates, uniformly
+  without replacement, independently per anchor. Laid out as the loss's logits:
+  [NK, NK] for nt_xent (row and column n*K + k), [K, K, N, N] for the others.
+  Entries that are not negatives (positives, self) are False."""
   if name == 'nt_xent':
-    return multi_sensor_nt_xent(z, temperature)
+    example = jnp.repeat(jnp.arange(n), k)
+    negatives = example[:, None] != example[None, :]
+  else:
+    negatives = jnp.broadcast_to(~jnp.eye(n, dtype=bool), (k, k, n, n))
+  # Rank of a uniform draw among each row's negatives (non-negatives rank last).
+  draw = jnp.where(negatives, jax.random.uniform(rng, negatives.shape), 2.0)
+  rank = jnp.argsort(jnp.argsort(draw, axis=-1), axis=-1)
+  return negatives & (rank < num_negatives)
+
+
+def _check_name(name: str) -> None:
+  if name not in LOSSES:
+    raise ValueError(f'Unknown contrastive loss {name!r}; expected one of {LOSSES}.')
+
+
+def contrastive_loss(name: str, z, temperature, *, bias=0.0, num_negatives: int = 0, rng=None):
+  """Dispatch by config name; z is [N, K, D]. `bias` is the sigmoid loss's logit bias.
+  num_negatives > 0 keeps that many random negatives per anchor (drawn with `rng`)."""
+  _check_name(name)
+  n, k = z.shape[0], z.shape[1]
+  keep = None
+  if num_negatives:
+    check_num_negatives(name, num_negatives, n, k)
+    if rng is None:
+      raise ValueError('negative subsampling (num_negatives > 0) needs an rng')
+    keep = negatives_kept(name, rng, n, k, num_negatives)
+  if name == 'nt_xent':
+    return multi_sensor_nt_xent(z, temperature, keep)
   if name == 'clip_infonce':
-    return multi_sensor_clip_infonce(z, temperature)
-  raise ValueError(f'Unknown contrastive loss {name!r}; expected one of {LOSSES}.')
+    return multi_sensor_clip_infonce(z, temperature, keep)
+  return multi_sensor_sigmoid(z, temperature, bias, keep)
 
 
 def tool_cross_entropy(logits, labels, sensor_weights):

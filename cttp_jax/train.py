@@ -20,6 +20,7 @@ import ml_collections
 import optax
 from jax.sharding import Mesh
 
+from cttp_jax import gradcache
 from cttp_jax import losses
 from cttp_jax import metrics_writer
 from cttp_jax import training_loop
@@ -57,6 +58,7 @@ def create_model(config: ml_collections.ConfigDict) -> cttp_lib.CTTPModel:
       encoder=encoder, sensors=tuple(m.sensors), share_encoder=m.share_encoder,
       bn_mode=m.bn_mode, head_hidden_dim=m.head_hidden_dim, head_out_dim=m.head_out_dim,
       learnable_temperature=m.learnable_temperature, init_temperature=config.loss.temperature,
+      learnable_bias=config.loss.name == "sigmoid", init_bias=config.loss.get("init_bias", -10.0),
       bn_running=m.get("bn_running", "shared"))  # Runs from before the option were shared.
 
 
@@ -113,31 +115,43 @@ def init_state(model: cttp_lib.CTTPModel, tx: optax.GradientTransformation,
 
 def train_step(state: TrainState, batch: Mapping[str, jax.Array], rng: jax.Array, *,
                model: cttp_lib.CTTPModel, tx: optax.GradientTransformation,
-               loss_name: str, supervised_sensors: tuple[str, ...] = ()
+               loss_name: str, supervised_sensors: tuple[str, ...] = (),
+               num_negatives: int = 0, chunk_size: int = 0
                ) -> tuple[TrainState, dict[str, jax.Array]]:
   """One update. Pure: the same inputs give the same outputs.
 
   Contrastive, or with loss_name losses.SUPERVISED the head's outputs are tool
   logits against batch['tool'], on the sensors `supervised_sensors` only.
+  num_negatives > 0 keeps that many random negatives per anchor (from `rng`);
+  chunk_size > 0 runs the encoder in chunks of that many pairs (BatchNorm per
+  chunk) with the full loss's exact gradient (cttp_jax/gradcache.py).
   A non-finite loss or gradient leaves the state unchanged and sets
   metrics['nonfinite'], so no NaN ever reaches parameters or checkpoints.
   """
   inputs = {s: batch[s] for s in model.sensors}
 
-  del rng  # Nothing in the model is stochastic; kept for augmentation or dropout.
+  def embed(params, batch_stats, inputs):
+    out, batch_stats = cttp_lib.apply_model(model, params, batch_stats, inputs, train=True)
+    return cttp_lib.stack_embeddings(out["z"], model.sensors), batch_stats
 
-  def loss_fn(params):
-    out, batch_stats = cttp_lib.apply_model(model, params, state.batch_stats, inputs, train=True)
-    z = cttp_lib.stack_embeddings(out["z"], model.sensors)
+  def loss_of(params, z):
+    temperature, bias = cttp_lib.loss_scalars(model, params)
     if loss_name == losses.SUPERVISED:
       weights = [float(s in supervised_sensors) for s in model.sensors]
-      loss = losses.tool_cross_entropy(z, batch["tool"], weights)
-    else:
-      loss = losses.contrastive_loss(loss_name, z, out["temperature"])
-    return loss, (batch_stats, z, out["temperature"])
+      return losses.tool_cross_entropy(z, batch["tool"], weights), temperature
+    return losses.contrastive_loss(loss_name, z, temperature, bias=bias,
+                                   num_negatives=num_negatives, rng=rng), temperature
 
-  (loss, (batch_stats, z, temperature)), grads = jax.value_and_grad(loss_fn, has_aux=True)(
-      state.params)
+  if chunk_size:
+    (loss, temperature, z, batch_stats), grads = gradcache.value_and_grad(
+        embed, loss_of, state.params, state.batch_stats, inputs, chunk_size)
+  else:
+    def full_loss(params):
+      z, batch_stats = embed(params, state.batch_stats, inputs)
+      loss, temperature = loss_of(params, z)
+      return loss, (temperature, z, batch_stats)
+    (loss, (temperature, z, batch_stats)), grads = jax.value_and_grad(full_loss, has_aux=True)(
+        state.params)
   updates, opt_state = tx.update(grads, state.opt_state, state.params)
   params = optax.apply_updates(state.params, updates)
   grad_norm = optax.global_norm(grads)
@@ -152,18 +166,27 @@ def train_step(state: TrainState, batch: Mapping[str, jax.Array], rng: jax.Array
   return new_state, metrics
 
 
-def compile_step(model, tx, loss_name: str, mesh: Mesh, supervised_sensors: tuple[str, ...] = ()):
+def compile_step(model, tx, loss_name: str, mesh: Mesh, supervised_sensors: tuple[str, ...] = (),
+                 **options):
   """jit(train_step) with the state replicated, the batch sharded, state donated.
 
+  `options`: train_step's num_negatives and chunk_size (step_options(config)).
   The rng for each step is folded from the state's key and step inside the
   compiled function, so the host never touches it.
   """
   def step(state, batch):
     rng = jax.random.fold_in(jax.random.wrap_key_data(state.rng), state.step)
     return train_step(state, batch, rng, model=model, tx=tx, loss_name=loss_name,
-                      supervised_sensors=supervised_sensors)
+                      supervised_sensors=supervised_sensors, **options)
 
   return training_loop.jit_step(step, mesh)
+
+
+def step_options(config: ml_collections.ConfigDict) -> dict[str, int]:
+  """train_step's optional behaviours; fields absent from a config (all runs made
+  before them) keep the plain step, so those runs still resume."""
+  return {"num_negatives": config.loss.get("num_negatives", 0),
+          "chunk_size": config.train.get("chunk_size", 0)}
 
 
 def total_steps(config: ml_collections.ConfigDict, num_train_examples: int | None = None) -> int:
@@ -298,6 +321,11 @@ def check_config(config: ml_collections.ConfigDict) -> None:
     raise ValueError(f"config.model.encoder.name must be one of "
                      f"{', '.join(resnet_lib.ARCHITECTURES)}, got {model.encoder.get('name')!r}")
   _dtype(model.get("dtype", "float32"))
+  options = step_options(config)
+  if loss.name != losses.SUPERVISED:
+    losses.check_num_negatives(loss.name, options["num_negatives"],
+                               config.train.global_batch_size, len(model.sensors))
+  gradcache.check_chunk_size(options["chunk_size"], config.train.global_batch_size)
   for key, allowed in (("bn_mode", cttp_lib.BN_MODES), ("bn_running", cttp_lib.BN_RUNNING)):
     if model.get(key, allowed[0]) not in allowed:
       raise ValueError(f"config.model.{key} must be one of {', '.join(allowed)}, "
@@ -331,6 +359,9 @@ def _train_locked(config, ds, workdir, eval_hook) -> dict[str, Any]:
   steps = total_steps(config, num_train)
   mesh = make_mesh()
   check_batch_divides(config.train.global_batch_size, mesh)
+  options = step_options(config)
+  gradcache.check_chunk_size(options["chunk_size"], config.train.global_batch_size,
+                             mesh.devices.size)
 
   model = create_model(config)
   tx = make_optimizer(config, steps)
@@ -342,7 +373,8 @@ def _train_locked(config, ds, workdir, eval_hook) -> dict[str, Any]:
   keys = model.sensors + (("tool",) if supervised else ())
   result = training_loop.run(
       config, workdir, init_state=lambda: init_state(model, tx, config),
-      step_fn=compile_step(model, tx, config.loss.name, mesh, supervised), data_iter=data_iter,
+      step_fn=compile_step(model, tx, config.loss.name, mesh, supervised, **options),
+      data_iter=data_iter,
       num_steps=steps, prepare_batch=lambda batch: shard_batch(batch, mesh, keys),
       mesh=mesh, eval_hook=eval_hook, desc="cttp-train")
   summary = {"steps": steps, "start_step": result.start_step,

@@ -237,3 +237,132 @@ def test_tool_cross_entropy_ignores_unweighted_sensor():
   labels = jnp.asarray(rng.integers(0, 12, size=5))
   grad = jax.grad(lambda x: losses.tool_cross_entropy(x, labels, (1.0, 0.0)))(jnp.asarray(logits))
   assert np.all(np.asarray(grad[:, 1]) == 0) and np.any(np.asarray(grad[:, 0]) != 0)
+
+
+# ---- The sigmoid loss, negative subsampling, learnable temperature ----
+
+def ref_multi_sigmoid(z, t, b, keep=None):
+  """SigLIP written out: each (anchor of sensor p, candidate of sensor q) pair is a
+  binary problem; a negative term counts only where keep[p, q, i, j]."""
+  z = _unit(z)
+  n, k, _ = z.shape
+  per_pair = []
+  for p, q in itertools.product(range(k), range(k)):
+    if p == q:
+      continue
+    total = 0.0
+    for i, j in itertools.product(range(n), range(n)):
+      if i != j and keep is not None and not keep[p, q, i, j]:
+        continue
+      label = 1.0 if i == j else -1.0
+      total += np.log1p(np.exp(-label * (z[i, p] @ z[j, q] / t + b)))
+    per_pair.append(total / n)
+  return np.mean(per_pair)
+
+
+def ref_masked_nt_xent(z, t, keep):
+  """ref_multi_nt_xent with the denominator over the positives and the kept negatives."""
+  z = _unit(z)
+  n, k, _ = z.shape
+  anchors = []
+  for i, p in itertools.product(range(n), range(k)):
+    denominator = sum(np.exp(z[i, p] @ z[j, q] / t) for j in range(n) for q in range(k)
+                      if (j, q) != (i, p) and (j == i or keep[i * k + p, j * k + q]))
+    anchors.append(np.mean([-np.log(np.exp(z[i, p] @ z[i, q] / t) / denominator)
+                            for q in range(k) if q != p]))
+  return np.mean(anchors)
+
+
+def ref_masked_clip(z, t, keep):
+  z = _unit(z)
+  n, k, _ = z.shape
+  pair_losses = []
+  for p, q in itertools.product(range(k), range(k)):
+    if p == q:
+      continue
+    rows = [-np.log(np.exp(z[i, p] @ z[i, q] / t) /
+                    sum(np.exp(z[i, p] @ z[j, q] / t) for j in range(n) if j == i or keep[p, q, i, j]))
+            for i in range(n)]
+    pair_losses.append(np.mean(rows))
+  return np.mean(pair_losses)
+
+
+def _ref_loss(name, z, t, b=0.0, keep=None):
+  if name == 'nt_xent':
+    return ref_multi_nt_xent(z, t) if keep is None else ref_masked_nt_xent(z, t, keep)
+  if name == 'clip_infonce':
+    return ref_multi_clip(z, t) if keep is None else ref_masked_clip(z, t, keep)
+  return ref_multi_sigmoid(z, t, b, keep)
+
+
+subsampled_loss = jax.jit(losses.contrastive_loss, static_argnums=0,
+                          static_argnames='num_negatives')
+
+
+@pytest.mark.parametrize('n,k,d,t,b', [(1, 2, 3, 0.5, 0.0), (4, 2, 6, 0.1, -10.0),
+                                       (3, 3, 4, 0.2, -2.0), (6, 2, 5, 1.0, 1.5)])
+def test_sigmoid_loss_matches_numpy(n, k, d, t, b):
+  z = _random((n, k, d), 3 * n + k)
+  np.testing.assert_allclose(subsampled_loss('sigmoid', z, t, bias=b),
+                             ref_multi_sigmoid(z, t, b), rtol=2e-5, atol=1e-6)
+
+
+@pytest.mark.parametrize('name', losses.LOSSES)
+@pytest.mark.parametrize('n,k,num', [(5, 2, 3), (4, 3, 1), (6, 2, 4)])
+def test_subsampled_losses_match_numpy_with_the_same_mask(name, n, k, num):
+  z = _random((n, k, 4), n + k + num)
+  rng = jax.random.key(n * 10 + num)
+  keep = np.asarray(losses.negatives_kept(name, rng, n, k, num))
+  got = subsampled_loss(name, z, 0.3, bias=-1.0, num_negatives=num, rng=rng)
+  np.testing.assert_allclose(got, _ref_loss(name, z, 0.3, -1.0, keep), rtol=2e-5, atol=1e-6)
+  # And it is not the full loss: fewer negatives change it.
+  assert abs(float(got) - _ref_loss(name, z, 0.3, -1.0)) > 1e-4
+
+
+@pytest.mark.parametrize('name', losses.LOSSES)
+def test_all_negatives_is_the_full_loss(name):
+  n, k = 5, 2
+  z = _random((n, k, 4), 11)
+  every = losses.available_negatives(name, n, k)
+  assert every == {'nt_xent': 8, 'clip_infonce': 4, 'sigmoid': 4}[name]
+  got = subsampled_loss(name, z, 0.5, bias=-1.0, num_negatives=every, rng=jax.random.key(0))
+  np.testing.assert_allclose(got, _ref_loss(name, z, 0.5, -1.0), rtol=2e-5, atol=1e-6)
+
+
+def test_mask_draws_k_negatives_uniformly_and_never_a_positive():
+  n, k, num = 4, 2, 2
+  keeps = np.asarray(jax.vmap(lambda key: losses.negatives_kept('nt_xent', key, n, k, num))(
+      jax.random.split(jax.random.key(0), 3000)))
+  example = np.repeat(np.arange(n), k)
+  same = example[:, None] == example[None, :]
+  assert np.all(keeps.sum(axis=-1) == num)  # Exactly k per anchor, every draw.
+  assert not np.any(keeps[:, same])  # Never self nor a positive.
+  # Each of the 6 negatives of an anchor is drawn with probability 2/6.
+  np.testing.assert_allclose(keeps.mean(axis=0)[~same], num / 6, atol=0.04)
+  cross = np.asarray(losses.negatives_kept('clip_infonce', jax.random.key(1), 5, 2, 3))
+  assert cross.shape == (2, 2, 5, 5) and np.all(cross.sum(-1) == 3)
+  assert not np.any(cross[..., np.arange(5), np.arange(5)])
+
+
+def test_num_negatives_is_checked():
+  with pytest.raises(ValueError, match='num_negatives is 9, but nt_xent at batch 5 has only 8'):
+    losses.check_num_negatives('nt_xent', 9, 5, 2)
+  with pytest.raises(ValueError, match='clip_infonce at batch 5 has only 4'):
+    losses.check_num_negatives('clip_infonce', 5, 5, 2)
+  with pytest.raises(ValueError, match='integer >= 0'):
+    losses.check_num_negatives('sigmoid', -1, 5, 2)
+  with pytest.raises(ValueError, match='needs an rng'):
+    losses.contrastive_loss('nt_xent', _random((5, 2, 3), 0), 0.5, num_negatives=2)
+
+
+@pytest.mark.parametrize('name', losses.LOSSES)
+def test_temperature_and_bias_gradients_match_numpy_finite_differences(name):
+  """What a learnable temperature (and the sigmoid loss's bias) is trained by."""
+  z, t, b, eps = _random((4, 2, 3), 2), 0.3, -1.0, 1e-6
+  grad_t, grad_b = jax.grad(lambda t, b: losses.contrastive_loss(name, z, t, bias=b),
+                            argnums=(0, 1))(t, b)
+  numeric_t = (_ref_loss(name, z, t + eps, b) - _ref_loss(name, z, t - eps, b)) / (2 * eps)
+  numeric_b = (_ref_loss(name, z, t, b + eps) - _ref_loss(name, z, t, b - eps)) / (2 * eps)
+  np.testing.assert_allclose(grad_t, numeric_t, rtol=1e-3)
+  np.testing.assert_allclose(grad_b, numeric_b, atol=1e-6 if name != 'sigmoid' else 0, rtol=1e-3)
+  assert (name == 'sigmoid') == (abs(numeric_b) > 1e-3)  # Only the sigmoid loss has a bias.

@@ -34,6 +34,8 @@ class CTTPModel(nn.Module):
     head_*: the projection head shared by all sensors.
     learnable_temperature: learn log(t), with t clipped to [min, max]; else t
       is the constant init_temperature.
+    learnable_bias: learn a logit bias (param `logit_bias`, from init_bias), as
+      the sigmoid loss needs; else the bias is 0.
     bn_running: where BatchNorm's running statistics live, read by `apply_model`
       and `sensor_variables` (the module itself holds one set): 'per_sensor'
       keeps one set per sensor, so at evaluation each sensor is normalised as
@@ -53,6 +55,8 @@ class CTTPModel(nn.Module):
   min_temperature: float = 0.01
   max_temperature: float = 1.0
   bn_running: str = 'shared'
+  learnable_bias: bool = False
+  init_bias: float = -10.0
 
   def __post_init__(self):
     # A dict or ConfigDict field would make the module unhashable (jax.jit
@@ -78,6 +82,9 @@ class CTTPModel(nn.Module):
       self.log_temperature = self.param(
           'log_temperature',
           lambda _: jnp.log(jnp.asarray(self.init_temperature, jnp.float32)))
+    if self.learnable_bias:
+      self._logit_bias = self.param(
+          'logit_bias', lambda _: jnp.asarray(self.init_bias, jnp.float32))
 
   def _check_config(self):
     if self.bn_mode not in BN_MODES:
@@ -109,6 +116,12 @@ class CTTPModel(nn.Module):
     # Clipping (not a reparameterisation) so t can sit exactly at a bound.
     return jnp.clip(jnp.exp(self.log_temperature), self.min_temperature, self.max_temperature)
 
+  def logit_bias(self):
+    """The sigmoid loss's logit bias as a float32 scalar (0 unless learnable)."""
+    if not self.learnable_bias:
+      return jnp.zeros((), jnp.float32)
+    return self._logit_bias
+
   def embed(self, x, sensor: str, train: bool = False):
     """(h, z) of one sensor's batch; for evaluation and feature extraction."""
     self._check_sensor(sensor)
@@ -139,6 +152,13 @@ class CTTPModel(nn.Module):
 def stack_embeddings(z: Mapping[str, Any], sensors: tuple[str, ...]):
   """Sensor-keyed [N, D] embeddings -> [N, K, D] in `sensors` order, as the losses take."""
   return jnp.stack([z[s] for s in sensors], axis=1)
+
+
+def loss_scalars(model: CTTPModel, params):
+  """(temperature, logit bias) of the loss, from the parameters alone."""
+  variables = {'params': params}
+  return (model.apply(variables, method=CTTPModel.temperature),
+          model.apply(variables, method=CTTPModel.logit_bias))
 
 
 def separate_running_stats(model: CTTPModel) -> bool:
