@@ -113,20 +113,17 @@ def init_state(model: cttp_lib.CTTPModel, tx: optax.GradientTransformation,
   return _init()
 
 
-def train_step(state: TrainState, batch: Mapping[str, jax.Array], rng: jax.Array, *,
-               model: cttp_lib.CTTPModel, tx: optax.GradientTransformation,
-               loss_name: str, supervised_sensors: tuple[str, ...] = (),
-               num_negatives: int = 0, chunk_size: int = 0
-               ) -> tuple[TrainState, dict[str, jax.Array]]:
-  """One update. Pure: the same inputs give the same outputs.
+def loss_and_grads(state: TrainState, batch: Mapping[str, jax.Array], rng: jax.Array, *,
+                   model: cttp_lib.CTTPModel, loss_name: str,
+                   supervised_sensors: tuple[str, ...] = (), num_negatives: int = 0,
+                   chunk_size: int = 0):
+  """((loss, temperature, z, new batch_stats), gradient w.r.t. the parameters) of a step.
 
   Contrastive, or with loss_name losses.SUPERVISED the head's outputs are tool
   logits against batch['tool'], on the sensors `supervised_sensors` only.
   num_negatives > 0 keeps that many random negatives per anchor (from `rng`);
   chunk_size > 0 runs the encoder in chunks of that many pairs (BatchNorm per
   chunk) with the full loss's exact gradient (cttp_jax/gradcache.py).
-  A non-finite loss or gradient leaves the state unchanged and sets
-  metrics['nonfinite'], so no NaN ever reaches parameters or checkpoints.
   """
   inputs = {s: batch[s] for s in model.sensors}
 
@@ -143,15 +140,31 @@ def train_step(state: TrainState, batch: Mapping[str, jax.Array], rng: jax.Array
                                    num_negatives=num_negatives, rng=rng), temperature
 
   if chunk_size:
-    (loss, temperature, z, batch_stats), grads = gradcache.value_and_grad(
-        embed, loss_of, state.params, state.batch_stats, inputs, chunk_size)
-  else:
-    def full_loss(params):
-      z, batch_stats = embed(params, state.batch_stats, inputs)
-      loss, temperature = loss_of(params, z)
-      return loss, (temperature, z, batch_stats)
-    (loss, (temperature, z, batch_stats)), grads = jax.value_and_grad(full_loss, has_aux=True)(
-        state.params)
+    return gradcache.value_and_grad(embed, loss_of, state.params, state.batch_stats, inputs,
+                                    chunk_size)
+
+  def full_loss(params):
+    z, batch_stats = embed(params, state.batch_stats, inputs)
+    loss, temperature = loss_of(params, z)
+    return loss, (temperature, z, batch_stats)
+
+  (loss, aux), grads = jax.value_and_grad(full_loss, has_aux=True)(state.params)
+  return (loss, *aux), grads
+
+
+def train_step(state: TrainState, batch: Mapping[str, jax.Array], rng: jax.Array, *,
+               model: cttp_lib.CTTPModel, tx: optax.GradientTransformation,
+               loss_name: str, supervised_sensors: tuple[str, ...] = (), **options
+               ) -> tuple[TrainState, dict[str, jax.Array]]:
+  """One update. Pure: the same inputs give the same outputs.
+
+  The loss and its options (`options`: num_negatives, chunk_size) are
+  `loss_and_grads`'. A non-finite loss or gradient leaves the state unchanged
+  and sets metrics['nonfinite'], so no NaN ever reaches parameters or checkpoints.
+  """
+  (loss, temperature, z, batch_stats), grads = loss_and_grads(
+      state, batch, rng, model=model, loss_name=loss_name,
+      supervised_sensors=supervised_sensors, **options)
   updates, opt_state = tx.update(grads, state.opt_state, state.params)
   params = optax.apply_updates(state.params, updates)
   grad_norm = optax.global_norm(grads)

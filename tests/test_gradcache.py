@@ -1,0 +1,153 @@
+"""GradCache (cttp_jax/gradcache.py) against plain steps written out here: the whole
+batch as one chunk is the plain step; smaller chunks are a plain step whose
+BatchNorm runs chunk by chunk; sharded over 8 devices it is the 1-device result."""
+
+from __future__ import annotations
+
+import json
+import os
+import subprocess
+import sys
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+import pytest
+
+from cttp_jax import gradcache
+from cttp_jax import losses
+from cttp_jax import train
+from cttp_jax.configs import tiny
+from cttp_jax.models import cttp as cttp_lib
+
+SCRIPTS = os.path.join(os.path.dirname(__file__), "scripts")
+REPO = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
+M = 16
+
+
+def _setup(loss_name="nt_xent", learnable_temperature=False):
+  config = tiny.get_config()
+  config.loss.name = loss_name
+  config.model.learnable_temperature = learnable_temperature
+  model = train.create_model(config)
+  tx = train.make_optimizer(config, total_steps=10)
+  state = train.init_state(model, tx, config)
+  rng = np.random.default_rng(0)
+  size = config.data.image_size
+  batch = {s: jnp.asarray(rng.normal(size=(M, size, size, 3)), jnp.float32) for s in model.sensors}
+  return config, model, tx, state, batch
+
+
+def _gradcache(model, state, batch, loss_name, chunk_size, num_negatives=0, rng=None):
+  fn = jax.jit(lambda st, b, key: train.loss_and_grads(
+      st, b, key, model=model, loss_name=loss_name, num_negatives=num_negatives,
+      chunk_size=chunk_size))
+  (loss, _, _, stats), grads = fn(state, batch, rng if rng is not None else jax.random.key(0))
+  return loss, grads, stats
+
+
+def _per_chunk_reference(model, state, batch, loss_name, chunk_size, num_negatives=0, rng=None):
+  """One jax.grad through the encoder run on rows i::n (chunk i of n), in turn."""
+  num_chunks = M // chunk_size
+
+  def loss(params):
+    stats, z = state.batch_stats, jnp.zeros((M, len(model.sensors), model.head_out_dim))
+    for i in range(num_chunks):
+      rows = np.arange(i, M, num_chunks)
+      out, stats = cttp_lib.apply_model(model, params, stats,
+                                        {s: batch[s][rows] for s in model.sensors}, train=True)
+      z = z.at[rows].set(cttp_lib.stack_embeddings(out["z"], model.sensors))
+    bias = params.get("logit_bias", 0.0)
+    return losses.contrastive_loss(loss_name, z, out["temperature"], bias=bias,
+                                   num_negatives=num_negatives, rng=rng), stats
+
+  (value, stats), grads = jax.jit(jax.value_and_grad(loss, has_aux=True))(state.params)
+  return value, grads, stats
+
+
+def _assert_trees_close(got, want, rtol=1e-5):
+  flat_got, flat_want = jax.tree.leaves(got), jax.tree.leaves(want)
+  assert len(flat_got) == len(flat_want)
+  scale = max(float(np.max(np.abs(x))) for x in flat_want)
+  for a, b in zip(flat_got, flat_want):
+    np.testing.assert_allclose(a, b, rtol=rtol, atol=rtol * scale)
+
+
+def _max_diff(a, b):
+  return max(float(np.max(np.abs(x - y))) for x, y in zip(jax.tree.leaves(a), jax.tree.leaves(b)))
+
+
+def test_one_chunk_of_the_whole_batch_is_the_plain_step():
+  _, model, _, state, batch = _setup()
+  want = _gradcache(model, state, batch, "nt_xent", chunk_size=0)
+  got = _gradcache(model, state, batch, "nt_xent", chunk_size=M)
+  np.testing.assert_allclose(got[0], want[0], rtol=1e-5)
+  _assert_trees_close(got[1], want[1])
+  _assert_trees_close(got[2], want[2])
+
+
+@pytest.mark.parametrize("loss_name,chunk_size,num_negatives", [("nt_xent", 4, 0),
+                                                               ("sigmoid", 8, 3)])
+def test_chunks_are_a_plain_step_with_batchnorm_per_chunk(loss_name, chunk_size, num_negatives):
+  """The sigmoid case learns its temperature and bias, whose gradient is the loss's own."""
+  _, model, _, state, batch = _setup(loss_name, learnable_temperature=loss_name == "sigmoid")
+  rng = jax.random.key(3)
+  want = _per_chunk_reference(model, state, batch, loss_name, chunk_size, num_negatives, rng)
+  got = _gradcache(model, state, batch, loss_name, chunk_size, num_negatives, rng)
+  np.testing.assert_allclose(got[0], want[0], rtol=1e-5)
+  _assert_trees_close(got[1], want[1])
+  _assert_trees_close(got[2], want[2])  # Running statistics: chunk after chunk.
+  assert set(want[1]) >= ({"log_temperature", "logit_bias"} if loss_name == "sigmoid" else set())
+  # BatchNorm per chunk is a different gradient from BatchNorm over the whole batch.
+  whole = _gradcache(model, state, batch, loss_name, 0, num_negatives, rng)
+  assert _max_diff(whole[1], want[1]) > 1e-3 * max(float(np.max(np.abs(x)))
+                                                   for x in jax.tree.leaves(want[1]))
+
+
+def test_nonfinite_chunk_leaves_the_state_unchanged():
+  _, model, tx, state, batch = _setup()
+  batch = dict(batch, gelslim=batch["gelslim"].at[5, 0, 0, 0].set(jnp.nan))
+  step = jax.jit(lambda st, b: train.train_step(st, b, jax.random.key(0), model=model, tx=tx,
+                                                loss_name="nt_xent", chunk_size=8))
+  new_state, metrics = step(state, batch)
+  assert bool(metrics["nonfinite"])
+  for a, b in zip(jax.tree.leaves(new_state), jax.tree.leaves(state)):
+    np.testing.assert_array_equal(a, b)
+
+
+def test_chunk_layout_and_config_checks(tiny_dataset_dir):
+  x = np.arange(12)
+  chunks = np.asarray(gradcache.split_chunks(jnp.asarray(x), 3))
+  np.testing.assert_array_equal(chunks, [[0, 3, 6, 9], [1, 4, 7, 10], [2, 5, 8, 11]])
+  np.testing.assert_array_equal(gradcache.join_chunks(chunks), x)
+  with pytest.raises(ValueError, match="chunk_size 5 does not divide the global batch size 16"):
+    gradcache.check_chunk_size(5, 16)
+  with pytest.raises(ValueError, match="chunk_size 4 is not divisible by the 8 devices"):
+    gradcache.check_chunk_size(4, 16, 8)
+  config = tiny.get_config()
+  config.data.dir = tiny_dataset_dir
+  config.train.chunk_size = 6
+  with pytest.raises(ValueError, match="config.train.chunk_size 6 does not divide"):
+    train.check_config(config)
+  config.train.chunk_size = 8
+  config.loss.num_negatives = 31
+  with pytest.raises(ValueError, match="num_negatives is 31, but nt_xent at batch 16 has only 30"):
+    train.check_config(config)
+  config.loss.num_negatives = 30
+  train.check_config(config)
+  assert train.step_options(config) == {"num_negatives": 30, "chunk_size": 8}
+  assert train.step_options(tiny.get_config()) == {"num_negatives": 0, "chunk_size": 0}
+
+
+@pytest.mark.slow
+def test_eight_devices_match_one_device_with_chunks():
+  env = dict(os.environ, XLA_FLAGS="--xla_force_host_platform_device_count=8",
+             JAX_PLATFORMS="cpu")
+  result = subprocess.run([sys.executable, os.path.join(SCRIPTS, "gradcache_multidevice_check.py")],
+                          cwd=REPO, env=env, capture_output=True, text=True, timeout=900)
+  assert result.returncode == 0, result.stderr[-3000:]
+  out = json.loads(result.stdout.strip().splitlines()[-1])
+  assert out["loss_8"] == pytest.approx(out["loss_1"], rel=1e-5)
+  assert out["grad_max_diff"] < 1e-5 * out["grad_max_abs"]
+  assert out["batch_stats_max_diff"] < 1e-5
+  assert out["nan_step_nonfinite"] and out["nan_step_unchanged"]
