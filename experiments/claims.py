@@ -58,3 +58,14 @@ def compare_largest(values: Mapping[int, Sequence[float]], halfwidths: Mapping[i
   return {"verdict": word, "largest_batch": largest, "difference": difference,
           "standard_error": se, "largest_mean": float(np.mean(values[largest])),
           "smaller_mean": float(np.mean(rest_values))}
+
+
+def contrast(plus: Sequence[tuple[Sequence[float], Sequence[float]]],
+             minus: Sequence[tuple[Sequence[float], Sequence[float]]]) -> tuple[float, float]:
+  """(difference, standard error) of the sum of the group means of `plus` minus that of
+  `minus`; each group is (values per run, 95% half-widths per run), its noise that of
+  `mean_interval`, the groups taken as independent."""
+  difference = (sum(float(np.mean(v)) for v, _ in plus)
+                - sum(float(np.mean(v)) for v, _ in minus))
+  se = math.sqrt(sum(_variance_of_mean(v, h) for v, h in (*plus, *minus)))
+  return difference, se

@@ -78,7 +78,7 @@ def _values(summaries, key):
   return {bs: [r[key] for r in runs] for bs, runs in summaries.items() if key in runs[0]}
 
 
-def _halfwidths(summaries, key):
+def halfwidths_of(summaries, key):
   """{batch: [95% CI half-width per seed]} from the `<key>_ci_low/high` summary entries."""
   return {bs: [(r[f"{key}_ci_high"] - r[f"{key}_ci_low"]) / 2 for r in runs]
           for bs, runs in summaries.items() if f"{key}_ci_low" in runs[0]}
@@ -96,7 +96,7 @@ def claim_results(summaries: Mapping[int, Sequence[Mapping[str, float]]]) -> dic
         values = _values(summaries, key)
         if len(values) >= 2:
           out[f"{prefix}{setting}/{claim}"] = claims.compare_largest(
-              values, _halfwidths(summaries, key), sign)
+              values, halfwidths_of(summaries, key), sign)
   return out
 
 
@@ -139,14 +139,14 @@ def verdict(summaries: Mapping[int, Sequence[Mapping[str, float]]]) -> list[str]
   return lines
 
 
-def _cell(summaries, bs: int, key: str, fmt: str = "{:.1f}") -> str:
+def cell_text(summaries, bs: int, key: str, fmt: str = "{:.1f}") -> str:
   """`mean ± std` over seeds, then the 95% interval of the mean where the runs have
   bootstrap intervals (claims.mean_interval: seed spread plus test-grasp noise)."""
   values = [r[key] for r in summaries[bs]]
   text = fmt.format(np.mean(values))
   if len(values) > 1:
     text += f" ± {fmt.format(np.std(values, ddof=1))}"
-  halfwidths = _halfwidths({bs: summaries[bs]}, key).get(bs)
+  halfwidths = halfwidths_of({bs: summaries[bs]}, key).get(bs)
   if halfwidths:
     low, high = claims.mean_interval(values, halfwidths)
     text += f" [{fmt.format(low)}, {fmt.format(high)}]"
@@ -158,7 +158,7 @@ def markdown_report(summaries: Mapping[int, Sequence[Mapping[str, float]]], meta
   agg = aggregate(summaries)
   sizes = sorted(agg)
   seeds = agg[sizes[0]]["unseen_grasps/within"][2]
-  cell = lambda bs, k, fmt="{:.1f}": _cell(summaries, bs, k, fmt)
+  cell = lambda bs, k, fmt="{:.1f}": cell_text(summaries, bs, k, fmt)
   if meta.get("schedule", "examples") == "steps":
     length = (f"Schedule 'steps': every run took {meta['steps'][sizes[0]]} optimiser steps (those "
               f"of batch {meta['reference_batch']} over {meta['examples_per_run']:,} pairs), so "

@@ -1,0 +1,96 @@
+r"""Peak memory of a train step with GradCache (cttp_jax/gradcache.py) against the plain step.
+
+  nice -n 15 python benchmarks/gradcache_memory.py                      # M = 256, 512, 1024; c = 128
+  python benchmarks/gradcache_memory.py --batches 256,512 --chunk 64 --steps 2
+
+Each (contrastive batch M, chunk c) runs in its own subprocess with the XLA
+defaults of cttp-train (cttp_jax/runtime.py): the demo model (ResNet-18 width
+16 at 32x32) is initialised, then compiles and runs `--steps` steps. Reports
+the process's peak RSS, its RSS before the first step (parameters, optimiser
+state, the batch and the runtime) and the median step time. Chunk 0 is the
+plain step (BatchNorm over all M), for comparison. Prints one JSON line per
+run, then a table. Not a test.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import subprocess
+import sys
+
+sys.path.insert(0, os.path.dirname(os.path.abspath(__file__)))
+import bench_util  # pylint: disable=g-import-not-at-top
+import train_step as train_step_bench  # pylint: disable=g-import-not-at-top
+from cttp_jax import runtime  # pylint: disable=g-import-not-at-top
+
+
+def current_rss_mb() -> float:
+  with open("/proc/self/statm") as f:
+    return int(f.read().split()[1]) * os.sysconf("SC_PAGE_SIZE") / 2**20
+
+
+def worker(batch: int, chunk: int, steps: int) -> dict:
+  import jax  # pylint: disable=g-import-not-at-top
+  import numpy as np  # pylint: disable=g-import-not-at-top
+  from cttp_jax import train  # pylint: disable=g-import-not-at-top
+  spec = train_step_bench.model_spec("demo", None, batch)
+  config = train_step_bench.jax_config(spec, {})
+  model = train.create_model(config)
+  tx = train.make_optimizer(config, total_steps=1000)
+  mesh = train.make_mesh()
+  state = jax.device_put(train.init_state(model, tx, config),
+                         jax.sharding.NamedSharding(mesh, jax.sharding.PartitionSpec()))
+  shape = (batch, spec["image"], spec["image"], 3)
+  rng = np.random.default_rng(0)
+  inputs = train.shard_batch({s: rng.normal(size=shape).astype(np.float32)
+                              for s in model.sensors}, mesh, model.sensors)
+  step = train.compile_step(model, tx, config.loss.name, mesh, chunk_size=chunk)
+  before = current_rss_mb()
+  holder = {"state": state}
+
+  def one_step():
+    holder["state"], metrics = step(holder["state"], inputs)
+    return jax.block_until_ready(metrics)
+
+  out = bench_util.time_steps(one_step, steps, warmup=0)
+  return {"batch": batch, "chunk": chunk, "loss": float(out["result"]["loss"]),
+          "step_s": out["step_ms"] / 1e3, "compile_s": out["compile_s"],
+          "rss_before_step_mb": before, "peak_rss_mb": bench_util.peak_rss_mb()}
+
+
+def main(argv=None) -> list[dict]:
+  parser = argparse.ArgumentParser(description=__doc__,
+                                   formatter_class=argparse.RawDescriptionHelpFormatter)
+  parser.add_argument("--batches", default="256,512,1024")
+  parser.add_argument("--chunk", type=int, default=128)
+  parser.add_argument("--steps", type=int, default=2)
+  parser.add_argument("--no-plain", action="store_true", help="skip the plain-step runs")
+  parser.add_argument("--worker", nargs=2, type=int, help=argparse.SUPPRESS)
+  args = parser.parse_args(argv)
+  if args.worker:
+    print("RESULT " + json.dumps(worker(*args.worker, args.steps)), flush=True)
+    return []
+  print(json.dumps({"machine": bench_util.machine_info(), "load_before": os.getloadavg()}))
+  rows = []
+  for batch in (int(b) for b in args.batches.split(",")):
+    for chunk in ((args.chunk,) if args.no_plain else (args.chunk, 0)):
+      cmd = [sys.executable, os.path.abspath(__file__), "--worker", str(batch), str(chunk),
+             "--steps", str(args.steps)]
+      proc = subprocess.run(cmd, capture_output=True, text=True,
+                            env=runtime.with_xla_defaults(dict(os.environ)))
+      line = [l for l in proc.stdout.splitlines() if l.startswith("RESULT ")]
+      if proc.returncode or not line:
+        raise SystemExit(f"batch {batch} chunk {chunk} failed:\n{proc.stderr[-3000:]}")
+      rows.append(json.loads(line[-1][len("RESULT "):]))
+      print(json.dumps(rows[-1]), flush=True)
+  print(f"{'M':>6} {'chunk':>6} {'peak RSS MB':>12} {'RSS before MB':>14} {'step s':>8}")
+  for r in rows:
+    print(f"{r['batch']:>6} {r['chunk'] or 'plain':>6} {r['peak_rss_mb']:>12.0f} "
+          f"{r['rss_before_step_mb']:>14.0f} {r['step_s']:>8.1f}")
+  return rows
+
+
+if __name__ == "__main__":
+  main()

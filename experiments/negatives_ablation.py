@@ -1,0 +1,171 @@
+r"""The negatives ablation: what lowers cross-sensor accuracy at a large batch?
+
+  cttp-ablation --preset reference --data-dir DATA_LARGE --workdir runs/ablation \
+      --reuse-sweep runs/sweep_reference
+  cttp-ablation --preset tiny --workdir /tmp/ablation_tiny       # seconds per run (tests)
+
+The paper explains its batch-256 drop by "the ratio of negative to positive
+samples"; its batch also sets BatchNorm's batch and the number of steps. Each
+variant of the preset (experiments/configs/negatives_ablation.py) moves one of
+them; every run is trained, evaluated (linear probe and kNN within/across for
+unseen grasps and tools, retrieval, alignment) and then WORKDIR holds
+ablation_results.json, ablation_report.md (a table per question with 95%
+intervals, a verdict per candidate cause) and a plot per question
+(ablation_<question>.png). Resumable: finished runs are not retrained, an
+interrupted one resumes. --reuse-sweep DIR takes a plain run from the batch-size
+sweep in DIR (DIR/runs/bs<B>_seed<S>) when its config is this run's.
+"""
+
+from __future__ import annotations
+
+import os
+import sys
+import time
+from typing import Any, Mapping, Sequence
+
+from cttp_jax import checkpointing
+from cttp_jax import io_util
+from cttp_jax import metrics_writer
+from cttp_jax import train
+from cttp_jax.evaluation import plots
+from cttp_jax.evaluation import registry
+from experiments import common
+from experiments import negatives_report
+from experiments import sweep_report
+
+
+def set_fields(config, fields: Sequence[tuple[str, Any]]):
+  """Sets dotted config fields, new ones too (loss.num_negatives, train.chunk_size);
+  returns `config`."""
+  with config.unlocked():
+    for key, value in fields:
+      *parents, leaf = key.split(".")
+      node = config
+      for part in parents:
+        node = node[part]
+      node[leaf] = value
+  return config
+
+
+def examples_per_run(ablation, batch_size: int, schedule: str, num_train: int) -> int:
+  """Pairs a run sees: `epochs` passes over train ('examples', the paper's), or the
+  steps batch `small` takes so, at this batch ('steps')."""
+  examples = int(round(ablation.epochs * num_train))
+  if schedule == "examples":
+    return examples
+  if schedule == "steps":
+    return (examples // ablation.small) * batch_size
+  raise ValueError(f"variant schedule must be 'examples' or 'steps', got {schedule!r}")
+
+
+def run_config(ablation, variant, seed: int, data_dir: str, num_train: int):
+  """The training config of one variant's run."""
+  _, batch_size, schedule, fields = variant
+  config = common.training_config(
+      ablation.train_config, [f"data.dir={data_dir}"], batch_size=batch_size, seed=seed,
+      num_examples=examples_per_run(ablation, batch_size, schedule, num_train))
+  return set_fields(config, fields)
+
+
+def seeds_of(ablation, name: str) -> tuple[int, ...]:
+  """Every seed for the variants of the first two questions, few_seeds for the rest."""
+  first_two = {v for _, _, names in ablation.questions[:2] for v in names}
+  return tuple(ablation.seeds if name in first_two else ablation.few_seeds)
+
+
+def reusable_sweep_run(sweep_dir: str | None, config, seed: int) -> str | None:
+  """The sweep's run at this batch and seed, if it holds checkpoints of `config`."""
+  if not sweep_dir:
+    return None
+  run_dir = os.path.join(os.path.abspath(sweep_dir), "runs",
+                         f"bs{config.train.global_batch_size}_seed{seed}")
+  try:
+    saved = metrics_writer.config_to_dict(metrics_writer.read_config(run_dir))
+    checkpointing.check_same_config(run_dir, saved, config)
+  except (OSError, ValueError):
+    return None
+  return run_dir
+
+
+def run_variant(ablation, variant, seed: int, ds, workdir: str, sweep_dir: str | None
+                ) -> tuple[dict[str, float], str]:
+  """Trains (or reuses) and evaluates one run: (its flat figures with its compute, its dir)."""
+  num_train = ds.num_examples("train")
+  config = run_config(ablation, variant, seed, ds.directory, num_train)
+  if config.train.global_batch_size > num_train:
+    raise SystemExit(f"cttp-ablation: error: batch {config.train.global_batch_size} exceeds "
+                     f"the {num_train} train pairs")
+  run_dir = reusable_sweep_run(sweep_dir, config, seed) if not variant[3] else None
+  run_dir = run_dir or os.path.join(workdir, "runs", f"{variant[0]}_seed{seed}")
+  common.train_run(config, run_dir)
+  results = next(iter(common.evaluate_run(run_dir, ds, config, evals=ablation.evals).values()))
+  steps = train.total_steps(config, num_train)
+  metrics = metrics_writer.read_metrics(run_dir)
+  return dict(registry.summarise(results), steps=steps,
+              pairs_seen=steps * config.train.global_batch_size,
+              train_s=float(sum(m.get("train_s", 0.0) for m in metrics)),
+              negatives=negatives_report.negatives_per_anchor(config),
+              bn_batch=config.train.get("chunk_size", 0) or config.train.global_batch_size,
+              seed=seed), run_dir
+
+
+def plot_question(summaries: Mapping[str, Sequence[Mapping[str, float]]], names: Sequence[str],
+                  title: str, path: str) -> str:
+  """The paper's four accuracy groups, one bar per variant (std over seeds)."""
+  agg = sweep_report.aggregate({n: summaries[n] for n in names})
+  return plots.grouped_accuracy_bars({n: agg[n] for n in names}, path, title)
+
+
+def main(argv=None) -> None:
+  parser = common.make_parser("cttp-ablation", __doc__)
+  parser.set_defaults(preset="reference")
+  parser.add_argument("--reuse-sweep", help="a batch-size sweep's workdir whose plain runs "
+                      "(same config) are reused instead of retrained")
+  parser.add_argument("--only", help="comma-separated questions to run (default: all)")
+  args = parser.parse_args(argv)
+  ablation = common.load_preset("negatives_ablation", args.preset, "cttp-ablation")
+  questions = [q for q in ablation.questions
+               if not args.only or q[0] in args.only.split(",")]
+  if not questions:
+    parser.error(f"--only {args.only!r} names none of {[q[0] for q in ablation.questions]}")
+  start = time.perf_counter()
+  workdir = os.path.abspath(args.workdir)
+  os.makedirs(workdir, exist_ok=True)
+  ds = common.ensure_dataset(args.data_dir, workdir, ablation.dataset)
+  by_name = {v[0]: v for v in ablation.variants}
+  summaries, run_dirs = {}, {}
+  for name in dict.fromkeys(n for _, _, names in questions for n in names):
+    summaries[name], run_dirs[name] = [], []
+    for seed in seeds_of(ablation, name):
+      summary, run_dir = run_variant(ablation, by_name[name], seed, ds, workdir, args.reuse_sweep)
+      summaries[name].append(summary)
+      run_dirs[name].append(run_dir)
+      print(f"[ablation] {name} seed {seed}: across (unseen grasps) "
+            f"{summaries[name][-1]['unseen_grasps/across']:.1f} "
+            f"({time.perf_counter() - start:.0f} s)", flush=True)
+  figures = {title: os.path.basename(plot_question(
+      summaries, names, f"{title}: linear probe on h", os.path.join(workdir, f"ablation_{q}.png")))
+      for q, title, names in questions}
+  meta = {"preset": ablation.preset, "dataset": ds.directory,
+          "source": ds.metadata.get("source", "real"), "train_config": ablation.train_config,
+          "small": ablation.small, "epochs": ablation.epochs, "seeds": list(ablation.seeds),
+          "few_seeds": list(ablation.few_seeds), "command": " ".join(["cttp-ablation", *(
+              argv if argv is not None else sys.argv[1:])]),
+          "runs": run_dirs, "wall_s": time.perf_counter() - start}
+  verdicts = negatives_report.verdicts(summaries, ablation.small)
+  io_util.write_json_atomic(os.path.join(workdir, "ablation_results.json"),
+                            {"meta": meta, "per_run": summaries, "verdicts": verdicts})
+  report = negatives_report.markdown_report(summaries, questions, verdicts, meta, figures)
+  io_util.write_text_atomic(os.path.join(workdir, "ablation_report.md"), report)
+  print(f"[ablation] wrote {workdir}/ablation_report.md in {time.perf_counter() - start:.0f} s")
+
+
+def run() -> None:
+  """cttp-ablation: the console entry; the runtime first (cttp_jax/runtime.py)."""
+  from cttp_jax import runtime  # pylint: disable=g-import-not-at-top
+  runtime.setup()
+  main(sys.argv[1:])
+
+
+if __name__ == "__main__":
+  run()

@@ -1,0 +1,122 @@
+"""The negatives ablation: its runs' configs, its verdict rule on hand-made figures,
+and the tiny preset end to end."""
+
+from __future__ import annotations
+
+import json
+import os
+
+import pytest
+
+from cttp_jax import metrics_writer
+from cttp_jax import train
+from experiments import common
+from experiments import negatives_ablation as ablation_lib
+from experiments import negatives_report as report
+
+
+def _preset(name="tiny"):
+  return common.load_preset("negatives_ablation", name, "test")
+
+
+def test_each_variant_moves_one_thing():
+  """Tiny (S = 16) on a 594-pair train split: 1 epoch is 594 pairs."""
+  ablation = _preset()
+  variants = {v[0]: v for v in ablation.variants}
+  config = lambda name: ablation_lib.run_config(ablation, variants[name], 43, "/data", 594)
+  plain = config("plain_32")
+  assert (plain.train.global_batch_size, plain.train.num_examples, plain.seed) == (32, 594, 43)
+  assert report.negatives_per_anchor(plain) == 62 and train.step_options(plain) == {
+      "num_negatives": 0, "chunk_size": 0}
+  fewer = config("negatives_30_at_32")
+  assert report.negatives_per_anchor(fewer) == 30 == report.negatives_per_anchor(config("plain_16"))
+  assert train.step_options(fewer) == {"num_negatives": 30, "chunk_size": 0}
+  assert train.step_options(config("gradcache_64_bn_16"))["chunk_size"] == 16
+  steps = config("steps_of_16_at_32")
+  assert steps.train.num_examples == (594 // 16) * 32  # Batch 16's 37 steps.
+  sigmoid = config("sigmoid_32")
+  assert (sigmoid.loss.name, sigmoid.loss.temperature, sigmoid.model.learnable_temperature) == (
+      "sigmoid", 0.1, True)
+  assert config("temperature_0.2_16").loss.temperature == 0.2
+  for name in variants:
+    train.check_config(ablation_lib.set_fields(config(name), [("data.dir", "/data")]))
+  assert ablation_lib.seeds_of(_preset("reference"), "gradcache_512_bn_128") == (42, 43, 44)
+  assert ablation_lib.seeds_of(_preset("reference"), "sigmoid_256") == (42,)
+  with pytest.raises(SystemExit, match="presets reference, demo and tiny"):
+    _preset("paper")
+
+
+def _runs(across, seeds=3, spread=1.0, halfwidth=2.0):
+  """Hand-made runs with the given across accuracy (both settings), +-spread over seeds."""
+  runs = []
+  for i in range(seeds):
+    value = across + spread * (i - (seeds - 1) / 2)
+    run = {}
+    for setting in report.SETTINGS:
+      for kind in ("within", "across"):
+        run[f"{setting}/{kind}"] = value
+        run[f"{setting}/{kind}_ci_low"], run[f"{setting}/{kind}_ci_high"] = (
+            value - halfwidth, value + halfwidth)
+    runs.append(run)
+  return runs
+
+
+def test_verdicts_follow_the_rule():
+  """A 20-point drop, each group's standard error sqrt((1 + (2/1.96)^2) / 3) = 0.82."""
+  summaries = {"plain_16": _runs(80), "plain_32": _runs(60),
+               "negatives_30_at_32": _runs(79),         # Recovers the drop: supported.
+               "gradcache_32_bn_16": _runs(61),         # At most 1 + 2.3 < 10: ruled out.
+               "steps_of_16_at_32": _runs(66, seeds=1, halfwidth=15.0)}  # Too noisy to say.
+  found = report.verdicts(summaries, 16)["unseen_grasps"]
+  assert found["drop"]["difference"] == pytest.approx(-20.0)
+  assert found["negatives per positive"]["verdict"] == report.SUPPORTED
+  assert found["BatchNorm batch"]["verdict"] == report.RULED_OUT
+  assert found["steps"]["verdict"] == report.NOT_RESOLVED
+  assert "same-sensor negatives" not in found  # Its runs are missing.
+  no_drop = report.verdicts({"plain_16": _runs(60), "plain_32": _runs(60),
+                             "negatives_30_at_32": _runs(79)}, 16)
+  assert no_drop["unseen_tools"]["negatives per positive"]["verdict"] == report.NOT_RESOLVED
+  assert report.judge(-10, 1, 2.5, 1) == report.SUPPORTED  # 2.5 > 2.
+  assert report.judge(-10, 1, 1.5, 1) == report.RULED_OUT  # 1.5 + 2 < 10 / 2.
+  assert report.judge(-10, 1, 1.5, 2) == report.NOT_RESOLVED  # 1.5 + 4 > 5.
+  assert report.judge(-1, 1, 5.0, 1) == report.NOT_RESOLVED  # No drop detected.
+
+
+def test_a_sweep_run_is_reused_only_with_the_same_config(tmp_path):
+  ablation = _preset()
+  plain = ablation_lib.run_config(ablation, ablation.variants[0], 42, "/data", 594)
+  metrics_writer.write_config(str(tmp_path / "runs" / "bs16_seed42"), plain)
+  assert ablation_lib.reusable_sweep_run(str(tmp_path), plain, 42) == str(
+      tmp_path / "runs" / "bs16_seed42")
+  other = ablation_lib.set_fields(plain.copy_and_resolve_references(), [("optim.learning_rate", 1e-3)])
+  assert ablation_lib.reusable_sweep_run(str(tmp_path), other, 42) is None
+  assert ablation_lib.reusable_sweep_run(str(tmp_path), plain, 43) is None
+  assert ablation_lib.reusable_sweep_run(None, plain, 42) is None
+
+
+def _checkpoints(workdir):
+  runs = os.path.join(workdir, "runs")
+  return {r: sorted(os.listdir(os.path.join(runs, r, "checkpoints"))) for r in os.listdir(runs)}
+
+
+@pytest.mark.slow
+def test_tiny_ablation_end_to_end_and_resumes(tiny_dataset_dir, tmp_path):
+  workdir = str(tmp_path / "ablation")
+  args = ["--preset", "tiny", "--workdir", workdir, "--data-dir", tiny_dataset_dir]
+  ablation_lib.main(args)
+  with open(os.path.join(workdir, "ablation_results.json")) as f:
+    results = json.load(f)
+  assert len(results["per_run"]) == len(_preset().variants)
+  assert results["per_run"]["gradcache_64_bn_16"][0]["bn_batch"] == 16
+  assert results["per_run"]["negatives_30_at_32"][0]["negatives"] == 30
+  assert set(results["verdicts"]["unseen_grasps"]) == {
+      "drop", "negatives per positive", "BatchNorm batch", "steps", "same-sensor negatives",
+      "temperature"}
+  text = open(os.path.join(workdir, "ablation_report.md")).read()
+  for heading in ("## Negatives per positive", "## Verdicts", "## Recommendation", "Command:"):
+    assert heading in text
+  for q in ("negatives", "bn_batch", "steps", "loss", "temperature"):
+    assert os.path.exists(os.path.join(workdir, f"ablation_{q}.png")), q
+  before = _checkpoints(workdir)
+  ablation_lib.main(args)  # Everything is done: nothing is retrained.
+  assert _checkpoints(workdir) == before
