@@ -24,6 +24,9 @@ ITEMS = ("state", "data", "config")
 # Config sections of evaluation only: they change neither training nor features,
 # so a run resumes whatever they say ("eval": runs saved before config.evals).
 EVAL_KEYS = ("evals", "eval_batch_size", "eval", "train_evals")
+# Fields added to the configs after runs were saved without them, with the value
+# that keeps the step those runs took; a saved config lacking one had that value.
+ADDED_FIELDS = {"loss.num_negatives": 0, "loss.init_bias": -10.0, "train.chunk_size": 0}
 # What every saved checkpoint holds (orbax 0.12): its commit marker and step
 # metadata, each item's commit marker, and the state's tree metadata and index.
 COMMIT_FILE = "commit_success.txt"
@@ -119,10 +122,21 @@ def _diff_keys(a, b, prefix=""):
   return [] if a == b else [f"{prefix[:-1]}: {a!r} -> {b!r}"]
 
 
+def _with_added_fields(saved: dict) -> dict:
+  """`saved` with the ADDED_FIELDS it lacks, at their values."""
+  saved = dict(saved)
+  for key, value in ADDED_FIELDS.items():
+    section, field = key.split(".")
+    if isinstance(saved.get(section), dict) and field not in saved[section]:
+      saved[section] = {**saved[section], field: value}
+  return saved
+
+
 def check_same_config(directory: str, saved: dict, config: ml_collections.ConfigDict) -> None:
   """Raises ConfigMismatch, listing the differing keys, unless `saved` is `config`
   up to its evaluation-only sections (EVAL_KEYS)."""
   current = metrics_writer.config_to_dict(config)
+  saved = _with_added_fields(saved)
   differences = _diff_keys(*({k: v for k, v in c.items() if k not in EVAL_KEYS}
                              for c in (saved, current)))
   if differences:

@@ -294,7 +294,7 @@ def test_eval_on_another_dataset_warns_and_records_it(finished_run, tiny_dataset
 @pytest.mark.parametrize("override,message", [
     ("loss.temperature=0", "config.loss.temperature must be > 0, got 0.0"),
     ("loss.temperature=2.0", "config.loss.temperature must be in [0.01, 1.0]"),
-    ("loss.name=bogus", "config.loss.name must be one of nt_xent, clip_infonce, tool_cross_entropy, got 'bogus'"),
+    ("loss.name=bogus", "config.loss.name must be one of nt_xent, clip_infonce, sigmoid, tool_cross_entropy, got 'bogus'"),
     ("train.log_every_steps=0", "config.train.log_every_steps must be positive, got 0"),
     ("model.bn_mode=mixed", "config.model.bn_mode must be one of per_sensor, joint"),
     ("optim.schedule=linear", "config.optim.schedule must be 'constant' or 'cosine'"),

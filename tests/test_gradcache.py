@@ -14,8 +14,10 @@ import jax.numpy as jnp
 import numpy as np
 import pytest
 
+from cttp_jax import checkpointing
 from cttp_jax import gradcache
 from cttp_jax import losses
+from cttp_jax import metrics_writer
 from cttp_jax import train
 from cttp_jax.configs import tiny
 from cttp_jax.models import cttp as cttp_lib
@@ -137,6 +139,17 @@ def test_chunk_layout_and_config_checks(tiny_dataset_dir):
   train.check_config(config)
   assert train.step_options(config) == {"num_negatives": 30, "chunk_size": 8}
   assert train.step_options(tiny.get_config()) == {"num_negatives": 0, "chunk_size": 0}
+
+
+def test_runs_saved_before_the_new_fields_still_resume():
+  saved = metrics_writer.config_to_dict(tiny.get_config())
+  for section, field in (("loss", "num_negatives"), ("loss", "init_bias"), ("train", "chunk_size")):
+    del saved[section][field]
+  checkpointing.check_same_config("/run", saved, tiny.get_config())  # Their defaults: the same.
+  chunked = tiny.get_config()
+  chunked.train.chunk_size = 8
+  with pytest.raises(checkpointing.ConfigMismatch, match="train.chunk_size: 0 -> 8"):
+    checkpointing.check_same_config("/run", saved, chunked)
 
 
 @pytest.mark.slow

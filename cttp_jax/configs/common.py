@@ -48,8 +48,11 @@ def base_config() -> ml_collections.ConfigDict:
   c.model.init_rng_impl = "rbg"  # Threefry init compiles very slowly on CPU.
 
   c.loss = ml_collections.ConfigDict()
-  c.loss.name = "nt_xent"  # SimCLR NT-Xent (the authors' code); or "clip_infonce".
+  c.loss.name = "nt_xent"  # SimCLR NT-Xent (the authors' code); "clip_infonce"; "sigmoid".
   c.loss.temperature = 0.5
+  # Negatives per anchor, drawn at random each step from the batch (0: all of them).
+  c.loss.num_negatives = 0
+  c.loss.init_bias = -10.0  # The sigmoid loss's learnt logit bias starts here (SigLIP's).
 
   c.optim = ml_collections.ConfigDict()
   c.optim.learning_rate = 3e-4
@@ -66,6 +69,9 @@ def base_config() -> ml_collections.ConfigDict:
   c.train.log_every_steps = 50
   c.train.checkpoint_every_steps = 500
   c.train.keep_checkpoints = 2
+  # GradCache (cttp_jax/gradcache.py): run the encoder this many pairs at a time,
+  # BatchNorm per chunk, with the full batch's loss and exact gradient (0: off).
+  c.train.chunk_size = 0
 
   c.eval_batch_size = 128  # Rows per embedding call when evaluating.
   c.evals = evals_config()
