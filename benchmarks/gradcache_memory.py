@@ -1,7 +1,7 @@
 r"""Peak memory of a train step with GradCache (cttp_jax/gradcache.py) against the plain step.
 
-  nice -n 15 python benchmarks/gradcache_memory.py                      # M = 256, 512, 1024; c = 128
-  python benchmarks/gradcache_memory.py --batches 256,512 --chunk 64 --steps 2
+  nice -n 15 python benchmarks/gradcache_memory.py              # M = 256, 512, 1024; c = 128 and plain
+  python benchmarks/gradcache_memory.py --batches 256,512 --chunks 64 --steps 2
 
 Each (contrastive batch M, chunk c) runs in its own subprocess with the XLA
 defaults of cttp-train (cttp_jax/runtime.py): the demo model (ResNet-18 width
@@ -64,9 +64,8 @@ def main(argv=None) -> list[dict]:
   parser = argparse.ArgumentParser(description=__doc__,
                                    formatter_class=argparse.RawDescriptionHelpFormatter)
   parser.add_argument("--batches", default="256,512,1024")
-  parser.add_argument("--chunk", type=int, default=128)
-  parser.add_argument("--steps", type=int, default=2)
-  parser.add_argument("--no-plain", action="store_true", help="skip the plain-step runs")
+  parser.add_argument("--chunks", default="128,0", help="chunk sizes; 0 is the plain step")
+  parser.add_argument("--steps", type=int, default=1, help="timed steps after the first")
   parser.add_argument("--worker", nargs=2, type=int, help=argparse.SUPPRESS)
   args = parser.parse_args(argv)
   if args.worker:
@@ -75,7 +74,7 @@ def main(argv=None) -> list[dict]:
   print(json.dumps({"machine": bench_util.machine_info(), "load_before": os.getloadavg()}))
   rows = []
   for batch in (int(b) for b in args.batches.split(",")):
-    for chunk in ((args.chunk,) if args.no_plain else (args.chunk, 0)):
+    for chunk in (int(c) for c in args.chunks.split(",")):
       cmd = [sys.executable, os.path.abspath(__file__), "--worker", str(batch), str(chunk),
              "--steps", str(args.steps)]
       proc = subprocess.run(cmd, capture_output=True, text=True,
