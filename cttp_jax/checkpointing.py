@@ -122,12 +122,14 @@ def _diff_keys(a, b, prefix=""):
   return [] if a == b else [f"{prefix[:-1]}: {a!r} -> {b!r}"]
 
 
-def _with_added_fields(saved: dict) -> dict:
-  """`saved` with the ADDED_FIELDS it lacks, at their values."""
+def _with_added_fields(saved: dict, current: dict) -> dict:
+  """`saved` with the ADDED_FIELDS it lacks and `current` has (a T3 config has
+  none of them), at their values."""
   saved = dict(saved)
   for key, value in ADDED_FIELDS.items():
     section, field = key.split(".")
-    if isinstance(saved.get(section), dict) and field not in saved[section]:
+    if (isinstance(saved.get(section), dict) and field not in saved[section]
+        and field in (current.get(section) or {})):
       saved[section] = {**saved[section], field: value}
   return saved
 
@@ -136,7 +138,7 @@ def check_same_config(directory: str, saved: dict, config: ml_collections.Config
   """Raises ConfigMismatch, listing the differing keys, unless `saved` is `config`
   up to its evaluation-only sections (EVAL_KEYS)."""
   current = metrics_writer.config_to_dict(config)
-  saved = _with_added_fields(saved)
+  saved = _with_added_fields(saved, current)
   differences = _diff_keys(*({k: v for k, v in c.items() if k not in EVAL_KEYS}
                              for c in (saved, current)))
   if differences:

@@ -101,10 +101,10 @@ def evaluate_run(run_dir: str, ds: dataset_lib.PairedDataset, config: ml_collect
   path = os.path.join(out, "results.json")
   selected = registry.select(config.evals, evals, exclude=("tsne",))
   wanted = {registry.get_evaluator(n).RESULT_KEY for n in selected}
-  if os.path.exists(path):  # Reused when of this step and holding every evaluator asked for.
-    cached = evaluate.load_results(out)
-    if cached and all(r.get("encoder", {}).get("step") == encoder.step and wanted <= set(r)
-                      for r in cached.values()):
+  if os.path.exists(path):  # Reused when of this step and holding every evaluator asked
+    cached = evaluate.load_results(out)  # for (in its own mode: others run a subset).
+    if (cached and all(r.get("encoder", {}).get("step") == encoder.step for r in cached.values())
+        and wanted <= set(next(iter(cached.values())))):
       return cached
   results = evaluate.evaluate_bn_modes(encoder, ds, out, selected, bn_modes, name=name,
                                        batch_size=config.eval_batch_size,

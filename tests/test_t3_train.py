@@ -95,7 +95,7 @@ def _final_state(workdir, config):
 
 
 def _logged(workdir):
-  timing = ("compile_s", "pairs_per_s")
+  timing = ("compile_s", "pairs_per_s", "train_s", "eval_s")
   return [{k: v for k, v in m.items() if k not in timing}
           for m in metrics_writer.read_metrics(workdir)]
 
