@@ -44,7 +44,7 @@ def model_parser(doc: str, steps: int, repeats: int) -> argparse.ArgumentParser:
   """The options the step benchmarks share: which model, how many steps, rounds."""
   parser = argparse.ArgumentParser(description=doc,
                                    formatter_class=argparse.RawDescriptionHelpFormatter)
-  parser.add_argument("--model", default="demo", help="demo or resnet50")
+  parser.add_argument("--model", default="demo", help="demo, reference or resnet50")
   parser.add_argument("--image", type=int, help="input size (default: the model's)")
   parser.add_argument("--batch", type=int, help="pairs per step (default: the model's)")
   parser.add_argument("--steps", type=int, default=steps)
@@ -85,7 +85,8 @@ def summarise(results: dict[str, list[dict]], reference: str | None,
       continue
     med = lambda k: statistics.median(o[k] for o in runs if k in o)
     row = {"variant": name, "runs": len(runs)}
-    for k in (rate_key, "step_ms", "cpu_ms", "sys_ms", "page_faults", "compile_s", "peak_rss_mb"):
+    for k in (rate_key, "step_ms", "cpu_ms", "sys_ms", "page_faults", "compile_s", "peak_rss_mb",
+              "gflops_per_s"):
       if any(k in o for o in runs):
         row[k] = med(k)
     row["ratio"] = row[rate_key] / ref if ref else None

@@ -3,7 +3,7 @@ r"""One-GPU benchmark of the paper's train step: images/s and model-FLOPs utilis
   python benchmarks/gpu_step.py                          # ResNet-50, 224, batch 128, fp32
   python benchmarks/gpu_step.py --dtype bfloat16         # bf16 compute, fp32 parameters
   python benchmarks/gpu_step.py --image 64 --batch 4 --steps 2   # smoke test (runs on CPU)
-  python benchmarks/gpu_step.py --flops-only             # the FLOPs counts, compiled not run
+  python benchmarks/gpu_step.py --flops-only             # FLOPs and planned memory, compiled not run
 
 The step is cttp_jax.train's (both sensors through one shared ResNet-50,
 projection head, NT-Xent, Adam), jitted with the state donated and the batch
@@ -53,6 +53,25 @@ def encoder_forward_flops(model, image: int) -> float:
   return float(fwd.lower(variables, x).compile().cost_analysis()["flops"])
 
 
+def memory_gb(compiled) -> dict:
+  """XLA's buffer assignment of the compiled step: what it holds at once (GiB).
+
+  peak = arguments + outputs - donated (aliased) buffers + temporaries, the
+  figure XLA plans for; on the platform it was compiled for (a CPU compile
+  estimates a GPU's: fusion and scheduling differ, the buffers are the same
+  activations).
+  """
+  m = compiled.memory_analysis()
+  if m is None:
+    return {}
+  gib = lambda b: round(b / 2**30, 3)
+  peak = (m.argument_size_in_bytes + m.output_size_in_bytes - m.alias_size_in_bytes
+          + m.temp_size_in_bytes)
+  return {"arguments_gb": gib(m.argument_size_in_bytes), "outputs_gb": gib(m.output_size_in_bytes),
+          "aliased_gb": gib(m.alias_size_in_bytes), "temporaries_gb": gib(m.temp_size_in_bytes),
+          "planned_peak_gb": gib(peak)}
+
+
 def main(argv=None) -> dict:
   parser = argparse.ArgumentParser(description=__doc__,
                                    formatter_class=argparse.RawDescriptionHelpFormatter)
@@ -64,7 +83,8 @@ def main(argv=None) -> dict:
   parser.add_argument("--steps", type=int, default=20)
   parser.add_argument("--warmup", type=int, default=3)
   parser.add_argument("--flops-only", action="store_true",
-                      help="print the FLOPs counts (compiles, runs nothing; works on CPU)")
+                      help="print the FLOPs counts and XLA's planned memory (compiles, runs "
+                      "nothing; works on CPU)")
   args = parser.parse_args(argv)
 
   from cttp_jax import runtime  # pylint: disable=g-import-not-at-top
@@ -103,7 +123,8 @@ def main(argv=None) -> dict:
     out = {"image": args.image, "images_per_step": images,
            "encoder_forward_gflops_per_image": round(fwd_flops / 1e9, 3),
            "model_tflops_per_step": round(model_flops / 1e12, 4),
-           "xla_step_tflops": round(step_flops_xla / 1e12, 4), "compiled_on": device.platform}
+           "xla_step_tflops": round(step_flops_xla / 1e12, 4), "compiled_on": device.platform,
+           "dtype": args.dtype, "pairs_per_step": args.batch, "memory": memory_gb(compiled)}
     print(json.dumps(out, indent=1))
     return out
   for _ in range(args.warmup):
@@ -125,7 +146,8 @@ def main(argv=None) -> dict:
          "model_tflops_per_step": round(model_flops / 1e12, 4),
          "xla_step_tflops": round(step_flops_xla / 1e12, 4),
          "achieved_model_tflops_per_s": round(achieved, 2),
-         "loss": float(metrics["loss"]), "jax": jax.__version__}
+         "loss": float(metrics["loss"]), "jax": jax.__version__,
+         "memory": memory_gb(compiled)}
   stats = device.memory_stats() or {}
   if "peak_bytes_in_use" in stats:
     out["peak_memory_gb"] = round(stats["peak_bytes_in_use"] / 2**30, 2)

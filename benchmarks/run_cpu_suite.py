@@ -4,14 +4,16 @@ r"""The CPU benchmark suite in one command (a few minutes on 2 cores).
   python benchmarks/run_cpu_suite.py --quick         # one round per variant
   python benchmarks/run_cpu_suite.py --json out.json
 
-1. train step, demo config (ResNet-18 w16, 32x32, batch 64): the step before
-   issue 8 (jax-before), the default (jax), PyTorch NCHW and channels_last, and
-   channels_last with our allocator (mimalloc);
-2. train step, ResNet-50 at 128x128, batch 16: jax, torch-cl and torch-cl with mimalloc;
+1. train step, demo config (ResNet-18 w16, 32x32, batch 64) and the reference
+   preset's (the same model at batch 128): our default (jax) against three
+   PyTorch peers: channels_last as PyTorch ships (torch-cl), with mimalloc
+   preloaded (the tuned peer, torch-cl-mimalloc) and with CPU bf16 autocast on
+   top (torch-cl-mimalloc-bf16);
+2. train step, ResNet-50 at 128x128, batch 16: jax and the same three peers;
 3. input pipeline (demo dataset, cache on and off) against the demo step rate;
 4. simulator: `cttp-data simulate --config full --grasps 10`.
-Ends with the JAX-to-PyTorch ratios (pairs/s over torch channels_last's, as
-PyTorch ships, and with mimalloc preloaded as we run).
+Ends with the JAX-to-PyTorch ratios (pairs/s over each peer's), the one the
+issue targets being JAX over the tuned peer (torch-cl-mimalloc).
 """
 
 from __future__ import annotations
@@ -59,13 +61,17 @@ def main(argv=None) -> dict:
   started = time.perf_counter()
   report = {"machine": bench_util.machine_info(), "load_start": os.getloadavg()}
 
+  peers = "torch-cl,torch-cl-mimalloc,torch-cl-mimalloc-bf16"
   print("== 1. train step, demo", flush=True)
   report["demo"] = train_step.main(["--model", "demo", "--repeats", repeats, "--steps", "6",
-                                    "--variants", "jax-before,jax,torch,torch-cl,torch-cl-mimalloc"])
+                                    "--variants", f"jax,{peers}"])
+  print("\n== 1b. train step, reference (the demo model at batch 128)", flush=True)
+  report["reference"] = train_step.main(["--model", "reference", "--repeats", repeats,
+                                         "--steps", "4", "--variants", f"jax,{peers}"])
   print("\n== 2. train step, ResNet-50 128x128 batch 16", flush=True)
   report["resnet50"] = train_step.main(["--model", "resnet50", "--image", "128", "--batch", "16",
                                         "--repeats", repeats, "--steps", "3", "--warmup", "1",
-                                        "--variants", "jax,torch-cl,torch-cl-mimalloc"])
+                                        "--variants", f"jax,{peers}"])
   print("\n== 3. input pipeline", flush=True)
   step_rate = rate(report["demo"], "jax")
   pipe_args = ["--data-dir", args.data_dir, "--build"]
@@ -80,13 +86,16 @@ def main(argv=None) -> dict:
   print(f"\n== summary ({report['machine']['cpu']}, {report['machine']['cores']} cores, "
         f"load {report['load_start'][0]:.2f} -> {report['load_end'][0]:.2f}, "
         f"{report['minutes']:.1f} min)")
-  for name in ("demo", "resnet50"):
-    jax_rate, torch_rate = rate(report[name], "jax"), rate(report[name], "torch-cl")
-    tuned = rate(report[name], "torch-cl-mimalloc")
-    if jax_rate and torch_rate:
-      print(f"  {name:<9} jax {jax_rate:7.1f} pairs/s  torch-cl {torch_rate:7.1f}  "
-            f"JAX/PyTorch = {jax_rate / torch_rate:.2f}"
-            + (f"  (torch-cl with mimalloc {tuned:.1f}: {jax_rate / tuned:.2f})" if tuned else ""))
+  for name in ("demo", "reference", "resnet50"):
+    jax_rate = rate(report[name], "jax")
+    peers = {p: rate(report[name], p) for p in ("torch-cl", "torch-cl-mimalloc",
+                                                 "torch-cl-mimalloc-bf16")}
+    if jax_rate and all(peers.values()):
+      print(f"  {name:<9} jax {jax_rate:7.1f} pairs/s | torch-cl {peers['torch-cl']:7.1f} "
+            f"({jax_rate / peers['torch-cl']:.2f}) | +mimalloc, the tuned peer "
+            f"{peers['torch-cl-mimalloc']:7.1f} (JAX/PyTorch = "
+            f"{jax_rate / peers['torch-cl-mimalloc']:.2f}) | +bf16 autocast "
+            f"{peers['torch-cl-mimalloc-bf16']:7.1f} ({jax_rate / peers['torch-cl-mimalloc-bf16']:.2f})")
   for row in report["input_pipeline"]:
     print(f"  pipeline cache={row['cache']!s:<5} {row['pairs_per_s']:7.0f} pairs/s "
           f"({row.get('headroom_vs_step', float('nan')):.1f}x the jax step)")

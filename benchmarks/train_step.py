@@ -38,6 +38,8 @@ VARIANTS = {
     "jax-ynn": ("jax", {"xla_defaults": False}),  # YNNPACK convs (XLA's default)
     "jax-nomat": ("jax", {"materialize": False}),
     "jax-bf16": ("jax", {"dtype": "bfloat16"}),
+    # Conv weight gradients as k*k matrix products, no transposes (cttp_jax/models/conv_grad.py).
+    "jax-dotwgrad": ("jax", {"conv_weight_grad": "dots"}),
     # One encoder pass over both sensors (2N, one set of BN statistics): the
     # cost a fused per-sensor-group BatchNorm could reach at best.
     "jax-bf16-onednn": ("jax", {"dtype": "bfloat16",
@@ -59,20 +61,22 @@ VARIANTS = {
     "torch-cl-thp": ("torch", {"channels_last": True, "thp": True}),
     "torch-cl-mimalloc": ("torch", {"channels_last": True, "mimalloc": True}),
     "torch-cl-bf16": ("torch", {"channels_last": True, "bf16": True}),
+    # The tuned peer with CPU autocast: bf16 convs and matmuls on AMX.
+    "torch-cl-mimalloc-bf16": ("torch", {"channels_last": True, "mimalloc": True, "bf16": True}),
 }
 
 
 def model_spec(name: str, image: int | None, batch: int | None) -> dict:
-  if name == "demo":
-    from cttp_jax.configs import demo  # pylint: disable=g-import-not-at-top
-    c = demo.get_config()
+  if name in ("demo", "reference"):  # The same model; the reference preset's batch is 128.
+    from cttp_jax.configs import loader  # pylint: disable=g-import-not-at-top
+    c = loader.load_config(loader.config_path(name))
     return {"encoder": dict(c.model.encoder), "head_hidden_dim": c.model.head_hidden_dim,
             "head_out_dim": c.model.head_out_dim, "image": image or c.data.image_size,
             "batch": batch or c.train.global_batch_size}
   if name == "resnet50":
     return {"encoder": {"name": "resnet50", "width": 64}, "head_hidden_dim": 2048,
             "head_out_dim": 64, "image": image or 224, "batch": batch or 32}
-  raise SystemExit(f"unknown --model {name!r}; use demo or resnet50")
+  raise SystemExit(f"unknown --model {name!r}; use demo, reference or resnet50")
 
 
 def jax_config(spec: dict, settings: dict):
@@ -82,6 +86,8 @@ def jax_config(spec: dict, settings: dict):
   config.model.encoder = dict(spec["encoder"])
   if "materialize" in settings:
     config.model.encoder["materialize_conv_inputs"] = settings["materialize"]
+  if "conv_weight_grad" in settings:
+    config.model.encoder["conv_weight_grad"] = settings["conv_weight_grad"]
   config.model.head_hidden_dim = spec["head_hidden_dim"]
   config.model.head_out_dim = spec["head_out_dim"]
   config.model.dtype = settings.get("dtype", "float32")
@@ -117,6 +123,12 @@ def run_jax(spec: dict, steps: int, warmup: int, settings: dict) -> dict:
   out = bench_util.time_steps(one_step, steps, warmup)
   out["loss"] = float(out.pop("result")["loss"])
   out["versions"] = {"jax": jax.__version__}
+  # XLA's FLOP count of the step (HLO cost analysis before compiling, 2 per
+  # multiply-add), so the rate can be set against the machine's measured peak.
+  cost = step.lower(holder["state"], batch).cost_analysis() or {}
+  if "flops" in cost:
+    out["step_gflop"] = float(cost["flops"]) / 1e9
+    out["gflops_per_s"] = out["step_gflop"] / (out["step_ms"] / 1e3)
   return out
 
 

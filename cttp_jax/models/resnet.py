@@ -20,6 +20,8 @@ import flax.linen as nn
 import jax
 import jax.numpy as jnp
 
+from cttp_jax.models import conv_grad
+
 ModuleDef = Callable[..., nn.Module]
 
 # torchvision's conv init: kaiming_normal_(mode='fan_out', nonlinearity='relu'),
@@ -29,6 +31,7 @@ conv_kernel_init = nn.initializers.variance_scaling(2.0, 'fan_out', 'normal')
 BLOCKS = ('basic', 'bottleneck')
 NORMS = ('batch', 'group')
 VARIANTS = ('v1.5', 'v1')
+WEIGHT_GRADS = ('xla', 'dots')  # How a conv's weight gradient is computed (conv_grad.py).
 
 # name -> (stage_sizes, block)
 ARCHITECTURES = {
@@ -116,16 +119,21 @@ class Conv(nn.Module):
   dtype: Any = jnp.float32
   kernel_init: Callable = conv_kernel_init
   materialize_input: bool = False
+  weight_grad: str = 'xla'
 
   @nn.compact
   def __call__(self, x):
     if self.use_bias:
       raise ValueError('resnet.Conv has no bias.')
+    _check_choice('conv_weight_grad', self.weight_grad, WEIGHT_GRADS)
     kernel = self.param('kernel', self.kernel_init,
                         (*self.kernel_size, x.shape[-1], self.features), jnp.float32)
     x = jnp.asarray(x, self.dtype)
     if self.materialize_input:
       x = materialize(x, kernel)
+    if self.weight_grad == 'dots':
+      padding = self.padding if isinstance(self.padding, str) else tuple(map(tuple, self.padding))
+      return conv_grad.conv(x, kernel.astype(self.dtype), tuple(self.strides), padding)
     return jax.lax.conv_general_dilated(
         x, kernel.astype(self.dtype), window_strides=self.strides, padding=self.padding,
         dimension_numbers=('NHWC', 'HWIO', 'NHWC'))
@@ -210,6 +218,8 @@ class ResNet(nn.Module):
     materialize_conv_inputs: store each conv input once (see `materialize`);
       None turns it on where the default backend is the CPU. The values are
       the same either way.
+    conv_weight_grad: 'xla' (autodiff) or 'dots' (conv_grad.py's sum of
+      matrix products; an experiment, see docs/performance.md).
   """
   stage_sizes: Sequence[int]
   block: str = 'bottleneck'
@@ -223,6 +233,7 @@ class ResNet(nn.Module):
   norm_epsilon: float = 1e-5
   dtype: Any = jnp.float32
   materialize_conv_inputs: bool | None = None
+  conv_weight_grad: str = 'xla'
 
   def feature_dim(self) -> int:
     """Size of h: 2048 for ResNet-50 and 512 for ResNet-18 at width 64."""
@@ -240,7 +251,8 @@ class ResNet(nn.Module):
       materialize_inputs = self.materialize_conv_inputs
       if materialize_inputs is None:
         materialize_inputs = jax.default_backend() == 'cpu'
-      conv = functools.partial(conv, materialize_input=materialize_inputs)
+      conv = functools.partial(conv, materialize_input=materialize_inputs,
+                               weight_grad=self.conv_weight_grad)
     norm = functools.partial(_make_norm, kind=self.norm, train=train,
                              groups=self.groups, momentum=self.bn_momentum,
                              epsilon=self.norm_epsilon, dtype=self.dtype)
