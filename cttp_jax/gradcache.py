@@ -66,20 +66,21 @@ def value_and_grad(embed: EmbedFn, loss: LossFn, params, batch_stats, inputs, ch
   num_chunks = batch_size // chunk_size
   chunks = jax.tree.map(lambda x: split_chunks(x, num_chunks), inputs)
 
-  def forward(stats, chunk):
-    z, stats = embed(params, stats, chunk)
-    return stats, z
-
-  new_stats, z = jax.lax.scan(forward, batch_stats, chunks)
-  z = jax.lax.stop_gradient(join_chunks(z))
+  # Python loops, not lax.scan: XLA CPU runs the convolutions of a while-loop
+  # body ~20x slower than the same ops outside one (docs/performance.md), and
+  # num_chunks is small and static.
+  take = lambda tree, i: jax.tree.map(lambda x: x[i], tree)
+  new_stats, z_chunks = batch_stats, []
+  for i in range(num_chunks):
+    z_i, new_stats = embed(params, new_stats, take(chunks, i))
+    z_chunks.append(z_i)
+  z = jax.lax.stop_gradient(join_chunks(jnp.stack(z_chunks)))
   (value, aux), (grads, grad_z) = jax.value_and_grad(loss, argnums=(0, 1), has_aux=True)(params, z)
-
-  def backward(total, chunk_and_grad):
-    chunk, grad_chunk = chunk_and_grad
+  grad_chunks = split_chunks(grad_z, num_chunks)
+  for i in range(num_chunks):
     # In training BatchNorm reads only the chunk's own statistics, so the running
     # statistics passed in do not change the output (their update is discarded).
-    _, pull_back, _ = jax.vjp(lambda p: embed(p, batch_stats, chunk), params, has_aux=True)
-    return jax.tree.map(jnp.add, total, pull_back(grad_chunk)[0]), None
-
-  grads, _ = jax.lax.scan(backward, grads, (chunks, split_chunks(grad_z, num_chunks)))
+    _, pull_back, _ = jax.vjp(lambda p, i=i: embed(p, batch_stats, take(chunks, i)), params,
+                              has_aux=True)
+    grads = jax.tree.map(jnp.add, grads, pull_back(grad_chunks[i])[0])
   return (value, aux, z, new_stats), grads
