@@ -258,6 +258,7 @@ def input_config(config: ml_collections.ConfigDict) -> pipeline.InputConfig:
   return pipeline.InputConfig(image_size=d.image_size,
                               global_batch_size=config.train.global_batch_size,
                               seed=config.seed, augment=d.augment, cache=d.cache,
+                              cache_dtype=d.get("cache_dtype", "float32"),
                               num_threads=d.num_threads, prefetch=d.prefetch)
 
 

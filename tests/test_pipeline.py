@@ -189,3 +189,36 @@ def test_bad_input_config_values():
     pipeline.InputConfig(image_size=0, global_batch_size=8)
   with pytest.raises(ValueError, match="global_batch_size must be a positive integer"):
     pipeline.InputConfig(image_size=32, global_batch_size=-4)
+  with pytest.raises(ValueError, match="cache_dtype must be one of"):
+    pipeline.InputConfig(image_size=32, global_batch_size=8, cache_dtype="int8")
+
+
+@pytest.mark.parametrize("dtype,tolerance", [("float32", 0.0), ("float16", 2 ** -11),
+                                             ("bfloat16", 2 ** -8)])
+def test_compact_cache_gives_back_the_preprocessed_examples(tiny_dataset_dir, dtype, tolerance):
+  """Against the uncached pipeline (every example preprocessed on access): exact for
+  float32, within the 16-bit type's relative rounding otherwise; the Bubble's three
+  equal channels are held once."""
+  ds = dataset_lib.open_dataset(tiny_dataset_dir)
+  fresh = pipeline.preprocessed_split(ds, "unseen_grasps_val", SIZE, cache=False)
+  cached = pipeline.preprocessed_split(ds, "unseen_grasps_val", SIZE, cache_dtype=dtype)
+  assert len(fresh) == len(cached)
+  for i in (0, len(fresh) // 2, len(fresh) - 1):
+    want, got = fresh[i], cached[i]
+    assert set(want) == set(got)
+    for key in want:
+      assert got[key].shape == np.shape(want[key]) and got[key].dtype == np.asarray(want[key]).dtype
+      np.testing.assert_allclose(got[key], want[key], rtol=tolerance, atol=1e-30 + tolerance * 1e-3)
+  store = pipeline._cached_split(ds, "unseen_grasps_val", SIZE, dtype)
+  bytes_per = np.dtype(pipeline._storage_dtype(dtype)).itemsize
+  images = len(fresh) * SIZE * SIZE * bytes_per * (1 + 3)  # Bubble 1 channel, GelSlim 3.
+  assert images <= store.nbytes < images + len(fresh) * 64
+
+
+def test_cache_widens_a_sensor_whose_channels_stop_being_equal():
+  first = {"x": np.ones((2, 2, 3), np.float32), "tool": np.int32(0)}
+  store = pipeline._StackedExamples(first, 2)
+  second = np.arange(12, dtype=np.float32).reshape(2, 2, 3)
+  store[1] = {"x": second, "tool": np.int32(1)}
+  np.testing.assert_array_equal(store[0]["x"], first["x"])
+  np.testing.assert_array_equal(store[1]["x"], second)

@@ -31,6 +31,9 @@ def base_config() -> ml_collections.ConfigDict:
   c.data.image_size = 224
   c.data.augment = False  # The authors used no random augmentation.
   c.data.cache = True  # Preprocess once and keep the split in memory.
+  # How the cache holds images: float32, or float16/bfloat16 to halve its memory
+  # (pipeline.CACHE_DTYPES); the Bubble's repeated channels are held once anyway.
+  c.data.cache_dtype = "float32"
   c.data.num_threads = 2
   c.data.prefetch = 4
 

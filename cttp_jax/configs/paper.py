@@ -22,6 +22,9 @@ def get_config(arg=None):
   c = common.base_config()  # The base config is the paper's setting.
   c.seed = arg.seed
   c.data.image_size = 224
+  # The train split at 224 is 23 GB as float32 with the Bubble's 3 channels;
+  # one Bubble channel and float16 make it 7.8 GB (docs/performance.md).
+  c.data.cache_dtype = "float16"
   c.model.encoder = {"name": "resnet50", "width": 64}
   c.train.global_batch_size = arg.batch_size
   c.train.num_epochs = 100

@@ -29,6 +29,7 @@ class InputConfig:
   seed: int = 42
   augment: bool = False
   cache: bool = True  # Preprocess each example once and keep it in memory.
+  cache_dtype: str = "float32"  # How the cache holds images (CACHE_DTYPES).
   num_threads: int = 2
   prefetch: int = 4
 
@@ -37,20 +38,76 @@ class InputConfig:
       value = getattr(self, name)
       if not isinstance(value, (int, np.integer)) or value <= 0:
         raise ValueError(f"InputConfig.{name} must be a positive integer, got {value!r}")
+    _storage_dtype(self.cache_dtype)
+
+
+# How the cache may hold preprocessed images (config.data.cache_dtype).
+CACHE_DTYPES = ("float32", "float16", "bfloat16")
+
+
+def _storage_dtype(name: str) -> np.dtype:
+  if name not in CACHE_DTYPES:
+    raise ValueError(f"config.data.cache_dtype must be one of {CACHE_DTYPES}, got {name!r}")
+  if name == "bfloat16":
+    import ml_dtypes  # pylint: disable=g-import-not-at-top  # Ships with jax.
+    return np.dtype(ml_dtypes.bfloat16)
+  return np.dtype(name)
+
+
+def _is_image(value) -> bool:
+  return isinstance(value, np.ndarray) and value.ndim == 3 and value.dtype == np.float32
+
+
+def _same_channels(image: np.ndarray) -> bool:
+  return image.shape[-1] > 1 and bool(np.all(image == image[..., :1]))
 
 
 class _StackedExamples(Sequence):
-  """Preprocessed examples held as stacked arrays; indexable like a source."""
+  """Preprocessed examples held as stacked arrays; indexable like a source.
 
-  def __init__(self, arrays: dict[str, np.ndarray]):
-    self._arrays = arrays
-    self._len = len(next(iter(arrays.values())))
+  Images can be held compactly, and are given back as float32 with all their
+  channels: in a 16-bit float type (`dtype`), and as one channel where every
+  example's channels are equal (the Bubble's depth, repeated to 3 channels),
+  which is exact. Filled one example at a time, so building the cache never
+  holds more than the cache and one example.
+  """
+
+  def __init__(self, first: dict[str, np.ndarray], size: int, dtype: str = "float32"):
+    storage = _storage_dtype(dtype)
+    self._len = size
+    self._channels = {k: v.shape[-1] for k, v in first.items() if _is_image(v)}
+    self._single = {k for k in self._channels if _same_channels(first[k])}
+    self._arrays = {}
+    for k, v in first.items():
+      v = np.asarray(v)
+      shape = v.shape[:-1] + (1,) if k in self._single else v.shape
+      self._arrays[k] = np.empty((size,) + shape, storage if k in self._channels else v.dtype)
+    self[0] = first
+
+  def __setitem__(self, index: int, example: dict[str, np.ndarray]):
+    for k, v in example.items():
+      if k in self._single and not _same_channels(v):  # Not repeated after all: widen.
+        self._arrays[k] = np.repeat(self._arrays[k], self._channels[k], axis=-1)
+        self._single.discard(k)
+      self._arrays[k][index] = v[..., :1] if k in self._single else v
 
   def __len__(self):
     return self._len
 
   def __getitem__(self, index):
-    return {k: v[index] for k, v in self._arrays.items()}
+    out = {}
+    for k, v in self._arrays.items():
+      x = v[index]
+      if k in self._channels:
+        x = x.astype(np.float32)
+        if k in self._single:
+          x = np.repeat(x, self._channels[k], axis=-1)
+      out[k] = x
+    return out
+
+  @property
+  def nbytes(self) -> int:
+    return sum(v.nbytes for v in self._arrays.values())
 
 
 def preprocessor(ds: dataset_lib.PairedDataset, image_size: int) -> preprocess_lib.Preprocess:
@@ -67,21 +124,24 @@ def describe_preprocessing(ds: dataset_lib.PairedDataset, image_size: int) -> di
 # Every split of two datasets at two sizes (a study's variants), so a process that
 # trains and evaluates several runs preprocesses each split once.
 @functools.lru_cache(maxsize=20)
-def _cached_split(ds: dataset_lib.PairedDataset, split: str, image_size: int) -> _StackedExamples:
+def _cached_split(ds: dataset_lib.PairedDataset, split: str, image_size: int,
+                  dtype: str = "float32") -> _StackedExamples:
   source = ds.source(split)
-  fn = preprocessor(ds, image_size)
-  examples = [fn.map(source[i]) for i in tqdm(range(len(source)), desc=f"preprocess {split}",
-                                              leave=False)]
-  if not examples:
+  if not len(source):
     raise dataset_lib.DatasetError(f"{ds.directory}: split {split!r} is empty")
-  return _StackedExamples({k: np.stack([e[k] for e in examples]) for k in examples[0]})
+  fn = preprocessor(ds, image_size)
+  cache = _StackedExamples(fn.map(source[0]), len(source), dtype)
+  for i in tqdm(range(1, len(source)), desc=f"preprocess {split}", leave=False):
+    cache[i] = fn.map(source[i])
+  return cache
 
 
 def preprocessed_split(ds: dataset_lib.PairedDataset, split: str, image_size: int,
-                       cache: bool = True) -> grain.MapDataset:
-  """A MapDataset of preprocessed examples of `split`, in dataset order."""
+                       cache: bool = True, cache_dtype: str = "float32") -> grain.MapDataset:
+  """A MapDataset of preprocessed examples of `split`, in dataset order; with the
+  cache, images are held as `cache_dtype` (CACHE_DTYPES) and given back as float32."""
   if cache:
-    return grain.MapDataset.source(_cached_split(ds, split, image_size))
+    return grain.MapDataset.source(_cached_split(ds, split, image_size, cache_dtype))
   return grain.MapDataset.source(ds.source(split)).map(preprocessor(ds, image_size))
 
 
@@ -103,7 +163,7 @@ def train_dataset(ds: dataset_lib.PairedDataset, split: str, config: InputConfig
   process_index = jax.process_index() if process_index is None else process_index
   process_count = jax.process_count() if process_count is None else process_count
   local_batch = _local_batch_size(config.global_batch_size, process_count)
-  mds = preprocessed_split(ds, split, config.image_size, config.cache)
+  mds = preprocessed_split(ds, split, config.image_size, config.cache, config.cache_dtype)
   if len(mds) < config.global_batch_size:
     raise ValueError(f"split {split!r} has {len(mds)} examples, fewer than one global "
                      f"batch of {config.global_batch_size}")
