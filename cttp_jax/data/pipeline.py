@@ -99,7 +99,7 @@ class _StackedExamples(Sequence):
     for k, v in self._arrays.items():
       x = v[index]
       if k in self._channels:
-        x = x.astype(np.float32)
+        x = x.astype(np.float32, copy=False)
         if k in self._single:
           x = np.repeat(x, self._channels[k], axis=-1)
       out[k] = x
