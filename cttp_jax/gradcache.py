@@ -57,18 +57,46 @@ def join_chunks(x: jax.Array) -> jax.Array:
   return jnp.swapaxes(x, 0, 1).reshape((-1,) + x.shape[2:])
 
 
-def value_and_grad(embed: EmbedFn, loss: LossFn, params, batch_stats, inputs, chunk_size: int):
-  """((loss, aux, z, new batch_stats), gradient w.r.t. params) of loss(params, z) with
-  z the embeddings of `inputs` (a pytree of [M, ...] arrays) computed `chunk_size` rows
-  at a time. z is [M, ...] in the inputs' row order."""
-  batch_size = jax.tree.leaves(inputs)[0].shape[0]
-  check_chunk_size(chunk_size, batch_size)
-  num_chunks = batch_size // chunk_size
-  chunks = jax.tree.map(lambda x: split_chunks(x, num_chunks), inputs)
+LOOPS = ("auto", "scan", "unroll")
 
-  # Python loops, not lax.scan: XLA CPU runs the convolutions of a while-loop
-  # body ~20x slower than the same ops outside one (docs/performance.md), and
-  # num_chunks is small and static.
+
+def resolve_loop(loop: str) -> str:
+  """'auto': 'unroll' on the CPU, 'scan' elsewhere (config.train.chunk_loop).
+
+  'scan' runs the chunks in a while loop, so XLA holds one chunk's activations
+  at a time: memory grows with c, not M. XLA CPU runs the convolutions of a
+  while-loop body about 17x slower than outside one (docs/performance.md), so
+  on the CPU the chunks are unrolled: as fast as a plain step plus one forward
+  pass, but XLA then plans memory for all of them at once (no saving).
+  """
+  if loop not in LOOPS:
+    raise ValueError(f"config.train.chunk_loop must be one of {LOOPS}, got {loop!r}")
+  if loop == "auto":
+    return "unroll" if jax.default_backend() == "cpu" else "scan"
+  return loop
+
+
+def _scan_chunks(embed, loss, params, batch_stats, chunks, num_chunks):
+  def forward(stats, chunk):
+    z, stats = embed(params, stats, chunk)
+    return stats, z
+
+  new_stats, z = jax.lax.scan(forward, batch_stats, chunks)
+  z = jax.lax.stop_gradient(join_chunks(z))
+  (value, aux), (grads, grad_z) = jax.value_and_grad(loss, argnums=(0, 1), has_aux=True)(params, z)
+
+  def backward(total, chunk_and_grad):
+    chunk, grad_chunk = chunk_and_grad
+    # In training BatchNorm reads only the chunk's own statistics, so the running
+    # statistics passed in do not change the output (their update is discarded).
+    _, pull_back, _ = jax.vjp(lambda p: embed(p, batch_stats, chunk), params, has_aux=True)
+    return jax.tree.map(jnp.add, total, pull_back(grad_chunk)[0]), None
+
+  grads, _ = jax.lax.scan(backward, grads, (chunks, split_chunks(grad_z, num_chunks)))
+  return (value, aux, z, new_stats), grads
+
+
+def _unrolled_chunks(embed, loss, params, batch_stats, chunks, num_chunks):
   take = lambda tree, i: jax.tree.map(lambda x: x[i], tree)
   new_stats, z_chunks = batch_stats, []
   for i in range(num_chunks):
@@ -78,9 +106,21 @@ def value_and_grad(embed: EmbedFn, loss: LossFn, params, batch_stats, inputs, ch
   (value, aux), (grads, grad_z) = jax.value_and_grad(loss, argnums=(0, 1), has_aux=True)(params, z)
   grad_chunks = split_chunks(grad_z, num_chunks)
   for i in range(num_chunks):
-    # In training BatchNorm reads only the chunk's own statistics, so the running
-    # statistics passed in do not change the output (their update is discarded).
     _, pull_back, _ = jax.vjp(lambda p, i=i: embed(p, batch_stats, take(chunks, i)), params,
                               has_aux=True)
     grads = jax.tree.map(jnp.add, grads, pull_back(grad_chunks[i])[0])
   return (value, aux, z, new_stats), grads
+
+
+def value_and_grad(embed: EmbedFn, loss: LossFn, params, batch_stats, inputs, chunk_size: int,
+                   loop: str = "auto"):
+  """((loss, aux, z, new batch_stats), gradient w.r.t. params) of loss(params, z) with
+  z the embeddings of `inputs` (a pytree of [M, ...] arrays) computed `chunk_size` rows
+  at a time, the chunks in a while loop or unrolled (`resolve_loop`). z is [M, ...] in
+  the inputs' row order."""
+  batch_size = jax.tree.leaves(inputs)[0].shape[0]
+  check_chunk_size(chunk_size, batch_size)
+  num_chunks = batch_size // chunk_size
+  chunks = jax.tree.map(lambda x: split_chunks(x, num_chunks), inputs)
+  run = _scan_chunks if resolve_loop(loop) == "scan" else _unrolled_chunks
+  return run(embed, loss, params, batch_stats, chunks, num_chunks)

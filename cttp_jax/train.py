@@ -118,14 +118,15 @@ def init_state(model: cttp_lib.CTTPModel, tx: optax.GradientTransformation,
 def loss_and_grads(state: TrainState, batch: Mapping[str, jax.Array], rng: jax.Array, *,
                    model: cttp_lib.CTTPModel, loss_name: str,
                    supervised_sensors: tuple[str, ...] = (), num_negatives: int = 0,
-                   chunk_size: int = 0):
+                   chunk_size: int = 0, chunk_loop: str = "auto"):
   """((loss, temperature, z, new batch_stats), gradient w.r.t. the parameters) of a step.
 
   Contrastive, or with loss_name losses.SUPERVISED the head's outputs are tool
   logits against batch['tool'], on the sensors `supervised_sensors` only.
   num_negatives > 0 keeps that many random negatives per anchor (from `rng`);
   chunk_size > 0 runs the encoder in chunks of that many pairs (BatchNorm per
-  chunk) with the full loss's exact gradient (cttp_jax/gradcache.py).
+  chunk) with the full loss's exact gradient (cttp_jax/gradcache.py), the chunks
+  in a while loop or unrolled (`chunk_loop`, gradcache.resolve_loop).
   """
   inputs = {s: batch[s] for s in model.sensors}
 
@@ -143,7 +144,7 @@ def loss_and_grads(state: TrainState, batch: Mapping[str, jax.Array], rng: jax.A
 
   if chunk_size:
     return gradcache.value_and_grad(embed, loss_of, state.params, state.batch_stats, inputs,
-                                    chunk_size)
+                                    chunk_size, chunk_loop)
 
   def full_loss(params):
     z, batch_stats = embed(params, state.batch_stats, inputs)
@@ -197,11 +198,12 @@ def compile_step(model, tx, loss_name: str, mesh: Mesh, supervised_sensors: tupl
   return training_loop.jit_step(step, mesh)
 
 
-def step_options(config: ml_collections.ConfigDict) -> dict[str, int]:
+def step_options(config: ml_collections.ConfigDict) -> dict[str, Any]:
   """train_step's optional behaviours; fields absent from a config (all runs made
   before them) keep the plain step, so those runs still resume."""
   return {"num_negatives": config.loss.get("num_negatives", 0),
-          "chunk_size": config.train.get("chunk_size", 0)}
+          "chunk_size": config.train.get("chunk_size", 0),
+          "chunk_loop": config.train.get("chunk_loop", "auto")}
 
 
 def total_steps(config: ml_collections.ConfigDict, num_train_examples: int | None = None) -> int:
@@ -342,6 +344,7 @@ def check_config(config: ml_collections.ConfigDict) -> None:
     losses.check_num_negatives(loss.name, options["num_negatives"],
                                config.train.global_batch_size, len(model.sensors))
   gradcache.check_chunk_size(options["chunk_size"], config.train.global_batch_size)
+  gradcache.resolve_loop(options["chunk_loop"])
   for key, allowed in (("bn_mode", cttp_lib.BN_MODES), ("bn_running", cttp_lib.BN_RUNNING)):
     if model.get(key, allowed[0]) not in allowed:
       raise ValueError(f"config.model.{key} must be one of {', '.join(allowed)}, "

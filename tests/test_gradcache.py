@@ -40,10 +40,11 @@ def _setup(loss_name="nt_xent", learnable_temperature=False):
   return config, model, tx, state, batch
 
 
-def _gradcache(model, state, batch, loss_name, chunk_size, num_negatives=0, rng=None):
+def _gradcache(model, state, batch, loss_name, chunk_size, num_negatives=0, rng=None,
+               chunk_loop="auto"):
   fn = jax.jit(lambda st, b, key: train.loss_and_grads(
       st, b, key, model=model, loss_name=loss_name, num_negatives=num_negatives,
-      chunk_size=chunk_size))
+      chunk_size=chunk_size, chunk_loop=chunk_loop))
   (loss, _, _, stats), grads = fn(state, batch, rng if rng is not None else jax.random.key(0))
   return loss, grads, stats
 
@@ -88,14 +89,15 @@ def test_one_chunk_of_the_whole_batch_is_the_plain_step():
   _assert_trees_close(got[2], want[2])
 
 
-@pytest.mark.parametrize("loss_name,chunk_size,num_negatives", [("nt_xent", 4, 0),
-                                                               ("sigmoid", 8, 3)])
-def test_chunks_are_a_plain_step_with_batchnorm_per_chunk(loss_name, chunk_size, num_negatives):
+@pytest.mark.parametrize("loss_name,chunk_size,num_negatives,loop", [
+    ("nt_xent", 4, 0, "unroll"), ("nt_xent", 4, 0, "scan"), ("sigmoid", 8, 3, "auto")])
+def test_chunks_are_a_plain_step_with_batchnorm_per_chunk(loss_name, chunk_size, num_negatives,
+                                                          loop):
   """The sigmoid case learns its temperature and bias, whose gradient is the loss's own."""
   _, model, _, state, batch = _setup(loss_name, learnable_temperature=loss_name == "sigmoid")
   rng = jax.random.key(3)
   want = _per_chunk_reference(model, state, batch, loss_name, chunk_size, num_negatives, rng)
-  got = _gradcache(model, state, batch, loss_name, chunk_size, num_negatives, rng)
+  got = _gradcache(model, state, batch, loss_name, chunk_size, num_negatives, rng, loop)
   np.testing.assert_allclose(got[0], want[0], rtol=1e-5)
   _assert_trees_close(got[1], want[1])
   _assert_trees_close(got[2], want[2])  # Running statistics: chunk after chunk.
@@ -104,6 +106,23 @@ def test_chunks_are_a_plain_step_with_batchnorm_per_chunk(loss_name, chunk_size,
   whole = _gradcache(model, state, batch, loss_name, 0, num_negatives, rng)
   assert _max_diff(whole[1], want[1]) > 1e-3 * max(float(np.max(np.abs(x)))
                                                    for x in jax.tree.leaves(want[1]))
+
+
+def test_scanned_chunks_plan_memory_for_one_chunk():
+  """XLA's buffer plan of the gradient: with the chunks scanned it holds about one
+  chunk's activations, so 4 chunks need well under the plain step's temporaries."""
+  _, model, _, state, batch = _setup()
+
+  def temporaries(chunk_size, loop):
+    fn = jax.jit(lambda st, b: train.loss_and_grads(st, b, jax.random.key(0), model=model,
+                                                    loss_name="nt_xent", chunk_size=chunk_size,
+                                                    chunk_loop=loop)[1])
+    return fn.lower(state, batch).compile().memory_analysis().temp_size_in_bytes
+
+  plain, scanned = temporaries(0, "auto"), temporaries(M // 4, "scan")
+  assert scanned < 0.6 * plain, (scanned, plain)
+  with pytest.raises(ValueError, match="chunk_loop must be one of"):
+    gradcache.resolve_loop("while")
 
 
 def test_nonfinite_chunk_leaves_the_state_unchanged():
@@ -137,13 +156,19 @@ def test_chunk_layout_and_config_checks(tiny_dataset_dir):
     train.check_config(config)
   config.loss.num_negatives = 30
   train.check_config(config)
-  assert train.step_options(config) == {"num_negatives": 30, "chunk_size": 8}
-  assert train.step_options(tiny.get_config()) == {"num_negatives": 0, "chunk_size": 0}
+  assert train.step_options(config) == {"num_negatives": 30, "chunk_size": 8,
+                                        "chunk_loop": "auto"}
+  assert train.step_options(tiny.get_config()) == {"num_negatives": 0, "chunk_size": 0,
+                                                   "chunk_loop": "auto"}
+  config.train.chunk_loop = "while"
+  with pytest.raises(ValueError, match="config.train.chunk_loop must be one of"):
+    train.check_config(config)
 
 
 def test_runs_saved_before_the_new_fields_still_resume():
   saved = metrics_writer.config_to_dict(tiny.get_config())
-  for section, field in (("loss", "num_negatives"), ("loss", "init_bias"), ("train", "chunk_size")):
+  for section, field in (("loss", "num_negatives"), ("loss", "init_bias"), ("train", "chunk_size"),
+                         ("train", "chunk_loop"), ("data", "cache_dtype")):
     del saved[section][field]
   checkpointing.check_same_config("/run", saved, tiny.get_config())  # Their defaults: the same.
   chunked = tiny.get_config()

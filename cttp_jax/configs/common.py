@@ -75,6 +75,10 @@ def base_config() -> ml_collections.ConfigDict:
   # GradCache (cttp_jax/gradcache.py): run the encoder this many pairs at a time,
   # BatchNorm per chunk, with the full batch's loss and exact gradient (0: off).
   c.train.chunk_size = 0
+  # How the chunks run (gradcache.resolve_loop): 'scan' holds one chunk's
+  # activations at a time; 'unroll' is faster on XLA CPU but saves no memory;
+  # 'auto' unrolls on the CPU and scans elsewhere.
+  c.train.chunk_loop = "auto"
 
   c.eval_batch_size = 128  # Rows per embedding call when evaluating.
   c.evals = evals_config()
