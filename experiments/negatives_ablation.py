@@ -87,9 +87,17 @@ def reusable_sweep_run(sweep_dir: str | None, config, seed: int) -> str | None:
   return run_dir
 
 
-def run_variant(ablation, variant, seed: int, ds, workdir: str, sweep_dir: str | None
-                ) -> tuple[dict[str, float], str]:
-  """Trains (or reuses) and evaluates one run: (its flat figures with its compute, its dir)."""
+def is_trained(run_dir: str, config, num_train: int) -> bool:
+  """Whether `run_dir` holds a checkpoint of the run's last step."""
+  directory = checkpointing.checkpoint_dir(run_dir)
+  steps = [int(d) for d in os.listdir(directory) if d.isdigit()] if os.path.isdir(directory) else []
+  return bool(steps) and max(steps) >= train.total_steps(config, num_train)
+
+
+def run_variant(ablation, variant, seed: int, ds, workdir: str, sweep_dir: str | None,
+                report_only: bool = False) -> tuple[dict[str, float] | None, str]:
+  """Trains (or reuses) and evaluates one run: (its flat figures with its compute, its dir);
+  with `report_only`, a run not trained to its end is left alone: (None, its dir)."""
   num_train = ds.num_examples("train")
   config = run_config(ablation, variant, seed, ds.directory, num_train)
   if config.train.global_batch_size > num_train:
@@ -97,6 +105,8 @@ def run_variant(ablation, variant, seed: int, ds, workdir: str, sweep_dir: str |
                      f"the {num_train} train pairs")
   run_dir = reusable_sweep_run(sweep_dir, config, seed) if not variant[3] else None
   run_dir = run_dir or os.path.join(workdir, "runs", f"{variant[0]}_seed{seed}")
+  if report_only and not is_trained(run_dir, config, num_train):
+    return None, run_dir
   common.train_run(config, run_dir)
   results = next(iter(common.evaluate_run(run_dir, ds, config, evals=ablation.evals).values()))
   steps = train.total_steps(config, num_train)
@@ -122,6 +132,9 @@ def main(argv=None) -> None:
   parser.add_argument("--reuse-sweep", help="a batch-size sweep's workdir whose plain runs "
                       "(same config) are reused instead of retrained")
   parser.add_argument("--only", help="comma-separated questions to run (default: all)")
+  parser.add_argument("--report-only", action="store_true",
+                      help="train nothing: report the runs trained to their end (the report "
+                      "lists the others as not run)")
   args = parser.parse_args(argv)
   ablation = common.load_preset("negatives_ablation", args.preset, "cttp-ablation")
   questions = [q for q in ablation.questions
@@ -133,16 +146,23 @@ def main(argv=None) -> None:
   os.makedirs(workdir, exist_ok=True)
   ds = common.ensure_dataset(args.data_dir, workdir, ablation.dataset)
   by_name = {v[0]: v for v in ablation.variants}
-  summaries, run_dirs = {}, {}
+  summaries, run_dirs, not_run = {}, {}, []
   for name in dict.fromkeys(n for _, _, names in questions for n in names):
     summaries[name], run_dirs[name] = [], []
     for seed in seeds_of(ablation, name):
-      summary, run_dir = run_variant(ablation, by_name[name], seed, ds, workdir, args.reuse_sweep)
+      summary, run_dir = run_variant(ablation, by_name[name], seed, ds, workdir, args.reuse_sweep,
+                                     args.report_only)
+      if summary is None:
+        not_run.append(f"{name} seed {seed}")
+        continue
       summaries[name].append(summary)
       run_dirs[name].append(run_dir)
       print(f"[ablation] {name} seed {seed}: across (unseen grasps) "
             f"{summaries[name][-1]['unseen_grasps/across']:.1f} "
             f"({time.perf_counter() - start:.0f} s)", flush=True)
+  summaries = {n: runs for n, runs in summaries.items() if runs}
+  questions = [(q, title, [n for n in names if n in summaries]) for q, title, names in questions]
+  questions = [(q, title, names) for q, title, names in questions if names]
   figures = {title: os.path.basename(plot_question(
       summaries, names, f"{title}: linear probe on h", os.path.join(workdir, f"ablation_{q}.png")))
       for q, title, names in questions}
@@ -151,7 +171,7 @@ def main(argv=None) -> None:
           "small": ablation.small, "epochs": ablation.epochs, "seeds": list(ablation.seeds),
           "few_seeds": list(ablation.few_seeds), "command": " ".join(["cttp-ablation", *(
               argv if argv is not None else sys.argv[1:])]),
-          "runs": run_dirs, "wall_s": time.perf_counter() - start}
+          "runs": run_dirs, "not_run": not_run, "wall_s": time.perf_counter() - start}
   verdicts = negatives_report.verdicts(summaries, ablation.small)
   io_util.write_json_atomic(os.path.join(workdir, "ablation_results.json"),
                             {"meta": meta, "per_run": summaries, "verdicts": verdicts})

@@ -172,6 +172,9 @@ def markdown_report(summaries, questions, found, meta: Mapping[str, Any],
            "Each accuracy cell: mean ± standard deviation over seeds [95% interval of the mean, "
            "from the seed spread and a bootstrap over test grasps]; with one seed the interval is "
            "the bootstrap's alone, so it says nothing of training noise.", ""]
+  if meta.get("not_run"):
+    lines += [f"Not run (left out of every table, plot and verdict): "
+              f"{', '.join(meta['not_run'])}.", ""]
   for q, title, names in questions:
     lines += [f"## {title}", ""] + question_table(summaries, names) + [
         "", f"![{title}]({figures[title]})", ""]

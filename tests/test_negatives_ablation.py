@@ -5,6 +5,7 @@ from __future__ import annotations
 
 import json
 import os
+import shutil
 
 import pytest
 
@@ -27,10 +28,11 @@ def test_each_variant_moves_one_thing():
   plain = config("plain_32")
   assert (plain.train.global_batch_size, plain.train.num_examples, plain.seed) == (32, 594, 43)
   assert report.negatives_per_anchor(plain) == 62 and train.step_options(plain) == {
-      "num_negatives": 0, "chunk_size": 0}
+      "num_negatives": 0, "chunk_size": 0, "chunk_loop": "auto"}
   fewer = config("negatives_30_at_32")
   assert report.negatives_per_anchor(fewer) == 30 == report.negatives_per_anchor(config("plain_16"))
-  assert train.step_options(fewer) == {"num_negatives": 30, "chunk_size": 0}
+  assert train.step_options(fewer) == {"num_negatives": 30, "chunk_size": 0,
+                                       "chunk_loop": "auto"}
   assert train.step_options(config("gradcache_64_bn_16"))["chunk_size"] == 16
   steps = config("steps_of_16_at_32")
   assert steps.train.num_examples == (594 // 16) * 32  # Batch 16's 37 steps.
@@ -120,3 +122,13 @@ def test_tiny_ablation_end_to_end_and_resumes(tiny_dataset_dir, tmp_path):
   before = _checkpoints(workdir)
   ablation_lib.main(args)  # Everything is done: nothing is retrained.
   assert _checkpoints(workdir) == before
+  # --report-only trains nothing and names what is missing.
+  missing = os.path.join(workdir, "runs", "temperature_1.0_32_seed42")
+  shutil.rmtree(missing)
+  ablation_lib.main(args + ["--report-only"])
+  assert not os.path.exists(os.path.join(missing, "checkpoints"))
+  with open(os.path.join(workdir, "ablation_results.json")) as f:
+    results = json.load(f)
+  assert "temperature_1.0_32" not in results["per_run"]
+  assert results["meta"]["not_run"] == ["temperature_1.0_32 seed 42"]
+  assert "Not run (left out" in open(os.path.join(workdir, "ablation_report.md")).read()
