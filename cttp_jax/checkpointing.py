@@ -113,11 +113,12 @@ def move_aside(step_dir: str) -> str:
   return target
 
 
-def _diff_keys(a, b, prefix=""):
+def diff_keys(a, b, prefix=""):
+  """Lines "key: a -> b" for every leaf where the nested dicts a and b differ."""
   if isinstance(a, dict) and isinstance(b, dict):
     out = []
     for k in sorted(set(a) | set(b)):
-      out += _diff_keys(a.get(k), b.get(k), f"{prefix}{k}.")
+      out += diff_keys(a.get(k), b.get(k), f"{prefix}{k}.")
     return out
   return [] if a == b else [f"{prefix[:-1]}: {a!r} -> {b!r}"]
 
@@ -139,7 +140,7 @@ def check_same_config(directory: str, saved: dict, config: ml_collections.Config
   up to its evaluation-only sections (EVAL_KEYS)."""
   current = metrics_writer.config_to_dict(config)
   saved = _with_added_fields(saved, current)
-  differences = _diff_keys(*({k: v for k, v in c.items() if k not in EVAL_KEYS}
+  differences = diff_keys(*({k: v for k, v in c.items() if k not in EVAL_KEYS}
                              for c in (saved, current)))
   if differences:
     raise ConfigMismatch(

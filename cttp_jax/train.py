@@ -181,9 +181,8 @@ def train_step(state: TrainState, batch: Mapping[str, jax.Array], rng: jax.Array
   return new_state, metrics
 
 
-def compile_step(model, tx, loss_name: str, mesh: Mesh, supervised_sensors: tuple[str, ...] = (),
-                 **options):
-  """jit(train_step) with the state replicated, the batch sharded, state donated.
+def make_step(model, tx, loss_name: str, supervised_sensors: tuple[str, ...] = (), **options):
+  """train_step as (state, batch) -> (state, metrics), for jit_step or jit_seeds_step.
 
   `options`: train_step's num_negatives and chunk_size (step_options(config)).
   The rng for each step is folded from the state's key and step inside the
@@ -194,7 +193,14 @@ def compile_step(model, tx, loss_name: str, mesh: Mesh, supervised_sensors: tupl
     return train_step(state, batch, rng, model=model, tx=tx, loss_name=loss_name,
                       supervised_sensors=supervised_sensors, **options)
 
-  return training_loop.jit_step(step, mesh)
+  return step
+
+
+def compile_step(model, tx, loss_name: str, mesh: Mesh, supervised_sensors: tuple[str, ...] = (),
+                 **options):
+  """jit(make_step(...)) with the state replicated, the batch sharded, state donated."""
+  return training_loop.jit_step(make_step(model, tx, loss_name, supervised_sensors, **options),
+                                mesh)
 
 
 def step_options(config: ml_collections.ConfigDict) -> dict[str, int]:
@@ -369,37 +375,57 @@ def train(config: ml_collections.ConfigDict, workdir: str,
     return _train_locked(config, ds, workdir, eval_hook)
 
 
-def _train_locked(config, ds, workdir, eval_hook) -> dict[str, Any]:
-  num_train = ds.num_examples(config.data.train_split)
-  steps = total_steps(config, num_train)
-  mesh = make_mesh()
+def run_parts(config: ml_collections.ConfigDict, ds: dataset_lib.PairedDataset, mesh: Mesh):
+  """(steps, model, optimiser, step function (make_step), batch keys) of a CTTP run,
+  after the checks that need the dataset and the mesh."""
+  steps = total_steps(config, ds.num_examples(config.data.train_split))
   check_batch_divides(config.train.global_batch_size, mesh)
   options = step_options(config)
   gradcache.check_chunk_size(options["chunk_size"], config.train.global_batch_size,
                              mesh.devices.size)
-
   model = create_model(config)
   tx = make_optimizer(config, steps)
-  if eval_hook is None and config.get("train_evals") and config.train_evals.names:
-    eval_hook = periodic_evals(config, ds, model, steps)
+  supervised = supervised_sensors(config, ds)
+  keys = model.sensors + (("tool",) if supervised else ())
+  return steps, model, tx, make_step(model, tx, config.loss.name, supervised, **options), keys
+
+
+def start_run(config: ml_collections.ConfigDict, ds: dataset_lib.PairedDataset,
+              workdir: str) -> Any:
+  """Creates `workdir` with its preprocessing record; returns the run's data iterator."""
   os.makedirs(workdir, exist_ok=True)
   if jax.process_index() == 0:  # What raw frames need to be embedded (cttp_jax/inference.py).
     io_util.write_json_atomic(os.path.join(workdir, preprocess_lib.RUN_FILE),
                               pipeline.describe_preprocessing(ds, config.data.image_size))
-  data_iter = iter(pipeline.train_dataset(ds, config.data.train_split, input_config(config)))
-  supervised = supervised_sensors(config, ds)
-  keys = model.sensors + (("tool",) if supervised else ())
-  result = training_loop.run(
-      config, workdir, init_state=lambda: init_state(model, tx, config),
-      step_fn=compile_step(model, tx, config.loss.name, mesh, supervised, **options),
-      data_iter=data_iter,
-      num_steps=steps, prepare_batch=lambda batch: shard_batch(batch, mesh, keys),
-      mesh=mesh, eval_hook=eval_hook, desc="cttp-train")
+  return iter(pipeline.train_dataset(ds, config.data.train_split, input_config(config)))
+
+
+def has_train_evals(config: ml_collections.ConfigDict) -> bool:
+  return bool(config.get("train_evals") and config.train_evals.names)
+
+
+def run_summary(config: ml_collections.ConfigDict, workdir: str, steps: int,
+                result: training_loop.LoopResult) -> dict[str, Any]:
+  """What `train` returns, with the learning curves' plot when the run has them."""
   summary = {"steps": steps, "start_step": result.start_step,
              "final_loss": result.last_metrics.get("loss"), "workdir": workdir,
              "state": result.state}
-  if config.get("train_evals") and config.train_evals.names and jax.process_index() == 0:
+  if has_train_evals(config) and jax.process_index() == 0:
     from cttp_jax.evaluation import plots  # pylint: disable=g-import-not-at-top
     summary["learning_curves"] = plots.learning_curves(
         metrics_writer.read_metrics(workdir), os.path.join(workdir, "learning_curves.png"))
   return summary
+
+
+def _train_locked(config, ds, workdir, eval_hook) -> dict[str, Any]:
+  mesh = make_mesh()
+  steps, model, tx, step, keys = run_parts(config, ds, mesh)
+  if eval_hook is None and has_train_evals(config):
+    eval_hook = periodic_evals(config, ds, model, steps)
+  data_iter = start_run(config, ds, workdir)
+  result = training_loop.run(
+      config, workdir, init_state=lambda: init_state(model, tx, config),
+      step_fn=training_loop.jit_step(step, mesh), data_iter=data_iter,
+      num_steps=steps, prepare_batch=lambda batch: shard_batch(batch, mesh, keys),
+      mesh=mesh, eval_hook=eval_hook, desc="cttp-train")
+  return run_summary(config, workdir, steps, result)

@@ -25,6 +25,7 @@ import time
 import ml_collections
 
 from cttp_jax import io_util
+from cttp_jax import timing
 from cttp_jax import train
 from cttp_jax.evaluation import evaluate
 from cttp_jax.evaluation import registry
@@ -110,6 +111,7 @@ def main(argv=None) -> None:
   parser.add_argument("--lr-scaling", choices=tuple(LR_SCALINGS),
                       help="scale the learning rate with batch / reference batch: none (the "
                            "authors', default), sqrt or linear")
+  common.add_seeds_together_flag(parser)
   args = parser.parse_args(argv)
   sweep = common.load_preset("sweep", args.preset, "cttp-sweep")
   if args.schedule:
@@ -117,44 +119,61 @@ def main(argv=None) -> None:
   if args.lr_scaling:
     sweep.lr_scaling = args.lr_scaling
 
+  if args.seeds_together is not None:
+    sweep.seeds_together = args.seeds_together
+  with timing.record() as timer:
+    _sweep(args, sweep, timer)
+
+
+def _train_and_evaluate(sweep, ds, workdir: str, bs: int, seeds, start: float):
+  """Trains every seed's run at batch `bs` (together with sweep.seeds_together),
+  then evaluates each: (summaries, run dirs, steps)."""
+  num_train = ds.num_examples("train")
+  if num_train < bs:
+    raise SystemExit(f"cttp-sweep: error: batch size {bs} exceeds the {num_train} train pairs")
+  run_dirs = [os.path.join(workdir, "runs", run_name(sweep, bs, seed)) for seed in seeds]
+  configs = [run_config(sweep, ds.directory, bs, seed, num_train) for seed in seeds]
+  common.train_runs(configs, run_dirs, together=sweep.get("seeds_together", False))
+  summaries = []
+  for seed, config, run_dir in zip(seeds, configs, run_dirs):
+    variants = common.evaluate_run(run_dir, ds, config, bn_modes=sweep.bn_modes,
+                                   other_mode_evals=sweep.other_mode_evals)
+    summaries.append(run_summary(variants))
+    print(f"[sweep] batch {bs} seed {seed}: {evaluate.summary_line(next(iter(variants.values())))} "
+          f"({time.perf_counter() - start:.0f} s)", flush=True)
+  return summaries, run_dirs, train.total_steps(configs[0], num_train)
+
+
+def _sweep(args, sweep, timer: timing.PhaseTimer) -> None:
   start = time.perf_counter()
   workdir = os.path.abspath(args.workdir)
   os.makedirs(workdir, exist_ok=True)
   batch_sizes = args.batch_sizes or sweep.batch_sizes
   seeds = args.seeds or sweep.seeds
-  ds = common.ensure_dataset(args.data_dir, workdir, sweep.dataset)
+  with timing.phase("dataset"):
+    ds = common.ensure_dataset(args.data_dir, workdir, sweep.dataset)
   num_train = ds.num_examples("train")
   print(f"[sweep] dataset {ds.directory}: {num_train} train pairs "
         f"({time.perf_counter() - start:.0f} s)", flush=True)
   summaries, steps, tsne_panels, run_dirs = {}, {}, [], {}
   for bs in batch_sizes:
-    for seed in seeds:
-      if num_train < bs:
-        raise SystemExit(f"cttp-sweep: error: batch size {bs} exceeds the {num_train} train pairs")
-      run_dir = os.path.join(workdir, "runs", run_name(sweep, bs, seed))
-      config = run_config(sweep, ds.directory, bs, seed, num_train)
-      common.train_run(config, run_dir)
-      variants = common.evaluate_run(run_dir, ds, config, bn_modes=sweep.bn_modes,
-                                     other_mode_evals=sweep.other_mode_evals)
-      results = next(iter(variants.values()))  # The run's own BatchNorm statistics.
-      summaries.setdefault(bs, []).append(run_summary(variants))
-      steps[bs] = train.total_steps(config, num_train)
-      run_dirs.setdefault(bs, []).append(run_dir)
-      print(f"[sweep] batch {bs} seed {seed}: {evaluate.summary_line(results)} "
-            f"({time.perf_counter() - start:.0f} s)", flush=True)
+    summaries[bs], run_dirs[bs], steps[bs] = _train_and_evaluate(sweep, ds, workdir, bs, seeds,
+                                                                 start)
     tsne_panels.append(common.tsne_panel(f"batch {bs}", os.path.join(run_dirs[bs][0], "eval")))
 
   agg = sweep_report.aggregate(summaries)
-  curves = sweep_report.plot_learning_curves(run_dirs, os.path.join(workdir, "sweep_curves.png"))
-  plots = {
-      "Classification accuracy by batch size": sweep_report.plot_accuracy_bars(
-          agg, os.path.join(workdir, "sweep_accuracy.png")),
-      "Alignment vs discrimination": sweep_report.plot_tradeoff(
-          agg, os.path.join(workdir, "sweep_tradeoff.png")),
-      "t-SNE per batch size (h)": tsne.tsne_grid(
-          tsne_panels, os.path.join(workdir, "sweep_tsne.png"), key="h",
-          tool_names=ds.tool_names, max_points=400, max_iter=750),
-  }
+  with timing.phase("plots"):
+    curves = sweep_report.plot_learning_curves(run_dirs, os.path.join(workdir, "sweep_curves.png"))
+    plots = {
+        "Classification accuracy by batch size": sweep_report.plot_accuracy_bars(
+            agg, os.path.join(workdir, "sweep_accuracy.png")),
+        "Alignment vs discrimination": sweep_report.plot_tradeoff(
+            agg, os.path.join(workdir, "sweep_tradeoff.png")),
+    }
+  with timing.phase("t-SNE"):
+    plots["t-SNE per batch size (h)"] = tsne.tsne_grid(
+        tsne_panels, os.path.join(workdir, "sweep_tsne.png"), key="h",
+        tool_names=ds.tool_names, max_points=400, max_iter=750)
   if curves:
     plots["Learning curves per batch size"] = curves
   probe = common.training_config(sweep.train_config).evals.linear_probe
@@ -164,17 +183,22 @@ def main(argv=None) -> None:
           "schedule": sweep.schedule, "reference_batch": sweep.reference_batch,
           "lr_scaling": sweep.get("lr_scaling", "none"),
           "seeds": list(seeds), "batch_sizes": list(batch_sizes),
+          "seeds_together": bool(sweep.get("seeds_together", False)),
           "probe": {k: probe[k] for k in ("learning_rate", "epochs", "batch_size")},
           "runs": run_dirs}
+  report = sweep_report.markdown_report(summaries, meta,
+                                        {t: os.path.basename(p) for t, p in plots.items()})
+  io_util.write_text_atomic(os.path.join(workdir, "sweep_report.md"), report)
+  # The breakdown of this invocation (a resumed sweep's covers only what it redid).
+  meta["time_breakdown_s"] = timer.breakdown()
+  meta["time_breakdown_counts"] = dict(timer.counts)
   io_util.write_json_atomic(os.path.join(workdir, "sweep_results.json"), {
       "meta": meta, "per_run": {str(bs): s for bs, s in summaries.items()},
       "aggregate": {str(bs): {k: list(v) for k, v in m.items()} for bs, m in agg.items()},
       "claims": sweep_report.claim_results(summaries),
       "verdict": sweep_report.verdict(summaries)})
-  report = sweep_report.markdown_report(summaries, meta,
-                                        {t: os.path.basename(p) for t, p in plots.items()})
-  io_util.write_text_atomic(os.path.join(workdir, "sweep_report.md"), report)
   print("\n".join(sweep_report.verdict(summaries)))
+  print("[sweep] where the time went:\n" + timing.table(meta["time_breakdown_s"], timer.counts))
   print(f"[sweep] wrote {workdir}/sweep_report.md, sweep_results.json and "
         f"{', '.join(os.path.basename(p) for p in plots.values())} in "
         f"{time.perf_counter() - start:.0f} s")

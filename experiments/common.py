@@ -14,7 +14,9 @@ from typing import Any, Sequence
 import ml_collections
 
 from cttp_jax import inference
+from cttp_jax import timing
 from cttp_jax import train
+from cttp_jax import train_seeds
 from cttp_jax.configs import loader
 from cttp_jax.data import dataset as dataset_lib
 from cttp_jax.evaluation import evaluate
@@ -84,7 +86,27 @@ def ensure_dataset(data_dir: str | None, workdir: str, dataset_config: str,
 
 def train_run(config: ml_collections.ConfigDict, run_dir: str) -> None:
   """Trains (or resumes, or skips a finished) run; the checkpoints tell which."""
-  train.train(config, run_dir)
+  with timing.phase("train (setup)"):
+    train.train(config, run_dir)
+
+
+def train_runs(configs: Sequence[ml_collections.ConfigDict], run_dirs: Sequence[str],
+               together: bool = False) -> None:
+  """`train_run` of each (config, run_dir), one after the other, or with `together`
+  (configs differing in their seed only) as one program (cttp_jax/train_seeds.py):
+  the run directories end up the same either way."""
+  if not together:
+    for config, run_dir in zip(configs, run_dirs):
+      train_run(config, run_dir)
+    return
+  with timing.phase("train (setup)"):
+    train_seeds.train_seeds(configs, run_dirs)
+
+
+def add_seeds_together_flag(parser: argparse.ArgumentParser) -> None:
+  parser.add_argument("--seeds-together", action=argparse.BooleanOptionalAction, default=None,
+                      help="train the seeds of each configuration as one program "
+                           "(cttp_jax/train_seeds.py; default: the preset's seeds_together)")
 
 
 def evaluate_run(run_dir: str, ds: dataset_lib.PairedDataset, config: ml_collections.ConfigDict,
@@ -97,7 +119,8 @@ def evaluate_run(run_dir: str, ds: dataset_lib.PairedDataset, config: ml_collect
   evaluators `other_mode_evals` (evaluate.evaluate_bn_modes). The first entry is the
   run's own mode. `evals` names a subset of config.evals to run instead."""
   out = os.path.join(run_dir, "eval")
-  encoder = inference.load_run(run_dir)
+  with timing.phase("load run"):
+    encoder = inference.load_run(run_dir)
   path = os.path.join(out, "results.json")
   selected = registry.select(config.evals, evals, exclude=("tsne",))
   wanted = {registry.get_evaluator(n).RESULT_KEY for n in selected}

@@ -87,26 +87,32 @@ def reusable_sweep_run(sweep_dir: str | None, config, seed: int) -> str | None:
   return run_dir
 
 
-def run_variant(ablation, variant, seed: int, ds, workdir: str, sweep_dir: str | None
-                ) -> tuple[dict[str, float], str]:
-  """Trains (or reuses) and evaluates one run: (its flat figures with its compute, its dir)."""
+def run_variant(ablation, variant, seeds: Sequence[int], ds, workdir: str,
+                sweep_dir: str | None) -> tuple[list[dict[str, float]], list[str]]:
+  """Trains (or reuses) every seed's run of one variant (as one program with
+  ablation.seeds_together), then evaluates each: (their flat figures with their
+  compute, their dirs)."""
   num_train = ds.num_examples("train")
-  config = run_config(ablation, variant, seed, ds.directory, num_train)
-  if config.train.global_batch_size > num_train:
-    raise SystemExit(f"cttp-ablation: error: batch {config.train.global_batch_size} exceeds "
+  configs = [run_config(ablation, variant, seed, ds.directory, num_train) for seed in seeds]
+  if configs[0].train.global_batch_size > num_train:
+    raise SystemExit(f"cttp-ablation: error: batch {configs[0].train.global_batch_size} exceeds "
                      f"the {num_train} train pairs")
-  run_dir = reusable_sweep_run(sweep_dir, config, seed) if not variant[3] else None
-  run_dir = run_dir or os.path.join(workdir, "runs", f"{variant[0]}_seed{seed}")
-  common.train_run(config, run_dir)
-  results = next(iter(common.evaluate_run(run_dir, ds, config, evals=ablation.evals).values()))
-  steps = train.total_steps(config, num_train)
-  metrics = metrics_writer.read_metrics(run_dir)
-  return dict(registry.summarise(results), steps=steps,
-              pairs_seen=steps * config.train.global_batch_size,
-              train_s=float(sum(m.get("train_s", 0.0) for m in metrics)),
-              negatives=negatives_report.negatives_per_anchor(config),
-              bn_batch=config.train.get("chunk_size", 0) or config.train.global_batch_size,
-              seed=seed), run_dir
+  run_dirs = [(reusable_sweep_run(sweep_dir, config, seed) if not variant[3] else None)
+              or os.path.join(workdir, "runs", f"{variant[0]}_seed{seed}")
+              for config, seed in zip(configs, seeds)]
+  common.train_runs(configs, run_dirs, together=ablation.get("seeds_together", False))
+  summaries = []
+  for config, seed, run_dir in zip(configs, seeds, run_dirs):
+    results = next(iter(common.evaluate_run(run_dir, ds, config, evals=ablation.evals).values()))
+    steps = train.total_steps(config, num_train)
+    metrics = metrics_writer.read_metrics(run_dir)
+    summaries.append(dict(registry.summarise(results), steps=steps,
+                          pairs_seen=steps * config.train.global_batch_size,
+                          train_s=float(sum(m.get("train_s", 0.0) for m in metrics)),
+                          negatives=negatives_report.negatives_per_anchor(config),
+                          bn_batch=config.train.get("chunk_size", 0)
+                          or config.train.global_batch_size, seed=seed))
+  return summaries, run_dirs
 
 
 def plot_question(summaries: Mapping[str, Sequence[Mapping[str, float]]], names: Sequence[str],
@@ -122,8 +128,11 @@ def main(argv=None) -> None:
   parser.add_argument("--reuse-sweep", help="a batch-size sweep's workdir whose plain runs "
                       "(same config) are reused instead of retrained")
   parser.add_argument("--only", help="comma-separated questions to run (default: all)")
+  common.add_seeds_together_flag(parser)
   args = parser.parse_args(argv)
   ablation = common.load_preset("negatives_ablation", args.preset, "cttp-ablation")
+  if args.seeds_together is not None:
+    ablation.seeds_together = args.seeds_together
   questions = [q for q in ablation.questions
                if not args.only or q[0] in args.only.split(",")]
   if not questions:
@@ -135,14 +144,13 @@ def main(argv=None) -> None:
   by_name = {v[0]: v for v in ablation.variants}
   summaries, run_dirs = {}, {}
   for name in dict.fromkeys(n for _, _, names in questions for n in names):
-    summaries[name], run_dirs[name] = [], []
-    for seed in seeds_of(ablation, name):
-      summary, run_dir = run_variant(ablation, by_name[name], seed, ds, workdir, args.reuse_sweep)
-      summaries[name].append(summary)
-      run_dirs[name].append(run_dir)
+    seeds = seeds_of(ablation, name)
+    summaries[name], run_dirs[name] = run_variant(ablation, by_name[name], seeds, ds, workdir,
+                                                  args.reuse_sweep)
+    for seed, summary in zip(seeds, summaries[name]):
       print(f"[ablation] {name} seed {seed}: across (unseen grasps) "
-            f"{summaries[name][-1]['unseen_grasps/across']:.1f} "
-            f"({time.perf_counter() - start:.0f} s)", flush=True)
+            f"{summary['unseen_grasps/across']:.1f} ({time.perf_counter() - start:.0f} s)",
+            flush=True)
   figures = {title: os.path.basename(plot_question(
       summaries, names, f"{title}: linear probe on h", os.path.join(workdir, f"ablation_{q}.png")))
       for q, title, names in questions}

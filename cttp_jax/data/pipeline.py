@@ -17,6 +17,7 @@ import jax
 import numpy as np
 from tqdm import tqdm
 
+from cttp_jax import timing
 from cttp_jax.data import dataset as dataset_lib
 from cttp_jax.data import preprocess as preprocess_lib
 from cttp_jax.data import stats as stats_lib
@@ -67,6 +68,7 @@ def describe_preprocessing(ds: dataset_lib.PairedDataset, image_size: int) -> di
 # Every split of two datasets at two sizes (a study's variants), so a process that
 # trains and evaluates several runs preprocesses each split once.
 @functools.lru_cache(maxsize=20)
+@timing.timed("preprocess")
 def _cached_split(ds: dataset_lib.PairedDataset, split: str, image_size: int) -> _StackedExamples:
   source = ds.source(split)
   fn = preprocessor(ds, image_size)

@@ -42,6 +42,7 @@ import jax.numpy as jnp
 import numpy as np
 
 from cttp_jax import names
+from cttp_jax import timing
 from cttp_jax.data import dataset as dataset_lib
 from cttp_jax.data import pipeline
 from cttp_jax.inference import BatchNormNet
@@ -267,6 +268,7 @@ def available_modes(encoder) -> tuple[str, ...]:
   return MODES if net.mode == "per_sensor" else ("shared", "recalibrated")
 
 
+@timing.timed("bn stats")
 def with_bn_stats(encoder, mode: str, ds: dataset_lib.PairedDataset | None = None, *,
                   batch_size: int = 128, method: str = "train_pass"):
   """`encoder` evaluated under BatchNorm statistics `mode` (module docstring);

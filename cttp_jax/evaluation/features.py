@@ -25,6 +25,7 @@ from cttp_jax import names
 from cttp_jax.data import dataset as dataset_lib
 from cttp_jax.data import pipeline
 from cttp_jax import io_util
+from cttp_jax import timing
 
 SENSORS = names.SENSORS
 LABELS = ("tool", "finger", "pose", "grasp_id")
@@ -50,6 +51,7 @@ def cache_key(encoder: Encoder, ds: dataset_lib.PairedDataset, split: str) -> st
   return hashlib.sha256(payload.encode()).hexdigest()[:16]
 
 
+@timing.timed("features")
 def compute_features(encoder: Encoder, ds: dataset_lib.PairedDataset, split: str,
                      batch_size: int = 128, max_examples: int | None = None
                      ) -> dict[str, dict[str, np.ndarray]]:

@@ -17,6 +17,7 @@ from typing import Any, Iterable, Mapping
 
 import ml_collections
 
+from cttp_jax import timing
 from cttp_jax.data import dataset as dataset_lib
 from cttp_jax.evaluation import features as features_lib
 from cttp_jax.evaluation.evaluators import alignment
@@ -85,7 +86,9 @@ def evaluate_features(features: Mapping[str, Mapping], evals: Mapping[str, Any],
   check(evals)
   results: dict[str, Any] = {}
   for name, settings in evals.items():
-    for key, value in get_evaluator(name).evaluate(features, settings, context).items():
+    with timing.phase(f"eval {name}"):
+      found = get_evaluator(name).evaluate(features, settings, context)
+    for key, value in found.items():
       if key in results and results[key] != value:
         raise EvalConfigError(f"config.evals.{name} writes results[{key!r}], which another "
                               "evaluator wrote differently")

@@ -82,4 +82,7 @@ def get_config(arg=None):
   # After training: the probe's and kNN's tool accuracy, retrieval, alignment (no pose,
   # insertion or t-SNE, which answer none of the questions).
   c.evals = ("linear_probe", "knn", "retrieval", "alignment")
+  # Train a variant's seeds as one program (cttp_jax/train_seeds.py; cttp-ablation
+  # --seeds-together): the same runs, off until benchmarks/seeds_together.py shows it wins.
+  c.seeds_together = False
   return c

@@ -36,4 +36,7 @@ def get_config(arg=None):
   # BatchNorm statistics beside the run's own (evaluation/bn_stats.py), for the probe only.
   c.bn_modes = ("shared",)
   c.other_mode_evals = ("linear_probe",)
+  # Train each batch size's seeds as one program (cttp_jax/train_seeds.py; cttp-sweep
+  # --seeds-together): the same runs, off until benchmarks/seeds_together.py shows it wins.
+  c.seeds_together = False
   return c

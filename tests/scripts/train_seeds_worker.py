@@ -1,0 +1,30 @@
+"""train_seeds.train_seeds over tiny configs, for tests/test_train_seeds.py's kill-and-resume.
+
+  python tests/scripts/train_seeds_worker.py DATA_DIR ROOT STEPS 42,43,44
+
+Trains the seeds together into ROOT/seed<S>, a checkpoint every 10 steps.
+"""
+
+import os
+import sys
+
+from cttp_jax import runtime
+from cttp_jax import train_seeds
+from cttp_jax.configs import tiny
+
+
+def main(data_dir, root, steps, seeds):
+  configs = []
+  for seed in (int(s) for s in seeds.split(",")):
+    config = tiny.get_config(f"seed={seed}")
+    config.data.dir = data_dir
+    config.train.num_examples = 16 * int(steps)
+    config.train.checkpoint_every_steps = 10
+    config.train.log_every_steps = 5
+    configs.append(config)
+  train_seeds.train_seeds(configs, [os.path.join(root, f"seed{c.seed}") for c in configs])
+
+
+if __name__ == "__main__":
+  runtime.setup()
+  main(*sys.argv[1:])
