@@ -10,6 +10,7 @@ shared with the T3 baseline; `make_optimizer` is every trainer's optimiser.
 
 from __future__ import annotations
 
+import json
 import os
 from typing import Any, Mapping
 
@@ -96,23 +97,33 @@ def _kernels_only(params):
       lambda path, _: getattr(path[-1], "key", None) == "kernel", params)
 
 
+# Compiled initialisers by everything but the seed, which they take as an argument:
+# the seeds and batch sizes of a sweep share one compile. An optax state's initial
+# value depends on the optimiser's kind, not its learning rate or schedule, so the
+# first run's `tx` stands for later ones of the same config.optim.
+_INITS: dict[str, Any] = {}
+
+
 def init_state(model: cttp_lib.CTTPModel, tx: optax.GradientTransformation,
                config: ml_collections.ConfigDict) -> TrainState:
   """Initialises parameters from config.seed (same values on every host)."""
-  size = config.data.image_size
-  dummy = {s: jnp.zeros((2, size, size, 3), jnp.float32) for s in model.sensors}
-  init_key = jax.random.key(config.seed, impl=config.model.init_rng_impl)
+  key = json.dumps([metrics_writer.config_to_dict(config[k]) for k in ("model", "loss", "optim")]
+                   + [config.data.image_size], sort_keys=True)
+  if key not in _INITS:
+    size, impl = config.data.image_size, config.model.init_rng_impl
 
-  @jax.jit
-  def _init():
-    variables = model.init(init_key, dummy, train=False)
-    params = variables["params"]
-    return TrainState(step=jnp.zeros((), jnp.int32), params=params,
-                      batch_stats=cttp_lib.init_batch_stats(model, variables.get("batch_stats", {})),
-                      opt_state=tx.init(params),
-                      rng=jax.random.key_data(jax.random.key(config.seed + 1)))
+    @jax.jit
+    def _init(seed):
+      dummy = {s: jnp.zeros((2, size, size, 3), jnp.float32) for s in model.sensors}
+      variables = model.init(jax.random.key(seed, impl=impl), dummy, train=False)
+      params = variables["params"]
+      return TrainState(step=jnp.zeros((), jnp.int32), params=params,
+                        batch_stats=cttp_lib.init_batch_stats(model, variables.get("batch_stats", {})),
+                        opt_state=tx.init(params),
+                        rng=jax.random.key_data(jax.random.key(seed + 1)))
 
-  return _init()
+    _INITS[key] = _init
+  return _INITS[key](jnp.uint32(config.seed))
 
 
 def loss_and_grads(state: TrainState, batch: Mapping[str, jax.Array], rng: jax.Array, *,
@@ -201,6 +212,31 @@ def compile_step(model, tx, loss_name: str, mesh: Mesh, supervised_sensors: tupl
   """jit(make_step(...)) with the state replicated, the batch sharded, state donated."""
   return training_loop.jit_step(make_step(model, tx, loss_name, supervised_sensors, **options),
                                 mesh)
+
+
+# Compiled steps by everything but the seed (and the log and checkpoint rhythm, which
+# the step never reads): the seeds of a sweep's batch size trained one after the
+# other share one trace and compile. The newest few are kept.
+_STEPS: dict[str, Any] = {}
+_STEPS_KEPT = 4
+
+
+def step_key(config: ml_collections.ConfigDict, mesh: Mesh) -> str:
+  """What a run's compiled step depends on: its config but the seed, and the mesh."""
+  c = metrics_writer.config_to_dict(config)
+  c.pop("seed")
+  return json.dumps([c, [d.id for d in mesh.devices.flat]], sort_keys=True)
+
+
+def cached_step(config: ml_collections.ConfigDict, step, mesh: Mesh, compile_fn):
+  """compile_fn(step, mesh) (training_loop.jit_step or jit_seeds_step), reused for
+  any later run whose step_key and compile_fn are the same."""
+  key = step_key(config, mesh) + compile_fn.__name__
+  if key not in _STEPS:
+    while len(_STEPS) >= _STEPS_KEPT:
+      _STEPS.pop(next(iter(_STEPS)))
+    _STEPS[key] = compile_fn(step, mesh)
+  return _STEPS[key]
 
 
 def step_options(config: ml_collections.ConfigDict) -> dict[str, int]:
@@ -425,7 +461,7 @@ def _train_locked(config, ds, workdir, eval_hook) -> dict[str, Any]:
   data_iter = start_run(config, ds, workdir)
   result = training_loop.run(
       config, workdir, init_state=lambda: init_state(model, tx, config),
-      step_fn=training_loop.jit_step(step, mesh), data_iter=data_iter,
+      step_fn=cached_step(config, step, mesh, training_loop.jit_step), data_iter=data_iter,
       num_steps=steps, prepare_batch=lambda batch: shard_batch(batch, mesh, keys),
       mesh=mesh, eval_hook=eval_hook, desc="cttp-train")
   return run_summary(config, workdir, steps, result)

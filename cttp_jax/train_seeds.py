@@ -78,8 +78,9 @@ def _train_locked(configs, ds, workdirs) -> list[dict[str, Any]]:
   hooks = [train.periodic_evals(c, ds, model, steps) if train.has_train_evals(c) else None
            for c in configs]
   data_iters = [train.start_run(c, ds, w) for c, w in zip(configs, workdirs)]
+  step_fn = train.cached_step(configs[0], step, mesh, training_loop.jit_seeds_step)
   results = training_loop.run_seeds(
       configs, workdirs, init_states=[lambda c=c: train.init_state(model, tx, c) for c in configs],
-      step_fn=training_loop.jit_seeds_step(step, mesh), data_iters=data_iters, num_steps=steps,
-      keys=keys, mesh=mesh, eval_hooks=hooks, desc=f"cttp-train x{len(configs)} seeds")
+      step_fn=step_fn, data_iters=data_iters, num_steps=steps, keys=keys, mesh=mesh,
+      eval_hooks=hooks, desc=f"cttp-train x{len(configs)} seeds")
   return [train.run_summary(c, w, steps, r) for c, w, r in zip(configs, workdirs, results)]

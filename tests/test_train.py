@@ -171,6 +171,8 @@ def test_eight_devices_match_one_device():
   assert out["grad_max_diff"] < 1e-5 * max(1.0, out["grad_max_abs"])
   assert out["param_max_diff"] < 1e-5
   assert out["batch_stats_max_diff"] < 1e-5
+  assert out["seeds_max_diff"] < 1e-5  # Seeds trained together (cttp_jax/train_seeds.py).
+  assert out["seed_vs_lone_max_diff"] < 1e-5
   assert "not divisible by the 8 devices" in out["refused"]
 
 

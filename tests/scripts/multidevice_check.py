@@ -1,6 +1,7 @@
 """Run with XLA_FLAGS=--xla_force_host_platform_device_count=8 (by test_train.py).
 
-Compares one sharded train step (loss, gradients, updated parameters) on a
+Compares one sharded train step (loss, gradients, updated parameters; and the
+step of two seeds trained together) on a
 mesh of 8 CPU devices with the same step on a mesh of 1 device, and checks
 that a global batch the device count does not divide is refused. Prints JSON.
 """
@@ -46,6 +47,18 @@ def main():
                   "params": jax.device_get(new_state.params),
                   "batch_stats": jax.device_get(new_state.batch_stats)}
 
+  # Two seeds trained together: their stacked state replicated, each batch sharded.
+  states = [state0, jax.device_get(train.init_state(model, tx, tiny.get_config("seed=43")))]
+  other = {s: rng.normal(size=(16, size, size, 3)).astype(np.float32) for s in model.sensors}
+  for n in (1, 8):
+    mesh = train.make_mesh(jax.devices()[:n])
+    step = train.training_loop.jit_seeds_step(train.make_step(model, tx, config.loss.name), mesh)
+    new_state, _ = step(train.training_loop.stack_states(states, mesh),
+                        train.training_loop.shard_seed_batches([batch, other], mesh, model.sensors),
+                        np.ones(2, bool))
+    results[n]["seeds"] = jax.device_get({"params": new_state.params,
+                                          "batch_stats": new_state.batch_stats})
+
   def max_diff(a, b):
     return max(float(np.max(np.abs(np.asarray(x) - np.asarray(y))))
                for x, y in zip(jax.tree.leaves(a), jax.tree.leaves(b)))
@@ -64,6 +77,11 @@ def main():
       "grad_max_abs": max_abs(results[1]["grads"]),
       "param_max_diff": max_diff(results[1]["params"], results[8]["params"]),
       "batch_stats_max_diff": max_diff(results[1]["batch_stats"], results[8]["batch_stats"]),
+      "seeds_max_diff": max_diff(results[1]["seeds"], results[8]["seeds"]),
+      # Seed 42 of the pair against the lone step of seed 42 on 8 devices.
+      "seed_vs_lone_max_diff": max_diff(
+          jax.tree.map(lambda x: x[0], results[8]["seeds"]),
+          {"params": results[8]["params"], "batch_stats": results[8]["batch_stats"]}),
       "refused": refused,
   }))
 
