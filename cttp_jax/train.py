@@ -10,6 +10,7 @@ shared with the T3 baseline; `make_optimizer` is every trainer's optimiser.
 
 from __future__ import annotations
 
+import json
 import os
 from typing import Any, Mapping
 
@@ -96,23 +97,33 @@ def _kernels_only(params):
       lambda path, _: getattr(path[-1], "key", None) == "kernel", params)
 
 
+# Compiled initialisers by everything but the seed, which they take as an argument:
+# the seeds and batch sizes of a sweep share one compile. An optax state's initial
+# value depends on the optimiser's kind, not its learning rate or schedule, so the
+# first run's `tx` stands for later ones of the same config.optim.
+_INITS: dict[str, Any] = {}
+
+
 def init_state(model: cttp_lib.CTTPModel, tx: optax.GradientTransformation,
                config: ml_collections.ConfigDict) -> TrainState:
   """Initialises parameters from config.seed (same values on every host)."""
-  size = config.data.image_size
-  dummy = {s: jnp.zeros((2, size, size, 3), jnp.float32) for s in model.sensors}
-  init_key = jax.random.key(config.seed, impl=config.model.init_rng_impl)
+  key = json.dumps([metrics_writer.config_to_dict(config[k]) for k in ("model", "loss", "optim")]
+                   + [config.data.image_size], sort_keys=True)
+  if key not in _INITS:
+    size, impl = config.data.image_size, config.model.init_rng_impl
 
-  @jax.jit
-  def _init():
-    variables = model.init(init_key, dummy, train=False)
-    params = variables["params"]
-    return TrainState(step=jnp.zeros((), jnp.int32), params=params,
-                      batch_stats=cttp_lib.init_batch_stats(model, variables.get("batch_stats", {})),
-                      opt_state=tx.init(params),
-                      rng=jax.random.key_data(jax.random.key(config.seed + 1)))
+    @jax.jit
+    def _init(seed):
+      dummy = {s: jnp.zeros((2, size, size, 3), jnp.float32) for s in model.sensors}
+      variables = model.init(jax.random.key(seed, impl=impl), dummy, train=False)
+      params = variables["params"]
+      return TrainState(step=jnp.zeros((), jnp.int32), params=params,
+                        batch_stats=cttp_lib.init_batch_stats(model, variables.get("batch_stats", {})),
+                        opt_state=tx.init(params),
+                        rng=jax.random.key_data(jax.random.key(seed + 1)))
 
-  return _init()
+    _INITS[key] = _init
+  return _INITS[key](jnp.uint32(config.seed))
 
 
 def loss_and_grads(state: TrainState, batch: Mapping[str, jax.Array], rng: jax.Array, *,
@@ -182,9 +193,8 @@ def train_step(state: TrainState, batch: Mapping[str, jax.Array], rng: jax.Array
   return new_state, metrics
 
 
-def compile_step(model, tx, loss_name: str, mesh: Mesh, supervised_sensors: tuple[str, ...] = (),
-                 **options):
-  """jit(train_step) with the state replicated, the batch sharded, state donated.
+def make_step(model, tx, loss_name: str, supervised_sensors: tuple[str, ...] = (), **options):
+  """train_step as (state, batch) -> (state, metrics), for jit_step or jit_seeds_step.
 
   `options`: train_step's num_negatives and chunk_size (step_options(config)).
   The rng for each step is folded from the state's key and step inside the
@@ -195,7 +205,39 @@ def compile_step(model, tx, loss_name: str, mesh: Mesh, supervised_sensors: tupl
     return train_step(state, batch, rng, model=model, tx=tx, loss_name=loss_name,
                       supervised_sensors=supervised_sensors, **options)
 
-  return training_loop.jit_step(step, mesh)
+  return step
+
+
+def compile_step(model, tx, loss_name: str, mesh: Mesh, supervised_sensors: tuple[str, ...] = (),
+                 **options):
+  """jit(make_step(...)) with the state replicated, the batch sharded, state donated."""
+  return training_loop.jit_step(make_step(model, tx, loss_name, supervised_sensors, **options),
+                                mesh)
+
+
+# Compiled steps by everything but the seed (and the log and checkpoint rhythm, which
+# the step never reads): the seeds of a sweep's batch size trained one after the
+# other share one trace and compile. The newest few are kept.
+_STEPS: dict[str, Any] = {}
+_STEPS_KEPT = 4
+
+
+def step_key(config: ml_collections.ConfigDict, mesh: Mesh) -> str:
+  """What a run's compiled step depends on: its config but the seed, and the mesh."""
+  c = metrics_writer.config_to_dict(config)
+  c.pop("seed")
+  return json.dumps([c, [d.id for d in mesh.devices.flat]], sort_keys=True)
+
+
+def cached_step(config: ml_collections.ConfigDict, step, mesh: Mesh, compile_fn):
+  """compile_fn(step, mesh) (training_loop.jit_step or jit_seeds_step), reused for
+  any later run whose step_key and compile_fn are the same."""
+  key = step_key(config, mesh) + compile_fn.__name__
+  if key not in _STEPS:
+    while len(_STEPS) >= _STEPS_KEPT:
+      _STEPS.pop(next(iter(_STEPS)))
+    _STEPS[key] = compile_fn(step, mesh)
+  return _STEPS[key]
 
 
 def step_options(config: ml_collections.ConfigDict) -> dict[str, Any]:
@@ -373,37 +415,57 @@ def train(config: ml_collections.ConfigDict, workdir: str,
     return _train_locked(config, ds, workdir, eval_hook)
 
 
-def _train_locked(config, ds, workdir, eval_hook) -> dict[str, Any]:
-  num_train = ds.num_examples(config.data.train_split)
-  steps = total_steps(config, num_train)
-  mesh = make_mesh()
+def run_parts(config: ml_collections.ConfigDict, ds: dataset_lib.PairedDataset, mesh: Mesh):
+  """(steps, model, optimiser, step function (make_step), batch keys) of a CTTP run,
+  after the checks that need the dataset and the mesh."""
+  steps = total_steps(config, ds.num_examples(config.data.train_split))
   check_batch_divides(config.train.global_batch_size, mesh)
   options = step_options(config)
   gradcache.check_chunk_size(options["chunk_size"], config.train.global_batch_size,
                              mesh.devices.size)
-
   model = create_model(config)
   tx = make_optimizer(config, steps)
-  if eval_hook is None and config.get("train_evals") and config.train_evals.names:
-    eval_hook = periodic_evals(config, ds, model, steps)
+  supervised = supervised_sensors(config, ds)
+  keys = model.sensors + (("tool",) if supervised else ())
+  return steps, model, tx, make_step(model, tx, config.loss.name, supervised, **options), keys
+
+
+def start_run(config: ml_collections.ConfigDict, ds: dataset_lib.PairedDataset,
+              workdir: str) -> Any:
+  """Creates `workdir` with its preprocessing record; returns the run's data iterator."""
   os.makedirs(workdir, exist_ok=True)
   if jax.process_index() == 0:  # What raw frames need to be embedded (cttp_jax/inference.py).
     io_util.write_json_atomic(os.path.join(workdir, preprocess_lib.RUN_FILE),
                               pipeline.describe_preprocessing(ds, config.data.image_size))
-  data_iter = iter(pipeline.train_dataset(ds, config.data.train_split, input_config(config)))
-  supervised = supervised_sensors(config, ds)
-  keys = model.sensors + (("tool",) if supervised else ())
-  result = training_loop.run(
-      config, workdir, init_state=lambda: init_state(model, tx, config),
-      step_fn=compile_step(model, tx, config.loss.name, mesh, supervised, **options),
-      data_iter=data_iter,
-      num_steps=steps, prepare_batch=lambda batch: shard_batch(batch, mesh, keys),
-      mesh=mesh, eval_hook=eval_hook, desc="cttp-train")
+  return iter(pipeline.train_dataset(ds, config.data.train_split, input_config(config)))
+
+
+def has_train_evals(config: ml_collections.ConfigDict) -> bool:
+  return bool(config.get("train_evals") and config.train_evals.names)
+
+
+def run_summary(config: ml_collections.ConfigDict, workdir: str, steps: int,
+                result: training_loop.LoopResult) -> dict[str, Any]:
+  """What `train` returns, with the learning curves' plot when the run has them."""
   summary = {"steps": steps, "start_step": result.start_step,
              "final_loss": result.last_metrics.get("loss"), "workdir": workdir,
              "state": result.state}
-  if config.get("train_evals") and config.train_evals.names and jax.process_index() == 0:
+  if has_train_evals(config) and jax.process_index() == 0:
     from cttp_jax.evaluation import plots  # pylint: disable=g-import-not-at-top
     summary["learning_curves"] = plots.learning_curves(
         metrics_writer.read_metrics(workdir), os.path.join(workdir, "learning_curves.png"))
   return summary
+
+
+def _train_locked(config, ds, workdir, eval_hook) -> dict[str, Any]:
+  mesh = make_mesh()
+  steps, model, tx, step, keys = run_parts(config, ds, mesh)
+  if eval_hook is None and has_train_evals(config):
+    eval_hook = periodic_evals(config, ds, model, steps)
+  data_iter = start_run(config, ds, workdir)
+  result = training_loop.run(
+      config, workdir, init_state=lambda: init_state(model, tx, config),
+      step_fn=cached_step(config, step, mesh, training_loop.jit_step), data_iter=data_iter,
+      num_steps=steps, prepare_batch=lambda batch: shard_batch(batch, mesh, keys),
+      mesh=mesh, eval_hook=eval_hook, desc="cttp-train")
+  return run_summary(config, workdir, steps, result)
