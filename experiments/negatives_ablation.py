@@ -141,6 +141,8 @@ def main(argv=None) -> None:
   parser.add_argument("--reuse-sweep", help="a batch-size sweep's workdir whose plain runs "
                       "(same config) are reused instead of retrained")
   parser.add_argument("--only", help="comma-separated questions to run (default: all)")
+  parser.add_argument("--variants", help="comma-separated variants to run, of those the "
+                      "questions name (default: all; e.g. to run the cheapest first)")
   parser.add_argument("--report-only", action="store_true",
                       help="train nothing: report the runs trained to their end (the report "
                       "lists the others as not run)")
@@ -158,6 +160,12 @@ def main(argv=None) -> None:
   os.makedirs(workdir, exist_ok=True)
   ds = common.ensure_dataset(args.data_dir, workdir, ablation.dataset)
   by_name = {v[0]: v for v in ablation.variants}
+  if args.variants:
+    unknown = set(args.variants.split(",")) - set(by_name)
+    if unknown:
+      parser.error(f"--variants: unknown {sorted(unknown)}; known: {sorted(by_name)}")
+    questions = [(q, title, [n for n in names if n in args.variants.split(",")])
+                 for q, title, names in questions]
   summaries, run_dirs, not_run = {}, {}, []
   for name in dict.fromkeys(n for _, _, names in questions for n in names):
     seeds = seeds_of(ablation, name)
