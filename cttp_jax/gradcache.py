@@ -12,8 +12,10 @@ only through the embeddings z, so its gradient splits in two:
   3. re-run each chunk under `jax.vjp` and pull its part of that gradient back
      to the parameters; the sum is the gradient of the full loss.
 
-Activations are held for one chunk at a time, so memory grows with c, not M:
-a large contrastive batch at a fixed BatchNorm batch. The result equals a
+With the chunks in a while loop (`scan`), activations are held for one chunk
+at a time, so memory grows with c, not M: a large contrastive batch at a fixed
+BatchNorm batch. Unrolled (the CPU default, `resolve_loop`), the result is the
+same and faster on XLA CPU, but without the memory saving. The result equals a
 plain step whose BatchNorm is computed per chunk (tests/test_gradcache.py).
 
 Chunk i holds rows i, i + n, i + 2n, ... (n = M / c chunks). A batch sharded
