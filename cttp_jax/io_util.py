@@ -5,25 +5,49 @@ from __future__ import annotations
 import json
 import os
 import tempfile
-from typing import Any
+from typing import Any, Callable
+
+
+def write_atomic(path: str, write: Callable[[str], None], prefix: str = ".tmp_") -> None:
+  """`write(tmp)` into a temporary file beside `path`, then a rename: no reader ever
+  sees half a file, and the file gets the mode the umask gives (follow_umask)."""
+  directory = os.path.dirname(os.path.abspath(path))
+  os.makedirs(directory, exist_ok=True)
+  fd, tmp = tempfile.mkstemp(dir=directory, prefix=prefix, suffix=os.path.splitext(path)[1])
+  os.close(fd)
+  try:
+    write(tmp)
+    follow_umask(tmp)
+    os.replace(tmp, path)
+  finally:
+    if os.path.exists(tmp):
+      os.remove(tmp)
 
 
 def write_text_atomic(path: str, text: str) -> None:
   """Writes via a temporary file in the same directory and a rename."""
-  directory = os.path.dirname(os.path.abspath(path))
-  os.makedirs(directory, exist_ok=True)
-  fd, tmp = tempfile.mkstemp(dir=directory, prefix=".tmp_")
-  try:
-    with os.fdopen(fd, "w") as f:
+  def write(tmp):
+    with open(tmp, "w") as f:
       f.write(text)
-    os.replace(tmp, path)
-  except BaseException:
-    if os.path.exists(tmp):
-      os.remove(tmp)
-    raise
+  write_atomic(path, write)
+
+
+def follow_umask(path: str) -> None:
+  """Gives a file made by tempfile.mkstemp (always 0600) the mode an ordinary
+  open() would have: 0666 less the process's umask (0644 under the common 022)."""
+  umask = os.umask(0)
+  os.umask(umask)
+  os.chmod(path, 0o666 & ~umask)
 
 
 def write_json_atomic(path: str, payload: Any) -> None:
+  """Keys sorted at every level, but a top-level "provenance" (what made the file:
+  cttp_jax/provenance.py) comes first, where a reader looks."""
+  if isinstance(payload, dict) and "provenance" in payload:
+    ordered = json.loads(json.dumps(payload, sort_keys=True))  # Sorted at every level.
+    payload = {"provenance": ordered.pop("provenance"), **ordered}
+    write_text_atomic(path, json.dumps(payload, indent=2))
+    return
   write_text_atomic(path, json.dumps(payload, indent=2, sort_keys=True))
 
 

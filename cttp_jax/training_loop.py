@@ -37,6 +37,7 @@ from tqdm import tqdm
 
 from cttp_jax import checkpointing
 from cttp_jax import metrics_writer
+from cttp_jax import run_record
 from cttp_jax import timing
 
 DATA_AXIS = "data"
@@ -272,6 +273,7 @@ def _start_lanes(lanes, init_states, mesh: Mesh) -> list:
     states.append(state)
     if is_lead:  # After the restore, which refuses a workdir of another config.
       metrics_writer.write_config(lane.workdir, lane.config)
+      run_record.write(lane.workdir)  # The code that trains it (docs/results.md).
     lane.writer = metrics_writer.MetricsWriter(lane.workdir, enabled=is_lead,
                                                resume_step=lane.start_step)
   return states

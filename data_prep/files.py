@@ -17,6 +17,9 @@ def write_json_atomic(path: str, payload: Any) -> None:
   try:
     with os.fdopen(fd, "w") as f:
       json.dump(payload, f, indent=2, sort_keys=True)
+    umask = os.umask(0)  # mkstemp's 0600 -> what open() would give (0644 under umask 022).
+    os.umask(umask)
+    os.chmod(tmp, 0o666 & ~umask)
     os.replace(tmp, path)
   except BaseException:
     if os.path.exists(tmp):

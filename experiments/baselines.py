@@ -53,7 +53,7 @@ def pretrained_t3(preset: ml_collections.ConfigDict, ds, mode: str, workdir: str
   config.data.dir = ds.directory
   config.pretraining.num_classes = len(ds.tool_names)
   run_dir = os.path.join(workdir, f"t3_{mode}")
-  t3_train.train(config, run_dir)
+  common.train_run(config, run_dir, preset.get("reuse_stale", False), trainer=t3_train.train)
   params, config, step = t3_train.load_backbone(run_dir)
   model_config = dict(config.model.to_dict(), image_size=config.data.image_size)
   return encoders.t3(params, model_config, mode, {"steps": step, "seed": seed,
@@ -67,7 +67,7 @@ def seed_methods(preset, ds, config, workdir: str, seed: int, cttp_run: str | No
   seed_dir = os.path.join(workdir, f"seed{seed}")
   if not cttp_run:
     cttp_run = os.path.join(seed_dir, "cttp")
-    common.train_run(config, cttp_run)
+    common.train_run(config, cttp_run, preset.get("reuse_stale", False))
   methods = {"CTTP": inference.load_run(cttp_run),
              "ResNet RI": encoders.random_init(config, seed)}
   skipped = {}
@@ -149,8 +149,9 @@ def main(argv=None) -> None:
   parser.add_argument("--imagenet-weights", help="a cttp-convert-weights output directory")
   args = parser.parse_args(argv)
   preset = common.load_preset("baselines", args.preset, "cttp-baselines")
+  preset.reuse_stale = args.reuse_stale
 
-  start = time.perf_counter()
+  start, started = time.perf_counter(), time.time()
   workdir = os.path.abspath(args.workdir)
   os.makedirs(workdir, exist_ok=True)
   ds = common.ensure_dataset(args.data_dir, workdir, preset.dataset)
@@ -163,11 +164,15 @@ def main(argv=None) -> None:
     per_seed[seed], seed_panels = evaluate_methods(methods, ds, config, preset,
                                                    os.path.join(workdir, f"seed{seed}"), start)
     panels = panels or seed_panels  # The t-SNE grid shows the first seed.
-  write_outputs(workdir, ds, preset, per_seed, panels, skipped)
+  head = common.report_provenance(
+      [os.path.join(workdir, f"seed{seed}", name) for seed in seeds
+       for name in ("cttp", *(f"t3_{mode}" for mode in MODES.values()))], started, ds)
+  write_outputs(workdir, ds, preset, per_seed, panels, skipped, head)
   print(f"[baselines] wrote {workdir}/baselines_report.md in {time.perf_counter() - start:.0f} s")
 
 
-def write_outputs(workdir: str, ds, preset, per_seed: Mapping[int, Mapping], panels, skipped) -> None:
+def write_outputs(workdir: str, ds, preset, per_seed: Mapping[int, Mapping], panels, skipped,
+                  head: Mapping | None = None) -> None:
   """Tables (means over seeds with intervals), the bar chart, t-SNE grid, JSON and report."""
   runs = list(per_seed.values())
   variants = list(runs[0])
@@ -189,17 +194,19 @@ def write_outputs(workdir: str, ds, preset, per_seed: Mapping[int, Mapping], pan
   grid = tsne.tsne_grid(panels, os.path.join(workdir, "baselines_tsne.png"), key="h",
                         tool_names=ds.tool_names, max_points=400, max_iter=750)
   io_util.write_json_atomic(os.path.join(workdir, "baselines_results.json"),
-                            {"per_seed": {str(s): r for s, r in per_seed.items()},
+                            {"provenance": dict(head or {}),
+                             "per_seed": {str(s): r for s, r in per_seed.items()},
                              "mean_over_seeds": {"classification": classification, "pose": pose},
                              "skipped": skipped})
-  report = _report(ds, preset, per_seed, written, figure, grid, skipped)
+  report = _report(ds, preset, per_seed, written, figure, grid, skipped, head)
   io_util.write_text_atomic(os.path.join(workdir, "baselines_report.md"), report)
 
 
-def _report(ds, preset, per_seed, written, figure, grid, skipped) -> str:
+def _report(ds, preset, per_seed, written, figure, grid, skipped, head=None) -> str:
   source = ds.metadata.get("source", "real")
   seeds = ", ".join(str(s) for s in per_seed)
   lines = [f"# CTTP vs baselines ({preset.preset} preset, {source} data)", "",
+           *([common.provenance_markdown(head), ""] if head else []),
            f"All numbers below are measured on **{source}** data (`{ds.directory}`) unless a "
            f"row is marked (paper): the mean over seeds {seeds}.", "",
            "## Tool classification (linear probe on h, top-1 %)", "",

@@ -119,6 +119,7 @@ def main(argv=None) -> None:
   if args.lr_scaling:
     sweep.lr_scaling = args.lr_scaling
 
+  sweep.reuse_stale = args.reuse_stale
   if args.seeds_together is not None:
     sweep.seeds_together = args.seeds_together
   with timing.record() as timer:
@@ -133,7 +134,8 @@ def _train_and_evaluate(sweep, ds, workdir: str, bs: int, seeds, start: float):
     raise SystemExit(f"cttp-sweep: error: batch size {bs} exceeds the {num_train} train pairs")
   run_dirs = [os.path.join(workdir, "runs", run_name(sweep, bs, seed)) for seed in seeds]
   configs = [run_config(sweep, ds.directory, bs, seed, num_train) for seed in seeds]
-  common.train_runs(configs, run_dirs, together=sweep.get("seeds_together", False))
+  common.train_runs(configs, run_dirs, together=sweep.get("seeds_together", False),
+                    reuse_stale=sweep.get("reuse_stale", False))
   summaries = []
   for seed, config, run_dir in zip(seeds, configs, run_dirs):
     variants = common.evaluate_run(run_dir, ds, config, bn_modes=sweep.bn_modes,
@@ -145,7 +147,7 @@ def _train_and_evaluate(sweep, ds, workdir: str, bs: int, seeds, start: float):
 
 
 def _sweep(args, sweep, timer: timing.PhaseTimer) -> None:
-  start = time.perf_counter()
+  start, started = time.perf_counter(), time.time()
   workdir = os.path.abspath(args.workdir)
   os.makedirs(workdir, exist_ok=True)
   batch_sizes = args.batch_sizes or sweep.batch_sizes
@@ -186,6 +188,7 @@ def _sweep(args, sweep, timer: timing.PhaseTimer) -> None:
           "seeds_together": bool(sweep.get("seeds_together", False)),
           "probe": {k: probe[k] for k in ("learning_rate", "epochs", "batch_size")},
           "runs": run_dirs}
+  meta["provenance"] = common.report_provenance(run_dirs, started, ds)
   report = sweep_report.markdown_report(summaries, meta,
                                         {t: os.path.basename(p) for t, p in plots.items()})
   io_util.write_text_atomic(os.path.join(workdir, "sweep_report.md"), report)
@@ -193,7 +196,8 @@ def _sweep(args, sweep, timer: timing.PhaseTimer) -> None:
   meta["time_breakdown_s"] = timer.breakdown()
   meta["time_breakdown_counts"] = dict(timer.counts)
   io_util.write_json_atomic(os.path.join(workdir, "sweep_results.json"), {
-      "meta": meta, "per_run": {str(bs): s for bs, s in summaries.items()},
+      "provenance": meta["provenance"],
+      "meta": {k: v for k, v in meta.items() if k != "provenance"}, "per_run": {str(bs): s for bs, s in summaries.items()},
       "aggregate": {str(bs): {k: list(v) for k, v in m.items()} for bs, m in agg.items()},
       "claims": sweep_report.claim_results(summaries),
       "verdict": sweep_report.verdict(summaries)})

@@ -9,11 +9,14 @@ from __future__ import annotations
 
 import argparse
 import os
+import time
 from typing import Any, Sequence
 
 import ml_collections
 
 from cttp_jax import inference
+from cttp_jax import provenance
+from cttp_jax import run_record
 from cttp_jax import timing
 from cttp_jax import train
 from cttp_jax import train_seeds
@@ -35,6 +38,10 @@ def make_parser(prog: str, doc: str) -> argparse.ArgumentParser:
   parser.add_argument("--preset", default="demo", help=", ".join(presets_lib.PRESETS))
   parser.add_argument("--workdir", required=True)
   parser.add_argument("--data-dir", help="a built dataset (default: build the preset's)")
+  parser.add_argument("--reuse-stale", action="store_true",
+                      help="keep runs trained by other code (their code identity differs: "
+                           "cttp_jax/run_record.py) instead of retraining them; the report "
+                           "lists them as stale")
   return parser
 
 
@@ -98,23 +105,40 @@ def ensure_dataset(data_dir: str | None, workdir: str, dataset_config: str,
   return dataset_lib.open_dataset(str(builder.data_path))  # The build wrote cttp_stats.json.
 
 
-def train_run(config: ml_collections.ConfigDict, run_dir: str) -> None:
-  """Trains (or resumes, or skips a finished) run; the checkpoints tell which."""
+def train_run(config: ml_collections.ConfigDict, run_dir: str, reuse_stale: bool = False,
+              trainer=None) -> None:
+  """Trains (or resumes, or skips a finished) run; the checkpoints tell which. A stale
+  run (trained by other code or another config: cttp_jax/run_record.py) is set aside
+  and retrained, unless `reuse_stale` keeps one stale by its code only. `trainer`
+  (default train.train) is called as trainer(config, run_dir)."""
+  run_record.prepare(run_dir, config, reuse_stale, prog="cttp-experiment")
   with timing.phase("train (setup)"):
-    train.train(config, run_dir)
+    (trainer or train.train)(config, run_dir)
 
 
 def train_runs(configs: Sequence[ml_collections.ConfigDict], run_dirs: Sequence[str],
-               together: bool = False) -> None:
+               together: bool = False, reuse_stale: bool = False) -> None:
   """`train_run` of each (config, run_dir), one after the other, or with `together`
   (configs differing in their seed only) as one program (cttp_jax/train_seeds.py):
   the run directories end up the same either way."""
   if not together:
     for config, run_dir in zip(configs, run_dirs):
-      train_run(config, run_dir)
+      train_run(config, run_dir, reuse_stale)
     return
+  for config, run_dir in zip(configs, run_dirs):
+    run_record.prepare(run_dir, config, reuse_stale, prog="cttp-experiment")
   with timing.phase("train (setup)"):
     train_seeds.train_seeds(configs, run_dirs)
+
+
+def stale_runs(run_dirs: Sequence[str]) -> dict[str, str]:
+  """{run directory: why it is stale} among `run_dirs` (runs kept by --reuse-stale)."""
+  out = {}
+  for run_dir in run_dirs:
+    found = run_record.staleness(run_dir)
+    if found.stale:
+      out[run_dir] = found.describe()
+  return out
 
 
 def add_seeds_together_flag(parser: argparse.ArgumentParser) -> None:
@@ -148,3 +172,39 @@ def evaluate_run(run_dir: str, ds: dataset_lib.PairedDataset, config: ml_collect
                                        other_mode_evals=other_mode_evals)
   evaluate.write_report(results, out)
   return results
+
+
+def report_provenance(run_dirs, started: float, ds: dataset_lib.PairedDataset | None = None
+                      ) -> dict[str, Any]:
+  """What a study's results JSON and report carry at the top (cttp_jax/provenance.py):
+  the code, machine and command, this invocation's wall time, the data, and the runs
+  kept though stale (--reuse-stale). `run_dirs`: any nesting of lists / dicts of paths;
+  `started`: time.time() at the command's start."""
+  flat: list[str] = []
+
+  def collect(x):
+    if isinstance(x, str):
+      flat.append(x)
+    elif isinstance(x, dict):
+      for v in x.values():
+        collect(v)
+    elif isinstance(x, (list, tuple)):
+      for v in x:
+        collect(v)
+
+  collect(run_dirs)
+  out = dict(provenance.header(started=started), wall_s=round(time.time() - started, 1),
+             stale_runs=stale_runs(flat))
+  if ds is not None:
+    out["data"] = (f"{ds.metadata.get('source', 'real')} data, {ds.directory}")
+  return out
+
+
+def provenance_markdown(head: dict[str, Any]) -> str:
+  """The report's 'How this was made' paragraph and, if any, its list of stale runs."""
+  text = provenance.markdown_header(head, head.get("wall_s"), head.get("data"))
+  stale = head.get("stale_runs") or {}
+  if stale:
+    text += ("\n\n**Stale runs kept (--reuse-stale): their figures come from other code.**\n\n"
+             + "\n".join(f"- `{run}`: {why}" for run, why in sorted(stale.items())))
+  return text

@@ -100,7 +100,8 @@ def run_variant(ablation, variant, seeds: Sequence[int], ds, workdir: str,
     kept = [i for i, (c, d) in enumerate(zip(configs, run_dirs)) if is_trained(d, c, num_train)]
     configs, run_dirs, seeds = ([x[i] for i in kept] for x in (configs, run_dirs, seeds))
   else:
-    common.train_runs(configs, run_dirs, together=ablation.get("seeds_together", False))
+    common.train_runs(configs, run_dirs, together=ablation.get("seeds_together", False),
+                      reuse_stale=ablation.get("reuse_stale", False))
   summaries = []
   for config, seed, run_dir in zip(configs, seeds, run_dirs):
     results = next(iter(common.evaluate_run(run_dir, ds, config, evals=ablation.evals).values()))
@@ -136,13 +137,14 @@ def main(argv=None) -> None:
   common.add_seeds_together_flag(parser)
   args = parser.parse_args(argv)
   ablation = common.load_preset("negatives_ablation", args.preset, "cttp-ablation")
+  ablation.reuse_stale = args.reuse_stale
   if args.seeds_together is not None:
     ablation.seeds_together = args.seeds_together
   questions = [q for q in ablation.questions
                if not args.only or q[0] in args.only.split(",")]
   if not questions:
     parser.error(f"--only {args.only!r} names none of {[q[0] for q in ablation.questions]}")
-  start = time.perf_counter()
+  start, started = time.perf_counter(), time.time()
   workdir = os.path.abspath(args.workdir)
   os.makedirs(workdir, exist_ok=True)
   ds = common.ensure_dataset(args.data_dir, workdir, ablation.dataset)
@@ -176,8 +178,10 @@ def main(argv=None) -> None:
               argv if argv is not None else sys.argv[1:])]),
           "runs": run_dirs, "not_run": not_run, "wall_s": time.perf_counter() - start}
   verdicts = negatives_report.verdicts(summaries, ablation.small)
+  meta["provenance"] = common.report_provenance(run_dirs, started, ds)
   io_util.write_json_atomic(os.path.join(workdir, "ablation_results.json"),
-                            {"meta": meta, "per_run": summaries, "verdicts": verdicts})
+                            {"provenance": meta["provenance"], "meta": meta, "per_run": summaries,
+                             "verdicts": verdicts})
   report = negatives_report.markdown_report(summaries, questions, verdicts, meta, figures)
   io_util.write_text_atomic(os.path.join(workdir, "ablation_report.md"), report)
   print(f"[ablation] wrote {workdir}/ablation_report.md in {time.perf_counter() - start:.0f} s")

@@ -21,6 +21,7 @@ import numpy as np
 
 from cttp_jax import losses
 from experiments import claims
+from experiments import common
 from experiments import sweep_report
 
 SUPPORTED = "supported"
@@ -165,6 +166,7 @@ def markdown_report(summaries, questions, found, meta: Mapping[str, Any],
                     figures: Mapping[str, str]) -> str:
   s = meta["small"]
   lines = [f"# Negatives ablation ({meta['preset']} preset)", "",
+           *([common.provenance_markdown(meta["provenance"]), ""] if "provenance" in meta else []),
            f"Command: `{meta['command']}`. Dataset `{meta['dataset']}` ({meta['source']} data); "
            f"training config `{meta['train_config']}`; {meta['epochs']:g} epochs per run unless "
            f"the variant says otherwise; seeds {meta['seeds']} for the first two questions, "

@@ -176,7 +176,7 @@ def main(argv=None) -> None:
   workdir = os.path.abspath(args.workdir)
   data_root = os.path.abspath(args.data_root or os.path.join(workdir, "data"))
   only = set(args.only.split(",")) if args.only else None
-  start = time.perf_counter()
+  start, started = time.perf_counter(), time.time()
   rows, curves = [], {}
   for name, dataset, spec in study.variants:
     if only and name not in only:
@@ -189,7 +189,7 @@ def main(argv=None) -> None:
       continue
     config = common.training_config(spec, [f"data.dir={ds.directory}"])
     config.train_evals.names = tuple(study.curve_evals)
-    common.train_run(config, run_dir)
+    common.train_run(config, run_dir, args.reuse_stale)
     results = next(iter(common.evaluate_run(run_dir, ds, config, evals=study.evals).values()))
     rows.append(run_row(name, spec, config, run_dir, results, num_train, study.curve_metrics))
     metrics = metrics_writer.read_metrics(run_dir)
@@ -202,10 +202,14 @@ def main(argv=None) -> None:
     print(f"[scaling] {name}: within {r['within']:.1f} across {r['across']:.1f} "
           f"({time.perf_counter() - start:.0f} s)", flush=True)
   plot = plot_curves(curves, os.path.join(workdir, "scaling_curves.png"))
+  head = common.report_provenance(
+      [os.path.join(workdir, "runs", name) for name, _, spec in study.variants
+       if (not only or name in only) and not spec.startswith(RAW_PIXELS)], started)
   io_util.write_json_atomic(os.path.join(workdir, "scaling_results.json"),
-                            {"preset": study.preset, "rows": rows})
+                            {"provenance": head, "preset": study.preset, "rows": rows})
   io_util.write_text_atomic(os.path.join(workdir, "scaling_report.md"),
-                            f"# Scaling study ({study.preset})\n\n{markdown_table(rows)}\n\n"
+                            f"# Scaling study ({study.preset})\n\n"
+                            f"{common.provenance_markdown(head)}\n\n{markdown_table(rows)}\n\n"
                             f"![curves]({os.path.basename(plot)})\n")
   print(f"[scaling] wrote {workdir}/scaling_report.md in {time.perf_counter() - start:.0f} s")
 

@@ -67,7 +67,7 @@ def run_model(study, model, ds, workdir: str, budget: str = "images"
   configs = [run_config(study, model, seed, ds.directory, num_train, budget)
              for seed in study.seeds]
   run_dirs = [os.path.join(workdir, "runs", f"{model[0]}_seed{seed}") for seed in study.seeds]
-  common.train_runs(configs, run_dirs)
+  common.train_runs(configs, run_dirs, reuse_stale=study.get("reuse_stale", False))
   summaries = []
   for config, seed, run_dir in zip(configs, study.seeds, run_dirs):
     results = next(iter(common.evaluate_run(run_dir, ds, config, evals=study.evals).values()))
@@ -90,12 +90,13 @@ def main(argv=None) -> None:
   parser.add_argument("--seeds", help="comma-separated seeds (default: the preset's)")
   args = parser.parse_args(argv)
   study = common.load_preset("sensor_count", args.preset, "cttp-sensors")
+  study.reuse_stale = args.reuse_stale
   if args.seeds:
     study.seeds = tuple(int(s) for s in args.seeds.split(","))
   models = [m for m in study.models if not args.only or m[0] in args.only.split(",")]
   if not models:
     parser.error(f"--only {args.only!r} names none of {[m[0] for m in study.models]}")
-  start = time.perf_counter()
+  start, started = time.perf_counter(), time.time()
   workdir = os.path.abspath(args.workdir)
   os.makedirs(workdir, exist_ok=True)
   ds = common.ensure_dataset(args.data_dir, workdir, study.dataset)
@@ -120,8 +121,10 @@ def main(argv=None) -> None:
           "command": " ".join(["cttp-sensors", *(argv if argv is not None else sys.argv[1:])]),
           "runs": run_dirs, "wall_s": time.perf_counter() - start}
   verdicts = report_lib.verdicts(summaries)
+  meta["provenance"] = common.report_provenance(run_dirs, started, ds)
   io_util.write_json_atomic(os.path.join(workdir, "sensor_count_results.json"),
-                            {"meta": meta, "per_run": summaries, "verdicts": verdicts})
+                            {"provenance": meta["provenance"], "meta": meta, "per_run": summaries,
+                             "verdicts": verdicts})
   text = report_lib.markdown_report(summaries, {m[0]: m[1] for m in models}, verdicts, meta,
                                     figures)
   io_util.write_text_atomic(os.path.join(workdir, "sensor_count_report.md"), text)

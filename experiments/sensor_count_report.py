@@ -25,6 +25,7 @@ from cttp_jax.evaluation import pair_matrix
 from cttp_jax.evaluation import plots as plots_lib
 from cttp_jax.evaluation.evaluators import sensor_pairs
 from experiments import claims
+from experiments import common
 from experiments import sweep_report
 
 SETTINGS = ("unseen_grasps", "unseen_tools")
@@ -150,6 +151,7 @@ def markdown_report(summaries, model_sensors: Mapping[str, Sequence[str]],
   seeds = len(meta["seeds"])
   lines = [
       "# The sensor-count study: more than two sensors, and the DIGIT as a bridge", "",
+      *([common.provenance_markdown(meta["provenance"]), ""] if "provenance" in meta else []),
       f"Command: `{meta['command']}`; preset {meta['preset']} (training config "
       f"{meta['train_config']}), {seeds} seed(s) per model, data: "
       f"{'**simulated**' if meta['source'] == 'simulator' else meta['source']} "

@@ -21,6 +21,7 @@ from cttp_jax import io_util
 from cttp_jax import metrics_writer
 from cttp_jax.evaluation import plots
 from experiments import claims
+from experiments import common
 
 # The paper's batch-size figure as docs/paper_settings.md §3 reports it (top-1 %).
 PAPER_ACROSS_AT = {"unseen_grasps": {256: 57.0}, "unseen_tools": {256: 73.0}}
@@ -205,6 +206,7 @@ def markdown_report(summaries: Mapping[int, Sequence[Mapping[str, float]]], meta
               f"took {meta['steps'][sizes[0]]} steps and batch {sizes[-1]} took "
               f"{meta['steps'][sizes[-1]]})")
   lines = [f"# CTTP batch-size sweep ({meta['preset']} preset)", "",
+           *([common.provenance_markdown(meta["provenance"]), ""] if "provenance" in meta else []),
            f"Dataset: `{meta['dataset']}` ({meta['source']} data). {length}; "
            f"{seeds} seed(s) per batch size ({', '.join(str(s) for s in meta['seeds'])}); "
            f"linear probe on h with lr {meta['probe']['learning_rate']}, "

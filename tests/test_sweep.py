@@ -8,11 +8,13 @@ import os
 
 import pytest
 
+from cttp_jax import provenance
 from cttp_jax.configs import loader
 from experiments import batch_size_sweep
 from experiments import claims
 from experiments import common
 from experiments import sweep_report as sweep
+from tests import golden
 
 
 def _checkpoint_state(workdir):
@@ -20,11 +22,20 @@ def _checkpoint_state(workdir):
   return {run: sorted(os.listdir(os.path.join(runs, run, "checkpoints"))) for run in os.listdir(runs)}
 
 
-@pytest.mark.slow
-def test_tiny_sweep_writes_everything_and_resumes_without_retraining(tiny_dataset_dir, tmp_path):
+def test_tiny_sweep_matches_its_golden_writes_everything_and_resumes(tiny_dataset_dir, tmp_path):
+  """Fast tier: the golden check of docs/results.md (tests/golden.py) on the tiny sweep."""
   workdir = str(tmp_path / "sweep")
   args = ["--preset", "tiny", "--workdir", workdir, "--data-dir", tiny_dataset_dir]
   batch_size_sweep.main(args)
+  with open(os.path.join(workdir, "sweep_results.json")) as f:
+    results = json.load(f)
+  run_dirs = [d for runs in results["meta"]["runs"].values() for d in runs]
+  golden.check("tiny_sweep", golden.figures(
+      {"per_run": results["per_run"], "steps": results["meta"]["steps"]}, run_dirs))
+  head = results["provenance"]
+  assert head["code"] == provenance.code_identity() and head["stale_runs"] == {}
+  assert list(results)[0] == "provenance"  # At the top of the file.
+  assert provenance.describe_code(head["code"]) in open(os.path.join(workdir, "sweep_report.md")).read()
   for name in ("sweep_results.json", "sweep_report.md", "sweep_accuracy.png",
                "sweep_tradeoff.png", "sweep_tsne.png"):
     assert os.path.exists(os.path.join(workdir, name)), name

@@ -18,10 +18,10 @@ from __future__ import annotations
 import json
 import os
 import sys
-import tempfile
 
 import numpy as np
 
+from cttp_jax import io_util
 from cttp_jax import runtime
 from cttp_jax.cli import common
 from data_prep import sensors as sensors_lib
@@ -77,20 +77,14 @@ def embed_files(encoder, paths, sensor: str, reference, batch_size: int, skip_ba
 
 def write_npz(path: str, result: dict, sensor: str, identity: dict) -> None:
   """The embeddings file, written to a temporary file and renamed."""
-  directory = os.path.dirname(os.path.abspath(path))
-  os.makedirs(directory, exist_ok=True)
-  fd, tmp = tempfile.mkstemp(dir=directory, prefix=".tmp_", suffix=".npz")
-  os.close(fd)
-  try:
+  def write(tmp):
     with open(tmp, "wb") as f:
       np.savez(f, h=result["h"], z=result["z"],
                names=np.asarray(result["names"]), sensor=np.asarray(sensor),
                identity=np.asarray(json.dumps(identity, sort_keys=True)),
                skipped=np.asarray(json.dumps(result["skipped"])))
-    os.replace(tmp, path)
-  finally:
-    if os.path.exists(tmp):
-      os.remove(tmp)
+
+  io_util.write_atomic(path, write)
 
 
 def main(argv=None) -> dict:

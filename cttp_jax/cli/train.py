@@ -44,6 +44,10 @@ def parse_args(argv, prog: str = PROG, doc: str = __doc__):
                            "argument its get_config() takes")
   parser.add_argument("--data-dir", help="built dataset directory (TFDS); sets config.data.dir")
   parser.add_argument("--workdir", required=True, help="run directory: checkpoints, logs, config")
+  parser.add_argument("--reuse-stale", action="store_true",
+                      help="resume a run trained by other code (another code identity, "
+                           "cttp_jax/run_record.py) instead of setting it aside and "
+                           "training afresh")
   parser.add_argument("--multihost", action="store_true",
                       help="call jax.distributed.initialize() first")
   parser.epilog = ("--config.a.b=value (any number, applied in order after SPEC): sets one\n"
@@ -73,6 +77,9 @@ def train_command(argv, prog: str, doc: str, train_fn: Callable, after: Callable
     if args.data_dir:
       config.data.dir = os.path.abspath(args.data_dir)
     workdir = os.path.abspath(args.workdir)
+    if jax.process_index() == 0:
+      from cttp_jax import run_record  # pylint: disable=g-import-not-at-top
+      run_record.prepare(workdir, config, args.reuse_stale, prog=prog)
     summary = train_fn(config, workdir)
     del summary["state"]
     if jax.process_index() == 0:

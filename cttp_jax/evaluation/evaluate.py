@@ -23,6 +23,7 @@ import ml_collections
 
 from cttp_jax import inference
 from cttp_jax import io_util
+from cttp_jax import provenance
 from cttp_jax.data import dataset as dataset_lib
 from cttp_jax.evaluation import bn_stats as bn_stats_lib
 from cttp_jax.evaluation import features as features_lib
@@ -40,6 +41,7 @@ def evaluate_encoder(encoder: features_lib.Encoder, ds: dataset_lib.PairedDatase
                                cache_dir=os.path.join(out_dir, "features"), refresh=refresh,
                                out_dir=out_dir, name=name)
   results["encoder"] = encoder.identity()
+  results["code"] = provenance.code_identity()  # The code that computed these figures.
   results["inputs"] = {"dataset": ds.record(), "checkpoint_step": results["encoder"].get("step")}
   return results
 

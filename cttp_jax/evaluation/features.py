@@ -16,7 +16,6 @@ from __future__ import annotations
 import hashlib
 import json
 import os
-import tempfile
 from typing import Any, Mapping, Protocol, Sequence
 
 import numpy as np
@@ -99,14 +98,7 @@ def _save(cache_dir: str, split: str, feats, meta) -> None:
   os.makedirs(cache_dir, exist_ok=True)
   npz, side = _paths(cache_dir, split)
   flat = {f"{s}/{k}": v for s, d in feats.items() for k, v in d.items()}
-  fd, tmp = tempfile.mkstemp(dir=cache_dir, suffix=".npz")
-  os.close(fd)
-  try:
-    np.savez(tmp, **flat)
-    os.replace(tmp, npz)
-  finally:
-    if os.path.exists(tmp):
-      os.remove(tmp)
+  io_util.write_atomic(npz, lambda tmp: np.savez(tmp, **flat))
   io_util.write_json_atomic(side, meta)  # Written last: it marks the cache complete.
 
 

@@ -4,7 +4,7 @@
     meta = export.export(encoder, preprocessing, "encoder.safetensors", "safetensors")
     model, variables, meta = export.to_flax("encoder.pt")    # the round trip
 
-An export is one weights file and a JSON beside it (same name, `.json`):
+An export is one weights file and a JSON beside it (the file's name + `.json`):
   * one ResNet state dict in torchvision's layout (without `fc`) per set of
     BatchNorm running statistics: 'shared' when every sensor is embedded with
     the same weights and statistics, else one per sensor, named by the sensor
@@ -23,7 +23,6 @@ from __future__ import annotations
 
 import json
 import os
-import tempfile
 from typing import Any, Mapping
 
 import numpy as np
@@ -133,21 +132,14 @@ def metadata(encoder, preprocessing: Mapping[str, Any], names: Mapping[str, str]
 
 
 def _atomic(path: str, write) -> None:
-  directory = os.path.dirname(os.path.abspath(path))
-  os.makedirs(directory, exist_ok=True)
   # torch.save names the archive after the file: no leading dot.
-  fd, tmp = tempfile.mkstemp(dir=directory, prefix="tmp_", suffix=os.path.splitext(path)[1])
-  os.close(fd)
-  try:
-    write(tmp)
-    os.replace(tmp, path)
-  finally:
-    if os.path.exists(tmp):
-      os.remove(tmp)
+  io_util.write_atomic(path, write, prefix="tmp_")
 
 
 def json_path(path: str) -> str:
-  return os.path.splitext(path)[0] + ".json"
+  """The sidecar of export `path`, named from the whole file name (encoder.pt.json,
+  encoder.safetensors.json), so both formats of one run sit side by side."""
+  return path + ".json"
 
 
 def export(encoder, preprocessing: Mapping[str, Any], out: str, fmt: str = "torch",

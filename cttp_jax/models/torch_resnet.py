@@ -149,7 +149,10 @@ def read_export(path: str) -> tuple[dict, dict[str, dict], dict]:
   if path.endswith(".safetensors"):
     from safetensors.torch import load_file  # pylint: disable=g-import-not-at-top
     flat = load_file(path)
-    with open(os.path.splitext(path)[0] + ".json") as f:
+    sidecar = path + ".json"  # Exports before the whole-name sidecar: <stem>.json.
+    if not os.path.exists(sidecar):
+      sidecar = os.path.splitext(path)[0] + ".json"
+    with open(sidecar) as f:
       metadata = json.load(f)
     encoders: dict[str, dict] = {}
     head = {}

@@ -1,0 +1,144 @@
+"""A run's record of the code that trained it, and what to do with a stale run.
+
+Every run directory gets `provenance.json` when its training starts: the code
+identity (cttp_jax/provenance.py) and the machine, and, on each later resume by
+other code, one entry under "resumed_by". A run is **stale** when it holds
+checkpoints and either its code identity differs from this process's (or it
+has none: it was made before identities were recorded) or its config differs
+(up to the evaluation-only sections, checkpointing.EVAL_KEYS).
+
+The commands that train (`cttp-train`, the sweep, the studies) call
+`prepare(workdir, config, reuse_stale)` first: a stale run is set aside to
+`<workdir>.stale` (the previous one there is replaced) and trained afresh, with
+a line that says so; with `reuse_stale` a run stale by its code only is
+resumed (or kept, when finished) and reported as stale. A run whose config
+differs is never resumed (checkpointing.ConfigMismatch).
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import json
+import os
+import shutil
+import sys
+from typing import Any
+
+import ml_collections
+
+from cttp_jax import io_util
+from cttp_jax import provenance
+
+RECORD_FILE = "provenance.json"
+STALE_SUFFIX = ".stale"
+
+
+def read(workdir: str) -> dict[str, Any] | None:
+  path = os.path.join(workdir, RECORD_FILE)
+  if not os.path.exists(path):
+    return None
+  with open(path) as f:
+    return json.load(f)
+
+
+def write(workdir: str) -> None:
+  """Records this process's code in `workdir` (first start) or appends it (a resume by
+  other code). Called by the training loop once the run's checkpoints are checked."""
+  code, record = provenance.code_identity(), read(workdir)
+  if record is None:
+    record = {"code": code, "machine": provenance.machine(),
+              "created_utc": provenance.header()["written_utc"], "resumed_by": []}
+  elif provenance.same_code(record.get("code"), code) or any(
+      provenance.same_code(r, code) for r in record.get("resumed_by", [])):
+    return
+  else:
+    record.setdefault("resumed_by", []).append(code)
+  io_util.write_json_atomic(os.path.join(workdir, RECORD_FILE), record)
+
+
+def has_checkpoints(workdir: str) -> bool:
+  ckpt = os.path.join(workdir, "checkpoints")
+  return os.path.isdir(ckpt) and any(name.isdigit() for name in os.listdir(ckpt))
+
+
+def config_differences(workdir: str, config: ml_collections.ConfigDict) -> list[str]:
+  """The training-relevant keys where the run's saved config.json and `config` differ."""
+  from cttp_jax import checkpointing  # pylint: disable=g-import-not-at-top  (orbax)
+  from cttp_jax import metrics_writer  # pylint: disable=g-import-not-at-top
+  path = os.path.join(workdir, metrics_writer.CONFIG_FILE)
+  if not os.path.exists(path):
+    return []
+  with open(path) as f:
+    saved = json.load(f)
+  try:
+    checkpointing.check_same_config(workdir, saved, config)
+  except checkpointing.ConfigMismatch as e:
+    return str(e).split("Differences (saved -> now): ", 1)[-1].split("; ")
+  return []
+
+
+@dataclasses.dataclass(frozen=True)
+class Staleness:
+  code: str | None = None    # Why the code differs, or None.
+  config: list[str] = dataclasses.field(default_factory=list)  # Differing keys.
+
+  @property
+  def stale(self) -> bool:
+    return bool(self.code or self.config)
+
+  def describe(self) -> str:
+    parts = ([self.code] if self.code else []) + (
+        [f"config differs ({'; '.join(self.config)})"] if self.config else [])
+    return "; ".join(parts)
+
+
+def staleness(workdir: str, config: ml_collections.ConfigDict | None = None) -> Staleness:
+  """How the run in `workdir` differs from this process's code and `config`."""
+  if not has_checkpoints(workdir):
+    return Staleness()
+  record = read(workdir)
+  code = provenance.code_identity()
+  reason = None
+  if record is None:
+    reason = "trained by code of unknown identity (no provenance.json)"
+  else:
+    trained = [record.get("code")] + list(record.get("resumed_by", []))
+    if not any(provenance.same_code(c, code) for c in trained):
+      reason = (f"trained by {provenance.describe_code(record.get('code'))}; this is "
+                f"{provenance.describe_code(code)}")
+  return Staleness(reason, config_differences(workdir, config) if config is not None else [])
+
+
+def set_aside(workdir: str) -> str:
+  """Moves a stale run to `<workdir>.stale` (replacing an older one); returns the new path."""
+  target = workdir.rstrip(os.sep) + STALE_SUFFIX
+  if os.path.exists(target):
+    shutil.rmtree(target)
+  os.replace(workdir, target)
+  return target
+
+
+def prepare(workdir: str, config: ml_collections.ConfigDict, reuse_stale: bool = False,
+            prog: str = "cttp") -> Staleness:
+  """Before training in `workdir`: sets a stale run aside (says so on stderr) so that
+  it is trained afresh, or with `reuse_stale` keeps one stale by its code only.
+  Returns the run's staleness as found (a reused stale run's, for the report)."""
+  if not has_checkpoints(workdir):
+    return Staleness()
+  from cttp_jax import workdir_lock  # pylint: disable=g-import-not-at-top
+  with workdir_lock.hold(workdir):  # Never set aside a run another process is training.
+    return _prepare_unlocked(workdir, config, reuse_stale, prog)
+
+
+def _prepare_unlocked(workdir, config, reuse_stale, prog) -> Staleness:
+  found = staleness(workdir, config)
+  if not found.stale:
+    return found
+  if reuse_stale and not found.config:
+    sys.stderr.write(f"{prog}: warning: reusing the stale run {workdir} (--reuse-stale): "
+                     f"{found.describe()}\n")
+    return found
+  moved = set_aside(workdir)
+  sys.stderr.write(f"{prog}: retraining {workdir}: {found.describe()}. The old run is kept in "
+                   f"{moved}; pass --reuse-stale to keep using runs of other code.\n")
+  return Staleness()
