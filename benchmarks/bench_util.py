@@ -4,10 +4,8 @@ from __future__ import annotations
 
 import argparse
 import os
-import platform
 import resource
 import statistics
-import subprocess
 import time
 from typing import Any, Callable
 
@@ -58,21 +56,19 @@ def peak_rss_mb() -> float:
 
 
 def machine_info() -> dict:
-  """CPU model, core count and library versions, for the docs."""
-  model = platform.processor()
-  try:
-    for line in subprocess.run(["lscpu"], capture_output=True, text=True).stdout.splitlines():
-      if line.startswith("Model name:"):
-        model = line.split(":", 1)[1].strip()
-  except OSError:
-    pass
+  """CPU model, its vector / matrix extensions (cttp_jax/provenance.py), core count and
+  library versions, printed beside every figure (numbers differ between CPU kinds)."""
+  from cttp_jax import provenance  # pylint: disable=g-import-not-at-top
   versions = {}
   for mod in ("jax", "jaxlib", "flax", "torch", "numpy"):
     try:
       versions[mod] = __import__(mod).__version__
     except ImportError:
       pass
-  return {"cpu": model, "cores": os.cpu_count(), "versions": versions}
+  m = provenance.machine()
+  return {"cpu": m["cpu"], "vector_extensions": m["vector_extensions"],
+          "isa_class": provenance.isa_class(m), "cores": m["cores"], "versions": versions,
+          "described": provenance.describe_machine(m)}
 
 
 def summarise(results: dict[str, list[dict]], reference: str | None,

@@ -27,6 +27,7 @@ import ml_collections
 from cttp_jax import io_util
 from cttp_jax import timing
 from cttp_jax import train
+from cttp_jax.data import dataset as dataset_lib
 from cttp_jax.evaluation import evaluate
 from cttp_jax.evaluation import registry
 from cttp_jax.evaluation import tsne
@@ -112,6 +113,7 @@ def main(argv=None) -> None:
                       help="scale the learning rate with batch / reference batch: none (the "
                            "authors', default), sqrt or linear")
   common.add_seeds_together_flag(parser)
+  common.add_jobs_flag(parser)
   args = parser.parse_args(argv)
   sweep = common.load_preset("sweep", args.preset, "cttp-sweep")
   if args.schedule:
@@ -124,6 +126,18 @@ def main(argv=None) -> None:
     sweep.seeds_together = args.seeds_together
   with timing.record() as timer:
     _sweep(args, sweep, timer)
+
+
+def _train_and_evaluate_one(sweep, data_dir: str, workdir: str, bs: int, seed: int) -> None:
+  """One run, trained and evaluated into its directory (a --jobs worker's task; the
+  sweep then reads its cached results)."""
+  ds = dataset_lib.open_dataset(data_dir)
+  num_train = ds.num_examples("train")
+  config = run_config(sweep, ds.directory, bs, seed, num_train)
+  run_dir = os.path.join(workdir, "runs", run_name(sweep, bs, seed))
+  common.train_run(config, run_dir, sweep.get("reuse_stale", False))
+  common.evaluate_run(run_dir, ds, config, bn_modes=sweep.bn_modes,
+                      other_mode_evals=sweep.other_mode_evals)
 
 
 def _train_and_evaluate(sweep, ds, workdir: str, bs: int, seeds, start: float):
@@ -157,6 +171,18 @@ def _sweep(args, sweep, timer: timing.PhaseTimer) -> None:
   num_train = ds.num_examples("train")
   print(f"[sweep] dataset {ds.directory}: {num_train} train pairs "
         f"({time.perf_counter() - start:.0f} s)", flush=True)
+  if args.jobs > 1:
+    if sweep.get("seeds_together", False):
+      raise SystemExit("cttp-sweep: error: --jobs and --seeds-together cannot be combined")
+    too_large = [bs for bs in batch_sizes if bs > num_train]
+    if too_large:
+      raise SystemExit(f"cttp-sweep: error: batch size {too_large[0]} exceeds the {num_train} "
+                       "train pairs")
+    with timing.phase(f"runs side by side (--jobs {args.jobs})"):
+      # The longest runs (smallest batches: most steps) first, so no worker idles at the end.
+      common.in_workers(_train_and_evaluate_one, [(sweep, ds.directory, workdir, bs, seed)
+                                                  for bs in sorted(batch_sizes) for seed in seeds],
+                        args.jobs)
   summaries, steps, tsne_panels, run_dirs = {}, {}, [], {}
   for bs in batch_sizes:
     summaries[bs], run_dirs[bs], steps[bs] = _train_and_evaluate(sweep, ds, workdir, bs, seeds,

@@ -208,3 +208,38 @@ def provenance_markdown(head: dict[str, Any]) -> str:
     text += ("\n\n**Stale runs kept (--reuse-stale): their figures come from other code.**\n\n"
              + "\n".join(f"- `{run}`: {why}" for run, why in sorted(stale.items())))
   return text
+
+
+def add_jobs_flag(parser: argparse.ArgumentParser) -> None:
+  parser.add_argument("--jobs", type=int, default=1,
+                      help="train and evaluate this many runs side by side, each process "
+                           "pinned to its own share of the cores (docs/performance.md); "
+                           "default 1: one run at a time on every core")
+
+
+def _pin_worker(counter, jobs: int) -> None:
+  """Gives worker i of `jobs` its own share of this process's cores, before JAX starts
+  (XLA sizes its thread pools by the cores the process may run on)."""
+  with counter.get_lock():
+    index = counter.value
+    counter.value += 1
+  cores = sorted(os.sched_getaffinity(0))
+  share = max(1, len(cores) // jobs)
+  mine = cores[(index % jobs) * share:(index % jobs + 1) * share] or cores
+  os.sched_setaffinity(0, mine)
+
+
+def in_workers(fn, tasks: Sequence[tuple], jobs: int) -> list:
+  """[fn(*task) for task in tasks], in `jobs` fresh processes side by side (each pinned
+  to its share of the cores), in order; raises the first task's error."""
+  import concurrent.futures  # pylint: disable=g-import-not-at-top
+  import multiprocessing  # pylint: disable=g-import-not-at-top
+  if jobs <= 1 or len(tasks) <= 1:
+    return [fn(*task) for task in tasks]
+  context = multiprocessing.get_context("spawn")  # No JAX state is forked.
+  counter = context.Value("i", 0)
+  with concurrent.futures.ProcessPoolExecutor(min(jobs, len(tasks)), mp_context=context,
+                                              initializer=_pin_worker,
+                                              initargs=(counter, jobs)) as pool:
+    futures = [pool.submit(fn, *task) for task in tasks]
+    return [f.result() for f in futures]

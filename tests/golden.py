@@ -35,9 +35,19 @@ COARSE_PERCENT_POINTS = 15.0
 COARSE_RELATIVE = 0.05
 
 
+# What names the code, the machine or a path rather than a figure.
+_IDENTITY_KEYS = ("code", "inputs", "encoder", "provenance", "dataset", "runs", "workdir")
+
+
+def _kept(key: str, value: Any) -> bool:
+  if key in _TIMING_KEYS or key in _IDENTITY_KEYS or key.endswith("_s"):
+    return False
+  return not (isinstance(value, str) and os.path.isabs(value))  # A path of this machine.
+
+
 def _strip(x: Any) -> Any:
   if isinstance(x, dict):
-    return {k: _strip(v) for k, v in x.items() if k not in _TIMING_KEYS}
+    return {k: _strip(v) for k, v in x.items() if _kept(k, v)}
   if isinstance(x, (list, tuple)):
     return [_strip(v) for v in x]
   return x

@@ -8,6 +8,7 @@ import os
 import numpy as np
 import pytest
 
+from tests import golden
 from cttp_jax.configs import tiny
 from cttp_jax.evaluation import encoders
 from experiments import baselines
@@ -36,6 +37,9 @@ def test_tiny_baselines_report(tiny_dataset_dir, tmp_path):
   mean = saved["mean_over_seeds"]["classification"]["ResNet RI (recalibrated BN)"]
   assert mean["bn_stats"] == "recalibrated" and len(mean["unseen_grasps"]["within_ci95"]) == 2
   assert "ImageNet PT" in saved["skipped"]
+  golden.check("tiny_baselines", golden.figures(
+      saved["mean_over_seeds"], [os.path.join(workdir, "seed42", n) for n in (
+          "cttp", "t3_mae", "t3_class", "t3_pose")]))
   classification = open(os.path.join(workdir, "baselines_classification.md")).read()
   pose = open(os.path.join(workdir, "baselines_pose_unseen_grasps.md")).read()
   # The fairness rule: each label-pretrained T3 is judged on the other task only.

@@ -188,3 +188,14 @@ def test_cli_exports_a_run_and_load_encoder_reads_it(tiny_trained_run, tmp_path,
   with pytest.raises(SystemExit):
     export_cli.main(["--run", tiny_trained_run, "--format", "torch", "--out", out])
   assert "--overwrite" in capsys.readouterr().err
+
+
+def test_both_formats_of_one_run_sit_side_by_side(tiny_trained_run, tmp_path):
+  """One sidecar per export file, named from the whole file name (enc.pt.json and
+  enc.safetensors.json): the second export needs no --overwrite."""
+  for fmt, name in (("torch", "enc.pt"), ("safetensors", "enc.safetensors")):
+    export_cli.main(["--run", tiny_trained_run, "--format", fmt, "--out", str(tmp_path / name)])
+  assert sorted(os.listdir(tmp_path)) == ["enc.pt", "enc.pt.json", "enc.safetensors",
+                                          "enc.safetensors.json"]
+  for name in ("enc.pt", "enc.safetensors"):
+    assert torch_resnet.read_export(str(tmp_path / name))[0]["format"] == export_lib.FORMAT_NAME

@@ -9,6 +9,7 @@ import shutil
 
 import pytest
 
+from tests import golden
 from cttp_jax import metrics_writer
 from cttp_jax import train
 from experiments import common
@@ -109,6 +110,8 @@ def test_tiny_ablation_end_to_end_and_resumes(tiny_dataset_dir, tmp_path):
   with open(os.path.join(workdir, "ablation_results.json")) as f:
     results = json.load(f)
   assert len(results["per_run"]) == len(_preset().variants)
+  golden.check("tiny_ablation", golden.figures(
+      results["per_run"], [d for dirs in results["meta"]["runs"].values() for d in dirs]))
   assert results["per_run"]["gradcache_64_bn_16"][0]["bn_batch"] == 16
   assert results["per_run"]["negatives_30_at_32"][0]["negatives"] == 30
   assert set(results["verdicts"]["unseen_grasps"]) == {

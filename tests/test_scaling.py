@@ -8,6 +8,7 @@ import os
 import numpy as np
 import pytest
 
+from tests import golden
 from experiments import scaling
 
 
@@ -37,6 +38,8 @@ def test_tiny_study_end_to_end(tmp_path):
   """Both tiny variants train, log curves, are evaluated, and land in the report."""
   scaling.main(["--preset", "tiny", "--workdir", str(tmp_path)])
   rows = json.load(open(tmp_path / "scaling_results.json"))["rows"]
+  golden.check("tiny_scaling", golden.figures(
+      rows, [str(tmp_path / "runs" / name) for name in ("reference", "supervised_both")]))
   assert [r["name"] for r in rows] == ["reference", "supervised_both", "raw_pixels"]
   assert rows[2]["objective"] == "none (raw pixels)" and rows[2]["pairs_seen"] == 0
   rows_trained = rows[:2]

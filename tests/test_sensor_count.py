@@ -8,6 +8,7 @@ import os
 
 import pytest
 
+from tests import golden
 from experiments import common
 from experiments import sensor_count
 from experiments import sensor_count_report as report
@@ -68,6 +69,8 @@ def test_tiny_study_runs_end_to_end(tiny3_dataset_dir, tmp_path):
   with open(os.path.join(workdir, "sensor_count_results.json")) as f:
     found = json.load(f)
   assert set(found["per_run"]) == {"bubble_gelslim", "all_three", "digit_bridge"}
+  golden.check("tiny_sensor_count", golden.figures(
+      found["per_run"], [d for dirs in found["meta"]["runs"].values() for d in dirs]))
   runs = found["per_run"]
   # Same images encoded: 3/2 the steps for the two-sensor model.
   assert runs["bubble_gelslim"][0]["images_encoded"] == pytest.approx(
