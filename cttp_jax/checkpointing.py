@@ -19,6 +19,7 @@ import ml_collections
 import orbax.checkpoint as ocp
 
 from cttp_jax import metrics_writer
+from cttp_jax.configs import common as config_defaults
 
 ITEMS = ("state", "data", "config")
 # Config sections of evaluation only: they change neither training nor features,
@@ -27,7 +28,11 @@ EVAL_KEYS = ("evals", "eval_batch_size", "eval", "train_evals")
 # Fields added to the configs after runs were saved without them, with the value
 # that keeps the step those runs took; a saved config lacking one had that value.
 ADDED_FIELDS = {"loss.num_negatives": 0, "loss.init_bias": -10.0, "train.chunk_size": 0,
-                "data.cache_dtype": "float32", "train.chunk_loop": "auto", "loss.pairs": ""}
+                "data.cache_dtype": "float32", "train.chunk_loop": "auto", "loss.pairs": "",
+                "loss.hard_negative_beta": 0.0, "loss.debias_tau_plus": 0.0,
+                "loss.ifm_epsilon": 0.0, "loss.ifm_alpha": 1.0,
+                "data.sampler": config_defaults.SAMPLER_DEFAULTS,
+                "data.view_augment": config_defaults.VIEW_AUGMENT_DEFAULTS}
 # What every saved checkpoint holds (orbax 0.12): its commit marker and step
 # metadata, each item's commit marker, and the state's tree metadata and index.
 COMMIT_FILE = "commit_success.txt"

@@ -93,7 +93,61 @@ def _pairs_or_all(pairs, k: int) -> np.ndarray:
   return pairs
 
 
-def multi_sensor_nt_xent(z, temperature, keep=None, pairs=None):
+# NT-Xent's variants against easy shortcut features (config.loss; 0 / 1: the plain loss):
+# hard-negative reweighting and debiasing (Robinson et al., ICLR 2021: beta, tau_plus)
+# and implicit feature modification (Robinson et al., NeurIPS 2021: epsilon, alpha).
+HARD_NEGATIVE_DEFAULTS = {'hard_negative_beta': 0.0, 'debias_tau_plus': 0.0,
+                          'ifm_epsilon': 0.0, 'ifm_alpha': 1.0}
+
+
+def check_hard_negatives(name: str, hard_negative_beta: float = 0.0, debias_tau_plus: float = 0.0,
+                         ifm_epsilon: float = 0.0, ifm_alpha: float = 1.0) -> None:
+  """Raises ValueError naming the config.loss key out of range, or set on a loss
+  other than nt_xent."""
+  ranges = {'hard_negative_beta': (hard_negative_beta, 0.0, 10.0),
+            'debias_tau_plus': (debias_tau_plus, 0.0, 0.99),
+            'ifm_epsilon': (ifm_epsilon, 0.0, 1.0), 'ifm_alpha': (ifm_alpha, 0.0, 10.0)}
+  for key, (value, low, high) in ranges.items():
+    if not low <= value <= high:
+      raise ValueError(f'config.loss.{key} must be in [{low}, {high}], got {value}')
+  if name != 'nt_xent' and (hard_negative_beta or debias_tau_plus or ifm_epsilon):
+    raise ValueError(f'config.loss.hard_negative_beta, debias_tau_plus and ifm_epsilon apply '
+                     f'to nt_xent only; config.loss.name is {name!r}')
+
+
+def _nt_xent_terms(logits, positive, negative, temperature, beta: float, tau_plus: float):
+  """-log(exp(l_ap) / (sum_p' exp(l_ap') + Ng_a)) per (anchor a, positive p), with
+  Robinson et al.'s negative term Ng_a: the M negatives' exp(l) weighted by
+  exp(beta * l) / mean exp(beta * l), debiased by tau_plus and clamped at M e^{-1/t}.
+  beta = tau_plus = 0 gives sum_j exp(l_aj): NT-Xent's denominator. Row-shifted by
+  the row's largest candidate logit, so no exp overflows."""
+  inv_t = 1.0 / jnp.asarray(temperature, jnp.float32)
+  candidate = positive | negative
+  top = jnp.max(jnp.where(candidate, logits, _MASK), axis=-1, keepdims=True)
+  shifted = logits - top
+  neg_exp = jnp.where(negative, jnp.exp(shifted), 0.0)
+  pos_exp = jnp.where(positive, jnp.exp(shifted), 0.0)
+  m = jnp.sum(negative, axis=-1, keepdims=True).astype(jnp.float32)
+  if beta:
+    neg_top = jnp.max(jnp.where(negative, logits, _MASK), axis=-1, keepdims=True)
+    importance = jnp.where(negative, jnp.exp(beta * (logits - neg_top)), 0.0)
+    weighted = jnp.sum(importance * neg_exp, -1, keepdims=True) / (
+        jnp.sum(importance, -1, keepdims=True) / jnp.maximum(m, 1.0))
+  else:
+    weighted = jnp.sum(neg_exp, -1, keepdims=True)
+  if tau_plus:
+    # Per positive p: (-tau+ M exp(l_ap) + weighted) / (1 - tau+), at least M e^{-1/t}.
+    ng = (weighted - tau_plus * m * jnp.exp(shifted)) / (1.0 - tau_plus)
+    ng = jnp.maximum(ng, m * jnp.exp(-inv_t - top))
+  else:
+    ng = jnp.broadcast_to(weighted, logits.shape)
+  denominator = jnp.sum(pos_exp, -1, keepdims=True) + ng
+  return jnp.log(denominator) - shifted  # Read at the positives only.
+
+
+def multi_sensor_nt_xent(z, temperature, keep=None, pairs=None, *, hard_negative_beta: float = 0.0,
+                         debias_tau_plus: float = 0.0, ifm_epsilon: float = 0.0,
+                         ifm_alpha: float = 1.0):
   """NT-Xent for K >= 2 sensors; equals `nt_xent` for K = 2.
 
   Anchors are all N*K embeddings. For anchor a and each of its K-1 positives p
@@ -108,6 +162,16 @@ def multi_sensor_nt_xent(z, temperature, keep=None, pairs=None):
   left out is never compared, as positive or negative (the DIGIT-as-bridge
   study). Anchors of a sensor in no pair are left out of the mean. All pairs
   give the loss above exactly.
+
+  Against shortcut features (HARD_NEGATIVE_DEFAULTS; the defaults give the loss
+  above exactly): `hard_negative_beta` > 0 weights each anchor's negatives by
+  exp(beta * logit), so the hardest count most, and `debias_tau_plus` > 0 removes
+  the expected share of same-class pairs among them (Robinson et al. 2021, HCL;
+  the other positives stay in the denominator, as in the plain loss).
+  `ifm_epsilon` > 0 adds `ifm_alpha` times the loss on cosine similarities moved
+  adversarially by epsilon (positives - epsilon, negatives + epsilon: implicit
+  feature modification, Robinson et al. 2021), which the features shared most
+  easily cannot satisfy alone.
   """
   _check_multi(z)
   n, k, _ = z.shape
@@ -122,11 +186,25 @@ def multi_sensor_nt_xent(z, temperature, keep=None, pairs=None):
   candidate = jnp.where(same_example, linked, linked | same_sensor)
   if keep is not None:
     candidate = candidate & (positive | keep)
-  log_p = jax.nn.log_softmax(jnp.where(candidate, logits, _MASK), axis=-1)
   num_positives = jnp.sum(positive, axis=-1)
-  per_anchor = jnp.sum(jnp.where(positive, log_p, 0.0), axis=-1) / jnp.maximum(num_positives, 1)
   has_positive = num_positives > 0
-  return -jnp.sum(jnp.where(has_positive, per_anchor, 0.0)) / jnp.sum(has_positive)
+
+  def mean_over_anchors(terms):
+    per_anchor = jnp.sum(jnp.where(positive, terms, 0.0), axis=-1) / jnp.maximum(num_positives, 1)
+    return jnp.sum(jnp.where(has_positive, per_anchor, 0.0)) / jnp.sum(has_positive)
+
+  if not (hard_negative_beta or debias_tau_plus or ifm_epsilon):
+    log_p = jax.nn.log_softmax(jnp.where(candidate, logits, _MASK), axis=-1)
+    return mean_over_anchors(-log_p)
+  negative = candidate & ~positive
+  loss = mean_over_anchors(_nt_xent_terms(logits, positive, negative, temperature,
+                                          hard_negative_beta, debias_tau_plus))
+  if ifm_epsilon:
+    moved = logits + jnp.where(positive, -ifm_epsilon, ifm_epsilon) / jnp.asarray(
+        temperature, jnp.float32)
+    loss = loss + ifm_alpha * mean_over_anchors(_nt_xent_terms(
+        moved, positive, negative, temperature, hard_negative_beta, debias_tau_plus))
+  return loss
 
 
 def _cross_logits(z, temperature):
@@ -216,11 +294,13 @@ def _check_name(name: str) -> None:
 
 
 def contrastive_loss(name: str, z, temperature, *, bias=0.0, num_negatives: int = 0, rng=None,
-                     pairs=None):
+                     pairs=None, **hard_negatives):
   """Dispatch by config name; z is [N, K, D]. `bias` is the sigmoid loss's logit bias.
   num_negatives > 0 keeps that many random negatives per anchor (drawn with `rng`).
-  `pairs` ([K, K] bool, `pair_mask`; None: all) restricts the sensor pairs aligned."""
+  `pairs` ([K, K] bool, `pair_mask`; None: all) restricts the sensor pairs aligned.
+  `hard_negatives`: NT-Xent's variants (HARD_NEGATIVE_DEFAULTS' keys)."""
   _check_name(name)
+  check_hard_negatives(name, **hard_negatives)
   n, k = z.shape[0], z.shape[1]
   keep = None
   if num_negatives and pairs is not None:
@@ -232,7 +312,7 @@ def contrastive_loss(name: str, z, temperature, *, bias=0.0, num_negatives: int 
       raise ValueError('negative subsampling (num_negatives > 0) needs an rng')
     keep = negatives_kept(name, rng, n, k, num_negatives)
   if name == 'nt_xent':
-    return multi_sensor_nt_xent(z, temperature, keep, pairs)
+    return multi_sensor_nt_xent(z, temperature, keep, pairs, **hard_negatives)
   if name == 'clip_infonce':
     return multi_sensor_clip_infonce(z, temperature, keep, pairs)
   return multi_sensor_sigmoid(z, temperature, bias, keep, pairs)

@@ -30,6 +30,7 @@ from cttp_jax import workdir_lock
 from cttp_jax.data import dataset as dataset_lib
 from cttp_jax.data import pipeline
 from cttp_jax.data import preprocess as preprocess_lib
+from cttp_jax.data import samplers
 from cttp_jax.models import cttp as cttp_lib
 from cttp_jax.models import resnet as resnet_lib
 # The shared sharding helpers, under the names callers of this module use.
@@ -129,7 +130,8 @@ def init_state(model: cttp_lib.CTTPModel, tx: optax.GradientTransformation,
 def loss_and_grads(state: TrainState, batch: Mapping[str, jax.Array], rng: jax.Array, *,
                    model: cttp_lib.CTTPModel, loss_name: str,
                    supervised_sensors: tuple[str, ...] = (), num_negatives: int = 0,
-                   chunk_size: int = 0, chunk_loop: str = "auto", pairs: str = ""):
+                   chunk_size: int = 0, chunk_loop: str = "auto", pairs: str = "",
+                   hard_negatives: tuple = ()):
   """((loss, temperature, z, new batch_stats), gradient w.r.t. the parameters) of a step.
 
   Contrastive, or with loss_name losses.SUPERVISED the head's outputs are tool
@@ -139,6 +141,8 @@ def loss_and_grads(state: TrainState, batch: Mapping[str, jax.Array], rng: jax.A
   chunk) with the full loss's exact gradient (cttp_jax/gradcache.py), the chunks
   in a while loop or unrolled (`chunk_loop`, gradcache.resolve_loop). `pairs`
   (config.loss.pairs, losses.pair_mask) restricts the sensor pairs aligned.
+  `hard_negatives` ((name, value) pairs of losses.HARD_NEGATIVE_DEFAULTS) reweights
+  NT-Xent's negatives or adds its IFM term.
   """
   inputs = {s: batch[s] for s in model.sensors}
   pair_mask = losses.pair_mask(model.sensors, pairs)
@@ -154,7 +158,7 @@ def loss_and_grads(state: TrainState, batch: Mapping[str, jax.Array], rng: jax.A
       return losses.tool_cross_entropy(z, batch["tool"], weights), temperature
     return losses.contrastive_loss(loss_name, z, temperature, bias=bias,
                                    num_negatives=num_negatives, rng=rng,
-                                   pairs=pair_mask), temperature
+                                   pairs=pair_mask, **dict(hard_negatives)), temperature
 
   if chunk_size:
     return gradcache.value_and_grad(embed, loss_of, state.params, state.batch_stats, inputs,
@@ -243,13 +247,19 @@ def cached_step(config: ml_collections.ConfigDict, step, mesh: Mesh, compile_fn)
   return _STEPS[key]
 
 
+def hard_negative_options(config: ml_collections.ConfigDict) -> dict[str, float]:
+  """The NT-Xent variants' settings (losses.multi_sensor_nt_xent); absent: the plain loss."""
+  return {k: float(config.loss.get(k, default)) for k, default in losses.HARD_NEGATIVE_DEFAULTS.items()}
+
+
 def step_options(config: ml_collections.ConfigDict) -> dict[str, Any]:
   """train_step's optional behaviours; fields absent from a config (all runs made
   before them) keep the plain step, so those runs still resume."""
   return {"num_negatives": config.loss.get("num_negatives", 0),
           "chunk_size": config.train.get("chunk_size", 0),
           "chunk_loop": config.train.get("chunk_loop", "auto"),
-          "pairs": config.loss.get("pairs", "")}
+          "pairs": config.loss.get("pairs", ""),
+          "hard_negatives": tuple(sorted(hard_negative_options(config).items()))}
 
 
 def total_steps(config: ml_collections.ConfigDict, num_train_examples: int | None = None) -> int:
@@ -307,7 +317,10 @@ def input_config(config: ml_collections.ConfigDict) -> pipeline.InputConfig:
                               global_batch_size=config.train.global_batch_size,
                               seed=config.seed, augment=d.augment, cache=d.cache,
                               cache_dtype=d.get("cache_dtype", "float32"),
-                              num_threads=d.num_threads, prefetch=d.prefetch)
+                              num_threads=d.num_threads, prefetch=d.prefetch,
+                              sampler=samplers.SamplerConfig.from_config(d.get("sampler")),
+                              view_augment=tuple(sorted(preprocess_lib.check_view_augment(
+                                  d.get("view_augment")).items())))
 
 
 def periodic_evals(config: ml_collections.ConfigDict, ds: dataset_lib.PairedDataset,
@@ -385,6 +398,9 @@ def check_config(config: ml_collections.ConfigDict) -> None:
     raise ValueError(f"config.model.encoder.name must be one of "
                      f"{', '.join(resnet_lib.ARCHITECTURES)}, got {model.encoder.get('name')!r}")
   _dtype(model.get("dtype", "float32"))
+  samplers.SamplerConfig.from_config(config.data.get("sampler"))  # Errors name the key.
+  preprocess_lib.check_view_augment(config.data.get("view_augment"))
+  losses.check_hard_negatives(loss.name, **hard_negative_options(config))
   options = step_options(config)
   if loss.name != losses.SUPERVISED:
     losses.check_num_negatives(loss.name, options["num_negatives"],

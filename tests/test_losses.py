@@ -366,3 +366,65 @@ def test_temperature_and_bias_gradients_match_numpy_finite_differences(name):
   np.testing.assert_allclose(grad_t, numeric_t, rtol=1e-3)
   np.testing.assert_allclose(grad_b, numeric_b, atol=1e-6 if name != 'sigmoid' else 0, rtol=1e-3)
   assert (name == 'sigmoid') == (abs(numeric_b) > 1e-3)  # Only the sigmoid loss has a bias.
+
+
+# ---- Hard negatives (Robinson et al., ICLR 2021) and IFM (NeurIPS 2021) ----
+
+def ref_hard_nt_xent(z, t, beta=0.0, tau_plus=0.0, eps=0.0, alpha=1.0):
+  """Written out from the papers' formulas, per anchor and positive, in float64:
+  Ng = max((-tau+ M pos + sum_j w_j neg_j) / (1 - tau+), M e^{-1/t}) with
+  w_j = exp(beta s_j / t) / mean_j exp(beta s_j / t); loss -log(pos / (sum pos + Ng));
+  IFM adds alpha times the same with s_pos - eps and s_neg + eps."""
+  z = _unit(z)
+  n, k, _ = z.shape
+
+  def one(shift):
+    anchors = []
+    for i, p in itertools.product(range(n), range(k)):
+      sims = {(j, q): z[i, p] @ z[j, q] for j in range(n) for q in range(k) if (j, q) != (i, p)}
+      pos = {q: np.exp((sims[(i, q)] - shift) / t) for q in range(k) if q != p}
+      negs = np.array([np.exp((s + shift) / t) for (j, _), s in sims.items() if j != i])
+      m = len(negs)
+      imp = negs ** beta
+      weighted = np.sum(imp * negs) / np.mean(imp)
+      terms = []
+      for q, pq in pos.items():
+        ng = max((-tau_plus * m * pq + weighted) / (1 - tau_plus), m * np.exp(-1 / t))
+        terms.append(-np.log(pq / (sum(pos.values()) + ng)))
+      anchors.append(np.mean(terms))
+    return np.mean(anchors)
+
+  return one(0.0) + (alpha * one(eps) if eps else 0.0)
+
+
+@pytest.mark.parametrize('n,k,t,beta,tau_plus,eps,alpha', [
+    (6, 2, 0.5, 1.0, 0.0, 0.0, 1.0), (6, 2, 0.5, 0.0, 0.1, 0.0, 1.0),
+    (5, 2, 0.1, 2.0, 0.1, 0.0, 1.0), (4, 3, 0.2, 0.5, 0.05, 0.0, 1.0),
+    (6, 2, 0.5, 0.0, 0.0, 0.1, 1.0), (5, 3, 0.1, 1.0, 0.1, 0.05, 0.5),
+    (8, 2, 0.05, 1.0, 0.0, 0.0, 1.0)])
+def test_hard_negative_and_ifm_losses_match_numpy(n, k, t, beta, tau_plus, eps, alpha):
+  z = _random((n, k, 8), 3)
+  got = losses.contrastive_loss('nt_xent', jnp.asarray(z), t, hard_negative_beta=beta,
+                                debias_tau_plus=tau_plus, ifm_epsilon=eps, ifm_alpha=alpha)
+  np.testing.assert_allclose(float(got), ref_hard_nt_xent(z, t, beta, tau_plus, eps, alpha),
+                             rtol=2e-5)
+
+
+def test_hard_negative_defaults_are_the_plain_loss_and_the_limits_hold():
+  z = _random((6, 2, 8), 4)
+  plain = float(losses.contrastive_loss('nt_xent', jnp.asarray(z), 0.5))
+  np.testing.assert_allclose(plain, ref_multi_nt_xent(z, 0.5), rtol=1e-5)
+  # beta = 0 through the reweighted path (a tiny tau_plus) is the plain loss to first order.
+  near = float(losses.contrastive_loss('nt_xent', jnp.asarray(z), 0.5, debias_tau_plus=1e-6))
+  np.testing.assert_allclose(near, plain, rtol=1e-4)
+  with pytest.raises(ValueError, match='config.loss.debias_tau_plus must be in'):
+    losses.contrastive_loss('nt_xent', jnp.asarray(z), 0.5, debias_tau_plus=1.0)
+  with pytest.raises(ValueError, match='apply to nt_xent only'):
+    losses.contrastive_loss('clip_infonce', jnp.asarray(z), 0.5, hard_negative_beta=1.0)
+
+
+def test_hard_negative_loss_has_finite_gradients_at_low_temperature():
+  z = jnp.asarray(_random((8, 2, 8), 5))
+  grad = jax.grad(lambda z: losses.contrastive_loss(
+      'nt_xent', z, 0.05, hard_negative_beta=2.0, debias_tau_plus=0.1, ifm_epsilon=0.1))(z)
+  assert np.all(np.isfinite(np.asarray(grad)))

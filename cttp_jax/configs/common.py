@@ -14,6 +14,12 @@ from cttp_jax import names
 from cttp_jax.configs import loader
 
 
+# The identity levers' settings when off (the paper's): every run made before them had these.
+SAMPLER_DEFAULTS = {"name": "random", "group_size": 8, "mix": 0.0, "bin_y_mm": 1.0,
+                    "bin_z_mm": 1.0, "bin_theta_deg": 1.0}
+VIEW_AUGMENT_DEFAULTS = {"shift": 0.0, "rotate_deg": 0.0, "scale": 0.0}
+
+
 def parse_run_arg(arg: str | None, batch_size: int, **extra) -> ml_collections.ConfigDict:
   """The arguments every training config takes, over that config's batch size,
   plus the config's own (`extra`: name=default)."""
@@ -36,6 +42,13 @@ def base_config() -> ml_collections.ConfigDict:
   c.data.cache_dtype = "float32"
   c.data.num_threads = 2
   c.data.prefetch = 4
+  # Which pairs share a batch (cttp_jax/data/samplers.py): "random" (the authors'),
+  # "pose_grouped" (groups of different tools at one pose bin: conditional negatives)
+  # or "one_finger" (the authors' loaders: batches of one finger).
+  c.data.sampler = ml_collections.ConfigDict(dict(SAMPLER_DEFAULTS))
+  # A random shift (share of the side), rotation (degrees) and scale (share) drawn
+  # separately per sensor (preprocess.IndependentViewAugment); all 0: none, the authors'.
+  c.data.view_augment = ml_collections.ConfigDict(dict(VIEW_AUGMENT_DEFAULTS))
 
   c.model = ml_collections.ConfigDict()
   c.model.encoder = ml_collections.ConfigDict({"name": "resnet50", "width": 64})
@@ -59,6 +72,13 @@ def base_config() -> ml_collections.ConfigDict:
   # (losses.pair_mask; e.g. 'bubble-digit,gelslim-digit', the DIGIT as a bridge).
   c.loss.pairs = ""
   c.loss.init_bias = -10.0  # The sigmoid loss's learnt logit bias starts here (SigLIP's).
+  # NT-Xent against shortcut features (losses.multi_sensor_nt_xent; these values: off):
+  # hard-negative reweighting beta and debiasing tau_plus (Robinson et al. 2021), and
+  # implicit feature modification epsilon, weighted alpha (Robinson et al. 2021).
+  c.loss.hard_negative_beta = 0.0
+  c.loss.debias_tau_plus = 0.0
+  c.loss.ifm_epsilon = 0.0
+  c.loss.ifm_alpha = 1.0
 
   c.optim = ml_collections.ConfigDict()
   c.optim.learning_rate = 3e-4

@@ -20,6 +20,7 @@ from tqdm import tqdm
 from cttp_jax import timing
 from cttp_jax.data import dataset as dataset_lib
 from cttp_jax.data import preprocess as preprocess_lib
+from cttp_jax.data import samplers
 from cttp_jax.data import stats as stats_lib
 
 
@@ -29,6 +30,10 @@ class InputConfig:
   global_batch_size: int
   seed: int = 42
   augment: bool = False
+  # Which pairs share a batch (samplers.SamplerConfig; default: grain's seeded shuffle).
+  sampler: samplers.SamplerConfig = samplers.SamplerConfig()
+  # Independent random shift / rotation / scale per sensor (preprocess.IndependentViewAugment).
+  view_augment: tuple[tuple[str, float], ...] = ()
   cache: bool = True  # Preprocess each example once and keep it in memory.
   cache_dtype: str = "float32"  # How the cache holds images (CACHE_DTYPES).
   num_threads: int = 2
@@ -148,6 +153,22 @@ def preprocessed_split(ds: dataset_lib.PairedDataset, split: str, image_size: in
   return grain.MapDataset.source(ds.source(split)).map(preprocessor(ds, image_size))
 
 
+LABEL_KEYS = ("tool", "finger", "grasp_id", "pose")
+
+
+def split_labels(ds: dataset_lib.PairedDataset, split: str, image_size: int, cache: bool = True,
+                 cache_dtype: str = "float32") -> dict[str, np.ndarray]:
+  """{label: [N] or [N, 3] array} of a split in dataset order (the samplers' input):
+  from the preprocessed cache when there is one, else from the decoded rows."""
+  if cache:
+    arrays = _cached_split(ds, split, image_size, cache_dtype)._arrays  # pylint: disable=protected-access
+    return {k: np.asarray(arrays[k]) for k in LABEL_KEYS}
+  source = ds.source(split)
+  fn = preprocessor(ds, image_size)
+  rows = [fn.map(source[i]) for i in range(len(source))]
+  return {k: np.stack([r[k] for r in rows]) for k in LABEL_KEYS}
+
+
 def _local_batch_size(global_batch_size: int, process_count: int) -> int:
   if global_batch_size % process_count:
     raise ValueError(f"global batch size {global_batch_size} is not divisible by the "
@@ -170,9 +191,21 @@ def train_dataset(ds: dataset_lib.PairedDataset, split: str, config: InputConfig
   if len(mds) < config.global_batch_size:
     raise ValueError(f"split {split!r} has {len(mds)} examples, fewer than one global "
                      f"batch of {config.global_batch_size}")
-  mds = mds.seed(config.seed).shuffle().repeat(num_epochs)
+  if config.sampler.name == "random":
+    mds = mds.seed(config.seed).shuffle().repeat(num_epochs)
+  else:
+    if num_epochs is not None:
+      raise ValueError(f"the {config.sampler.name} sampler repeats forever; num_epochs must be None")
+    labels = split_labels(ds, split, config.image_size, config.cache, config.cache_dtype)
+    samplers.check_groupable(labels, config.sampler, config.global_batch_size,
+                             f"{ds.directory} split {split!r}")
+    mds = samplers.OrderedEpochs(mds.seed(config.seed), labels, config.global_batch_size,
+                                 config.sampler, config.seed)
   if config.augment:
     mds = mds.random_map(preprocess_lib.PairedAugment())
+  view = dict(config.view_augment)
+  if any(view.values()):
+    mds = mds.random_map(preprocess_lib.IndependentViewAugment(**view))
   # Process p takes elements p, p + P, ...: the global batch is the same
   # set of examples whatever the number of processes.
   mds = mds[process_index::process_count]

@@ -188,3 +188,63 @@ class PairedAugment(grain.transforms.RandomMap):
       x = np.rot90(example[key], k, axes=(0, 1))
       out[key] = np.ascontiguousarray(x[:, ::-1] if flip else x)
     return out
+
+
+# Ranges config.data.view_augment accepts: the largest shift (a share of the image
+# side), rotation (degrees either way) and scale change (a share, either way).
+VIEW_AUGMENT_RANGES = {"shift": (0.0, 0.5), "rotate_deg": (0.0, 180.0), "scale": (0.0, 0.5)}
+
+
+def check_view_augment(c: Mapping[str, float] | None) -> dict[str, float]:
+  """config.data.view_augment as floats; raises ValueError naming a key out of range."""
+  c = dict(c or {})
+  unknown = sorted(set(c) - set(VIEW_AUGMENT_RANGES))
+  if unknown:
+    raise ValueError(f"config.data.view_augment has unknown keys {unknown}; known: "
+                     f"{sorted(VIEW_AUGMENT_RANGES)}")
+  out = {}
+  for key, (low, high) in VIEW_AUGMENT_RANGES.items():
+    value = c.get(key, 0.0)
+    if isinstance(value, bool) or not isinstance(value, (int, float)) or not low <= value <= high:
+      raise ValueError(f"config.data.view_augment.{key} must be a number in [{low}, {high}], "
+                       f"got {value!r}")
+    out[key] = float(value)
+  return out
+
+
+def view_transform(size: int, shift: tuple[float, float], rotate_deg: float,
+                   scale: float) -> np.ndarray:
+  """The 2x3 affine matrix (OpenCV's) that rotates by `rotate_deg` and scales by
+  `scale` about the image centre, then shifts by `shift` (a share of the side, x, y)."""
+  centre = ((size - 1) / 2.0, (size - 1) / 2.0)
+  m = cv2.getRotationMatrix2D(centre, rotate_deg, scale)
+  m[:, 2] += np.asarray(shift, np.float64) * size
+  return m
+
+
+@dataclasses.dataclass(frozen=True)
+class IndependentViewAugment(grain.transforms.RandomMap):
+  """A random shift, rotation and scale drawn separately for each sensor's view of a
+  pair (InfoMin: Tian et al. 2020), so the two views no longer agree exactly on the
+  edge's pose and the loss must match them by what else they share.
+
+  Each sensor gets shift ~ U(-shift, shift) per axis (a share of the side), rotation
+  ~ U(-rotate_deg, rotate_deg) and scale 1 + U(-scale, scale); bilinear, the border
+  filled with 0 (the normalised mean). Labels (pose) are untouched: pretraining only.
+  """
+  shift: float = 0.0
+  rotate_deg: float = 0.0
+  scale: float = 0.0
+
+  def random_map(self, example: dict[str, np.ndarray], rng: np.random.Generator):
+    out = dict(example)
+    for key in [k for k in example if k in sensors_lib.REGISTRY]:
+      x = example[key]
+      dx, dy = rng.uniform(-self.shift, self.shift, 2) if self.shift else (0.0, 0.0)
+      angle = rng.uniform(-self.rotate_deg, self.rotate_deg) if self.rotate_deg else 0.0
+      factor = 1.0 + (rng.uniform(-self.scale, self.scale) if self.scale else 0.0)
+      m = view_transform(x.shape[0], (dx, dy), angle, factor)
+      out[key] = cv2.warpAffine(x, m, (x.shape[1], x.shape[0]), flags=cv2.INTER_LINEAR,
+                                borderMode=cv2.BORDER_CONSTANT, borderValue=0).astype(
+                                    np.float32).reshape(x.shape)
+    return out

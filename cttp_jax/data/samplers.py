@@ -1,0 +1,234 @@
+"""Which pairs share a batch: the order of a training epoch, as a pure function.
+
+    order = samplers.epoch_order(labels, batch_size, sampler, seed, epoch)
+
+`config.data.sampler.name` picks one (cttp_jax/configs/common.py):
+  * "random": what the pipeline always did (grain's seeded shuffle); no order here.
+  * "pose_grouped": conditional negatives (Tsai et al. 2021, arXiv 2106.02866).
+    Pairs are binned by pose (finger, and theta / y / z in bins of
+    `bin_theta_deg`, `bin_y_mm`, `bin_z_mm`); each bin's pairs are dealt into
+    groups of up to `group_size` pairs of *different tools*, and batches are
+    filled with whole groups, so a pair's negatives include other tools touched
+    at the same pose: the edge's pose cannot tell them apart, the tool's
+    pattern must. A share `mix` of the pairs is left out of the grouping and
+    fills ordinary random batches, so pose is still learnt.
+  * "one_finger": the authors' loaders (one per finger, run in turn): every
+    batch holds pairs of one finger only.
+The order is a deterministic function of (labels, seed, epoch): a resumed run
+recomputes it, and grain's checkpointed position in the index stream restores
+exactly where it stood. Every pair appears at most once per epoch; an epoch
+holds whole global batches only.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import functools
+import sys
+from typing import Mapping
+
+import grain
+import numpy as np
+
+SAMPLERS = ("random", "pose_grouped", "one_finger")
+BIN_KEYS = ("bin_y_mm", "bin_z_mm", "bin_theta_deg")  # In the order of names.POSE_FIELDS.
+
+
+class SamplerError(ValueError):
+  """The sampler's settings, or the data it is asked to group, cannot work."""
+
+
+@dataclasses.dataclass(frozen=True)
+class SamplerConfig:
+  name: str = "random"
+  group_size: int = 8
+  mix: float = 0.0
+  bin_y_mm: float = 1.0
+  bin_z_mm: float = 1.0
+  bin_theta_deg: float = 1.0
+
+  @classmethod
+  def from_config(cls, c: Mapping | None) -> "SamplerConfig":
+    """From config.data.sampler (a dict or ConfigDict; absent: random)."""
+    if not c:
+      return cls()
+    fields = {f.name for f in dataclasses.fields(cls)}
+    unknown = sorted(set(c) - fields)
+    if unknown:
+      raise SamplerError(f"config.data.sampler has unknown keys {unknown}; known: {sorted(fields)}")
+    out = cls(**{k: c[k] for k in c})
+    out.check()
+    return out
+
+  def check(self) -> None:
+    if self.name not in SAMPLERS:
+      raise SamplerError(f"config.data.sampler.name must be one of {SAMPLERS}, got {self.name!r}")
+    if isinstance(self.group_size, bool) or not isinstance(self.group_size, int) or \
+        self.group_size < 2:
+      raise SamplerError(f"config.data.sampler.group_size must be an integer >= 2, got "
+                         f"{self.group_size!r}")
+    if not 0.0 <= float(self.mix) < 1.0:
+      raise SamplerError(f"config.data.sampler.mix must be in [0, 1), got {self.mix!r}")
+    for key in BIN_KEYS:
+      if not float(getattr(self, key)) > 0:
+        raise SamplerError(f"config.data.sampler.{key} must be > 0, got {getattr(self, key)!r}")
+
+
+def pose_bins(labels: Mapping[str, np.ndarray], sampler: SamplerConfig) -> np.ndarray:
+  """[N] integer bin of each pair: its finger and its pose rounded to the bins."""
+  widths = np.asarray([getattr(sampler, k) for k in BIN_KEYS], np.float64)
+  cells = np.floor(np.asarray(labels["pose"], np.float64) / widths + 0.5).astype(np.int64)
+  keys = np.concatenate([np.asarray(labels["finger"], np.int64)[:, None], cells], axis=1)
+  return np.unique(keys, axis=0, return_inverse=True)[1].reshape(-1)
+
+
+def _deal_groups(members: np.ndarray, tools: np.ndarray, size: int,
+                 rng: np.random.Generator) -> list[np.ndarray]:
+  """One bin's pairs dealt into groups of up to `size` distinct tools; pairs left over
+  once fewer than two tools remain come back as one-pair groups."""
+  by_tool = {}
+  for i in rng.permutation(members):
+    by_tool.setdefault(int(tools[i]), []).append(int(i))
+  groups = []
+  while True:
+    alive = [t for t in by_tool if by_tool[t]]
+    if len(alive) < 2:
+      break
+    chosen = rng.permutation(np.asarray(alive))[:size]
+    groups.append(np.asarray([by_tool[int(t)].pop() for t in chosen]))
+  groups += [np.asarray([i]) for t in by_tool for i in by_tool[t]]
+  return groups
+
+
+def _fill_batches(groups: list[np.ndarray], batch_size: int) -> list[np.ndarray]:
+  """Whole groups packed into batches in the given order; a group that does not fit
+  starts the next batch, and the singles (one-pair groups) fill the gaps."""
+  singles = [g for g in groups if len(g) == 1]
+  multi = [g for g in groups if len(g) > 1]
+  batches, current, filled = [], [], 0
+  for group in multi:
+    if filled + len(group) > batch_size:
+      while filled < batch_size and singles:
+        current.append(singles.pop())
+        filled += 1
+      if filled == batch_size:
+        batches.append(np.concatenate(current))
+      else:  # Not enough singles left to fill it: its pairs join the singles.
+        singles += [np.asarray([i]) for g in current for i in g]
+      current, filled = [], 0
+    current.append(group)
+    filled += len(group)
+  rest = current + singles  # The last groups and every single left: cut into batches.
+  flat = np.concatenate(rest) if rest else np.zeros(0, np.int64)
+  for start in range(0, len(flat) - batch_size + 1, batch_size):
+    batches.append(flat[start:start + batch_size])
+  return [b for b in batches if len(b) == batch_size]
+
+
+def epoch_order(labels: Mapping[str, np.ndarray], batch_size: int, sampler: SamplerConfig,
+                seed: int, epoch: int) -> np.ndarray:
+  """The indices of one epoch, in batch order (a multiple of `batch_size` long)."""
+  n = len(labels["tool"])
+  rng = np.random.default_rng([seed, epoch, 0x5A3F])
+  if sampler.name == "one_finger":
+    fingers = np.asarray(labels["finger"])
+    batches = []
+    for finger in np.unique(fingers):
+      members = rng.permutation(np.flatnonzero(fingers == finger))
+      usable = len(members) - len(members) % batch_size
+      batches += list(members[:usable].reshape(-1, batch_size))
+  elif sampler.name == "pose_grouped":
+    order = rng.permutation(n)
+    num_mixed = int(round(sampler.mix * n))
+    mixed, grouped = order[:num_mixed], order[num_mixed:]
+    bins, tools = pose_bins(labels, sampler), np.asarray(labels["tool"])
+    groups = []
+    for b in np.unique(bins[grouped]):
+      groups += _deal_groups(grouped[bins[grouped] == b], tools, sampler.group_size, rng)
+    groups = [groups[i] for i in rng.permutation(len(groups))]
+    batches = _fill_batches(groups, batch_size)
+    usable = len(mixed) - len(mixed) % batch_size
+    batches += list(mixed[:usable].reshape(-1, batch_size))
+  else:
+    raise SamplerError(f"epoch_order: sampler {sampler.name!r} has no order of its own")
+  if not batches:
+    raise SamplerError(f"the {sampler.name} sampler makes no whole batch of {batch_size} "
+                       f"from {n} pairs")
+  return np.concatenate([batches[i] for i in rng.permutation(len(batches))])
+
+
+def group_stats(labels: Mapping[str, np.ndarray], sampler: SamplerConfig) -> dict[str, float]:
+  """How far a dataset can be grouped: pairs per pose bin, and the share of pairs
+  that fall in a bin with at least two tools (for the error before training)."""
+  bins, tools = pose_bins(labels, sampler), np.asarray(labels["tool"])
+  tools_per_bin = {b: len(np.unique(tools[bins == b])) for b in np.unique(bins)}
+  groupable = np.asarray([tools_per_bin[b] >= 2 for b in bins])
+  return {"bins": len(tools_per_bin), "pairs_per_bin": len(bins) / max(len(tools_per_bin), 1),
+          "groupable_share": float(groupable.mean()) if len(bins) else 0.0,
+          "max_tools_per_bin": max(tools_per_bin.values(), default=0)}
+
+
+def check_groupable(labels: Mapping[str, np.ndarray], sampler: SamplerConfig, batch_size: int,
+                    where: str) -> None:
+  """Raises SamplerError, naming the dataset `where` and the numbers, when the sampler
+  cannot fill its batches from these labels."""
+  n = len(labels.get("tool", ()))
+  if sampler.name == "pose_grouped":
+    if "pose" not in labels or np.asarray(labels["pose"]).ndim != 2:
+      raise SamplerError(f"{where}: the pose_grouped sampler needs a pose label per pair "
+                         "(field 'pose': y_mm, z_mm, theta_deg); this split has none")
+    stats = group_stats(labels, sampler)
+    if stats["groupable_share"] < 0.5:
+      raise SamplerError(
+          f"{where}: the pose_grouped sampler found {stats['bins']} pose bins "
+          f"(bins {sampler.bin_theta_deg} deg, {sampler.bin_y_mm} mm, {sampler.bin_z_mm} mm) "
+          f"holding {stats['pairs_per_bin']:.1f} pairs each; only "
+          f"{100 * stats['groupable_share']:.0f}% of the {n} pairs share a bin with another "
+          "tool (at least 50% needed). Widen config.data.sampler.bin_* or use sampler 'random'")
+  if sampler.name == "one_finger":
+    fingers, counts = np.unique(np.asarray(labels["finger"]), return_counts=True)
+    if counts.max() < batch_size:
+      raise SamplerError(f"{where}: the one_finger sampler needs a batch of {batch_size} "
+                         f"pairs of one finger; the fingers {fingers.tolist()} have "
+                         f"{counts.tolist()} pairs")
+
+
+class OrderedEpochs(grain.MapDataset):
+  """A MapDataset over `parent` whose epoch e is epoch_order(..., e), repeated forever.
+
+  Random access by global index (epoch * epoch_length + position), so grain's
+  iterator state (its position) checkpoints and restores it exactly.
+  """
+
+  def __init__(self, parent: grain.MapDataset, labels: Mapping[str, np.ndarray],
+               batch_size: int, sampler: SamplerConfig, seed: int):
+    super().__init__(parent)
+    self._labels = {k: np.asarray(v) for k, v in labels.items()}
+    self._batch_size, self._sampler, self._seed = batch_size, sampler, seed
+    # pose_grouped's epochs can differ by a batch or two (how the groups pack): every
+    # epoch is held to the first's length, a longer one cut, a shorter one completed
+    # with its own first batches.
+    self._epoch_length = len(epoch_order(self._labels, batch_size, sampler, seed, 0))
+
+  @functools.lru_cache(maxsize=2)
+  def _order(self, epoch: int) -> np.ndarray:
+    order = epoch_order(self._labels, self._batch_size, self._sampler, self._seed, epoch)
+    if len(order) < self._epoch_length:
+      order = np.concatenate([order, order[:self._epoch_length - len(order)]])
+    return order[:self._epoch_length]
+
+  @property
+  def epoch_length(self) -> int:
+    return self._epoch_length
+
+  def __len__(self) -> int:
+    return sys.maxsize
+
+  def __getitem__(self, index):
+    if isinstance(index, slice):
+      return self.slice(index)
+    epoch, position = divmod(int(index), self._epoch_length)
+    return self._parent[int(self._order(epoch)[position])]
+
+  def __str__(self) -> str:
+    return f"OrderedEpochs({self._sampler.name})"

@@ -1,0 +1,64 @@
+r"""The identity study (experiments/identity.py, `cttp-identity`), one preset per argument.
+
+  cttp-data build synthetic --config large --data-dir DATA
+  cttp-identity --preset reference --data-dir DATA/synthetic_touch/large/2.0.0 --workdir runs/identity
+  cttp-identity --preset tiny --workdir /tmp/identity_tiny          # seconds per run (tests)
+
+Label-free levers against CTTP's shortcut (the contact geometry both sensors show
+solves its loss; the tool's pattern is suppressed: docs/identity_report.md). Each
+variant is (name, batch, schedule, fields) as in the negatives ablation: config
+fields set on `train_config` at that batch and seed; schedule 'examples' is
+`epochs` passes over train. Every lever is off in cttp_jax/configs/paper.py.
+
+The screen trains every variant at `screen_seeds`; a lever whose across-sensor
+accuracy on unseen grasps moves by more than twice its standard error from
+`baseline` is confirmed at `seeds`, and so is the baseline; `combined` (the
+fields of every confirmed lever that raised it, together) then runs at `seeds`.
+Expected (reference): 10 screen runs of about 6 min each on 2 cores, then 2 more
+seeds per confirmed lever; the report is docs/identity_report.md.
+"""
+
+from cttp_jax.configs import common as config_defaults
+from experiments.configs import common
+
+# Pose-conditioned negatives: groups of up to 8 pairs of different tools at one pose
+# (exact bins of the simulator's grid: theta in 3-degree steps, y and z in 5 mm), with
+# a quarter of the pairs in ordinary random batches so that pose is still learnt.
+POSE_GROUPED = dict(config_defaults.SAMPLER_DEFAULTS, name="pose_grouped", group_size=8, mix=0.25,
+                    bin_y_mm=1.0, bin_z_mm=1.0, bin_theta_deg=1.0)
+# InfoMin-style independent views: up to 10% of the side, 15 degrees, 10% of scale.
+VIEWS = {"shift": 0.1, "rotate_deg": 15.0, "scale": 0.1}
+
+
+def variants(batch: int) -> tuple:
+  return (
+      ("authors", batch, "examples", ()),
+      ("pose_grouped", batch, "examples", (("data.sampler", POSE_GROUPED),)),
+      ("view_augment", batch, "examples", (("data.view_augment", VIEWS),)),
+      ("hard_negatives", batch, "examples", (("loss.hard_negative_beta", 1.0),
+                                             ("loss.debias_tau_plus", 0.1))),
+      ("ifm", batch, "examples", (("loss.ifm_epsilon", 0.1), ("loss.ifm_alpha", 1.0))),
+      ("temperature_0.05", batch, "examples", (("loss.temperature", 0.05),)),
+      ("temperature_0.1", batch, "examples", (("loss.temperature", 0.1),)),
+      ("temperature_0.2", batch, "examples", (("loss.temperature", 0.2),)),
+      ("one_finger", batch, "examples", (("data.sampler", dict(config_defaults.SAMPLER_DEFAULTS,
+                                                           name="one_finger")),)),
+  )
+
+
+def get_config(arg=None):
+  c = common.preset_config(arg)
+  if c.preset == "paper":
+    raise common.loader.ConfigError("the identity study has presets reference, demo and tiny")
+  c.batch = {"tiny": 16, "demo": 128, "reference": 128}[c.preset]
+  c.small = c.batch  # The 'steps' schedule's reference batch (unused by these variants).
+  c.epochs = {"tiny": 1.0, "demo": 10.0, "reference": 10.0}[c.preset]
+  c.screen_seeds = (42,)
+  c.seeds = (42,) if c.preset == "tiny" else (42, 43, 44)
+  c.baseline = "authors"
+  c.variants = variants(c.batch)
+  # Tool accuracy within / across with every direction, retrieval, alignment, what the
+  # nearest other-sensor frame shares (partners), and in-hand pose within / across.
+  c.evals = ("linear_probe", "retrieval", "alignment", "partners", "pose")
+  c.seeds_together = False
+  return c

@@ -1,0 +1,241 @@
+r"""The identity study: which label-free lever makes CTTP carry the tool across sensors?
+
+  cttp-identity --preset reference --data-dir DATA/synthetic_touch/large/2.0.0 --workdir runs/identity
+  cttp-identity --preset tiny --workdir /tmp/identity_tiny       # seconds per run (tests)
+
+Each variant of the preset (experiments/configs/identity.py) switches on one lever:
+pose-conditioned negatives, independent views per sensor, hard-negative or IFM
+losses, a lower temperature, the authors' one-finger batches. Training and
+evaluation are the negatives ablation's (`negatives_ablation.run_variant`: resumable,
+stale runs retrained); this file adds the screen's logic and the report. Stages,
+in one resumable call:
+
+  screen   every variant at `screen_seeds`;
+  confirm  the baseline and each variant whose across-sensor accuracy on unseen
+           grasps moved by more than twice its standard error, at `seeds`;
+  combine  the fields of every confirmed lever that raised it, together, at `seeds`.
+
+WORKDIR then holds identity_results.json, identity_report.md (per variant: within /
+across on unseen grasps and tools with intervals, the four directions, retrieval,
+the nearest-neighbour shares, cross-sensor pose, the final training and held-out
+contrastive losses, training time; a verdict per lever) and identity_across.png.
+--stage screen stops after the screen.
+"""
+
+from __future__ import annotations
+
+import os
+import sys
+import time
+from typing import Any, Mapping, Sequence
+
+import numpy as np
+
+from cttp_jax import io_util
+from cttp_jax import losses
+from cttp_jax import metrics_writer
+from cttp_jax.evaluation import evaluate
+from cttp_jax.evaluation import features as features_lib
+from cttp_jax.evaluation import plots
+from experiments import claims
+from experiments import common
+from experiments import negatives_ablation
+from experiments import sweep_report
+
+DIRECTIONS = ("B->B", "G->G", "B->G", "G->B")
+STAGES = ("screen", "confirm", "combine")
+RAISED, LOWERED, NOT_DETECTED = "raised", "lowered", claims.NOT_DETECTED
+
+
+def heldout_loss(run_dir: str, temperature: float, batch: int, split: str) -> float | None:
+  """Plain NT-Xent (losses.multi_sensor_nt_xent) of the run's cached z on `split`, at
+  the run's temperature, averaged over random batches of `batch` (seed 0): the same
+  measure on train and held-out grasps, whatever loss the run trained with."""
+  cache = os.path.join(run_dir, "eval", "features")
+  try:
+    feats, _ = features_lib.load_cached(cache, split)
+  except (FileNotFoundError, OSError, ValueError):
+    return None
+  sensors = [s for s in ("bubble", "gelslim") if s in feats]
+  z = np.stack([feats[s]["z"] for s in sensors], axis=1)
+  batch = min(batch, len(z))
+  order = np.random.default_rng(0).permutation(len(z))
+  values = [float(losses.multi_sensor_nt_xent(z[order[i:i + batch]], temperature))
+            for i in range(0, len(z) - batch + 1, batch)]
+  return float(np.mean(values)) if values else None
+
+
+def run_figures(run_dir: str, results: Mapping[str, Any], config) -> dict[str, float]:
+  """The figures the report needs beyond registry.summarise: the probe's four
+  directions, cross-sensor pose (share of |theta error| <= 5 degrees), the losses."""
+  out: dict[str, float] = {}
+  probe = results.get("classification", {})
+  for setting in ("unseen_grasps", "unseen_tools"):
+    for d in DIRECTIONS:
+      if setting in probe and d in probe[setting]:
+        out[f"{setting}/{d}"] = 100 * probe[setting][d]["accuracy"]
+  pose = results.get("pose", {})
+  for setting in ("unseen_grasps", "unseen_tools"):
+    for kind in ("within", "across"):
+      if setting in pose and kind in pose[setting]:
+        out[f"{setting}/pose_theta5_{kind}"] = 100 * pose[setting][kind]["theta_within_5"]
+  metrics = metrics_writer.read_metrics(run_dir)
+  if metrics:
+    out["final_train_loss"] = float(metrics[-1]["loss"])
+  batch = config.train.global_batch_size
+  for name, split in (("train_loss_eval", "train"), ("heldout_loss", "unseen_grasps_test")):
+    value = heldout_loss(run_dir, config.loss.temperature, batch, split)
+    if value is not None:
+      out[name] = value
+  return out
+
+
+def lever_effect(summaries, name: str, baseline: str, key: str = "unseen_grasps/across"
+                 ) -> dict[str, Any]:
+  """`name` against the baseline on `key`: difference, standard error (seed spread and
+  bootstrap, claims.contrast) and the verdict (twice the standard error)."""
+  halves = lambda n: [(r[f"{key}_ci_high"] - r[f"{key}_ci_low"]) / 2 for r in summaries[n]]
+  values = lambda n: [r[key] for r in summaries[n]]
+  difference, se = claims.contrast([(values(name), halves(name))],
+                                   [(values(baseline), halves(baseline))])
+  verdict = NOT_DETECTED if abs(difference) <= 2 * se else (RAISED if difference > 0 else LOWERED)
+  return {"difference": difference, "standard_error": se, "verdict": verdict,
+          "seeds": len(summaries[name])}
+
+
+def combined_variant(study, confirmed: Sequence[str]):
+  """The variant with the fields of every confirmed lever together (later ones win
+  on a shared field), or None with fewer than two."""
+  if len(confirmed) < 2:
+    return None
+  by_name = {v[0]: v for v in study.variants}
+  fields = {}
+  for name in confirmed:
+    fields.update(dict(by_name[name][3]))
+  return ("combined", study.batch, "examples", tuple(fields.items()))
+
+
+def _train(study, variant, seeds, ds, workdir, summaries, run_dirs):
+  found, dirs, _ = negatives_ablation.run_variant(study, variant, seeds, ds, workdir, None)
+  num_train = ds.num_examples("train")
+  for summary, seed, run_dir in zip(found, seeds, dirs):
+    config = negatives_ablation.run_config(study, variant, seed, ds.directory, num_train)
+    results = next(iter(evaluate.load_results(os.path.join(run_dir, "eval")).values()))
+    summary.update(run_figures(run_dir, results, config))
+  summaries[variant[0]], run_dirs[variant[0]] = found, dirs
+
+
+def main(argv=None) -> None:
+  parser = common.make_parser("cttp-identity", __doc__)
+  parser.set_defaults(preset="reference")
+  parser.add_argument("--stage", choices=STAGES, default="combine",
+                      help="the last stage to run (default: all three)")
+  parser.add_argument("--only", help="comma-separated variants to screen (default: all)")
+  args = parser.parse_args(argv)
+  study = common.load_preset("identity", args.preset, "cttp-identity")
+  study.reuse_stale = args.reuse_stale
+  variants = [v for v in study.variants
+              if v[0] == study.baseline or not args.only or v[0] in args.only.split(",")]
+  start, started = time.perf_counter(), time.time()
+  workdir = os.path.abspath(args.workdir)
+  os.makedirs(workdir, exist_ok=True)
+  ds = common.ensure_dataset(args.data_dir, workdir, study.dataset)
+  summaries, run_dirs = {}, {}
+  for variant in variants:  # The screen.
+    _train(study, variant, study.screen_seeds, ds, workdir, summaries, run_dirs)
+    s = summaries[variant[0]][0]
+    print(f"[identity] screen {variant[0]}: across (unseen grasps) "
+          f"{s['unseen_grasps/across']:.1f}, within {s['unseen_grasps/within']:.1f} "
+          f"({time.perf_counter() - start:.0f} s)", flush=True)
+  screen = {n: lever_effect(summaries, n, study.baseline) for n in summaries
+            if n != study.baseline}
+  moved = [n for n, e in screen.items() if e["verdict"] != NOT_DETECTED]
+  confirm, combined = {}, None
+  if STAGES.index(args.stage) >= 1 and moved and tuple(study.seeds) != tuple(study.screen_seeds):
+    for variant in [v for v in variants if v[0] in moved or v[0] == study.baseline]:
+      _train(study, variant, study.seeds, ds, workdir, summaries, run_dirs)
+    confirm = {n: lever_effect(summaries, n, study.baseline) for n in moved}
+  raised = [n for n, e in (confirm or screen).items() if e["verdict"] == RAISED]
+  if STAGES.index(args.stage) >= 2:
+    combined = combined_variant(study, raised)
+    if combined:
+      _train(study, combined, study.seeds, ds, workdir, summaries, run_dirs)
+      confirm["combined"] = lever_effect(summaries, "combined", study.baseline)
+  figure = plot_across(summaries, os.path.join(workdir, "identity_across.png"))
+  head = common.report_provenance(run_dirs, started, ds)
+  meta = {"preset": study.preset, "dataset": ds.record(), "train_config": study.train_config,
+          "batch": study.batch, "epochs": study.epochs, "baseline": study.baseline,
+          "variants": {v[0]: [v[1], v[2], [list(f) for f in v[3]]] for v in
+                       variants + ([combined] if combined else [])},
+          "runs": run_dirs}
+  io_util.write_json_atomic(os.path.join(workdir, "identity_results.json"), {
+      "provenance": head, "meta": meta, "per_run": summaries, "screen": screen,
+      "confirm": confirm})
+  io_util.write_text_atomic(os.path.join(workdir, "identity_report.md"),
+                            markdown_report(summaries, screen, confirm, meta, head, figure))
+  print(f"[identity] wrote {workdir}/identity_report.md in {time.perf_counter() - start:.0f} s")
+
+
+def plot_across(summaries, path: str) -> str:
+  """Across-sensor accuracy on unseen grasps per variant (mean over seeds, bars: the
+  95% interval of the mean), beside within."""
+  agg = sweep_report.aggregate(summaries)
+  return plots.grouped_accuracy_bars(agg, path, "Identity levers: linear probe on h")
+
+
+def _cell(summaries, name, key, fmt="{:.1f}"):
+  return sweep_report.cell_text(summaries, name, key, fmt) if key in summaries[name][0] else "-"
+
+
+def markdown_report(summaries, screen, confirm, meta, head, figure: str) -> str:
+  names = list(summaries)
+  lines = ["# Identity, not geometry: label-free levers for CTTP across sensors", "",
+           common.provenance_markdown(head), "",
+           f"Preset {meta['preset']}: training config `{meta['train_config']}`, batch "
+           f"{meta['batch']}, {meta['epochs']:g} epochs, baseline `{meta['baseline']}` (the "
+           "authors' settings). Each cell: mean ± standard deviation over seeds [95% interval "
+           "of the mean, seed spread and a bootstrap over test grasps]; one seed: the "
+           "bootstrap's interval alone.", "",
+           "## Tool accuracy (linear probe on h, %)", "",
+           "| variant | seeds | grasps within | grasps across | tools within | tools across | "
+           "B->B | G->G | B->G | G->B |", "|" + "---|" * 10]
+  for n in names:
+    lines.append(f"| {n} | {len(summaries[n])} | " + " | ".join(
+        _cell(summaries, n, k) for k in ("unseen_grasps/within", "unseen_grasps/across",
+                                         "unseen_tools/within", "unseen_tools/across",
+                                         *(f"unseen_grasps/{d}" for d in DIRECTIONS))) + " |")
+  lines += ["", "## Mechanism, pose and losses (unseen grasps)", "",
+            "Nearest other-sensor neighbour: same tool, or another tool at a near pose (%). "
+            "Pose: share of cross-sensor theta errors within 5 degrees. Losses: the last "
+            "logged training loss (the variant's own loss), and plain NT-Xent of the "
+            "evaluated z on train and on held-out test grasps, at the run's temperature.", "",
+            "| variant | R@1 | NN same tool | NN other tool, near pose | pose theta<=5 across | "
+            "final train loss | NT-Xent train | NT-Xent held-out |", "|" + "---|" * 8]
+  for n in names:
+    lines.append(f"| {n} | " + " | ".join(_cell(summaries, n, k, f) for k, f in (
+        ("unseen_grasps/retrieval_R@1", "{:.1f}"), ("partners/same_tool", "{:.1f}"),
+        ("partners/near_pose_other_tool", "{:.1f}"), ("unseen_grasps/pose_theta5_across", "{:.1f}"),
+        ("final_train_loss", "{:.3f}"), ("train_loss_eval", "{:.3f}"),
+        ("heldout_loss", "{:.3f}"))) + " |")
+  lines += ["", f"![across-sensor accuracy per lever]({os.path.basename(figure)})", "",
+            "## Verdicts (across-sensor accuracy, unseen grasps, against the baseline)", ""]
+  for stage, effects in (("Screen", screen), ("Confirmation", confirm)):
+    if not effects:
+      continue
+    lines.append(f"**{stage}:**")
+    for n, e in effects.items():
+      lines.append(f"- {n}: {e['difference']:+.1f} points (standard error "
+                   f"{e['standard_error']:.1f}, {e['seeds']} seed(s)): **{e['verdict']}**.")
+    lines.append("")
+  return "\n".join(lines) + "\n"
+
+
+def run() -> None:
+  """cttp-identity: the console entry; the runtime first (cttp_jax/runtime.py)."""
+  from cttp_jax import runtime  # pylint: disable=g-import-not-at-top
+  runtime.setup()
+  main(sys.argv[1:])
+
+
+if __name__ == "__main__":
+  run()

@@ -1,0 +1,164 @@
+"""The batch samplers (cttp_jax/data/samplers.py) and the per-sensor view augmentation,
+checked by their properties against plain numpy, and in the pipeline."""
+
+from __future__ import annotations
+
+import collections
+
+import cv2
+import numpy as np
+import pytest
+
+from cttp_jax.data import pipeline
+from cttp_jax.data import preprocess
+from cttp_jax.data import samplers
+
+
+def _labels(n=400, tools=9, seed=0):
+  """A grid like the simulator's: theta in 3-degree steps, y and z in {-5, 5}, two fingers."""
+  rng = np.random.default_rng(seed)
+  pose = np.stack([rng.choice([-5.0, 5.0], n), rng.choice([-5.0, 5.0], n),
+                   rng.choice(np.arange(-30, 30, 3.0), n)], axis=1)
+  return {"tool": rng.integers(tools, size=n), "finger": rng.integers(2, size=n), "pose": pose,
+          "grasp_id": np.arange(n)}
+
+
+GROUPED = samplers.SamplerConfig(name="pose_grouped", group_size=4, mix=0.25)
+
+
+def _bin_key(labels, i):
+  return (int(labels["finger"][i]), *np.round(labels["pose"][i], 6))
+
+
+def test_pose_grouped_batches_hold_groups_of_different_tools_at_one_pose():
+  labels, batch = _labels(), 32
+  order = samplers.epoch_order(labels, batch, GROUPED, seed=1, epoch=0)
+  assert len(order) % batch == 0 and len(set(order.tolist())) == len(order)  # Each pair once.
+  assert len(order) >= 0.8 * len(labels["tool"])
+  same_pose_other_tool = 0
+  for b in order.reshape(-1, batch):
+    by_bin = collections.defaultdict(list)
+    for i in b:
+      by_bin[_bin_key(labels, i)].append(labels["tool"][i])
+    same_pose_other_tool += sum(len(t) for t in by_bin.values() if len(set(t)) > 1)
+  # Random batches of 32 from 80 bins put few pairs beside another tool at their pose;
+  # grouped ones most of the grouped share (1 - mix).
+  random_order = np.random.default_rng(0).permutation(len(labels["tool"]))[:len(order)]
+  random_count = 0
+  for b in random_order.reshape(-1, batch):
+    by_bin = collections.defaultdict(list)
+    for i in b:
+      by_bin[_bin_key(labels, i)].append(labels["tool"][i])
+    random_count += sum(len(t) for t in by_bin.values() if len(set(t)) > 1)
+  assert same_pose_other_tool > 0.5 * len(order) > 2 * random_count
+
+
+def test_groups_never_repeat_a_tool_and_respect_the_size():
+  labels = _labels()
+  rng = np.random.default_rng(0)
+  members = np.arange(len(labels["tool"]))
+  for group in samplers._deal_groups(members, labels["tool"], 3, rng):  # pylint: disable=protected-access
+    tools = labels["tool"][group]
+    assert len(group) <= 3 and len(set(tools.tolist())) == len(group)
+
+
+def test_orders_are_deterministic_per_seed_and_epoch():
+  labels = _labels()
+  a = samplers.epoch_order(labels, 16, GROUPED, seed=3, epoch=2)
+  np.testing.assert_array_equal(a, samplers.epoch_order(labels, 16, GROUPED, seed=3, epoch=2))
+  assert not np.array_equal(a, samplers.epoch_order(labels, 16, GROUPED, seed=3, epoch=3))
+  assert not np.array_equal(a, samplers.epoch_order(labels, 16, GROUPED, seed=4, epoch=2))
+
+
+def test_one_finger_batches_are_one_finger_each():
+  labels = _labels()
+  order = samplers.epoch_order(labels, 16, samplers.SamplerConfig(name="one_finger"), 0, 0)
+  for b in order.reshape(-1, 16):
+    assert len(set(labels["finger"][b].tolist())) == 1
+  counts = np.bincount(labels["finger"])
+  assert len(order) == sum(c - c % 16 for c in counts)
+
+
+def test_ordered_epochs_index_stream_and_its_epochs():
+  labels = _labels(n=100)
+  parent = pipeline.grain.MapDataset.source(list(range(100)))
+  ds = samplers.OrderedEpochs(parent, labels, 8, GROUPED, seed=0)
+  length = ds.epoch_length
+  first = [ds[i] for i in range(length)]
+  assert len(set(first)) == length  # No pair twice within an epoch.
+  second = [ds[length + i] for i in range(length)]
+  assert first != second and len(set(second)) == length
+
+
+def test_bad_sampler_settings_and_ungroupable_data_name_the_numbers():
+  with pytest.raises(samplers.SamplerError, match="config.data.sampler.group_size"):
+    samplers.SamplerConfig.from_config({"name": "pose_grouped", "group_size": 1})
+  with pytest.raises(samplers.SamplerError, match="config.data.sampler.mix"):
+    samplers.SamplerConfig.from_config({"name": "pose_grouped", "mix": 1.0})
+  with pytest.raises(samplers.SamplerError, match="unknown keys"):
+    samplers.SamplerConfig.from_config({"name": "pose_grouped", "group": 4})
+  one_tool = dict(_labels(n=50), tool=np.zeros(50, int))
+  with pytest.raises(samplers.SamplerError, match=r"DATA split 'train'.*0% of the 50 pairs"):
+    samplers.check_groupable(one_tool, GROUPED, 16, "DATA split 'train'")
+  with pytest.raises(samplers.SamplerError, match="needs a pose label"):
+    samplers.check_groupable({"tool": np.zeros(5)}, GROUPED, 4, "DATA")
+  with pytest.raises(samplers.SamplerError, match="one finger"):
+    samplers.check_groupable(_labels(n=20), samplers.SamplerConfig(name="one_finger"), 64, "DATA")
+
+
+def test_view_transform_matches_a_rotation_written_out():
+  """The affine matrix against the rotation-about-the-centre formula, and the warp moves
+  a single bright pixel where that formula says."""
+  size, angle, scale, shift = 33, 30.0, 1.2, (0.1, -0.05)
+  m = preprocess.view_transform(size, shift, angle, scale)
+  c = (size - 1) / 2
+  a = np.deg2rad(angle)
+  rot = scale * np.array([[np.cos(a), np.sin(a)], [-np.sin(a), np.cos(a)]])
+  want = np.concatenate([rot, (np.array([c, c]) - rot @ np.array([c, c])
+                               + np.array(shift) * size)[:, None]], axis=1)
+  np.testing.assert_allclose(m, want, atol=1e-9)
+  x = np.zeros((size, size, 3), np.float32)
+  x[16, 22] = 1.0  # (row y, column x)
+  out = cv2.warpAffine(x, m, (size, size), flags=cv2.INTER_LINEAR)
+  y, xx = np.unravel_index(np.argmax(out[..., 0]), out.shape[:2])
+  tx, ty = want @ np.array([22, 16, 1.0])
+  assert abs(xx - tx) <= 1 and abs(y - ty) <= 1
+
+
+def test_views_are_augmented_independently_and_ranges_are_checked():
+  aug = preprocess.IndependentViewAugment(shift=0.1, rotate_deg=20.0, scale=0.1)
+  base = np.random.default_rng(0).normal(size=(16, 16, 3)).astype(np.float32)
+  out = aug.random_map({"bubble": base, "gelslim": base.copy(), "tool": np.int32(1)},
+                       np.random.default_rng(1))
+  assert out["bubble"].shape == base.shape and out["bubble"].dtype == np.float32
+  assert not np.allclose(out["bubble"], out["gelslim"])  # Each sensor its own draw.
+  assert out["tool"] == 1
+  assert preprocess.check_view_augment({"shift": 0.1}) == {"shift": 0.1, "rotate_deg": 0.0,
+                                                           "scale": 0.0}
+  with pytest.raises(ValueError, match=r"config.data.view_augment.rotate_deg must be a number "
+                                       r"in \[0.0, 180.0\], got 200"):
+    preprocess.check_view_augment({"rotate_deg": 200})
+  with pytest.raises(ValueError, match="unknown keys"):
+    preprocess.check_view_augment({"shear": 0.1})
+
+
+def test_grouped_pipeline_resumes_exactly(tiny_dataset_dir):
+  """The pipeline with the pose_grouped sampler and view augmentation: a restored
+  iterator continues with exactly the batches of an uninterrupted one."""
+  from cttp_jax.data import dataset as dataset_lib  # pylint: disable=g-import-not-at-top
+  ds = dataset_lib.open_dataset(tiny_dataset_dir)
+  config = pipeline.InputConfig(
+      image_size=16, global_batch_size=16, seed=3,
+      sampler=samplers.SamplerConfig(name="pose_grouped", group_size=4, mix=0.25,
+                                     bin_y_mm=20.0, bin_z_mm=20.0, bin_theta_deg=10.0),
+      view_augment=(("rotate_deg", 10.0), ("scale", 0.0), ("shift", 0.05)))
+  it = iter(pipeline.train_dataset(ds, "train", config))
+  for _ in range(3):
+    next(it)
+  state = it.get_state()
+  want = [next(it) for _ in range(2)]
+  again = iter(pipeline.train_dataset(ds, "train", config))
+  again.set_state(state)
+  for a, b in zip(want, [next(again) for _ in range(2)]):
+    for key in ("bubble", "gelslim", "tool", "pose"):
+      np.testing.assert_array_equal(a[key], b[key])
