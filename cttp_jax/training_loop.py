@@ -23,8 +23,12 @@ log and resumption, exactly as `run` alone would leave them.
 
 from __future__ import annotations
 
+import contextlib
 import dataclasses
 import functools
+import signal
+import sys
+import threading
 import time
 from typing import Any, Callable, Iterator, Mapping
 
@@ -47,6 +51,41 @@ EvalHook = Callable[[int, Any], "Mapping[str, float] | None"]
 
 class TrainingDiverged(RuntimeError):
   """The loss or the gradients became NaN/inf; the last good checkpoint is kept."""
+
+
+class TrainingInterrupted(RuntimeError):
+  """SIGINT or SIGTERM stopped training at a step boundary, after a checkpoint."""
+
+  def __init__(self, message: str, signum: int):
+    super().__init__(message)
+    self.exit_code = 128 + signum  # What the shell reports for a process the signal ended.
+
+
+@contextlib.contextmanager
+def _stop_on_signals():
+  """Turns SIGINT / SIGTERM into a request (the returned list gets the signal number)
+  that the loop honours at its next step boundary; the old handlers come back after.
+  A second signal of the same kind ends the process at once, as without us."""
+  requested: list[int] = []
+  if threading.current_thread() is not threading.main_thread():
+    yield requested
+    return
+  old = {s: signal.getsignal(s) for s in (signal.SIGINT, signal.SIGTERM)}
+
+  def handler(signum, frame):
+    if requested:
+      signal.signal(signum, old[signum])
+      signal.raise_signal(signum)
+      return
+    requested.append(signum)
+
+  for s in old:
+    signal.signal(s, handler)
+  try:
+    yield requested
+  finally:
+    for s, h in old.items():
+      signal.signal(s, h)
 
 
 # ---- sharding: state replicated, batch split over the `data` axis ----
@@ -310,6 +349,12 @@ def _run_lanes(lanes: list[_Lane], init_states, *, step_fn, prepare_batch, stack
   """The loop of `run` and `run_seeds`: step(state, batch, active) over the lanes."""
   with timing.phase("train init/restore"):
     state = stack(_start_lanes(lanes, init_states, mesh))
+  for lane in lanes:
+    if lane.start_step and jax.process_index() == 0:
+      print(f"{desc}: {lane.workdir} has finished its {num_steps} steps; nothing to train"
+            if lane.start_step >= num_steps else
+            f"{desc}: resuming {lane.workdir} from step {lane.start_step} of {num_steps}",
+            file=sys.stderr, flush=True)
   config = lanes[0].config  # The lanes differ in their seed only.
   log_every = max(1, config.train.log_every_steps)
   ckpt_every = max(1, config.train.checkpoint_every_steps)
@@ -317,39 +362,60 @@ def _run_lanes(lanes: list[_Lane], init_states, *, step_fn, prepare_batch, stack
   progress = tqdm(total=num_steps, initial=first, desc=desc,
                   disable=jax.process_index() != 0, dynamic_ncols=True)
   window, compile_s = [time.perf_counter(), 0], 0.0  # [start, steps] of the log window.
-  try:
-    for step in range(first, num_steps):
-      active = [lane.failure is None and step >= lane.start_step for lane in lanes]
-      if not any(active):
-        break
-      with timing.phase("train compile" if step == first else "train steps"):
-        batches = [next(lane.data_iter) if a else None for lane, a in zip(lanes, active)]
-        state, metrics = step_fn(state, prepare_batch(batches), np.asarray(active))
-        if step == first:  # Keep compilation out of the throughput figure.
-          jax.block_until_ready(metrics)
-          compile_s = time.perf_counter() - window[0]
-          window = [time.perf_counter(), -1]
-      stepping = [lane for lane, a in zip(lanes, active) if a]
-      for lane in stepping:
-        lane.pending.append(metrics)
-      window[1] += 1
-      done = step + 1
-      if done % log_every == 0 or done == num_steps:
-        with timing.phase("train steps"):  # The wait for the window's steps.
-          _log(lanes, stepping, state, unstack, done, window, compile_s, progress)
-        # After the eval hooks, so their time is not counted as training.
-        window = [time.perf_counter(), 0]
-      if done % ckpt_every == 0 or done == num_steps:
-        _save(lanes, stepping, state, unstack, done)
-      progress.update(1)
-  finally:
-    progress.close()
-    for lane in lanes:
-      lane.manager.wait_until_finished()
-      lane.writer.close()
+  with _stop_on_signals() as requested:
+    try:
+      state, stopped_at = _steps(lanes, state, step_fn, prepare_batch, unstack, first,
+                                 num_steps, log_every, ckpt_every, progress, window, compile_s,
+                                 requested)
+    finally:
+      progress.close()
+      for lane in lanes:
+        lane.manager.wait_until_finished()
+        lane.writer.close()
+  if stopped_at is not None:
+    step, signum = stopped_at
+    name = signal.Signals(signum).name
+    raise TrainingInterrupted(
+        f"stopped by {name} at step {step} of {num_steps}; checkpoint saved in "
+        f"{checkpointing.checkpoint_dir(lanes[0].workdir)}"
+        + (f" (and {len(lanes) - 1} more runs)" if len(lanes) > 1 else "")
+        + ". Rerun the same command to resume.", signum)
   failed = [f"{lane.workdir}: {lane.failure}" if len(lanes) > 1 else lane.failure
             for lane in lanes if lane.failure]
   if failed:
     raise TrainingDiverged(" | ".join(failed))
   return [LoopResult(state=s, start_step=lane.start_step, last_metrics=lane.writer.last)
           for lane, s in zip(lanes, unstack(state))]
+
+
+def _steps(lanes, state, step_fn, prepare_batch, unstack, first, num_steps, log_every,
+           ckpt_every, progress, window, compile_s, requested):
+  """The steps of `_run_lanes`: returns (final state, None), or (state, (step, signal))
+  when a signal asked to stop, after checkpointing that step."""
+  for step in range(first, num_steps):
+    active = [lane.failure is None and step >= lane.start_step for lane in lanes]
+    if not any(active):
+      break
+    with timing.phase("train compile" if step == first else "train steps"):
+      batches = [next(lane.data_iter) if a else None for lane, a in zip(lanes, active)]
+      state, metrics = step_fn(state, prepare_batch(batches), np.asarray(active))
+      if step == first:  # Keep compilation out of the throughput figure.
+        jax.block_until_ready(metrics)
+        compile_s = time.perf_counter() - window[0]
+        window = [time.perf_counter(), -1]
+    stepping = [lane for lane, a in zip(lanes, active) if a]
+    for lane in stepping:
+      lane.pending.append(metrics)
+    window[1] += 1
+    done = step + 1
+    if done % log_every == 0 or done == num_steps or requested:
+      with timing.phase("train steps"):  # The wait for the window's steps.
+        _log(lanes, stepping, state, unstack, done, window, compile_s, progress)
+      # After the eval hooks, so their time is not counted as training.
+      window = [time.perf_counter(), 0]
+    if done % ckpt_every == 0 or done == num_steps or requested:
+      _save(lanes, stepping, state, unstack, done)
+    progress.update(1)
+    if requested and done < num_steps:
+      return state, (done, requested[0])
+  return state, None

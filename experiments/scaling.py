@@ -217,8 +217,10 @@ def main(argv=None) -> None:
 def run() -> None:
   """cttp-scaling: the console entry; the runtime first (cttp_jax/runtime.py)."""
   from cttp_jax import runtime  # pylint: disable=g-import-not-at-top
+  from cttp_jax.cli import common as cli_common  # pylint: disable=g-import-not-at-top
   runtime.setup()
-  main(sys.argv[1:])
+  with cli_common.on_interrupt("cttp-scaling"):  # Ctrl-C: one line, the run resumable.
+    main(sys.argv[1:])
 
 
 if __name__ == "__main__":

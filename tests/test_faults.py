@@ -8,6 +8,7 @@ import glob
 import json
 import os
 import shutil
+import signal
 import subprocess
 import sys
 import time
@@ -343,3 +344,37 @@ def test_t3_falls_back_to_the_previous_checkpoint(tiny_dataset_dir, tmp_path):
   want, got = (t3_train.load_backbone(d)[0] for d in (reference, damaged))
   for a, b in zip(jax.tree.leaves(want), jax.tree.leaves(got)):
     np.testing.assert_array_equal(a, b)
+
+
+# ---- interrupts (SIGINT, SIGTERM) ----
+
+@pytest.mark.slow
+@pytest.mark.parametrize("signum,code", [(signal.SIGINT, 130), (signal.SIGTERM, 143)])
+def test_an_interrupt_stops_at_a_step_with_a_checkpoint_and_one_line(tiny_dataset_dir, tmp_path,
+                                                                     signum, code):
+  """Ctrl-C / kill -TERM: the run stops at a step boundary, saves that step, releases the
+  lock and prints one line naming the step and the command that resumes; the rerun says
+  where it resumes from and ends as an uninterrupted run would."""
+  workdir = str(tmp_path / "run")
+  cmd = _train_cmd(workdir, tiny_dataset_dir, TINY + ":num_examples=3200")  # 200 steps.
+  proc = subprocess.Popen(cmd, cwd=REPO, stdout=subprocess.PIPE, stderr=subprocess.PIPE,
+                          text=True)
+  metrics = os.path.join(workdir, metrics_writer.METRICS_FILE)
+  deadline = time.time() + 300
+  while not (os.path.exists(metrics) and os.path.getsize(metrics)) and time.time() < deadline:
+    time.sleep(0.05)
+  proc.send_signal(signum)
+  _, err = proc.communicate(timeout=300)
+  assert proc.returncode == code, err[-2000:]
+  name = signal.Signals(signum).name
+  last = err.strip().splitlines()[-1]
+  assert last.startswith(f"cttp-train: stopped by {name} at step ") and \
+      last.endswith("Rerun the same command to resume."), last
+  assert "Traceback" not in err
+  step = int(last.split(" at step ")[1].split()[0])
+  assert 0 < step < 200 and str(step) in os.listdir(os.path.join(workdir, "checkpoints"))
+  with open(os.path.join(workdir, workdir_lock.LOCK_FILE)) as f:
+    assert not f.read()  # The lock was released.
+  again = subprocess.run(cmd, cwd=REPO, capture_output=True, text=True, timeout=600)
+  assert again.returncode == 0, again.stderr[-2000:]
+  assert f"resuming {workdir} from step {step} of 200" in again.stderr

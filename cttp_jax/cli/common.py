@@ -58,10 +58,26 @@ def _message(error: BaseException) -> str:
 
 
 @contextlib.contextmanager
-def exit_on_user_error(prog: str, debug: bool = False):
-  """Turns a user error raised inside into `fail(prog, ...)`, no traceback (unless `debug`)."""
+def on_interrupt(prog: str):
+  """Training stopped by SIGINT / SIGTERM (training_loop.TrainingInterrupted, after a
+  checkpoint): one line, `prog: stopped by SIGINT at step N ...; rerun ... to resume`,
+  and the exit status a shell gives that signal (130, 143)."""
   try:
     yield
+  except RuntimeError as e:
+    if type(e).__name__ != "TrainingInterrupted":
+      raise
+    sys.stderr.write(f"{prog}: {e}\n")
+    raise SystemExit(e.exit_code) from None
+
+
+@contextlib.contextmanager
+def exit_on_user_error(prog: str, debug: bool = False):
+  """Turns a user error raised inside into `fail(prog, ...)`, no traceback (unless `debug`),
+  and an interrupted training into its one line (on_interrupt)."""
+  try:
+    with on_interrupt(prog):
+      yield
   except Exception as e:  # pylint: disable=broad-except
     if debug or not is_user_error(e):
       raise
