@@ -10,6 +10,8 @@ and the newest good checkpoint is used instead (docs/training.md, Reliability).
 
 from __future__ import annotations
 
+import contextlib
+import contextvars
 import os
 from typing import Any, Callable
 import warnings
@@ -141,13 +143,33 @@ def _with_added_fields(saved: dict, current: dict) -> dict:
   return saved
 
 
+# What a run may change when it is extended (cttp-train --extend): its length and
+# the log / checkpoint rhythm derived from it.
+LENGTH_KEYS = ("train.num_examples", "train.num_epochs", "train.log_every_steps",
+               "train.checkpoint_every_steps")
+_EXTENDING = contextvars.ContextVar("extending", default=False)
+
+
+@contextlib.contextmanager
+def extending():
+  """Within it, a checkpoint whose config differs only in LENGTH_KEYS is resumed (the
+  run continues for the new length); cttp-train --extend."""
+  token = _EXTENDING.set(True)
+  try:
+    yield
+  finally:
+    _EXTENDING.reset(token)
+
+
 def check_same_config(directory: str, saved: dict, config: ml_collections.ConfigDict) -> None:
   """Raises ConfigMismatch, listing the differing keys, unless `saved` is `config`
-  up to its evaluation-only sections (EVAL_KEYS)."""
+  up to its evaluation-only sections (EVAL_KEYS), and, while `extending()`, its length."""
   current = metrics_writer.config_to_dict(config)
   saved = _with_added_fields(saved, current)
   differences = diff_keys(*({k: v for k, v in c.items() if k not in EVAL_KEYS}
                              for c in (saved, current)))
+  if _EXTENDING.get():
+    differences = [d for d in differences if d.split(":")[0] not in LENGTH_KEYS]
   if differences:
     raise ConfigMismatch(
         f"{directory} holds checkpoints of a different config; use a new --workdir "

@@ -56,6 +56,15 @@ def write(workdir: str) -> None:
   io_util.write_json_atomic(os.path.join(workdir, RECORD_FILE), record)
 
 
+def record_extension(workdir: str, from_step: int, to_step: int) -> None:
+  """Notes in provenance.json that the run was continued (cttp-train --extend)."""
+  record = read(workdir) or {}
+  record.setdefault("extended", []).append(
+      {"from_step": from_step, "to_step": to_step, "code": provenance.code_identity(),
+       "utc": provenance.header()["written_utc"]})
+  io_util.write_json_atomic(os.path.join(workdir, RECORD_FILE), record)
+
+
 def has_checkpoints(workdir: str) -> bool:
   ckpt = os.path.join(workdir, "checkpoints")
   return os.path.isdir(ckpt) and any(name.isdigit() for name in os.listdir(ckpt))

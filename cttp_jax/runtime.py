@@ -16,10 +16,15 @@ back to the kernel on free, so the next step maps them again and faults every
 page in: ~65,000 page faults per demo step, and ~0.3-1 s of system time per
 ResNet-50 step, on a 2-core VM (docs/performance.md). Two fixes:
 
-- mimalloc (the cmeel-mimalloc wheel, a dependency on Linux) preloaded with
-  MIMALLOC_PURGE_DELAY=-1, so freed memory is kept and reused: at 128x128 the
-  ResNet-50 step's system time falls ~10x and the step runs 1.1-1.2x faster
-  (at 224x224 ~0.35 s of system time per step remains, not yet explained);
+- mimalloc (the cmeel-mimalloc wheel, a dependency on Linux) preloaded. With
+  MIMALLOC_PURGE_DELAY=-1 it keeps all freed memory: at 128x128 the ResNet-50
+  step's system time falls ~10x and the step runs 1.1-1.2x faster, but a
+  process that trains and evaluates several runs keeps every freed peak (the
+  demo sweep's two runs at batch 128 and 256: 10.1 GB). The default is
+  MIMALLOC_PURGE_DELAY=0 (freed memory handed back at once): the same two runs
+  peak at 2.5 GB and take 1.18x as long (293 s against 248 s, AMD EPYC, 2 cores,
+  benchmarks/allocator.py, docs/performance.md). Set MIMALLOC_PURGE_DELAY=-1
+  yourself for speed where memory allows: a value you set is kept;
 - glibc huge pages (glibc >= 2.35, GLIBC_TUNABLES=glibc.malloc.hugetlb=1), for
   what glibc still allocates, and where mimalloc is not installed.
 
@@ -38,7 +43,8 @@ from typing import Mapping
 # Convolutions through XLA's Eigen runtime instead of YNNPACK (see above).
 CPU_XLA_FLAGS = ("--xla_cpu_experimental_ynn_fusion_type=-individual_convolution",)
 TUNABLE = "glibc.malloc.hugetlb=1"
-MIMALLOC_KEEP_FREED = {"MIMALLOC_PURGE_DELAY": "-1"}
+# Freed memory back to the kernel at once: bounded memory for multi-run commands (above).
+MIMALLOC_SETTINGS = {"MIMALLOC_PURGE_DELAY": "0"}
 _THP = "/sys/kernel/mm/transparent_hugepage/enabled"
 
 
@@ -86,12 +92,12 @@ def mimalloc_path() -> str | None:
 
 
 def with_mimalloc(environ: Mapping[str, str], library: str) -> dict[str, str]:
-  """`environ` with `library` preloaded and freed memory kept (user values win)."""
+  """`environ` with `library` preloaded and MIMALLOC_SETTINGS (user values win)."""
   env = dict(environ)
   preload = env.get("LD_PRELOAD", "")
   if library not in preload.split(":"):
     env["LD_PRELOAD"] = f"{library}:{preload}" if preload else library
-  for key, value in MIMALLOC_KEEP_FREED.items():
+  for key, value in MIMALLOC_SETTINGS.items():
     env.setdefault(key, value)
   return env
 

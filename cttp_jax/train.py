@@ -481,7 +481,7 @@ def run_summary(config: ml_collections.ConfigDict, workdir: str, steps: int,
   summary = {"steps": steps, "start_step": result.start_step,
              "final_loss": result.last_metrics.get("loss"), "workdir": workdir,
              "state": result.state}
-  if has_train_evals(config) and jax.process_index() == 0:
+  if jax.process_index() == 0:  # The loss (and any curves) beside the run, as a PNG.
     from cttp_jax.evaluation import plots  # pylint: disable=g-import-not-at-top
     summary["learning_curves"] = plots.learning_curves(
         metrics_writer.read_metrics(workdir), os.path.join(workdir, "learning_curves.png"))

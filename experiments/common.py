@@ -55,10 +55,11 @@ def load_preset(experiment: str, preset: str, prog: str) -> ml_collections.Confi
 
 def training_config(spec: str, overrides: Sequence[str] = (), **args) -> ml_collections.ConfigDict:
   """The training config `spec` ("demo" or "demo:arg", a cttp_jax/configs name) with
-  more arguments (`batch_size=256`, ...) and field overrides."""
+  more arguments (batch_size=256, ...: Python values, passed to its get_config as a
+  mapping) and field overrides."""
   name, _, arg = spec.partition(":")
-  arg = ",".join(([arg] if arg else []) + [f"{k}={v}" for k, v in args.items()])
-  return loader.load_config(f"{loader.config_path(name)}:{arg}", overrides)
+  return loader.load_config(f"{loader.config_path(name)}" + (f":{arg}" if arg else ""),
+                            overrides, args=args)
 
 
 def set_fields(config: ml_collections.ConfigDict, fields: Sequence[tuple[str, Any]]

@@ -135,3 +135,17 @@ def check(name: str, got: Mapping[str, Any]) -> str:
         f"{UPDATE_ENV}=1, commit tests/golden/{name}.json with it, and name the committed "
         "reports it invalidates in the commit message (docs/results.md).")
   return "exact" if exact else "coarse"
+
+
+def fingerprint() -> str:
+  """12 hex digits over every golden's figures (all CPU kinds): what docs/results.md
+  records beside each report, so that a moved golden shows which reports may be stale."""
+  import hashlib  # pylint: disable=g-import-not-at-top
+  digest = hashlib.sha256()
+  for name in sorted(os.listdir(GOLDEN_DIR)):
+    if name.endswith(".json"):
+      with open(os.path.join(GOLDEN_DIR, name)) as f:
+        entries = json.load(f).get("by_isa", {})
+      figures = {isa: e["figures"] for isa, e in sorted(entries.items())}
+      digest.update(name.encode() + json.dumps(figures, sort_keys=True).encode())
+  return digest.hexdigest()[:12]

@@ -100,7 +100,40 @@ def test_a_tiny_run_through_the_command_line(tiny_dataset_dir, tmp_path, capsys)
                              "--config.loss.temperature=0.2"])
   assert summary["steps"] == 3 and summary["start_step"] == 0
   assert set(summary["retrieval"]) >= {"h", "z", "split", "step"}
-  assert json.loads(capsys.readouterr().out) == json.loads(json.dumps(summary))
+  out = capsys.readouterr().out
+  assert out.startswith("cttp-train: 3 steps; final loss ") and "R@1" in out
+  assert out.strip().endswith(f"next: cttp-eval --workdir {workdir}")
+  assert len(out.strip().splitlines()) <= 6  # A few lines, not the whole JSON.
+  with open(os.path.join(workdir, cttp_train.SUMMARY_FILE)) as f:
+    assert json.load(f) == json.loads(json.dumps(summary))
+  assert os.path.getsize(os.path.join(workdir, "learning_curves.png")) > 0
   with open(os.path.join(workdir, "config.json")) as f:
     saved = json.load(f)
   assert saved["loss"]["temperature"] == 0.2 and saved["data"]["dir"] == tiny_dataset_dir
+
+
+def test_extend_continues_a_finished_run_and_records_it(tiny_dataset_dir, tmp_path, capsys):
+  """--extend: the same config with more examples resumes the finished run; without it the
+  changed length is another config, so the run is set aside and trained afresh."""
+  workdir = str(tmp_path / "run")
+  base = [f"--config={TINY}", f"--data-dir={tiny_dataset_dir}", f"--workdir={workdir}"]
+  first = cttp_train.main(base + ["--config.train.num_examples=32"])
+  assert (first["start_step"], first["steps"]) == (0, 2)
+  longer = cttp_train.main(base + ["--config.train.num_examples=64", "--extend"])
+  assert (longer["start_step"], longer["steps"]) == (2, 4)
+  assert "resumed at 2" in capsys.readouterr().out
+  with open(os.path.join(workdir, "provenance.json")) as f:
+    extended = json.load(f)["extended"]
+  assert [(e["from_step"], e["to_step"]) for e in extended] == [(2, 4)]
+  again = cttp_train.main(base + ["--config.train.num_examples=96"])  # No --extend.
+  assert again["start_step"] == 0 and os.path.isdir(workdir + ".stale")
+  assert "retraining" in capsys.readouterr().err
+
+
+def test_a_preset_name_is_a_config(tmp_path):
+  from cttp_jax.configs import loader  # pylint: disable=g-import-not-at-top
+  assert loader.load_config("tiny") == loader.load_config(TINY)
+  assert loader.load_config("tiny:batch_size=32").train.global_batch_size == 32
+  out = subprocess.run([sys.executable, "-m", "cttp_jax.cli.train", "--help"], cwd=REPO,
+                       capture_output=True, text=True, check=True).stdout
+  assert "tiny         Tiny: a seconds-long CTTP run" in out

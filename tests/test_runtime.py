@@ -67,13 +67,13 @@ def test_allocator_env_is_added_once_and_keeps_the_users_settings(monkeypatch):
                                "LD_PRELOAD": "/lib/libmine.so"})
   assert env["GLIBC_TUNABLES"] == "glibc.malloc.arena_max=2:" + runtime.TUNABLE
   assert env["LD_PRELOAD"] == "/lib/libmimalloc.so:/lib/libmine.so"
-  assert env["MIMALLOC_PURGE_DELAY"] == "-1"
+  assert env["MIMALLOC_PURGE_DELAY"] == "0"  # Bounded memory (runtime.MIMALLOC_SETTINGS).
   assert runtime.allocator_env(env) is None  # Re-executed already: never loops.
   assert runtime.allocator_env({"CTTP_XLA_DEFAULTS": "0"}) is None
   mine = runtime.allocator_env({"MIMALLOC_PURGE_DELAY": "10"})
   assert mine["MIMALLOC_PURGE_DELAY"] == "10"
   done = {"GLIBC_TUNABLES": runtime.TUNABLE, "LD_PRELOAD": "/lib/libmimalloc.so",
-          "MIMALLOC_PURGE_DELAY": "-1"}
+          "MIMALLOC_PURGE_DELAY": "0"}
   assert runtime.allocator_env(done) is None  # Nothing to change: no re-exec.
   monkeypatch.setattr(runtime, "_thp_available", lambda: False)
   monkeypatch.setattr(runtime, "mimalloc_path", lambda: None)

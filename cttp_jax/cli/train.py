@@ -20,9 +20,10 @@ the traceback); the whole config is checked before any data is read.
 
 from __future__ import annotations
 
-import json
+import contextlib
 import os
 import sys
+import time
 from typing import Callable
 
 from cttp_jax import runtime
@@ -41,17 +42,24 @@ def parse_args(argv, prog: str = PROG, doc: str = __doc__):
   parser = common.ArgumentParser(prog, doc)
   parser.add_argument("--config", required=True, metavar="SPEC",
                       help="path/to/config.py[:key=value,...]: a config file and the "
-                           "argument its get_config() takes")
+                           "argument its get_config() takes; or a preset's name "
+                           "(tiny, demo[:key=value,...], ...: listed below)")
   parser.add_argument("--data-dir", help="built dataset directory (TFDS); sets config.data.dir")
   parser.add_argument("--workdir", required=True, help="run directory: checkpoints, logs, config")
   parser.add_argument("--reuse-stale", action="store_true",
                       help="resume a run trained by other code (another code identity, "
                            "cttp_jax/run_record.py) instead of setting it aside and "
                            "training afresh")
+  parser.add_argument("--extend", action="store_true",
+                      help="continue a run (finished or not) for the length now given, e.g. "
+                           "--config.train.num_examples=..., when only its length differs "
+                           "(constant learning rate only); recorded in RUN/provenance.json")
   parser.add_argument("--multihost", action="store_true",
                       help="call jax.distributed.initialize() first")
   parser.epilog = ("--config.a.b=value (any number, applied in order after SPEC): sets one\n"
-                   "  config field, typed like its default, e.g. --config.train.num_epochs=50")
+                   "  config field, typed like its default, e.g. --config.train.num_epochs=50\n\n"
+                   "presets (cttp_jax/configs/NAME.py; --config NAME):\n"
+                   + "\n".join(f"  {name:<12} {line}" for name, line in loader.presets().items()))
   args, rest = parser.parse_known_args(argv)
   overrides = []
   for item in rest:
@@ -77,16 +85,54 @@ def train_command(argv, prog: str, doc: str, train_fn: Callable, after: Callable
     if args.data_dir:
       config.data.dir = os.path.abspath(args.data_dir)
     workdir = os.path.abspath(args.workdir)
-    if jax.process_index() == 0:
-      from cttp_jax import run_record  # pylint: disable=g-import-not-at-top
-      run_record.prepare(workdir, config, args.reuse_stale, prog=prog)
-    summary = train_fn(config, workdir)
+    from cttp_jax import checkpointing  # pylint: disable=g-import-not-at-top
+    from cttp_jax import run_record  # pylint: disable=g-import-not-at-top
+    if args.extend and config.optim.schedule != "constant":
+      raise ValueError(f"--extend needs config.optim.schedule 'constant'; a "
+                       f"{config.optim.schedule!r} schedule's past steps depended on the old length")
+    started = time.perf_counter()
+    with checkpointing.extending() if args.extend else contextlib.nullcontext():
+      if jax.process_index() == 0:
+        run_record.prepare(workdir, config, args.reuse_stale, prog=prog)
+      summary = train_fn(config, workdir)
+    if args.extend and jax.process_index() == 0 and summary["start_step"] < summary["steps"]:
+      run_record.record_extension(workdir, summary["start_step"], summary["steps"])
     del summary["state"]
+    summary["wall_s"] = round(time.perf_counter() - started, 1)
     if jax.process_index() == 0:
       if after is not None:
         after(config, workdir, summary)
-      print(json.dumps(summary, indent=2))
+      from cttp_jax import io_util  # pylint: disable=g-import-not-at-top
+      io_util.write_json_atomic(os.path.join(workdir, SUMMARY_FILE), summary)
+      print(summary_text(prog, summary))
   return summary
+
+
+SUMMARY_FILE = "train_summary.json"
+
+
+def summary_text(prog: str, summary: dict) -> str:
+  """The few lines a person reads at the end: what ran, the loss, where it is, what next."""
+  from cttp_jax import provenance  # pylint: disable=g-import-not-at-top
+  workdir = summary["workdir"]
+  start = summary.get("start_step", 0)
+  ran = (f"{summary['steps']} steps" if not start else
+         f"steps {start}-{summary['steps']} (resumed at {start})" if start < summary["steps"]
+         else f"nothing to do: finished at {summary['steps']} steps")
+  loss = summary.get("final_loss")
+  lines = [f"{prog}: {ran}; final loss {loss:.4f}" if loss is not None else f"{prog}: {ran}",
+           f"  time {provenance.format_duration(summary['wall_s'])}; checkpoints in "
+           f"{os.path.join(workdir, 'checkpoints')}"]
+  retrieval = (summary.get("retrieval") or {}).get("z", {})
+  figures = ", ".join(f"{k} R@1 {100 * v['R@1']:.1f}%" for k, v in retrieval.items()
+                      if isinstance(v, dict) and "R@1" in v)
+  if figures:
+    lines.append(f"  cross-sensor retrieval on z (unseen grasps): {figures}")
+  if summary.get("learning_curves"):
+    lines.append(f"  loss curve: {summary['learning_curves']}")
+  lines += [f"  summary: {os.path.join(workdir, SUMMARY_FILE)}",
+            f"  next: cttp-eval --workdir {workdir}"]
+  return "\n".join(lines)
 
 
 def _final_retrieval(config, workdir: str, summary: dict) -> None:

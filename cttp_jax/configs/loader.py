@@ -15,7 +15,7 @@ import ast
 import importlib.util
 import inspect
 import os
-from typing import Any, Sequence
+from typing import Any, Mapping, Sequence
 
 import ml_collections
 
@@ -52,14 +52,27 @@ def _parse_value(text: str, like: Any, where: str) -> Any:
   return value
 
 
-def parse_arg(arg: str | None, **defaults) -> ml_collections.ConfigDict:
-  """`"batch_size=256,seed=43"` -> ConfigDict over `defaults`, typed like them.
+def parse_arg(arg: str | Mapping[str, Any] | None, **defaults) -> ml_collections.ConfigDict:
+  """`"batch_size=256,seed=43"` (the command line's form) or `{"batch_size": 256}`
+  (between Python functions) -> ConfigDict over `defaults`, typed like them.
 
   A sole string parameter also takes a bare value (big_vision's convenience):
   `parse_arg("tiny", preset="demo")` is `parse_arg("preset=tiny", preset="demo")`.
   An unknown key is an error that lists the known ones.
   """
   out = ml_collections.ConfigDict(dict(defaults))
+  if isinstance(arg, Mapping):
+    for key, value in arg.items():
+      if key not in defaults:
+        raise ConfigError(f"config argument {key!r} is not known; known: {', '.join(sorted(defaults))}")
+      if isinstance(value, str) and not isinstance(defaults[key], str):
+        value = _parse_value(value, defaults[key], f"config argument {key!r}")
+      elif defaults[key] is not None and not isinstance(value, type(defaults[key])) and not (
+          isinstance(defaults[key], float) and isinstance(value, int)):
+        raise ConfigError(f"config argument {key!r}: expected a "
+                          f"{type(defaults[key]).__name__}, got {value!r}")
+      out[key] = float(value) if isinstance(defaults[key], float) else value
+    return out
   if arg and len(defaults) == 1 and "=" not in arg and "," not in arg:
     (name, default), = defaults.items()
     if isinstance(default, str):
@@ -108,16 +121,54 @@ def override(config: ml_collections.ConfigDict, assignment: str) -> None:
     node[leaf] = value
 
 
-def load_config(spec: str, overrides: Sequence[str] = ()) -> ml_collections.ConfigDict:
-  """`path.py[:arg]` -> its get_config(arg), with `field=value` overrides applied."""
+def as_mapping(arg: str) -> dict[str, str]:
+  """'a=1,b=x' -> {'a': '1', 'b': 'x'} (values parsed later, by parse_arg)."""
+  out = {}
+  for item in arg.split(","):
+    if item.strip():
+      key, sep, text = item.partition("=")
+      if not sep:
+        raise ConfigError(f"config argument {item!r}: expected key=value")
+      out[key.strip()] = text.strip()
+  return out
+
+
+def resolve_path(path: str) -> str:
+  """A config file's path, or the name of one of this package's (`tiny`, `demo`, ...)."""
+  if os.path.isfile(path) or os.sep in path or path.endswith(".py"):
+    return path
+  return config_path(path)
+
+
+def load_config(spec: str, overrides: Sequence[str] = (),
+                args: Mapping[str, Any] | None = None) -> ml_collections.ConfigDict:
+  """`path.py[:arg]` (or a preset name, `demo[:arg]`) -> its get_config(arg), with
+  `field=value` overrides applied. `args` (Python values) join the spec's arg: the
+  file's get_config then gets one mapping."""
   path, _, arg = spec.partition(":")
-  module = _import_file(path)
+  module = _import_file(resolve_path(path))
+  if args:
+    arg = {**(as_mapping(arg) if arg else {}), **args}
   if arg and not inspect.signature(module.get_config).parameters:
     raise ConfigError(f"config file {path!r} takes no argument, got {arg!r}")
   config = module.get_config(arg) if arg else module.get_config()
   for assignment in overrides:
     override(config, assignment)
   return config
+
+
+def presets() -> dict[str, str]:
+  """{name: the first line of its docstring} of this package's config files (cttp-train
+  --help lists them; `--config NAME` finds them)."""
+  import ast  # pylint: disable=g-import-not-at-top,reimported
+  here = os.path.dirname(__file__)
+  out = {}
+  for file in sorted(os.listdir(here)):
+    if file.endswith(".py") and not file.startswith("_") and file not in ("loader.py", "common.py"):
+      with open(os.path.join(here, file)) as f:
+        doc = ast.get_docstring(ast.parse(f.read())) or ""
+      out[file[:-3]] = doc.splitlines()[0] if doc else ""
+  return out
 
 
 def config_path(name: str) -> str:

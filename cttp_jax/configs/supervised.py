@@ -16,6 +16,8 @@ projection head's outputs are tool logits trained with cross-entropy
 Expected: docs/scaling.md "Upper bounds" (the linear probe on h of cttp-eval).
 """
 
+from typing import Mapping
+
 from cttp_jax import losses
 from cttp_jax import names
 from cttp_jax.configs import loader
@@ -27,21 +29,16 @@ NUM_TOOLS = 12  # One logit per tool of the simulated and the real datasets.
 
 
 def get_config(arg=None):
-  own = {"sensors": "both", "base": "reference"}
-  rest = []
-  for item in (arg or "").split(","):
-    key = item.partition("=")[0].strip()
-    if key in own:
-      own[key] = item.partition("=")[2].strip()
-    elif item.strip():
-      rest.append(item)
+  rest = dict(arg) if isinstance(arg, Mapping) else loader.as_mapping(arg or "")
+  own = {key: str(rest.pop(key, default))
+         for key, default in {"sensors": "both", "base": "reference"}.items()}
   if own["sensors"] not in ("both",) + names.SENSORS:
     raise loader.ConfigError(f"config argument 'sensors' must be both or one of "
                              f"{', '.join(names.SENSORS)}; got {own['sensors']!r}")
   if own["base"] not in BASES:
     raise loader.ConfigError(f"config argument 'base' must be one of {', '.join(BASES)}; "
                              f"got {own['base']!r}")
-  c = BASES[own["base"]].get_config(",".join(rest))
+  c = BASES[own["base"]].get_config(rest or None)
   c.loss.name = losses.SUPERVISED
   c.loss.sensors = names.SENSORS if own["sensors"] == "both" else (own["sensors"],)
   c.model.head_out_dim = NUM_TOOLS

@@ -50,9 +50,10 @@ def grouped_accuracy_bars(series: Mapping[str, Mapping[str, tuple]], path: str, 
 
 def learning_curves(metrics, path: str, prefix: str = "eval/", title: str = "") -> str | None:
   """One panel per figure logged as `<prefix><figure>` (config.train_evals), against the
-  training step, beside the training loss; None when nothing was logged with `prefix`."""
+  training step, beside the training loss (alone, when nothing else was logged); None
+  when no loss was logged."""
   keys = sorted({k for m in metrics for k in m if k.startswith(prefix)})
-  if not keys:
+  if not any("loss" in m for m in metrics):
     return None
   panels = ["loss"] + keys
   cols = min(4, len(panels))
@@ -66,7 +67,8 @@ def learning_curves(metrics, path: str, prefix: str = "eval/", title: str = "") 
     ax.tick_params(labelsize=7)
   for ax in list(axes.flat)[len(panels):]:
     ax.axis("off")
-  fig.suptitle(title or "Learning curves (evaluators on a fixed subset)", fontsize=10)
+  fig.suptitle(title or ("Learning curves (evaluators on a fixed subset)" if keys else
+                         "Training loss (mean over each log window)"), fontsize=10)
   fig.tight_layout()
   return io_util.save_figure(fig, path, dpi=110, tight=False)
 

@@ -4,7 +4,9 @@ its training config.
   demo:  simulate and build the demo dataset, CPU-sized CTTP, minutes per run.
   tiny:  the same chain on the tiny dataset and model, seconds per run (tests).
   reference: the CPU scale at which CTTP is studied (docs/scaling.md): the large
-         simulated dataset, cttp_jax/configs/reference.py, about 2 hours per sweep.
+         simulated dataset, cttp_jax/configs/reference.py; the sweep took 44 min (and
+         29 min more for --schedule steps) on the 2-core Xeon on 2026-12-15
+         (docs/sweep_reference_report.md).
   paper: the authors' settings (cttp_jax/configs/paper.py) on the full simulated
          or the real dataset, for a GPU.
 """

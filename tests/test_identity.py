@@ -1,0 +1,65 @@
+"""The identity study (cttp-identity): its verdict rule, the combined lever, and (slow)
+the tiny preset end to end against its golden."""
+
+from __future__ import annotations
+
+import json
+import os
+
+import pytest
+
+from experiments import common
+from experiments import identity
+from tests import golden
+
+
+def _runs(values, halfwidth=2.0):
+  return [{"unseen_grasps/across": v, "unseen_grasps/across_ci_low": v - halfwidth,
+           "unseen_grasps/across_ci_high": v + halfwidth} for v in values]
+
+
+def test_a_lever_counts_only_beyond_twice_its_standard_error():
+  summaries = {"authors": _runs([20.0, 21.0, 19.0]), "big": _runs([40.0, 41.0, 39.0]),
+               "small": _runs([21.0, 22.0, 20.0]), "worse": _runs([5.0, 6.0, 4.0])}
+  assert identity.lever_effect(summaries, "big", "authors")["verdict"] == identity.RAISED
+  assert identity.lever_effect(summaries, "small", "authors")["verdict"] == identity.NOT_DETECTED
+  assert identity.lever_effect(summaries, "worse", "authors")["verdict"] == identity.LOWERED
+  effect = identity.lever_effect(summaries, "big", "authors")
+  assert effect["difference"] == pytest.approx(20.0) and effect["seeds"] == 3
+
+
+def test_combined_variant_joins_the_confirmed_levers_fields():
+  study = common.load_preset("identity", "reference", "test")
+  assert identity.combined_variant(study, ["pose_grouped"]) is None
+  name, batch, schedule, fields = identity.combined_variant(study, ["pose_grouped", "ifm"])
+  assert (name, batch, schedule) == ("combined", 128, "examples")
+  assert dict(fields)["loss.ifm_epsilon"] == 0.1 and dict(fields)["data.sampler"]["name"] == \
+      "pose_grouped"
+
+
+def test_every_lever_is_off_in_the_paper_config():
+  from cttp_jax.configs import loader  # pylint: disable=g-import-not-at-top
+  paper = loader.load_config("paper")
+  assert paper.data.sampler.name == "random" and not any(paper.data.view_augment.values())
+  assert (paper.loss.hard_negative_beta, paper.loss.debias_tau_plus, paper.loss.ifm_epsilon) == \
+      (0.0, 0.0, 0.0)
+
+
+@pytest.mark.slow
+def test_tiny_identity_study_end_to_end(tiny_dataset_dir, tmp_path):
+  workdir = str(tmp_path / "identity")
+  identity.main(["--preset", "tiny", "--workdir", workdir, "--data-dir", tiny_dataset_dir,
+                 "--only", "pose_grouped,hard_negatives", "--stage", "screen"])
+  with open(os.path.join(workdir, "identity_results.json")) as f:
+    found = json.load(f)
+  assert set(found["per_run"]) == {"authors", "pose_grouped", "hard_negatives"}
+  run = found["per_run"]["pose_grouped"][0]
+  for key in ("unseen_grasps/B->G", "unseen_grasps/pose_theta5_across", "heldout_loss",
+              "train_loss_eval", "final_train_loss", "partners/same_tool"):
+    assert key in run, key
+  assert set(found["screen"]) == {"pose_grouped", "hard_negatives"}
+  golden.check("tiny_identity", golden.figures(
+      found["per_run"], [d for dirs in found["meta"]["runs"].values() for d in dirs]))
+  text = open(os.path.join(workdir, "identity_report.md")).read()
+  assert "How this was made" in text and "## Verdicts" in text
+  assert os.path.getsize(os.path.join(workdir, "identity_across.png")) > 1000
