@@ -18,7 +18,6 @@ experiments/configs/baselines.py.
 from __future__ import annotations
 
 import os
-import sys
 import time
 
 from typing import Mapping
@@ -237,11 +236,7 @@ def _report(ds, preset, per_seed, written, figure, grid, skipped, head=None) -> 
 
 def run() -> None:
   """cttp-baselines: the console entry; the runtime first (cttp_jax/runtime.py)."""
-  from cttp_jax import runtime  # pylint: disable=g-import-not-at-top
-  from cttp_jax.cli import common as cli_common  # pylint: disable=g-import-not-at-top
-  runtime.setup()
-  with cli_common.on_interrupt("cttp-baselines"):  # Ctrl-C: one line, the run resumable.
-    main(sys.argv[1:])
+  common.console_entry("cttp-baselines", main)
 
 
 if __name__ == "__main__":

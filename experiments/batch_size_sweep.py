@@ -19,7 +19,6 @@ from __future__ import annotations
 
 import argparse
 import os
-import sys
 import time
 
 import ml_collections
@@ -82,6 +81,11 @@ def run_config(sweep: ml_collections.ConfigDict, data_dir: str, batch_size: int,
   return config
 
 
+def sweep_evals(sweep: ml_collections.ConfigDict, config: ml_collections.ConfigDict) -> list[str]:
+  """The run's evaluators (config.evals) less the preset's skip_evals."""
+  return [n for n in config.evals if n not in sweep.get("skip_evals", ())]
+
+
 def run_name(sweep: ml_collections.ConfigDict, batch_size: int, seed: int) -> str:
   """A run's folder under WORKDIR/runs; schedule 'steps' and scaled-rate runs are kept apart."""
   suffix = "" if sweep.schedule == "examples" else f"_{sweep.schedule}"
@@ -137,7 +141,7 @@ def _train_and_evaluate_one(sweep, data_dir: str, workdir: str, bs: int, seed: i
   run_dir = os.path.join(workdir, "runs", run_name(sweep, bs, seed))
   common.train_run(config, run_dir, sweep.get("reuse_stale", False))
   common.evaluate_run(run_dir, ds, config, bn_modes=sweep.bn_modes,
-                      other_mode_evals=sweep.other_mode_evals)
+                      other_mode_evals=sweep.other_mode_evals, evals=sweep_evals(sweep, config))
 
 
 def _train_and_evaluate(sweep, ds, workdir: str, bs: int, seeds, start: float):
@@ -153,7 +157,8 @@ def _train_and_evaluate(sweep, ds, workdir: str, bs: int, seeds, start: float):
   summaries = []
   for seed, config, run_dir in zip(seeds, configs, run_dirs):
     variants = common.evaluate_run(run_dir, ds, config, bn_modes=sweep.bn_modes,
-                                   other_mode_evals=sweep.other_mode_evals)
+                                   other_mode_evals=sweep.other_mode_evals,
+                                   evals=sweep_evals(sweep, config))
     summaries.append(run_summary(variants))
     print(f"[sweep] batch {bs} seed {seed}: {evaluate.summary_line(next(iter(variants.values())))} "
           f"({time.perf_counter() - start:.0f} s)", flush=True)
@@ -236,11 +241,7 @@ def _sweep(args, sweep, timer: timing.PhaseTimer) -> None:
 
 def run() -> None:
   """cttp-sweep: the console entry; the runtime first (cttp_jax/runtime.py)."""
-  from cttp_jax import runtime  # pylint: disable=g-import-not-at-top
-  from cttp_jax.cli import common as cli_common  # pylint: disable=g-import-not-at-top
-  runtime.setup()
-  with cli_common.on_interrupt("cttp-sweep"):  # Ctrl-C: one line, the run resumable.
-    main(sys.argv[1:])
+  common.console_entry("cttp-sweep", main)
 
 
 if __name__ == "__main__":

@@ -9,6 +9,7 @@ from __future__ import annotations
 
 import argparse
 import os
+import sys
 import time
 from typing import Any, Sequence
 
@@ -244,3 +245,13 @@ def in_workers(fn, tasks: Sequence[tuple], jobs: int) -> list:
                                               initargs=(counter, jobs)) as pool:
     futures = [pool.submit(fn, *task) for task in tasks]
     return [f.result() for f in futures]
+
+
+def console_entry(prog: str, main) -> None:
+  """What every study's console command does: the runtime first (cttp_jax/runtime.py,
+  before JAX starts), then main(argv); an interrupted training ends in one line."""
+  from cttp_jax import runtime  # pylint: disable=g-import-not-at-top
+  from cttp_jax.cli import common as cli_common  # pylint: disable=g-import-not-at-top
+  runtime.setup()
+  with cli_common.on_interrupt(prog):  # Ctrl-C: one line, the run resumable.
+    main(sys.argv[1:])

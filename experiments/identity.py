@@ -25,7 +25,6 @@ contrastive losses, training time; a verdict per lever) and identity_across.png.
 from __future__ import annotations
 
 import os
-import sys
 import time
 from typing import Any, Mapping, Sequence
 
@@ -232,11 +231,7 @@ def markdown_report(summaries, screen, confirm, meta, head, figure: str) -> str:
 
 def run() -> None:
   """cttp-identity: the console entry; the runtime first (cttp_jax/runtime.py)."""
-  from cttp_jax import runtime  # pylint: disable=g-import-not-at-top
-  from cttp_jax.cli import common as cli_common  # pylint: disable=g-import-not-at-top
-  runtime.setup()
-  with cli_common.on_interrupt("cttp-identity"):  # Ctrl-C: one line, the run resumable.
-    main(sys.argv[1:])
+  common.console_entry("cttp-identity", main)
 
 
 if __name__ == "__main__":

@@ -189,11 +189,7 @@ def main(argv=None) -> None:
 
 def run() -> None:
   """cttp-ablation: the console entry; the runtime first (cttp_jax/runtime.py)."""
-  from cttp_jax import runtime  # pylint: disable=g-import-not-at-top
-  from cttp_jax.cli import common as cli_common  # pylint: disable=g-import-not-at-top
-  runtime.setup()
-  with cli_common.on_interrupt("cttp-ablation"):  # Ctrl-C: one line, the run resumable.
-    main(sys.argv[1:])
+  common.console_entry("cttp-ablation", main)
 
 
 if __name__ == "__main__":

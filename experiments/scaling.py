@@ -17,7 +17,6 @@ finished run is not retrained.
 from __future__ import annotations
 
 import os
-import sys
 import time
 from typing import Any, Mapping, Sequence
 
@@ -216,11 +215,7 @@ def main(argv=None) -> None:
 
 def run() -> None:
   """cttp-scaling: the console entry; the runtime first (cttp_jax/runtime.py)."""
-  from cttp_jax import runtime  # pylint: disable=g-import-not-at-top
-  from cttp_jax.cli import common as cli_common  # pylint: disable=g-import-not-at-top
-  runtime.setup()
-  with cli_common.on_interrupt("cttp-scaling"):  # Ctrl-C: one line, the run resumable.
-    main(sys.argv[1:])
+  common.console_entry("cttp-scaling", main)
 
 
 if __name__ == "__main__":

@@ -95,8 +95,8 @@ def test_experiment_presets_are_config_files():
   assert (sweep.dataset, sweep.train_config, sweep.batch_sizes, sweep.seeds, sweep.epochs) == (
       "tiny", "tiny", (16, 32), (42,), 1.0)
   demo = common.load_preset("sweep", "preset=demo", "test")
-  # The demo keeps 128, 256 and one batch below 64, with three seeds (the protocol's minimum).
-  assert demo.batch_sizes == (16, 128, 256) and demo.seeds == (42, 43, 44) and demo.epochs == 10.0
+  # The demo keeps 32, 128 and 256, with three seeds (the protocol's minimum).
+  assert demo.batch_sizes == (32, 128, 256) and demo.seeds == (42, 43, 44) and demo.epochs == 10.0
   paper = common.load_preset("sweep", "paper", "test")
   assert paper.batch_sizes == (16, 32, 64, 128, 256) and len(paper.seeds) >= 3
   assert common.load_preset("baselines", "tiny", "test").t3 == "size=tiny,image_size=16"

@@ -23,6 +23,17 @@ def _labels(n=400, tools=9, seed=0):
           "grasp_id": np.arange(n)}
 
 
+def _beside_another_tool(labels, order, batch) -> int:
+  """Pairs whose batch holds another tool at the same pose bin (written out)."""
+  count = 0
+  for b in order.reshape(-1, batch):
+    by_bin = collections.defaultdict(list)
+    for i in b:
+      by_bin[_bin_key(labels, i)].append(labels["tool"][i])
+    count += sum(len(t) for t in by_bin.values() if len(set(t)) > 1)
+  return count
+
+
 GROUPED = samplers.SamplerConfig(name="pose_grouped", group_size=4, mix=0.25)
 
 
@@ -35,22 +46,11 @@ def test_pose_grouped_batches_hold_groups_of_different_tools_at_one_pose():
   order = samplers.epoch_order(labels, batch, GROUPED, seed=1, epoch=0)
   assert len(order) % batch == 0 and len(set(order.tolist())) == len(order)  # Each pair once.
   assert len(order) >= 0.8 * len(labels["tool"])
-  same_pose_other_tool = 0
-  for b in order.reshape(-1, batch):
-    by_bin = collections.defaultdict(list)
-    for i in b:
-      by_bin[_bin_key(labels, i)].append(labels["tool"][i])
-    same_pose_other_tool += sum(len(t) for t in by_bin.values() if len(set(t)) > 1)
   # Random batches of 32 from 80 bins put few pairs beside another tool at their pose;
   # grouped ones most of the grouped share (1 - mix).
   random_order = np.random.default_rng(0).permutation(len(labels["tool"]))[:len(order)]
-  random_count = 0
-  for b in random_order.reshape(-1, batch):
-    by_bin = collections.defaultdict(list)
-    for i in b:
-      by_bin[_bin_key(labels, i)].append(labels["tool"][i])
-    random_count += sum(len(t) for t in by_bin.values() if len(set(t)) > 1)
-  assert same_pose_other_tool > 0.5 * len(order) > 2 * random_count
+  assert _beside_another_tool(labels, order, batch) > 0.5 * len(order) > \
+      2 * _beside_another_tool(labels, random_order, batch)
 
 
 def test_groups_never_repeat_a_tool_and_respect_the_size():

@@ -9,8 +9,8 @@ batch_size=<each of batch_sizes>,seed=<each of seeds>,num_examples=<epochs x the
 train split>, so every run sees the same pairs whatever its batch size. Each
 run is evaluated with its own BatchNorm statistics (per sensor) and, for the
 evaluators `other_mode_evals`, under each mode of `bn_modes` too.
-Expected (demo): nine runs (batches 16, 128 and 256, three seeds each) of about
-a minute each on a 2-core CPU, a report matching docs/sweep_demo_report.md.
+Expected (demo): nine runs (batches 32, 128 and 256, three seeds each), the whole
+command in the time the README states, a report matching docs/sweep_demo_report.md.
 """
 
 from experiments.configs import common
@@ -18,9 +18,10 @@ from experiments.configs import common
 
 def get_config(arg=None):
   c = common.preset_config(arg)
-  # The paper sweeps 16-256; the demo keeps 128, 256 and one batch below 64 so that
-  # three seeds each fit the README's time.
-  c.batch_sizes = {"demo": (16, 128, 256), "tiny": (16, 32), "reference": (16, 128, 256),
+  # The paper sweeps 16-256; the demo keeps 32, 128 and 256 (the range users ask for)
+  # so that three seeds each fit the README's time (batch 16's 753 steps did not, with
+  # the bounded-memory allocator: docs/performance.md).
+  c.batch_sizes = {"demo": (32, 128, 256), "tiny": (16, 32), "reference": (16, 128, 256),
                    "paper": (16, 32, 64, 128, 256)}[c.preset]
   c.seeds = (42,) if c.preset == "tiny" else (42, 43, 44)
   # Passes over the train split per run: the authors' 100 epochs for the paper.
@@ -34,6 +35,9 @@ def get_config(arg=None):
   # (cttp-sweep --lr-scaling).
   c.lr_scaling = "none"
   # BatchNorm statistics beside the run's own (evaluation/bn_stats.py), for the probe only.
+  # Evaluators of the training config the sweep's report does not read: the in-hand
+  # pose heads (300 epochs each) were 10% of the demo sweep's time (docs/performance.md).
+  c.skip_evals = ("pose",)
   c.bn_modes = ("shared",)
   c.other_mode_evals = ("linear_probe",)
   # Train each batch size's seeds as one program (cttp_jax/train_seeds.py; cttp-sweep
