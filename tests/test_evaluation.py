@@ -11,6 +11,7 @@ import numpy as np
 import pytest
 
 from cttp_jax import inference
+from cttp_jax import provenance
 from cttp_jax import train
 from cttp_jax.cli import evaluate as cttp_eval
 from cttp_jax.configs import tiny
@@ -51,7 +52,8 @@ def test_cttp_eval_writes_results_tables_and_plots(tiny_run):
   # Every evaluator of the tiny config's evals wrote its part, and nothing else is there.
   assert set(results) == {"feature", "classification", "pose", "alignment", "insertion_proxy",
                           "knn", "retrieval", "partners", "tsne_png", "encoder", "inputs", "method",
-                          "bn_stats"}
+                          "bn_stats", "code"}
+  assert results["code"] == provenance.code_identity()  # The code that computed them.
   assert results["bn_stats"] == "per_sensor"
   with open(os.path.join(out, "results.json")) as f:  # The shared BN statistics too.
     shared = json.load(f)["CTTP (shared BN)"]
@@ -66,7 +68,8 @@ def test_cttp_eval_runs_only_the_named_evaluators(tiny_run, tmp_path, capsys):
   cttp_eval.main(["--workdir", tiny_run, "--out", out, "--evals", "retrieval,alignment"])
   with open(os.path.join(out, "results.json")) as f:
     results = json.load(f)["CTTP"]
-  assert set(results) == {"retrieval", "alignment", "encoder", "inputs", "method", "bn_stats"}
+  assert set(results) == {"retrieval", "alignment", "encoder", "inputs", "method", "bn_stats",
+                          "code"}
   # No probe ran, so no table; only the test splits were embedded.
   assert sorted(os.listdir(out)) == ["bn_shared", "features", "results.json"]
   assert sorted(os.listdir(os.path.join(out, "features"))) == [

@@ -351,3 +351,23 @@ def test_insertion_proxy_end_to_end():
   assert loose['successes'] == 30 and loose['success_rate_all'] == 1.0
   tight = insertion.insertion_proxy(tr, gel, theta_tol_deg=0.0, yz_tol_mm=0.0, **kw)
   assert tight['successes'] == 0
+
+
+def test_a_collapsed_probe_is_warned_and_marked_and_chance_counts_the_classes_present():
+  """Features that carry nothing: every probe predicts the train majority, which the
+  evaluation warns about and the table marks; a test split holding 2 of the 3 trained
+  classes states chance over those 2 beside 1/C."""
+  from cttp_jax.evaluation import tables  # pylint: disable=g-import-not-at-top
+  y_tr = np.array([0] * 30 + [1] * 10 + [2] * 10)
+  y_te = np.array([0] * 6 + [1] * 6)  # Tool 2 is not in the test split.
+  flat = lambda n: np.zeros((n, D), np.float32)
+  with pytest.warns(probes.CollapsedProbeWarning, match="predicts one class"):
+    found = probes.cross_sensor_classification(_feats(flat(50), y_tr), _feats(flat(50), y_tr),
+                                               _feats(flat(12), y_te), _feats(flat(12), y_te))
+  assert all(found[d]['predicted_classes'] == 1 for d in ('B->B', 'G->G', 'B->G', 'G->B'))
+  assert found['within'] == pytest.approx(0.5)  # The majority's share, not a result.
+  assert (found['test_classes'], found['chance_present']) == (2, pytest.approx(0.5))
+  assert found['chance_uniform'] == pytest.approx(1 / 3)
+  table = tables.classification_table({'flat': {'unseen_grasps': found, 'unseen_tools': found}})
+  assert '50.0 [' in table and '(one class predicted)' in table
+  assert '| Chance (1/C, classes in the test split) | 50.0 |' in table

@@ -15,6 +15,7 @@ training dataset is allowed, with a warning.
 
 from __future__ import annotations
 
+import glob
 import os
 import sys
 
@@ -68,6 +69,9 @@ def main(argv=None) -> dict:
     print(f"{key}: {evaluate.summary_line(results)}")
   written = [os.path.join(out, "results.json"), *sorted(paths)]
   written += [r["tsne_png"] for r in variants.values() if "tsne_png" in r]
+  # The sensor_pairs evaluator's heat maps and tables, in the run's mode and the others'.
+  written += sorted(glob.glob(os.path.join(out, "sensor_pairs_*")) +
+                    glob.glob(os.path.join(out, "bn_*", "sensor_pairs_*")))
   print(f"Wrote {', '.join(written)}")
   return variants
 

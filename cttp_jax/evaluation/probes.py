@@ -21,6 +21,7 @@ DataLoader default, drop_last=False). Deterministic given `seed`.
 from __future__ import annotations
 
 import functools
+import warnings
 from typing import Any, Callable, Mapping, Sequence
 
 import flax.linen as nn
@@ -192,13 +193,25 @@ def _correct(predict, params, feats, labels) -> np.ndarray:
   return np.asarray(jnp.argmax(predict(params, feats), -1)) == np.asarray(labels)
 
 
+class CollapsedProbeWarning(UserWarning):
+  """A probe predicted one class for every test row: its accuracy is that class's share."""
+
+
+def _predicted_classes(predict, params, feats) -> int:
+  return int(len(np.unique(np.asarray(jnp.argmax(predict(params, feats), -1)))))
+
+
 def _score(correct) -> dict[str, float]:
   return {'accuracy': float(np.mean(correct)), 'num_test': int(len(correct))}
 
 
 def _chance(train_idx, test_idx, num_classes: int) -> dict[str, float]:
+  """Chance: 1/C over the C classes the probe was trained on, 1/C' over the C' classes
+  the test split holds (a split may lack some), and the train majority's test share."""
   majority = np.bincount(train_idx, minlength=num_classes).argmax()
+  present = int(len(np.unique(test_idx)))
   return {'num_classes': int(num_classes), 'chance_uniform': 1.0 / num_classes,
+          'test_classes': present, 'chance_present': 1.0 / max(present, 1),
           'chance_majority': float(np.mean(test_idx == majority))}
 
 
@@ -255,7 +268,12 @@ def pairwise_classification(train: Mapping[str, Mapping], test: Mapping[str, Map
     for dst, test_feats in test.items():
       _, test_idx, _ = remap_labels(train_feats['tool'], test_feats['tool'])
       correct[src, dst] = _correct(predict, params, test_feats[key], test_idx)
-      pairs[src, dst] = {**_score(correct[src, dst]),
+      predicted = _predicted_classes(predict, params, test_feats[key])
+      if predicted == 1 and len(np.unique(test_idx)) > 1:
+        warnings.warn(f'the {src}->{dst} probe predicts one class for all {len(test_idx)} '
+                      'test rows: its accuracy is that class\'s share, not a result',
+                      CollapsedProbeWarning, stacklevel=2)
+      pairs[src, dst] = {**_score(correct[src, dst]), 'predicted_classes': predicted,
                          'ci95': _pair_accuracy_ci(test, correct, [(src, dst)], **boot_kw)}
   first_train, first_test = next(iter(train.values())), next(iter(test.values()))
   train_idx, test_idx, classes = remap_labels(first_train['tool'], first_test['tool'])

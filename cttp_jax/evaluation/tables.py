@@ -128,6 +128,14 @@ def classification_rows(results: Mapping[str, Mapping[str, Mapping]], *, paper: 
       values += [100 * found[0]] * 2 if found else [None, None]
     if any(v is not None for v in values):
       rows.append(('chance', 'Chance (1/C)', values))
+    present = []  # A split that lacks some of the trained classes: chance over those it has.
+    for setting in SETTINGS:
+      found = [r[setting]['chance_present'] for r in results.values()
+               if setting in r and 'chance_present' in r[setting]]
+      present += [100 * found[0]] * 2 if found else [None, None]
+    if any(p is not None and v is not None and abs(p - v) > 1e-9
+           for p, v in zip(present, values)):
+      rows.append(('chance', 'Chance (1/C, classes in the test split)', present))
   if paper:
     rows += [('paper', f'{m} (paper)', [*v['unseen_grasps'], *v['unseen_tools']])
              for m, v in PAPER_CLASSIFICATION.items()]
@@ -142,6 +150,21 @@ def _intervals(result: Mapping) -> list[tuple[float, float] | None]:
     for kind in ('within', 'across'):
       ci = r.get(f'{kind}_ci95')
       out.append(None if ci is None else (100 * ci[0], 100 * ci[1]))
+  return out
+
+
+# Marks a mean of directions in which a probe predicted one class for every test row.
+_COLLAPSED = {'markdown': ' (one class predicted)', 'latex': r'$^\dagger$'}
+
+
+def _collapsed(result: Mapping) -> list[bool]:
+  """Per cell (classification_rows' order): does a direction of its mean predict one class?"""
+  out = []
+  for setting in SETTINGS:
+    r = result.get(setting) or {}
+    for pair in (('B->B', 'G->G'), ('B->G', 'G->B')):
+      out.append(any(isinstance(r.get(d), Mapping) and r[d].get('predicted_classes') == 1
+                     for d in pair))
   return out
 
 
@@ -173,7 +196,8 @@ def classification_table(results: Mapping[str, Mapping[str, Mapping]], fmt: str 
     result = results.get(key, {}) if group == 'ours' else {}
     cis = _intervals(result) if result else [None] * 4
     bn = [str(result.get('bn_stats', _MISSING[fmt]))] if with_bn else []
-    cells = [_accuracy_cell(v, ci, fmt) for v, ci in zip(values, cis)]
+    cells = [_accuracy_cell(v, ci, fmt) + (_COLLAPSED[fmt] if c else '')
+             for v, ci, c in zip(values, cis, _collapsed(result) if result else [False] * 4)]
     body.append((group, _row([_name(_display_name(key, result), fmt)] + bn + cells, fmt)))
   if fmt == 'markdown':
     header = ['Method'] + (['BN statistics'] if with_bn else []) + [
