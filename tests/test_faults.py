@@ -378,3 +378,23 @@ def test_an_interrupt_stops_at_a_step_with_a_checkpoint_and_one_line(tiny_datase
   again = subprocess.run(cmd, cwd=REPO, capture_output=True, text=True, timeout=600)
   assert again.returncode == 0, again.stderr[-2000:]
   assert f"resuming {workdir} from step {step} of 200" in again.stderr
+
+
+def test_a_corrupted_chunk_is_one_line_naming_the_shard(tiny_dataset_dir, tmp_path, capsys):
+  """Bytes overwritten inside the train shard pass the cheap check at open (the shard
+  opens and holds its records) but fail Riegeli's chunk hash when read: cttp-train
+  then ends in one line naming the shard and the rebuild command, not a traceback."""
+  copy = str(tmp_path / "data")
+  shutil.copytree(tiny_dataset_dir, copy)
+  shard, = glob.glob(os.path.join(copy, "*-train.array_record-*"))
+  with open(shard, "r+b") as f:
+    f.seek(os.path.getsize(shard) // 3)
+    f.write(bytes(range(256)) * 4)
+  with pytest.raises(SystemExit) as exit_info:
+    train_cli.main([f"--config={TINY}", f"--data-dir={copy}", f"--workdir={tmp_path / 'run'}"])
+  assert exit_info.value.code == 2
+  err = capsys.readouterr().err
+  assert "Traceback" not in err
+  line = err.strip().splitlines()[-1]  # After the preprocessing progress bar.
+  assert line.startswith("cttp-train: error: ") and "damaged dataset" in line, line
+  assert shard in line and "rebuild it: cttp-data build synthetic --config tiny" in line, line

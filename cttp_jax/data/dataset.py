@@ -210,6 +210,16 @@ def check_shards(ds: PairedDataset) -> None:
                        f"files or {_rebuild_command(ds)}")
 
 
+def damaged_read(ds: PairedDataset, error: BaseException) -> DatasetError:
+  """The DatasetError for a read that failed inside a shard (Riegeli's RuntimeError:
+  a chunk whose hash does not match, which the cheap check at open cannot see): every
+  shard read in full to name the damaged ones, and the rebuild command."""
+  problems = verify_lib.check_dataset(ds.directory, full=True)
+  detail = "; ".join(problems) if problems else str(error).splitlines()[0][:200]
+  return DatasetError(f"{ds.directory}: damaged dataset (found while reading it): {detail}. "
+                      f"Restore the files or {_rebuild_command(ds)}")
+
+
 def open_dataset(path: str) -> PairedDataset:
   """The dataset at `path`, its features and shards checked (DatasetError otherwise)."""
   ds = PairedDataset(resolve_dataset_dir(path))

@@ -138,9 +138,12 @@ def _cached_split(ds: dataset_lib.PairedDataset, split: str, image_size: int,
   if not len(source):
     raise dataset_lib.DatasetError(f"{ds.directory}: split {split!r} is empty")
   fn = preprocessor(ds, image_size)
-  cache = _StackedExamples(fn.map(source[0]), len(source), dtype)
-  for i in tqdm(range(1, len(source)), desc=f"preprocess {split}", leave=False):
-    cache[i] = fn.map(source[i])
+  try:
+    cache = _StackedExamples(fn.map(source[0]), len(source), dtype)
+    for i in tqdm(range(1, len(source)), desc=f"preprocess {split}", leave=False):
+      cache[i] = fn.map(source[i])
+  except RuntimeError as e:  # Riegeli reports a damaged chunk as RuntimeError.
+    raise dataset_lib.damaged_read(ds, e) from None
   return cache
 
 
