@@ -156,3 +156,27 @@ def test_bad_frames_name_the_argument_and_the_expected_shape(reference):
     bad = rows[0]["bubble"].copy()
     bad[0, 0] = np.nan
     encoder.embed("bubble", bad)
+
+
+def test_embed_hints_point_the_right_way(reference, tiny_trained_run, tmp_path, capsys):
+  """GelSlim PNGs without --reference are told to pass --reference (not --skip-bad);
+  a sensor the run lacks is the run's error, said once; Bubble frames given as GelSlim
+  get no channels-first hint."""
+  encoder, ds, _, rows = reference
+  frames = tmp_path / "frames"
+  frames.mkdir()
+  cv2.imwrite(str(frames / "f0.png"), rows[0]["gelslim"][..., ::-1])
+  with pytest.raises(SystemExit):
+    embed_cli.main(["--run", tiny_trained_run, "--sensor", "gelslim", "--input", str(frames),
+                    "--out", str(tmp_path / "e.npz")])
+  err = capsys.readouterr().err
+  assert "--reference FILE" in err and "--skip-bad" not in err
+  with pytest.raises(SystemExit):
+    embed_cli.main(["--run", tiny_trained_run, "--sensor", "digit", "--input", str(frames),
+                    "--out", str(tmp_path / "e.npz")])
+  err = capsys.readouterr().err.strip().splitlines()[-1]
+  assert "--sensor digit: the run was trained on bubble, gelslim" in err and "f0.png" not in err
+  bubble_stack = np.stack([rows[0]["bubble"]] * 3)  # (3, H, W): not channels-first RGB.
+  with pytest.raises(frames_lib.FrameError) as e:
+    encoder.embed("gelslim", bubble_stack, reference=rows[0]["gelslim_ref"])
+  assert "channels first" not in str(e.value)

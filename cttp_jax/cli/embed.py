@@ -33,6 +33,15 @@ class BadFile(ValueError):
   """A frame file that cannot be embedded (without --skip-bad)."""
 
 
+def _fix_hint(error: str) -> str:
+  """What to do about a file that cannot be embedded: a missing reference is fixed by
+  --reference (--skip-bad would skip every such file), anything else per file."""
+  if ": reference:" in error or error.startswith("reference:"):
+    return ("give the unpressed reference frame with --reference FILE (one frame for all, "
+            "or one per frame)")
+  return "fix the file or pass --skip-bad to leave it out"
+
+
 def embed_files(encoder, paths, sensor: str, reference, batch_size: int, skip_bad: bool) -> dict:
   """{"h", "z", "names", "skipped", "other_sensor"} for the frame files `paths`."""
   from tqdm import tqdm  # pylint: disable=g-import-not-at-top
@@ -40,6 +49,10 @@ def embed_files(encoder, paths, sensor: str, reference, batch_size: int, skip_ba
   from cttp_jax.data import frames as frames_lib  # pylint: disable=g-import-not-at-top
   out = {"h": [], "z": [], "names": [], "skipped": [], "other_sensor": 0}
   pending, pending_names = [], []
+  trained = encoder.preprocessing.get("sensors", ("bubble", "gelslim"))
+  if sensor not in trained:  # The run's fault, not a file's: said once, before any file.
+    raise ValueError(f"--sensor {sensor}: the run was trained on {', '.join(trained)}; "
+                     "embed one of those, or use a run trained with this sensor")
 
   def flush():
     if pending:
@@ -64,8 +77,7 @@ def embed_files(encoder, paths, sensor: str, reference, batch_size: int, skip_ba
         error = BadFile(f"{path}: {e}")
     if error is not None:
       if not skip_bad:
-        raise BadFile(f"{error}\nNothing was written; fix the file or pass --skip-bad to leave "
-                      "it out")
+        raise BadFile(f"{error}\nNothing was written; {_fix_hint(str(error))}")
       out["skipped"].append({"file": path, "reason": str(error)})
     elif sum(map(len, pending)) >= batch_size:
       flush()

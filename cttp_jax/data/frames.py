@@ -47,7 +47,8 @@ def _batched(name: str, x: np.ndarray, frame_shape: tuple[int, ...], what: str) 
   if x.ndim == len(frame_shape) + 1 and x.shape[1:] == frame_shape and len(x):
     return x
   hint = ""
-  if len(frame_shape) == 3 and x.ndim >= 3 and x.shape[-3] == 3:
+  if len(frame_shape) == 3 and x.ndim >= 3 and x.shape[-3] == 3 and \
+      np.moveaxis(x, -3, -1).shape[-3:] == tuple(frame_shape):  # Only where it would fit.
     hint = " (channels first? move the channel axis last: np.moveaxis(x, -3, -1))"
   raise FrameError(f"{name}: shape {tuple(x.shape)}, expected {what} [N, {', '.join(map(str, frame_shape))}] "
                    f"or one frame {frame_shape}, the frames the run was trained on{hint}")
