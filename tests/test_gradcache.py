@@ -26,6 +26,9 @@ SCRIPTS = os.path.join(os.path.dirname(__file__), "scripts")
 REPO = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
 M = 16
 
+# The plain loss: every NT-Xent variant off (losses.HARD_NEGATIVE_DEFAULTS).
+PLAIN_NT_XENT = tuple(sorted(losses.HARD_NEGATIVE_DEFAULTS.items()))
+
 
 def _setup(loss_name="nt_xent", learnable_temperature=False):
   config = tiny.get_config()
@@ -157,9 +160,11 @@ def test_chunk_layout_and_config_checks(tiny_dataset_dir):
   config.loss.num_negatives = 30
   train.check_config(config)
   assert train.step_options(config) == {"num_negatives": 30, "chunk_size": 8,
-                                        "chunk_loop": "auto", "pairs": ""}
+                                        "chunk_loop": "auto", "pairs": "",
+      "hard_negatives": PLAIN_NT_XENT}
   assert train.step_options(tiny.get_config()) == {"num_negatives": 0, "chunk_size": 0,
-                                                   "chunk_loop": "auto", "pairs": ""}
+                                                   "chunk_loop": "auto", "pairs": "",
+      "hard_negatives": PLAIN_NT_XENT}
   config.train.chunk_loop = "while"
   with pytest.raises(ValueError, match="config.train.chunk_loop must be one of"):
     train.check_config(config)

@@ -11,10 +11,14 @@ import pytest
 
 from tests import golden
 from cttp_jax import metrics_writer
+from cttp_jax import losses
 from cttp_jax import train
 from experiments import common
 from experiments import negatives_ablation as ablation_lib
 from experiments import negatives_report as report
+
+# The plain loss: every NT-Xent variant off (losses.HARD_NEGATIVE_DEFAULTS).
+PLAIN_NT_XENT = tuple(sorted(losses.HARD_NEGATIVE_DEFAULTS.items()))
 
 
 def _preset(name="tiny"):
@@ -29,11 +33,13 @@ def test_each_variant_moves_one_thing():
   plain = config("plain_32")
   assert (plain.train.global_batch_size, plain.train.num_examples, plain.seed) == (32, 594, 43)
   assert report.negatives_per_anchor(plain) == 62 and train.step_options(plain) == {
-      "num_negatives": 0, "chunk_size": 0, "chunk_loop": "auto", "pairs": ""}
+      "num_negatives": 0, "chunk_size": 0, "chunk_loop": "auto", "pairs": "",
+      "hard_negatives": PLAIN_NT_XENT}
   fewer = config("negatives_30_at_32")
   assert report.negatives_per_anchor(fewer) == 30 == report.negatives_per_anchor(config("plain_16"))
   assert train.step_options(fewer) == {"num_negatives": 30, "chunk_size": 0,
-                                       "chunk_loop": "auto", "pairs": ""}
+                                       "chunk_loop": "auto", "pairs": "",
+      "hard_negatives": PLAIN_NT_XENT}
   assert train.step_options(config("gradcache_64_bn_16"))["chunk_size"] == 16
   steps = config("steps_of_16_at_32")
   assert steps.train.num_examples == (594 // 16) * 32  # Batch 16's 37 steps.
