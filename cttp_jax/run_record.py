@@ -2,9 +2,10 @@
 
 Every run directory gets `provenance.json` when its training starts: the code
 identity (cttp_jax/provenance.py) and the machine, and, on each later resume by
-other code, one entry under "resumed_by". A run is **stale** when it holds
-checkpoints and either its code identity differs from this process's (or it
-has none: it was made before identities were recorded) or its config differs
+other code that trains steps, one entry under "resumed_by". A run is **stale**
+when it holds checkpoints and either some of its steps were trained by other code
+than this process's (or it has no record: it was made before identities were
+recorded) or its config differs
 (up to the evaluation-only sections, checkpointing.EVAL_KEYS).
 
 The commands that train (`cttp-train`, the sweep, the studies) call
@@ -111,9 +112,12 @@ def staleness(workdir: str, config: ml_collections.ConfigDict | None = None) -> 
   if record is None:
     reason = "trained by code of unknown identity (no provenance.json)"
   else:
+    # Current only if every step was trained by this code: a run resumed by it after
+    # other code began it is still of mixed code.
     trained = [record.get("code")] + list(record.get("resumed_by", []))
-    if not any(provenance.same_code(c, code) for c in trained):
-      reason = (f"trained by {provenance.describe_code(record.get('code'))}; this is "
+    other = [c for c in trained if not provenance.same_code(c, code)]
+    if other:
+      reason = (f"trained by {provenance.describe_code(other[0])}; this is "
                 f"{provenance.describe_code(code)}")
   return Staleness(reason, config_differences(workdir, config) if config is not None else [])
 

@@ -312,7 +312,6 @@ def _start_lanes(lanes, init_states, mesh: Mesh) -> list:
     states.append(state)
     if is_lead:  # After the restore, which refuses a workdir of another config.
       metrics_writer.write_config(lane.workdir, lane.config)
-      run_record.write(lane.workdir)  # The code that trains it (docs/results.md).
     lane.writer = metrics_writer.MetricsWriter(lane.workdir, enabled=is_lead,
                                                resume_step=lane.start_step)
   return states
@@ -350,6 +349,8 @@ def _run_lanes(lanes: list[_Lane], init_states, *, step_fn, prepare_batch, stack
   with timing.phase("train init/restore"):
     state = stack(_start_lanes(lanes, init_states, mesh))
   for lane in lanes:
+    if lane.start_step < num_steps and jax.process_index() == 0:
+      run_record.write(lane.workdir)  # The code that trains its steps (docs/results.md).
     if lane.start_step and jax.process_index() == 0:
       print(f"{desc}: {lane.workdir} has finished its {num_steps} steps; nothing to train"
             if lane.start_step >= num_steps else

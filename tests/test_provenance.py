@@ -153,3 +153,11 @@ def test_json_with_provenance_puts_it_first(tmp_path):
   text = open(path).read()
   assert list(json.loads(text)) == ["provenance", "a", "z"]
   assert text.index('"x"') < text.index('"y"') and text.index('"a": 2') < text.index('"b": 1')
+
+
+def test_a_run_begun_by_other_code_stays_stale_when_this_code_resumes_it(tmp_path):
+  workdir = str(tmp_path)
+  _fake_run(workdir, dict(provenance.code_identity(), source_hash="e" * 16))
+  run_record.write(workdir)  # This code trained its last steps.
+  assert run_record.read(workdir)["resumed_by"] == [provenance.code_identity()]
+  assert "source eeeeeeeeeeeeeeee" in run_record.staleness(workdir).code  # Mixed code.
