@@ -92,7 +92,9 @@ def main(argv=None) -> dict:
   import jax  # pylint: disable=g-import-not-at-top
   import numpy as np  # pylint: disable=g-import-not-at-top
   from jax.sharding import NamedSharding, PartitionSpec as P  # pylint: disable=g-import-not-at-top
-  from cttp_jax import train  # pylint: disable=g-import-not-at-top
+  from cttp_jax import train_state  # pylint: disable=g-import-not-at-top
+  from cttp_jax import train_step  # pylint: disable=g-import-not-at-top
+  from cttp_jax import training_loop  # pylint: disable=g-import-not-at-top
   from cttp_jax.configs import paper  # pylint: disable=g-import-not-at-top
   if args.precision == "highest":
     jax.config.update("jax_default_matmul_precision", "highest")
@@ -102,15 +104,15 @@ def main(argv=None) -> dict:
   config.train.global_batch_size = args.batch
   config.model.dtype = args.dtype
   device = jax.devices()[0]
-  mesh = train.make_mesh(jax.devices()[:1])  # One GPU: the figure is per device.
-  model = train.create_model(config)
-  tx = train.make_optimizer(config, total_steps=1000)
-  state = jax.device_put(train.init_state(model, tx, config), NamedSharding(mesh, P()))
+  mesh = training_loop.make_mesh(jax.devices()[:1])  # One GPU: the figure is per device.
+  model = train_state.create_model(config)
+  tx = train_state.make_optimizer(config, total_steps=1000)
+  state = jax.device_put(train_state.init_state(model, tx, config), NamedSharding(mesh, P()))
   shape = (args.batch, args.image, args.image, 3)
   rng = np.random.default_rng(0)
-  batch = train.shard_batch({s: rng.normal(size=shape).astype(np.float32)
+  batch = training_loop.shard_batch({s: rng.normal(size=shape).astype(np.float32)
                              for s in model.sensors}, mesh, model.sensors)
-  step = train.compile_step(model, tx, config.loss.name, mesh)
+  step = train_step.compile_step(model, tx, config.loss.name, mesh)
 
   t0 = time.perf_counter()
   compiled = step.lower(state, batch).compile()

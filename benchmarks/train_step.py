@@ -100,19 +100,21 @@ def jax_config(spec: dict, settings: dict):
 def run_jax(spec: dict, steps: int, warmup: int, settings: dict) -> dict:
   import jax  # pylint: disable=g-import-not-at-top
   import numpy as np  # pylint: disable=g-import-not-at-top
-  from cttp_jax import train  # pylint: disable=g-import-not-at-top
+  from cttp_jax import train_state  # pylint: disable=g-import-not-at-top
+  from cttp_jax import train_step  # pylint: disable=g-import-not-at-top
+  from cttp_jax import training_loop  # pylint: disable=g-import-not-at-top
   config = jax_config(spec, settings)
-  model = train.create_model(config)
-  tx = train.make_optimizer(config, total_steps=1000)
-  mesh = train.make_mesh()
-  state = jax.device_put(train.init_state(model, tx, config),
+  model = train_state.create_model(config)
+  tx = train_state.make_optimizer(config, total_steps=1000)
+  mesh = training_loop.make_mesh()
+  state = jax.device_put(train_state.init_state(model, tx, config),
                          jax.sharding.NamedSharding(mesh, jax.sharding.PartitionSpec()))
   rng = np.random.default_rng(0)
   shape = (spec["batch"], spec["image"], spec["image"], 3)
   # The batch is put on the device once: this times the step, not the copy.
-  batch = train.shard_batch({s: rng.normal(size=shape).astype(np.float32)
+  batch = training_loop.shard_batch({s: rng.normal(size=shape).astype(np.float32)
                              for s in model.sensors}, mesh, model.sensors)
-  step = train.compile_step(model, tx, config.loss.name, mesh)
+  step = train_step.compile_step(model, tx, config.loss.name, mesh)
   holder = {"state": state}
 
   def one_step():

@@ -27,7 +27,7 @@ import numpy as np
 
 from cttp_jax import checkpointing
 from cttp_jax import metrics_writer
-from cttp_jax import train as train_lib
+from cttp_jax import train_state
 from cttp_jax.data import frames as frames_lib
 from cttp_jax.data import preprocess as preprocess_lib
 from cttp_jax.models import cttp as cttp_lib
@@ -169,9 +169,9 @@ def batched_embed(fn, variables, images: np.ndarray, sensor: str, batch_size: in
 def load_run(workdir: str, step: int | None = None) -> TrainedEncoder:
   """The encoder of run `workdir` at `step` (default: its latest checkpoint)."""
   config = metrics_writer.read_config(workdir)
-  model = train_lib.create_model(config)
-  tx = train_lib.make_optimizer(config, total_steps=1)  # Only its state's structure matters.
-  abstract = jax.eval_shape(lambda: train_lib.init_state(model, tx, config))
+  model = train_state.create_model(config)
+  tx = train_state.make_optimizer(config, total_steps=1)  # Only its state's structure matters.
+  abstract = jax.eval_shape(lambda: train_state.init_state(model, tx, config))
   state, saved_config, step = checkpointing.restore_state(workdir, abstract, step)
   config = ml_collections.ConfigDict(saved_config)
   variables = {"params": state.params, "batch_stats": state.batch_stats}

@@ -7,7 +7,7 @@
 
 Everything CTTP's `train.train` does (orbax checkpoints of state + grain
 iterator + config, exact resume, the NaN guard, metrics, eval hook) comes
-from `cttp_jax/training_loop.py`, the optimiser from `train.make_optimizer`
+from `cttp_jax/training_loop.py`, the optimiser from `train_state.make_optimizer`
 and the batches from the same grain pipeline. The pose standardisation
 statistics (train split, ddof 0) live in the train state, so a resumed run
 uses exactly the values it started with.
@@ -28,7 +28,8 @@ import optax
 
 from cttp_jax import checkpointing
 from cttp_jax import metrics_writer
-from cttp_jax import train as train_lib
+from cttp_jax import train_config
+from cttp_jax import train_state
 from cttp_jax import training_loop
 from cttp_jax import workdir_lock
 from cttp_jax.data import dataset as dataset_lib
@@ -107,11 +108,11 @@ def compile_step(pretrainer, tx, config: ml_collections.ConfigDict, mesh):
 
 def check_config(config: ml_collections.ConfigDict) -> None:
   """Validates a T3 config whole, before any data is read; errors name the key."""
-  train_lib.check_training_config(config)
+  train_config.check_training_config(config)
   if config.pretraining.mode not in pretrainer_lib.MODES:
     raise ValueError(f"config.pretraining.mode must be one of {pretrainer_lib.MODES}, "
                      f"got {config.pretraining.mode!r}")
-  train_lib.check_positive(config, ("train.num_steps", "pretraining.num_classes"))
+  train_config.check_positive(config, ("train.num_steps", "pretraining.num_classes"))
   if not 0 <= config.pretraining.mask_ratio < 1:
     raise ValueError("config.pretraining.mask_ratio must be in [0, 1), got "
                      f"{config.pretraining.mask_ratio}")
@@ -144,10 +145,10 @@ def _train_locked(config, ds, workdir, eval_hook) -> dict[str, Any]:
   pretrainer = pretrainer_lib.make_pretrainer(config)
   keys = pretrainer_lib.batch_keys(pretrainer)
   steps = config.train.num_steps
-  tx = train_lib.make_optimizer(config, steps)
+  tx = train_state.make_optimizer(config, steps)
   os.makedirs(workdir, exist_ok=True)
   data_iter = iter(pipeline.train_dataset(ds, config.data.train_split,
-                                          train_lib.input_config(config)))
+                                          train_config.input_config(config)))
   pose_stats = split_pose_statistics(ds, config)
   result = training_loop.run(
       config, workdir, init_state=state_initializer(pretrainer, tx, config, pose_stats),
@@ -164,7 +165,7 @@ def load_backbone(workdir: str, step: int | None = None) -> tuple[Any, ml_collec
   (default: the latest)."""
   config = metrics_writer.read_config(workdir)
   pretrainer = pretrainer_lib.make_pretrainer(config)
-  tx = train_lib.make_optimizer(config, total_steps=1)  # Only its state's structure matters.
+  tx = train_state.make_optimizer(config, total_steps=1)  # Only its state's structure matters.
   abstract = jax.eval_shape(state_initializer(pretrainer, tx, config, (np.zeros(3), np.ones(3))))
   state, saved_config, step = checkpointing.restore_state(workdir, abstract, step)
   return state.params["backbone"], ml_collections.ConfigDict(saved_config), int(step)

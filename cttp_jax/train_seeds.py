@@ -30,9 +30,13 @@ import ml_collections
 from cttp_jax import checkpointing
 from cttp_jax import metrics_writer
 from cttp_jax import train
+from cttp_jax import train_config
+from cttp_jax import train_state
+from cttp_jax import train_step
 from cttp_jax import training_loop
 from cttp_jax import workdir_lock
 from cttp_jax.data import dataset as dataset_lib
+from cttp_jax.evaluation import periodic
 
 
 def check_same_but_seed(configs: Sequence[ml_collections.ConfigDict]) -> None:
@@ -64,7 +68,7 @@ def train_seeds(configs: Sequence[ml_collections.ConfigDict],
     return [train.train(configs[0], workdirs[0])]
   check_same_but_seed(configs)
   for config in configs:
-    train.check_config(config)
+    train_config.check_config(config)
   ds = dataset_lib.open_dataset(configs[0].data.dir)
   with contextlib.ExitStack() as locks:
     for workdir in workdirs:
@@ -73,14 +77,14 @@ def train_seeds(configs: Sequence[ml_collections.ConfigDict],
 
 
 def _train_locked(configs, ds, workdirs) -> list[dict[str, Any]]:
-  mesh = train.make_mesh()
+  mesh = training_loop.make_mesh()
   steps, model, tx, step, keys = train.run_parts(configs[0], ds, mesh)
-  hooks = [train.periodic_evals(c, ds, model, steps) if train.has_train_evals(c) else None
+  hooks = [periodic.periodic_evals(c, ds, model, steps) if train.has_train_evals(c) else None
            for c in configs]
   data_iters = [train.start_run(c, ds, w) for c, w in zip(configs, workdirs)]
-  step_fn = train.cached_step(configs[0], step, mesh, training_loop.jit_seeds_step)
+  step_fn = train_step.cached_step(configs[0], step, mesh, training_loop.jit_seeds_step)
   results = training_loop.run_seeds(
-      configs, workdirs, init_states=[lambda c=c: train.init_state(model, tx, c) for c in configs],
+      configs, workdirs, init_states=[lambda c=c: train_state.init_state(model, tx, c) for c in configs],
       step_fn=step_fn, data_iters=data_iters, num_steps=steps, keys=keys, mesh=mesh,
       eval_hooks=hooks, desc=f"cttp-train x{len(configs)} seeds")
   return [train.run_summary(c, w, steps, r) for c, w, r in zip(configs, workdirs, results)]

@@ -27,7 +27,7 @@ import ml_collections
 
 from cttp_jax import io_util
 from cttp_jax import timing
-from cttp_jax import train
+from cttp_jax import train_config
 from cttp_jax.data import dataset as dataset_lib
 from cttp_jax.evaluation import evaluate
 from cttp_jax.evaluation import registry
@@ -164,7 +164,7 @@ def _train_and_evaluate(sweep, ds, workdir: str, bs: int, seeds, start: float):
     summaries.append(run_summary(variants))
     print(f"[sweep] batch {bs} seed {seed}: {evaluate.summary_line(next(iter(variants.values())))} "
           f"({time.perf_counter() - start:.0f} s)", flush=True)
-  return summaries, run_dirs, train.total_steps(configs[0], num_train)
+  return summaries, run_dirs, train_config.total_steps(configs[0], num_train)
 
 
 def _sweep(args, sweep, timer: timing.PhaseTimer) -> None:

@@ -26,7 +26,7 @@ from typing import Any, Mapping, Sequence
 from cttp_jax import checkpointing
 from cttp_jax import io_util
 from cttp_jax import metrics_writer
-from cttp_jax import train
+from cttp_jax import train_config
 from cttp_jax.evaluation import plots
 from cttp_jax.evaluation import registry
 from experiments import common
@@ -78,7 +78,7 @@ def is_trained(run_dir: str, config, num_train: int) -> bool:
   """Whether `run_dir` holds a checkpoint of the run's last step."""
   directory = checkpointing.checkpoint_dir(run_dir)
   steps = [int(d) for d in os.listdir(directory) if d.isdigit()] if os.path.isdir(directory) else []
-  return bool(steps) and max(steps) >= train.total_steps(config, num_train)
+  return bool(steps) and max(steps) >= train_config.total_steps(config, num_train)
 
 
 def run_variant(ablation, variant, seeds: Sequence[int], ds, workdir: str,
@@ -105,7 +105,7 @@ def run_variant(ablation, variant, seeds: Sequence[int], ds, workdir: str,
   summaries = []
   for config, seed, run_dir in zip(configs, seeds, run_dirs):
     results = next(iter(common.evaluate_run(run_dir, ds, config, evals=ablation.evals).values()))
-    steps = train.total_steps(config, num_train)
+    steps = train_config.total_steps(config, num_train)
     metrics = metrics_writer.read_metrics(run_dir)
     summaries.append(dict(registry.summarise(results), steps=steps,
                           pairs_seen=steps * config.train.global_batch_size,

@@ -266,16 +266,17 @@ def test_raw_digit_frames_get_the_training_preprocessing(tiny3_dataset_dir):
 
 def test_configs_naming_absent_sensors_or_bad_pairs_are_refused(tiny_dataset_dir, tmp_path):
   from cttp_jax import train  # pylint: disable=g-import-not-at-top
+  from cttp_jax import train_config  # pylint: disable=g-import-not-at-top
   from cttp_jax.configs import tiny3  # pylint: disable=g-import-not-at-top
   config = tiny3.get_config()
   config.data.dir = tiny_dataset_dir  # Two sensors: no DIGIT to train on.
   config.loss.pairs = "bubble-tacto"
   with pytest.raises(ValueError, match="config.loss.pairs: 'bubble-tacto'"):
-    train.check_config(config)
+    train_config.check_config(config)
   config.loss.pairs = "bubble-digit"
   config.loss.num_negatives = 4
   with pytest.raises(ValueError, match="cannot be combined"):
-    train.check_config(config)
+    train_config.check_config(config)
   config.loss.num_negatives = 0
   with pytest.raises(ValueError, match=r"config.model.sensors has \['digit'\]"):
     train.train(config, str(tmp_path / "run"))

@@ -10,8 +10,8 @@ import jax.numpy as jnp
 import numpy as np
 import pytest
 
-from cttp_jax import train
 from cttp_jax import t3_train
+from cttp_jax import train_state
 from cttp_jax import training_loop
 from cttp_jax.configs import loader
 from cttp_jax.configs import t3 as t3_configs
@@ -260,12 +260,12 @@ def test_config_sizes_and_argument_errors():
 
 
 def test_optimizer_is_maes_adamw():
-  """Two steps of train.make_optimizer on T3's optim section vs AdamW written out in
+  """Two steps of train_state.make_optimizer on T3's optim section vs AdamW written out in
   numpy: betas (0.9, 0.95), eps 1e-8, lr 1.5e-4 on a cosine decay, decoupled decay
   0.05 on kernels only."""
   config = _config()
   steps = 4
-  tx = train.make_optimizer(config, total_steps=steps)
+  tx = train_state.make_optimizer(config, total_steps=steps)
   params = {'dense': {'kernel': jnp.full((2, 2), 2.0), 'bias': jnp.full((2,), 3.0)}}
   grads = [{'dense': {'kernel': jnp.full((2, 2), 0.5 * (k + 1)), 'bias': jnp.full((2,), -1.0)}}
            for k in range(2)]
@@ -293,7 +293,7 @@ def _fixed_batch_run(mode, num_steps=8):
   config = _config(mode=mode, pose_hidden_dims=(32,))
   config.optim.learning_rate, config.optim.schedule = 3e-3, 'constant'
   pretrainer = t3_pretrainer.make_pretrainer(config)
-  tx = train.make_optimizer(config, num_steps)
+  tx = train_state.make_optimizer(config, num_steps)
   pose_stats = t3_pretrainer.pose_statistics(BATCH['pose'])
   mesh = training_loop.make_mesh()
   replicated = jax.sharding.NamedSharding(mesh, jax.sharding.PartitionSpec())
@@ -342,7 +342,7 @@ def test_pretraining_lowers_the_loss(mode):
 def test_nonfinite_batch_leaves_the_state_unchanged():
   config = _config(mode='class')
   pretrainer = t3_pretrainer.make_pretrainer(config)
-  tx = train.make_optimizer(config, 10)
+  tx = train_state.make_optimizer(config, 10)
   state = t3_train.state_initializer(pretrainer, tx, config, (np.zeros(3), np.ones(3)))()
   batch = {k: BATCH[k].copy() for k in t3_pretrainer.batch_keys(pretrainer)}
   batch['bubble'][0, 0, 0, 0] = np.nan

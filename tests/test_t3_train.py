@@ -14,7 +14,7 @@ from cttp_jax import checkpointing
 from cttp_jax import metrics_writer
 from cttp_jax import names
 from cttp_jax import t3_train
-from cttp_jax import train
+from cttp_jax import train_state
 from cttp_jax.configs import t3 as t3_configs
 from cttp_jax.data import dataset as dataset_lib
 from cttp_jax.models import t3_pretrainer
@@ -85,7 +85,7 @@ def test_config_errors(tiny_dataset_dir, tmp_path):
 
 def _final_state(workdir, config):
   pretrainer = t3_pretrainer.make_pretrainer(config)
-  tx = train.make_optimizer(config, config.train.num_steps)
+  tx = train_state.make_optimizer(config, config.train.num_steps)
   abstract = jax.eval_shape(t3_train.state_initializer(pretrainer, tx, config,
                                                        (np.zeros(3), np.ones(3))))
   state, _, step = checkpointing.restore_state(workdir, abstract)

@@ -18,6 +18,10 @@ from cttp_jax import checkpointing
 from cttp_jax import inference
 from cttp_jax import metrics_writer
 from cttp_jax import train
+from cttp_jax import train_config
+from cttp_jax import train_state
+from cttp_jax import train_step
+from cttp_jax import training_loop
 from cttp_jax.configs import demo
 from cttp_jax.configs import paper
 from cttp_jax.configs import tiny
@@ -38,10 +42,10 @@ def _tiny_config(data_dir, **train_overrides):
 @pytest.fixture(scope="module")
 def compiled(tiny_dataset_dir):
   config = _tiny_config(tiny_dataset_dir)
-  model = train.create_model(config)
-  tx = train.make_optimizer(config, total_steps=20)
-  mesh = train.make_mesh()
-  return config, model, tx, mesh, train.compile_step(model, tx, config.loss.name, mesh)
+  model = train_state.create_model(config)
+  tx = train_state.make_optimizer(config, total_steps=20)
+  mesh = training_loop.make_mesh()
+  return config, model, tx, mesh, train_step.compile_step(model, tx, config.loss.name, mesh)
 
 
 def _batch(model, size, n=16, seed=0):
@@ -51,11 +55,11 @@ def _batch(model, size, n=16, seed=0):
 
 def test_step_is_pure_and_learns_on_a_fixed_batch(compiled):
   config, model, tx, mesh, step = compiled
-  state = train.init_state(model, tx, config)
-  batch = train.shard_batch(_batch(model, config.data.image_size), mesh, model.sensors)
+  state = train_state.init_state(model, tx, config)
+  batch = training_loop.shard_batch(_batch(model, config.data.image_size), mesh, model.sensors)
   rng = jax.random.key(0)
-  a, ma = train.train_step(state, batch, rng, model=model, tx=tx, loss_name="nt_xent")
-  b, mb = train.train_step(state, batch, rng, model=model, tx=tx, loss_name="nt_xent")
+  a, ma = train_step.train_step(state, batch, rng, model=model, tx=tx, loss_name="nt_xent")
+  b, mb = train_step.train_step(state, batch, rng, model=model, tx=tx, loss_name="nt_xent")
   assert float(ma["loss"]) == float(mb["loss"])
   assert all(np.array_equal(x, y) for x, y in zip(jax.tree.leaves(a), jax.tree.leaves(b)))
   # NT-Xent at initialisation is near log(2N - 1): the model knows nothing yet.
@@ -72,10 +76,10 @@ def test_step_is_pure_and_learns_on_a_fixed_batch(compiled):
 
 def test_nonfinite_batch_leaves_the_state_unchanged(compiled):
   config, model, tx, mesh, _ = compiled
-  state = train.init_state(model, tx, config)
+  state = train_state.init_state(model, tx, config)
   batch = _batch(model, config.data.image_size)
   batch["bubble"][0, 0, 0, 0] = np.nan
-  new_state, metrics = train.train_step(state, batch, jax.random.key(0), model=model, tx=tx,
+  new_state, metrics = train_step.train_step(state, batch, jax.random.key(0), model=model, tx=tx,
                                         loss_name="nt_xent")
   assert bool(metrics["nonfinite"])
   for x, y in zip(jax.tree.leaves(state), jax.tree.leaves(new_state)):
@@ -85,7 +89,7 @@ def test_nonfinite_batch_leaves_the_state_unchanged(compiled):
 def test_nan_stops_training_and_keeps_the_last_good_checkpoint(tiny_dataset_dir, tmp_path,
                                                                monkeypatch):
   config = _tiny_config(tiny_dataset_dir, checkpoint_every_steps=5, log_every_steps=1)
-  real_shard = train.shard_batch
+  real_shard = training_loop.shard_batch
   calls = {"n": 0}
 
   def poisoned(batch, mesh, keys):
@@ -94,8 +98,8 @@ def test_nan_stops_training_and_keeps_the_last_good_checkpoint(tiny_dataset_dir,
       batch = dict(batch, bubble=np.full_like(batch["bubble"], np.nan))
     return real_shard(batch, mesh, keys)
 
-  monkeypatch.setattr(train, "shard_batch", poisoned)
-  with pytest.raises(train.TrainingDiverged, match=r"NaN/inf.*last good checkpoint \(step 5\)"):
+  monkeypatch.setattr(training_loop, "shard_batch", poisoned)
+  with pytest.raises(training_loop.TrainingDiverged, match=r"NaN/inf.*last good checkpoint \(step 5\)"):
     train.train(config, str(tmp_path))
   encoder = inference.load_run(str(tmp_path))
   assert encoder.step == 5
@@ -207,29 +211,29 @@ def test_config_validation(tiny_dataset_dir):
   config = _tiny_config(tiny_dataset_dir)
   config.train.num_epochs = 3  # Both set.
   with pytest.raises(ValueError, match="exactly one of config.train.num_epochs"):
-    train.total_steps(config, 100)
+    train_config.total_steps(config, 100)
   config = _tiny_config(tiny_dataset_dir, num_examples=8)
   with pytest.raises(ValueError, match="0 steps"):
-    train.total_steps(config, 100)
+    train_config.total_steps(config, 100)
   config = _tiny_config(tiny_dataset_dir)
   config.optim.schedule = "linear"
   with pytest.raises(ValueError, match="schedule must be 'constant' or 'cosine'"):
-    train.make_optimizer(config, 10)
+    train_state.make_optimizer(config, 10)
   config = _tiny_config(tiny_dataset_dir)
   config.optim.learning_rate = -1.0
   with pytest.raises(ValueError, match="learning_rate must be positive"):
-    train.make_optimizer(config, 10)
+    train_state.make_optimizer(config, 10)
   config = _tiny_config("")
   with pytest.raises(ValueError, match="--data-dir"):
     train.train(config, "/tmp/unused")
-  train.check_batch_divides(3, train.make_mesh(jax.devices()[:1]))  # 1 device divides all.
+  training_loop.check_batch_divides(3, training_loop.make_mesh(jax.devices()[:1]))  # 1 device divides all.
 
 
 def test_optimizer_options_follow_optax():
   config = tiny.get_config()
   config.optim.schedule, config.optim.warmup_steps = "cosine", 4
   config.optim.weight_decay = 0.1
-  tx = train.make_optimizer(config, total_steps=20)
+  tx = train_state.make_optimizer(config, total_steps=20)
   params = {"w": jnp.ones(3)}
   grads = {"w": jnp.full(3, 0.5)}
   ours = tx.update(grads, tx.init(params), params)[0]
@@ -326,12 +330,12 @@ def test_supervised_step_is_cross_entropy_of_the_named_sensor(tiny_dataset_dir):
   from cttp_jax.models import cttp as cttp_lib
   config = supervised.get_config("base=tiny,sensors=gelslim")
   config.data.dir = tiny_dataset_dir
-  model = train.create_model(config)
-  tx = train.make_optimizer(config, total_steps=1)
-  state = train.init_state(model, tx, config)
+  model = train_state.create_model(config)
+  tx = train_state.make_optimizer(config, total_steps=1)
+  state = train_state.init_state(model, tx, config)
   batch = _batch(model, config.data.image_size)
   labels = np.arange(16) % 12
-  _, metrics = train.train_step(state, {**batch, "tool": jnp.asarray(labels)}, jax.random.key(0),
+  _, metrics = train_step.train_step(state, {**batch, "tool": jnp.asarray(labels)}, jax.random.key(0),
                                 model=model, tx=tx, loss_name=losses.SUPERVISED,
                                 supervised_sensors=("gelslim",))
   out, _ = cttp_lib.apply_model(model, state.params, state.batch_stats, batch, train=True)

@@ -16,6 +16,7 @@ from cttp_jax import checkpointing
 from cttp_jax import metrics_writer
 from cttp_jax import train
 from cttp_jax import train_seeds
+from cttp_jax import train_state
 from cttp_jax import training_loop
 from cttp_jax.configs import tiny
 from experiments import common
@@ -42,9 +43,9 @@ def _variables(workdir, step=None):
   """{'params/...' or 'batch_stats/...': array} of a run's checkpoint, read back
   through the path evaluation uses (checkpointing.restore_state)."""
   config = metrics_writer.read_config(workdir)
-  model = train.create_model(config)
-  tx = train.make_optimizer(config, total_steps=1)
-  abstract = jax.eval_shape(lambda: train.init_state(model, tx, config))
+  model = train_state.create_model(config)
+  tx = train_state.make_optimizer(config, total_steps=1)
+  abstract = jax.eval_shape(lambda: train_state.init_state(model, tx, config))
   state, _, got_step = checkpointing.restore_state(workdir, abstract, step)
   flat = jax.tree_util.tree_flatten_with_path({"params": state.params,
                                                "batch_stats": state.batch_stats})[0]
@@ -146,7 +147,7 @@ def test_nan_in_one_seed_stops_that_seed_only(alone, tmp_path, tiny_dataset_dir,
 
   monkeypatch.setattr(training_loop, "shard_seed_batches", poisoned)
   dirs = {s: str(tmp_path / f"seed{s}") for s in SEEDS}
-  with pytest.raises(train.TrainingDiverged, match=r"seed43: loss or gradients became NaN/inf.*"
+  with pytest.raises(training_loop.TrainingDiverged, match=r"seed43: loss or gradients became NaN/inf.*"
                      r"last good checkpoint \(step 5\)") as raised:
     train_seeds.train_seeds([_config(tiny_dataset_dir, s) for s in SEEDS],
                             [dirs[s] for s in SEEDS])

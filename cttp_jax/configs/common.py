@@ -123,10 +123,10 @@ def train_on_examples(c: ml_collections.ConfigDict, num_examples: int) -> ml_col
   """
   if not num_examples:
     return c
-  from cttp_jax import train  # pylint: disable=g-import-not-at-top
+  from cttp_jax import train_config  # pylint: disable=g-import-not-at-top
   c.train.num_epochs = 0
   c.train.num_examples = num_examples
-  steps = train.total_steps(c)
+  steps = train_config.total_steps(c)
   c.train.log_every_steps = max(1, min(50, steps // 20))
   c.train.checkpoint_every_steps = max(10, steps // 4)
   return c

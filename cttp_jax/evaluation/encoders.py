@@ -24,7 +24,7 @@ import numpy as np
 
 from cttp_jax import inference
 from cttp_jax import metrics_writer
-from cttp_jax import train as train_lib
+from cttp_jax import train_state
 from cttp_jax.models import convert
 from cttp_jax.models import cttp as cttp_lib
 from cttp_jax.models import resnet
@@ -90,9 +90,9 @@ def random_init(config: ml_collections.ConfigDict, seed: int | None = None) -> J
   config = ml_collections.ConfigDict(config.to_dict())
   if seed is not None:
     config.seed = seed
-  model = train_lib.create_model(config)
-  tx = train_lib.make_optimizer(config, total_steps=1)
-  state = train_lib.init_state(model, tx, config)
+  model = train_state.create_model(config)
+  tx = train_state.make_optimizer(config, total_steps=1)
+  state = train_state.init_state(model, tx, config)
   # Initial statistics are the same for every sensor: one set, shared.
   stats = cttp_lib.sensor_variables(model, state.params, state.batch_stats,
                                     model.sensors[0])["batch_stats"]

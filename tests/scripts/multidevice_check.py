@@ -13,6 +13,10 @@ import jax.numpy as jnp
 import numpy as np
 
 from cttp_jax import train
+from cttp_jax import train_config
+from cttp_jax import train_state
+from cttp_jax import train_step
+from cttp_jax import training_loop
 from cttp_jax.configs import tiny
 from cttp_jax.configs import tiny3
 
@@ -20,9 +24,9 @@ from cttp_jax.configs import tiny3
 def main():
   assert jax.device_count() == 8, jax.devices()
   config = tiny.get_config()
-  model = train.create_model(config)
-  tx = train.make_optimizer(config, total_steps=10)
-  state0 = jax.device_get(train.init_state(model, tx, config))
+  model = train_state.create_model(config)
+  tx = train_state.make_optimizer(config, total_steps=10)
+  state0 = jax.device_get(train_state.init_state(model, tx, config))
   rng = np.random.default_rng(0)
   size = config.data.image_size
   batch = {s: rng.normal(size=(16, size, size, 3)).astype(np.float32) for s in model.sensors}
@@ -36,11 +40,11 @@ def main():
 
   results = {}
   for n in (1, 8):
-    mesh = train.make_mesh(jax.devices()[:n])
-    step = train.compile_step(model, tx, config.loss.name, mesh)
+    mesh = training_loop.make_mesh(jax.devices()[:n])
+    step = train_step.compile_step(model, tx, config.loss.name, mesh)
     replicated = jax.sharding.NamedSharding(mesh, jax.sharding.PartitionSpec())
     state = jax.device_put(state0, replicated)
-    sharded = train.shard_batch(batch, mesh, model.sensors)
+    sharded = training_loop.shard_batch(batch, mesh, model.sensors)
     grads = jax.jit(grads_fn, in_shardings=(replicated, sharded["bubble"].sharding))(
         state, sharded)
     new_state, metrics = step(state, sharded)
@@ -49,11 +53,11 @@ def main():
                   "batch_stats": jax.device_get(new_state.batch_stats)}
 
   # Two seeds trained together: their stacked state replicated, each batch sharded.
-  states = [state0, jax.device_get(train.init_state(model, tx, tiny.get_config("seed=43")))]
+  states = [state0, jax.device_get(train_state.init_state(model, tx, tiny.get_config("seed=43")))]
   other = {s: rng.normal(size=(16, size, size, 3)).astype(np.float32) for s in model.sensors}
   for n in (1, 8):
-    mesh = train.make_mesh(jax.devices()[:n])
-    step = train.training_loop.jit_seeds_step(train.make_step(model, tx, config.loss.name), mesh)
+    mesh = training_loop.make_mesh(jax.devices()[:n])
+    step = train.training_loop.jit_seeds_step(train_step.make_step(model, tx, config.loss.name), mesh)
     new_state, _ = step(train.training_loop.stack_states(states, mesh),
                         train.training_loop.shard_seed_batches([batch, other], mesh, model.sensors),
                         np.ones(2, bool))
@@ -71,21 +75,21 @@ def main():
   # per-sensor BatchNorm and the pair-restricted loss sharded as the rest.
   three = tiny3.get_config()
   three.loss.pairs = "bubble-digit,gelslim-digit"
-  model3 = train.create_model(three)
-  tx3 = train.make_optimizer(three, total_steps=10)
-  state3 = jax.device_get(train.init_state(model3, tx3, three))
+  model3 = train_state.create_model(three)
+  tx3 = train_state.make_optimizer(three, total_steps=10)
+  state3 = jax.device_get(train_state.init_state(model3, tx3, three))
   batch3 = {s: rng.normal(size=(16, size, size, 3)).astype(np.float32) for s in model3.sensors}
   for n in (1, 8):
-    mesh = train.make_mesh(jax.devices()[:n])
-    step = train.compile_step(model3, tx3, three.loss.name, mesh, **train.step_options(three))
+    mesh = training_loop.make_mesh(jax.devices()[:n])
+    step = train_step.compile_step(model3, tx3, three.loss.name, mesh, **train_config.step_options(three))
     state = jax.device_put(state3, jax.sharding.NamedSharding(mesh, jax.sharding.PartitionSpec()))
-    new_state, metrics = step(state, train.shard_batch(batch3, mesh, model3.sensors))
+    new_state, metrics = step(state, training_loop.shard_batch(batch3, mesh, model3.sensors))
     results[n]["three"] = {"loss": float(metrics["loss"]),
                            "state": jax.device_get({"params": new_state.params,
                                                     "batch_stats": new_state.batch_stats})}
 
   try:
-    train.check_batch_divides(12, train.make_mesh())
+    training_loop.check_batch_divides(12, training_loop.make_mesh())
     refused = None
   except ValueError as e:
     refused = str(e)
