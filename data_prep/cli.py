@@ -84,7 +84,6 @@ def cmd_simulate(args) -> None:
 
 def _print_summary(builder) -> None:
   info = builder.info
-  print(f"Built {info.name}/{info.config_name} {info.version} at {builder.data_path}")
   print(f"{'split':<22}{'examples':>10}{'tools':>7}{'grasps':>8}")
   for split in info.splits:
     source = builder.as_data_source(split=split)
@@ -100,6 +99,18 @@ def _print_summary(builder) -> None:
 
 def _channels(values) -> str:
   return "[" + ", ".join(f"{v:.5f}" for v in values) + "]"
+
+
+def _prepare(builder, **kwargs) -> None:
+  """builder.download_and_prepare(**kwargs). A build prints its own first and last lines
+  (data_prep/builders: 'Built NAME (simulated; ...) at PATH'); a dataset already there is
+  reused, and said so."""
+  from data_prep import builders  # pylint: disable=g-import-not-at-top
+  existed = os.path.isdir(os.fspath(builder.data_path))
+  builder.download_and_prepare(**kwargs)
+  if existed:
+    print(f"Already built: {builders.dataset_name(builder)} at {builder.data_path}; reused "
+          "as it is (remove that folder to build it again)")
 
 
 def _finish_build(builder) -> None:
@@ -133,7 +144,7 @@ def cmd_build_synthetic(args) -> None:
   builder = b.Builder(config=args.config, data_dir=data_dir, num_workers=args.workers)
   # TFDS writes into an `incomplete.*` folder and renames it only on success,
   # so an interrupted build leaves no half-written dataset.
-  builder.download_and_prepare()
+  _prepare(builder)
   _finish_build(builder)
 
 
@@ -186,8 +197,7 @@ def cmd_build_touch2touch(args) -> None:
                       skip_bad=args.skip_bad, num_workers=args.workers, spec=spec)
   try:
     # As for `build synthetic`, a failed build leaves no dataset behind.
-    builder.download_and_prepare(
-        download_config=tfds.download.DownloadConfig(manual_dir=tree.root))
+    _prepare(builder, download_config=tfds.download.DownloadConfig(manual_dir=tree.root))
   except (records.RecordError, layout.LayoutError) as e:
     raise CliError(f"{e}\nNothing was written; fix the file or pass --skip-bad to leave "
                    "unusable files out") from None
@@ -278,14 +288,22 @@ def cmd_verify(args) -> None:
   print("All shards hold the records dataset_info.json lists, and every record reads.")
 
 
+def _presets_help() -> str:
+  """The simulator presets, named as --config takes them (data_prep/simulator/presets.py)."""
+  from data_prep.simulator import presets  # pylint: disable=g-import-not-at-top
+  return (f"simulator preset: {', '.join(presets.PRESETS)} (NAME3: NAME plus a simulated "
+          "DIGIT)")
+
+
 def build_parser() -> argparse.ArgumentParser:
+  presets_help = _presets_help()
   parser = argparse.ArgumentParser(prog="cttp-data", description=__doc__,
                                    formatter_class=argparse.RawDescriptionHelpFormatter)
   parser.add_argument("--debug", action="store_true", help="tracebacks for errors in the input")
   sub = parser.add_subparsers(dest="command", required=True)
 
   sim = sub.add_parser("simulate", help="render grasps and print the simulator's speed")
-  sim.add_argument("--config", default="full", help="simulator preset: tiny, demo, large or full")
+  sim.add_argument("--config", default="full", help=presets_help)
   sim.add_argument("--tools", help="comma-separated tool names (default: all 12)")
   sim.add_argument("--grasps", type=positive_int, default=10, help="grasps per tool")
   sim.set_defaults(fn=cmd_simulate)
@@ -293,7 +311,7 @@ def build_parser() -> argparse.ArgumentParser:
   build = sub.add_parser("build", help="build a TFDS dataset")
   build_sub = build.add_subparsers(dest="dataset", required=True)
   syn = build_sub.add_parser("synthetic", help="the simulated paired dataset")
-  syn.add_argument("--config", default="demo", help="tiny, demo, large or full")
+  syn.add_argument("--config", default="demo", help=presets_help)
   syn.add_argument("--data-dir", required=True, help="TFDS data directory to write into")
   syn.add_argument("--workers", type=positive_int, default=os.cpu_count() or 1,
                    help="rendering processes")
@@ -315,14 +333,14 @@ def build_parser() -> argparse.ArgumentParser:
 
   raw = sub.add_parser("simulate-raw",
                        help="write simulated grasps in the real Touch2Touch .pt layout (needs torch)")
-  raw.add_argument("--config", default="full", help="simulator preset: tiny, demo, large or full")
+  raw.add_argument("--config", default="full", help=presets_help)
   raw.add_argument("--out", required=True, help="folder to create (the manual dir to build from)")
   raw.add_argument("--tools", help="comma-separated tool names (default: all 12)")
   raw.add_argument("--grasps", type=positive_int, default=24, help="grasps per tool")
   raw.set_defaults(fn=cmd_simulate_raw)
 
   show = sub.add_parser("show", help="write a contact sheet PNG of simulated touches")
-  show.add_argument("--config", default="full")
+  show.add_argument("--config", default="full", help=presets_help)
   show.add_argument("--out", required=True, help="PNG path")
   show.add_argument("--tools", help="comma-separated tool names (default: all 12)")
   show.add_argument("--grasps", help="comma-separated grasp indices")

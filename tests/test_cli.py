@@ -112,6 +112,70 @@ def test_a_tiny_run_through_the_command_line(tiny_dataset_dir, tmp_path, capsys)
   assert saved["loss"]["temperature"] == 0.2 and saved["data"]["dir"] == tiny_dataset_dir
 
 
+@pytest.mark.slow
+def test_three_sensor_run_reports_retrieval_of_every_sensor_pair(tiny3_dataset_dir, tmp_path,
+                                                                  capsys):
+  """tiny3: the end-of-training retrieval line names the DIGIT's pairs as well as the
+  Bubble-GelSlim pair (it once showed only B->G and G->B)."""
+  workdir = str(tmp_path / "run3")
+  summary = cttp_train.main(["--config=tiny3", f"--data-dir={tiny3_dataset_dir}",
+                             f"--workdir={workdir}", "--config.train.num_examples=48"])
+  pairs = summary["retrieval"]["pairs"]
+  assert pairs["sensors"] == ["bubble", "gelslim", "digit"]
+  directions = [f"{a}->{b}" for a in pairs["sensors"] for b in pairs["sensors"] if a != b]
+  assert sorted(pairs["R@1"]) == sorted(directions)
+  # The Bubble-GelSlim pair is the retrieval evaluator's own figure.
+  z = summary["retrieval"]["z"]
+  assert pairs["R@1"]["bubble->gelslim"] == z["B->G"]["R@1"]
+  assert pairs["R@1"]["gelslim->bubble"] == z["G->B"]["R@1"]
+  out = capsys.readouterr().out
+  for direction in directions:
+    assert f"{direction} R@1 {100 * pairs['R@1'][direction]:.1f}%" in out, out
+
+
+def test_retrieval_line_names_every_pair_of_three_sensors():
+  """The summary's retrieval line from pair_retrieval on three sensors' features: all six
+  directions, the Bubble-GelSlim pair equal to cross_sensor_retrieval's."""
+  import ml_collections  # pylint: disable=g-import-not-at-top
+  import numpy as np  # pylint: disable=g-import-not-at-top
+  from cttp_jax.evaluation import metrics  # pylint: disable=g-import-not-at-top
+  rng = np.random.default_rng(0)
+  shared = rng.normal(size=(40, 8))
+  feats = {s: {"z": shared + rng.normal(scale=1.0, size=shared.shape)}
+           for s in ("bubble", "gelslim", "digit")}
+  settings = ml_collections.ConfigDict({"split": "unseen_grasps_test", "gallery_size": 32,
+                                        "seed": 0})
+  pairs = cttp_train.pair_retrieval(feats, settings)
+  assert pairs["sensors"] == ["bubble", "gelslim", "digit"] and pairs["gallery_size"] == 32
+  assert list(pairs["R@1"]) == ["bubble->gelslim", "gelslim->bubble", "bubble->digit",
+                                "digit->bubble", "gelslim->digit", "digit->gelslim"]
+  direct = metrics.cross_sensor_retrieval(feats["bubble"]["z"], feats["gelslim"]["z"],
+                                          gallery_size=32, seed=0)
+  assert pairs["R@1"]["bubble->gelslim"] == direct["B->G"]["R@1"]
+  summary = {"workdir": "/runs/tiny3", "steps": 20, "start_step": 0, "final_loss": 3.2,
+             "wall_s": 9.0, "retrieval": {"step": 20, "split": "unseen_grasps_test",
+                                          "z": direct, "pairs": pairs}}
+  text = cttp_train.summary_text("cttp-train", summary)
+  lines = text.splitlines()
+  at = lines.index("  cross-sensor retrieval on z (unseen grasps):")
+  f = {d: f"{d} R@1 {100 * v:.1f}%" for d, v in pairs["R@1"].items()}
+  assert lines[at + 1:at + 4] == [  # One line per pair of sensors.
+      f"    {f['bubble->gelslim']}, {f['gelslim->bubble']}",
+      f"    {f['bubble->digit']}, {f['digit->bubble']}",
+      f"    {f['gelslim->digit']}, {f['digit->gelslim']}"], text
+  two = dict(summary, retrieval=dict(summary["retrieval"], pairs=cttp_train.pair_retrieval(
+      {s: feats[s] for s in ("bubble", "gelslim")}, settings)))
+  assert (f"  cross-sensor retrieval on z (unseen grasps): {f['bubble->gelslim']}, "
+          f"{f['gelslim->bubble']}") in cttp_train.summary_text("cttp-train", two).splitlines()
+
+
+def test_retrieval_line_of_a_summary_without_pairs():
+  """A summary written before the pairs were kept still shows its two directions."""
+  old = {"z": {"B->G": {"R@1": 0.25}, "G->B": {"R@1": 0.5}, "gallery_size": 32}}
+  assert cttp_train.retrieval_lines(old) == [
+      "  cross-sensor retrieval on z (unseen grasps): B->G R@1 25.0%, G->B R@1 50.0%"]
+
+
 def test_extend_continues_a_finished_run_and_records_it(tiny_dataset_dir, tmp_path, capsys):
   """--extend: the same config with more examples resumes the finished run; without it the
   changed length is another config, so the run is set aside and trained afresh."""

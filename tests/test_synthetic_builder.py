@@ -187,6 +187,29 @@ def test_failed_build_leaves_nothing(tmp_path, monkeypatch):
     dataset_lib.open_dataset(str(tmp_path))
 
 
+def test_cli_build_says_simulated_not_downloaded(tmp_path, monkeypatch, capsys):
+  """`cttp-data build synthetic` says the dataset was simulated, never TFDS's "Downloading
+  and preparing" / "downloaded and prepared"; a second build says it reused the first.
+  Two grasps per split keep the build to seconds."""
+  real = builder_lib.splits_lib.assign_splits
+  monkeypatch.setattr(builder_lib.splits_lib, "assign_splits",
+                      lambda *a, **k: {s: items[:2] for s, items in real(*a, **k).items()})
+  cli.main(["build", "synthetic", "--config", "tiny", "--data-dir", str(tmp_path),
+            "--workers", "1"])
+  out = capsys.readouterr().out
+  where = os.path.join(str(tmp_path), "synthetic_touch", "tiny", "2.0.0")
+  assert "download" not in out.replace("nothing is downloaded", ""), out
+  lines = out.splitlines()
+  assert lines[0] == (f"Building synthetic_touch/tiny 2.0.0 (simulated; nothing is "
+                      f"downloaded) in {where} ...")
+  assert lines[1] == f"Built synthetic_touch/tiny 2.0.0 (simulated; nothing is downloaded) at {where}"
+  assert sum(line.startswith("Built ") for line in lines) == 1
+  cli.main(["build", "synthetic", "--config", "tiny", "--data-dir", str(tmp_path)])
+  again = capsys.readouterr().out
+  assert again.startswith(f"Already built: synthetic_touch/tiny 2.0.0 at {where}; reused"), again
+  assert "Built " not in again
+
+
 def test_cli_rejects_bad_input(tmp_path, capsys):
   with pytest.raises(SystemExit, match="Unknown simulator config 'huge'"):
     cli.main(["build", "synthetic", "--config", "huge", "--data-dir", str(tmp_path)])

@@ -520,6 +520,8 @@ def test_cli_simulate_raw_then_build(tmp_path, capsys):
             "--resolution", "tiny", "--workers", "1", "--skip-bad"])
   out = capsys.readouterr().out
   assert "Found 2 tools" in out and "1 unseen: pattern_35" in out
+  assert "converted from the manual directory's files; nothing is downloaded" in out
+  assert "download" not in out.replace("nothing is downloaded", ""), out  # Not TFDS's line.
   for split in MAIN_SPLITS:
     assert split in out
   assert "Skipped 2 file(s)" in out and builder_lib.SKIP_REPORT in out

@@ -123,11 +123,7 @@ def summary_text(prog: str, summary: dict) -> str:
   lines = [f"{prog}: {ran}; final loss {loss:.4f}" if loss is not None else f"{prog}: {ran}",
            f"  time {provenance.format_duration(summary['wall_s'])}; checkpoints in "
            f"{os.path.join(workdir, 'checkpoints')}"]
-  retrieval = (summary.get("retrieval") or {}).get("z", {})
-  figures = ", ".join(f"{k} R@1 {100 * v['R@1']:.1f}%" for k, v in retrieval.items()
-                      if isinstance(v, dict) and "R@1" in v)
-  if figures:
-    lines.append(f"  cross-sensor retrieval on z (unseen grasps): {figures}")
+  lines += retrieval_lines(summary.get("retrieval") or {})
   if summary.get("learning_curves"):
     lines.append(f"  loss curve: {summary['learning_curves']}")
   lines += [f"  summary: {os.path.join(workdir, SUMMARY_FILE)}",
@@ -135,10 +131,56 @@ def summary_text(prog: str, summary: dict) -> str:
   return "\n".join(lines)
 
 
+def retrieval_lines(retrieval: dict) -> list[str]:
+  """The summary's retrieval: 'query->gallery R@1 x%' of every ordered pair of the run's
+  sensors (retrieval['pairs']), on one line for two sensors, one line per pair for more;
+  for a summary without pairs, the retrieval evaluator's two directions on z."""
+  title = "  cross-sensor retrieval on z (unseen grasps)"
+  pairs = list(((retrieval.get("pairs") or {}).get("R@1") or {}).items())
+  if not pairs:
+    figures = ", ".join(f"{k} R@1 {100 * v['R@1']:.1f}%" for k, v in retrieval.get("z", {}).items()
+                        if isinstance(v, dict) and "R@1" in v)
+    return [f"{title}: {figures}"] if figures else []
+  # pair_retrieval's order: each unordered pair's two directions together.
+  rows = [", ".join(f"{pair} R@1 {100 * value:.1f}%" for pair, value in pairs[i:i + 2])
+          for i in range(0, len(pairs), 2)]
+  return [f"{title}: {rows[0]}"] if len(rows) == 1 else [f"{title}:"] + [f"    {r}" for r in rows]
+
+
+def pair_retrieval(feats: dict, settings) -> dict:
+  """Retrieval on z between every two of the sensors in `feats` ({sensor: features}), with
+  the retrieval evaluator's settings: {'sensors', 'gallery_size', 'chance_R@1', 'R@1':
+  {'query->gallery': fraction}}, each unordered pair's two directions together."""
+  import itertools  # pylint: disable=g-import-not-at-top
+  from cttp_jax.evaluation import metrics  # pylint: disable=g-import-not-at-top
+  sensors = list(feats)
+  found, galleries = {}, []
+  for a, b in itertools.combinations(sensors, 2):
+    result = metrics.cross_sensor_retrieval(feats[a]["z"], feats[b]["z"],
+                                            gallery_size=settings.gallery_size, seed=settings.seed)
+    found[f"{a}->{b}"], found[f"{b}->{a}"] = result["B->G"]["R@1"], result["G->B"]["R@1"]
+    galleries.append(result["gallery_size"])
+  gallery = min(galleries, default=None)
+  return {"sensors": sensors, "gallery_size": gallery,
+          "chance_R@1": None if gallery is None else 1.0 / gallery, "R@1": found}
+
+
 def _final_retrieval(config, workdir: str, summary: dict) -> None:
-  from cttp_jax.evaluation import evaluate  # pylint: disable=g-import-not-at-top
-  checked = evaluate.evaluate_checkpoint(workdir, config, ["retrieval"])
-  summary["retrieval"] = {"step": checked["step"], **checked["retrieval"]}
+  """The retrieval evaluator on the last checkpoint (as evaluate.evaluate_checkpoint), and
+  R@1 on z of every pair of the run's sensors (three sensors: the DIGIT's pairs too)."""
+  from cttp_jax import inference  # pylint: disable=g-import-not-at-top
+  from cttp_jax.data import dataset as dataset_lib  # pylint: disable=g-import-not-at-top
+  from cttp_jax.evaluation import features as features_lib  # pylint: disable=g-import-not-at-top
+  from cttp_jax.evaluation import registry  # pylint: disable=g-import-not-at-top
+  encoder = inference.load_run(workdir)
+  ds = dataset_lib.open_dataset(config.data.dir)
+  evals = registry.select(config.evals, ["retrieval"])
+  registry.check(evals)  # Before any embedding work.
+  settings = evals.retrieval
+  feats = features_lib.compute_features(encoder, ds, settings.split, config.eval_batch_size)
+  checked = registry.evaluate_features({settings.split: feats}, evals)
+  summary["retrieval"] = {"step": encoder.step, **checked["retrieval"],
+                          "pairs": pair_retrieval(feats, settings)}
 
 
 def _train(config, workdir: str) -> dict:

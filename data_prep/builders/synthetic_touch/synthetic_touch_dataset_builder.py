@@ -10,6 +10,7 @@ import dataclasses
 
 import tensorflow_datasets as tfds
 
+from data_prep import builders
 from data_prep import norm_stats
 from data_prep import records
 from data_prep import schema
@@ -26,8 +27,10 @@ class SyntheticTouchConfig(tfds.core.BuilderConfig):
   split_seed: int = splits_lib.SEED
 
 
-class Builder(tfds.core.GeneratorBasedBuilder):
+class Builder(builders.Announced, tfds.core.GeneratorBasedBuilder):
   """Simulated paired touches, one example per finger of each grasp."""
+
+  SOURCE = "simulated; nothing is downloaded"
 
   VERSION = tfds.core.Version("2.0.0")
   RELEASE_NOTES = {

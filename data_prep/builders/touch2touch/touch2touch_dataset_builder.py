@@ -19,6 +19,7 @@ from typing import Callable, Iterable, Iterator, Sequence
 import tensorflow_datasets as tfds
 from tqdm import tqdm
 
+from data_prep import builders
 from data_prep import files
 from data_prep import norm_stats
 from data_prep import records
@@ -37,8 +38,10 @@ def default_workers() -> int:
   return min(4, os.cpu_count() or 1)
 
 
-class Builder(tfds.core.GeneratorBasedBuilder):
+class Builder(builders.Announced, tfds.core.GeneratorBasedBuilder):
   """Real paired touches, one example per finger of each grasp."""
+
+  SOURCE = "converted from the manual directory's files; nothing is downloaded"
 
   VERSION = tfds.core.Version("2.0.0")
   RELEASE_NOTES = {
