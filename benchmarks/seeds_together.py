@@ -6,7 +6,7 @@ r"""Seeds trained together against the same seeds trained one after the other.
 
 For each preset's model (cttp_jax/configs/<preset>.py: its encoder, image
 size and batch) and each S, times the CTTP step of S seeds as one program
-(training_loop.jit_seeds_step: jax.vmap over the stacked train states, one
+(train_seeds.jit_seeds_step: jax.vmap over the stacked train states, one
 batch per seed) and the lone step (train_step.compile_step) that S sequential
 runs take S times, in the same process, alternating over --repeats rounds so
 load hits both alike. Inputs are synthetic normal images at the model's
@@ -35,6 +35,7 @@ def _program(preset: str, num_seeds: int):
   import jax  # pylint: disable=g-import-not-at-top
   import numpy as np  # pylint: disable=g-import-not-at-top
   from cttp_jax import train_config  # pylint: disable=g-import-not-at-top
+  from cttp_jax import train_seeds  # pylint: disable=g-import-not-at-top
   from cttp_jax import train_state  # pylint: disable=g-import-not-at-top
   from cttp_jax import train_step  # pylint: disable=g-import-not-at-top
   from cttp_jax import training_loop  # pylint: disable=g-import-not-at-top
@@ -60,9 +61,9 @@ def _program(preset: str, num_seeds: int):
     call = lambda: fn(holder[0], data)
     pairs = batch
   else:
-    holder = [training_loop.stack_states(states, mesh)]
-    fn = training_loop.jit_seeds_step(step, mesh)
-    data = training_loop.shard_seed_batches(
+    holder = [train_seeds.stack_states(states, mesh)]
+    fn = train_seeds.jit_seeds_step(step, mesh)
+    data = train_seeds.shard_seed_batches(
         [{s: images() for s in model.sensors} for _ in seeds], mesh, model.sensors)
     active = np.ones(num_seeds, bool)
     call = lambda: fn(holder[0], data, active)

@@ -5,7 +5,7 @@
 
 The configs may differ in `seed` only. The train states are stacked on a
 leading seed axis and one jitted `jax.vmap` of the CTTP step updates them all
-(training_loop.jit_seeds_step); each seed is initialised from its own seed
+(`jit_seeds_step`); each seed is initialised from its own seed
 and reads its own input stream, the batches it would read trained alone, so
 each seed's parameters equal (to float rounding) those of its lone run
 (tests/test_train_seeds.py). A shared stream would save host work but change
@@ -22,13 +22,21 @@ of the window's seconds (docs/training.md).
 from __future__ import annotations
 
 import contextlib
-from typing import Any, Sequence
+import dataclasses
+import functools
+import time
+from typing import Any, Callable, Iterator, Sequence
 
 import jax
+import jax.numpy as jnp
 import ml_collections
+import numpy as np
+from jax.sharding import Mesh, NamedSharding, PartitionSpec as P
+from tqdm import tqdm
 
 from cttp_jax import checkpointing
 from cttp_jax import metrics_writer
+from cttp_jax import timing
 from cttp_jax import train
 from cttp_jax import train_config
 from cttp_jax import train_state
@@ -38,6 +46,179 @@ from cttp_jax import workdir_lock
 from cttp_jax.data import dataset as dataset_lib
 from cttp_jax.evaluation import periodic
 
+
+def jit_seeds_step(step: Callable, mesh: Mesh):
+  """jit(vmap(step)) over S seeds: (stacked states, batches [S, B, ...], active [S]).
+
+  The states are stacked on a leading seed axis and replicated; each batch is
+  sharded on its second (example) axis, so every seed's loss and BatchNorm
+  still see their whole batch. A seed whose `active` is False keeps its state
+  (a resumed seed waiting for the others, or one that diverged).
+  """
+  def masked(state, batch, active):
+    new_state, metrics = step(state, batch)
+    return jax.tree.map(lambda new, old: jnp.where(active, new, old), new_state, state), metrics
+
+  replicated = NamedSharding(mesh, P())
+  return jax.jit(jax.vmap(masked), in_shardings=(replicated, NamedSharding(mesh, P(None, training_loop.DATA_AXIS)),
+                                                 replicated),
+                 out_shardings=(replicated, replicated), donate_argnums=0)
+
+
+def shard_seed_batches(batches, mesh: Mesh, keys) -> dict[str, jax.Array]:
+  """S host batches (None for a seed not stepping: any other's stands in) ->
+  global [S, B, ...] arrays sharded on the example axis."""
+  like = next(b for b in batches if b is not None)
+  sharding = NamedSharding(mesh, P(None, training_loop.DATA_AXIS))
+  return {k: jax.make_array_from_process_local_data(
+      sharding, np.stack([np.asarray((like if b is None else b)[k]) for b in batches]))
+          for k in keys}
+
+
+@jax.jit
+def _stack(states):
+  return jax.tree.map(lambda *x: jnp.stack(x), *states)
+
+
+def stack_states(states, mesh: Mesh):
+  """S train states -> one with a leading seed axis, replicated on the mesh."""
+  return jax.device_put(_stack(list(states)), NamedSharding(mesh, P()))
+
+
+@functools.partial(jax.jit, static_argnums=1)
+def unstack_state(state, num_seeds: int) -> list:
+  """The inverse of `stack_states`: one state per seed (one compiled call)."""
+  return [jax.tree.map(lambda x, i=i: x[i], state) for i in range(num_seeds)]
+
+# ---- the loop of seeds trained together ----
+
+@dataclasses.dataclass(eq=False)  # Lanes are compared by identity.
+class _Lane:
+  """One seed's run: its own workdir, config, data iterator, checkpoints, log and eval hook."""
+  config: ml_collections.ConfigDict
+  workdir: str
+  data_iter: Iterator
+  eval_hook: training_loop.EvalHook | None
+  manager: Any = None
+  writer: Any = None
+  start_step: int = 0
+  last_saved: int = 0
+  failure: str | None = None  # Why it stopped (its loss became NaN/inf).
+  pending: list = dataclasses.field(default_factory=list)  # Its unchecked step metrics.
+
+
+def _check(lane: _Lane, index: int, upto_step: int):
+  """Lane's pending metrics on the host (its row of the seed axis), emptied; marks the
+  lane failed (and returns None) if one of its steps saw a NaN/inf."""
+  host = [{k: float(v[index]) for k, v in m.items()} for m in jax.device_get(lane.pending)]
+  lane.pending = []
+  bad = training_loop.first_nonfinite(host)
+  if bad:
+    lane.failure = training_loop.diverged(bad, upto_step, lane.last_saved, lane.workdir)
+    return None
+  return host
+
+
+def _log(lanes, stepping, states, done: int, window, compile_s: float, progress) -> None:
+  """Checks and logs the window ending at step `done` for every lane that stepped."""
+  window_s, window_steps = time.perf_counter() - window[0], window[1]
+  for i, lane in enumerate(lanes):
+    host = _check(lane, i, done) if lane in stepping else None
+    if host is None:
+      continue
+    record = training_loop.log_record(host, done, window_s, window_steps, compile_s,
+                                      lane.config.train.global_batch_size, len(stepping))
+    training_loop.run_eval_hook(lane.eval_hook, done, states and states[i], record)
+    lane.writer.write(done, record)
+    progress.set_postfix(loss=f"{record['loss']:.3f}",
+                         pairs_s=f"{record.get('pairs_per_s', 0):.0f}")
+
+
+def _save(lanes, stepping, states, done: int) -> None:
+  """Checkpoints every lane that stepped and saw no NaN (never a state that did)."""
+  with timing.phase("checkpoint"):
+    for i, lane in enumerate(lanes):
+      if lane in stepping and lane.failure is None and _check(lane, i, done) is not None:
+        checkpointing.save(lane.manager, done, states[i], lane.data_iter, lane.config)
+        lane.last_saved = done
+
+
+def run_seeds(configs, workdirs, *, init_states, step_fn, data_iters, num_steps: int,
+              keys, mesh, eval_hooks=None, desc: str = "train") -> list[training_loop.LoopResult]:
+  """training_loop.run for S runs trained as one program (seeds of one configuration).
+
+  `step_fn` is `jit_seeds_step(step, mesh)`; configs[i], workdirs[i],
+  init_states[i], data_iters[i] and eval_hooks[i] are seed i's, and each
+  workdir gets exactly what `run` would write there alone (checkpoints,
+  metrics, config). Each seed resumes from its own newest checkpoint: a seed
+  behind the others steps alone (the others masked) until they are level. A
+  seed whose loss becomes NaN/inf stops (its last good checkpoint kept) while
+  the others go on; TrainingDiverged then names it after they finish.
+  """
+  hooks = eval_hooks or [None] * len(configs)
+  lanes = [_Lane(*lane) for lane in zip(configs, workdirs, data_iters, hooks)]
+  with timing.phase("train init/restore"):
+    states = []
+    for lane, init_state in zip(lanes, init_states):
+      lane.manager, lane.writer, state, lane.start_step = training_loop.open_run(
+          lane.config, lane.workdir, init_state, lane.data_iter, mesh)
+      lane.last_saved = lane.start_step
+      states.append(state)
+    state = stack_states(states, mesh)
+  for lane in lanes:
+    training_loop.announce(desc, lane.workdir, lane.start_step, num_steps)
+  config = lanes[0].config  # The lanes differ in their seed only.
+  log_every = max(1, config.train.log_every_steps)
+  ckpt_every = max(1, config.train.checkpoint_every_steps)
+  first = min(lane.start_step for lane in lanes)
+  progress = tqdm(total=num_steps, initial=first, desc=desc,
+                  disable=jax.process_index() != 0, dynamic_ncols=True)
+  window, compile_s = [time.perf_counter(), 0], 0.0  # [start, steps] of the log window.
+  try:
+    with training_loop.stop_on_signals() as requested:
+      for step in range(first, num_steps):
+        active = [lane.failure is None and step >= lane.start_step for lane in lanes]
+        if not any(active):
+          break
+        with timing.phase("train compile" if step == first else "train steps"):
+          batches = [next(lane.data_iter) if a else None for lane, a in zip(lanes, active)]
+          state, metrics = step_fn(state, shard_seed_batches(batches, mesh, keys),
+                                   np.asarray(active))
+          if step == first:  # Keep compilation out of the throughput figure.
+            jax.block_until_ready(metrics)
+            compile_s = time.perf_counter() - window[0]
+            window = [time.perf_counter(), -1]
+        stepping = [lane for lane, a in zip(lanes, active) if a]
+        for lane in stepping:
+          lane.pending.append(metrics)
+        window[1] += 1
+        done = step + 1
+        if done % log_every == 0 or done == num_steps or requested:
+          with timing.phase("train steps"):  # The wait for the window's steps.
+            states = (unstack_state(state, len(lanes)) if any(l.eval_hook for l in lanes)
+                      else None)
+            _log(lanes, stepping, states, done, window, compile_s, progress)
+          window = [time.perf_counter(), 0]  # After the eval hooks: not training time.
+        if done % ckpt_every == 0 or done == num_steps or requested:
+          _save(lanes, stepping, unstack_state(state, len(lanes)), done)
+        progress.update(1)
+        if requested and done < num_steps:
+          raise training_loop.interrupted(requested[0], done, num_steps, lanes[0].workdir,
+                                          len(lanes) - 1)
+  finally:
+    progress.close()
+    for lane in lanes:
+      lane.manager.wait_until_finished()
+      lane.writer.close()
+  failed = [f"{lane.workdir}: {lane.failure}" for lane in lanes if lane.failure]
+  if failed:
+    raise training_loop.TrainingDiverged(" | ".join(failed))
+  return [training_loop.LoopResult(state=s, start_step=lane.start_step,
+                                   last_metrics=lane.writer.last)
+          for lane, s in zip(lanes, unstack_state(state, len(lanes)))]
+
+
+# ---- training ----
 
 def check_same_but_seed(configs: Sequence[ml_collections.ConfigDict]) -> None:
   """Raises ValueError unless the configs differ in their `seed` only, and all do."""
@@ -82,8 +263,8 @@ def _train_locked(configs, ds, workdirs) -> list[dict[str, Any]]:
   hooks = [periodic.periodic_evals(c, ds, model, steps) if train.has_train_evals(c) else None
            for c in configs]
   data_iters = [train.start_run(c, ds, w) for c, w in zip(configs, workdirs)]
-  step_fn = train_step.cached_step(configs[0], step, mesh, training_loop.jit_seeds_step)
-  results = training_loop.run_seeds(
+  step_fn = train_step.cached_step(configs[0], step, mesh, jit_seeds_step)
+  results = run_seeds(
       configs, workdirs, init_states=[lambda c=c: train_state.init_state(model, tx, c) for c in configs],
       step_fn=step_fn, data_iters=data_iters, num_steps=steps, keys=keys, mesh=mesh,
       eval_hooks=hooks, desc=f"cttp-train x{len(configs)} seeds")

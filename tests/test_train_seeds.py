@@ -135,7 +135,7 @@ def test_a_seed_behind_the_others_catches_up_alone(alone, together, tmp_path, ti
 
 
 def test_nan_in_one_seed_stops_that_seed_only(alone, tmp_path, tiny_dataset_dir, monkeypatch):
-  real = training_loop.shard_seed_batches
+  real = train_seeds.shard_seed_batches
   calls = {"n": 0}
 
   def poisoned(batches, mesh, keys):
@@ -145,7 +145,7 @@ def test_nan_in_one_seed_stops_that_seed_only(alone, tmp_path, tiny_dataset_dir,
       batches[1] = dict(batches[1], bubble=np.full_like(batches[1]["bubble"], np.nan))
     return real(batches, mesh, keys)
 
-  monkeypatch.setattr(training_loop, "shard_seed_batches", poisoned)
+  monkeypatch.setattr(train_seeds, "shard_seed_batches", poisoned)
   dirs = {s: str(tmp_path / f"seed{s}") for s in SEEDS}
   with pytest.raises(training_loop.TrainingDiverged, match=r"seed43: loss or gradients became NaN/inf.*"
                      r"last good checkpoint \(step 5\)") as raised:

@@ -12,13 +12,15 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from cttp_jax import train
+from cttp_jax import losses
 from cttp_jax import train_config
+from cttp_jax import train_seeds
 from cttp_jax import train_state
 from cttp_jax import train_step
 from cttp_jax import training_loop
 from cttp_jax.configs import tiny
 from cttp_jax.configs import tiny3
+from cttp_jax.models import cttp as cttp_lib
 
 
 def main():
@@ -33,9 +35,9 @@ def main():
 
   def grads_fn(state, batch):
     def loss(params):
-      out, _ = train.cttp_lib.apply_model(model, params, state.batch_stats, batch, train=True)
-      z = train.cttp_lib.stack_embeddings(out["z"], model.sensors)
-      return train.losses.contrastive_loss(config.loss.name, z, out["temperature"])
+      out, _ = cttp_lib.apply_model(model, params, state.batch_stats, batch, train=True)
+      z = cttp_lib.stack_embeddings(out["z"], model.sensors)
+      return losses.contrastive_loss(config.loss.name, z, out["temperature"])
     return jax.grad(loss)(state.params)
 
   results = {}
@@ -57,9 +59,9 @@ def main():
   other = {s: rng.normal(size=(16, size, size, 3)).astype(np.float32) for s in model.sensors}
   for n in (1, 8):
     mesh = training_loop.make_mesh(jax.devices()[:n])
-    step = train.training_loop.jit_seeds_step(train_step.make_step(model, tx, config.loss.name), mesh)
-    new_state, _ = step(train.training_loop.stack_states(states, mesh),
-                        train.training_loop.shard_seed_batches([batch, other], mesh, model.sensors),
+    step = train_seeds.jit_seeds_step(train_step.make_step(model, tx, config.loss.name), mesh)
+    new_state, _ = step(train_seeds.stack_states(states, mesh),
+                        train_seeds.shard_seed_batches([batch, other], mesh, model.sensors),
                         np.ones(2, bool))
     results[n]["seeds"] = jax.device_get({"params": new_state.params,
                                           "batch_stats": new_state.batch_stats})
