@@ -103,8 +103,9 @@ def lever_effect(summaries, name: str, baseline: str, key: str = "unseen_grasps/
 
 
 def combined_variant(study, confirmed: Sequence[str]):
-  """The variant with the fields of every confirmed lever together (later ones win
-  on a shared field), or None with fewer than two."""
+  """The variant with the fields of every confirmed lever together (a later one wins
+  a shared field, such as two temperatures: main() lists them by rising effect), or
+  None with fewer than two."""
   if len(confirmed) < 2:
     return None
   by_name = {v[0]: v for v in study.variants}
@@ -154,7 +155,9 @@ def main(argv=None) -> None:
     for variant in [v for v in variants if v[0] in moved or v[0] == study.baseline]:
       _train(study, variant, study.seeds, ds, workdir, summaries, run_dirs)
     confirm = {n: lever_effect(summaries, n, study.baseline) for n in moved}
-  raised = [n for n, e in (confirm or screen).items() if e["verdict"] == RAISED]
+  effects = confirm or screen  # The strongest lever last, so its value wins a shared field.
+  raised = sorted((n for n, e in effects.items() if e["verdict"] == RAISED),
+                  key=lambda n: effects[n]["difference"])
   if STAGES.index(args.stage) >= 2:
     combined = combined_variant(study, raised)
     if combined:
