@@ -32,11 +32,13 @@ from experiments.configs import common as presets_lib
 CONFIG_DIR = os.path.join(os.path.dirname(os.path.abspath(__file__)), "configs")
 
 
-def make_parser(prog: str, doc: str) -> argparse.ArgumentParser:
-  """The arguments every experiment takes."""
+def make_parser(prog: str, doc: str, presets: Sequence[str] = tuple(presets_lib.PRESETS),
+                default: str = "demo") -> argparse.ArgumentParser:
+  """The arguments every experiment takes; `presets`: the study's (its config's) presets."""
   parser = argparse.ArgumentParser(prog=prog, description=doc,
                                    formatter_class=argparse.RawDescriptionHelpFormatter)
-  parser.add_argument("--preset", default="demo", help=", ".join(presets_lib.PRESETS))
+  parser.add_argument("--preset", default=default, choices=tuple(presets),
+                      help=f"{', '.join(presets)} (default {default})")
   parser.add_argument("--workdir", required=True)
   parser.add_argument("--data-dir", help="a built dataset (default: build the preset's)")
   parser.add_argument("--reuse-stale", action="store_true",

@@ -126,7 +126,7 @@ def _train(study, variant, seeds, ds, workdir, summaries, run_dirs):
 
 
 def main(argv=None) -> None:
-  parser = common.make_parser("cttp-identity", __doc__)
+  parser = common.make_parser("cttp-identity", __doc__, ("reference", "demo", "tiny"))
   parser.set_defaults(preset="reference")
   parser.add_argument("--stage", choices=STAGES, default="combine",
                       help="the last stage to run (default: all three)")

@@ -124,7 +124,7 @@ def plot_question(summaries: Mapping[str, Sequence[Mapping[str, float]]], names:
 
 
 def main(argv=None) -> None:
-  parser = common.make_parser("cttp-ablation", __doc__)
+  parser = common.make_parser("cttp-ablation", __doc__, ("reference", "demo", "tiny"))
   parser.set_defaults(preset="reference")
   parser.add_argument("--reuse-sweep", help="a batch-size sweep's workdir whose plain runs "
                       "(same config) are reused instead of retrained")

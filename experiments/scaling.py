@@ -163,7 +163,7 @@ def markdown_table(rows: Sequence[Mapping[str, Any]]) -> str:
 
 
 def main(argv=None) -> None:
-  parser = common.make_parser("cttp-scaling", __doc__)
+  parser = common.make_parser("cttp-scaling", __doc__, ("cpu", "tiny"), "cpu")
   parser.set_defaults(preset="cpu")
   parser.add_argument("--data-root", help="where each dataset config is built "
                       "(default WORKDIR/data): <root>/<config>/synthetic_touch/...")

@@ -81,7 +81,7 @@ def run_model(study, model, ds, workdir: str, budget: str = "images"
 
 
 def main(argv=None) -> None:
-  parser = common.make_parser("cttp-sensors", __doc__)
+  parser = common.make_parser("cttp-sensors", __doc__, ("reference", "demo", "tiny"))
   parser.set_defaults(preset="reference")
   parser.add_argument("--only", help="comma-separated models to run (default: all)")
   parser.add_argument("--budget", choices=BUDGETS, default="images",
