@@ -40,7 +40,7 @@ from sklearn import preprocessing
 from cttp_jax.data import dataset as dataset_lib
 from cttp_jax.data import preprocess as preprocess_lib
 from cttp_jax.data import stats as stats_lib
-from cttp_jax.names import SENSORS
+from data_prep.sensors import TOUCH2TOUCH as SENSORS
 
 EVAL_SPLITS = ("unseen_grasps_val", "unseen_grasps_test")
 

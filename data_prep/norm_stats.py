@@ -81,7 +81,7 @@ def _signal(spec: sensors_lib.SensorSpec, example) -> np.ndarray:
 
 
 def compute_stats(source, split: str = SPLIT,
-                  sensors: Sequence[str] = sensors_lib.LEGACY_SENSORS) -> dict:
+                  sensors: Sequence[str] = sensors_lib.TOUCH2TOUCH) -> dict:
   """Statistics of a random-access source of decoded examples (numpy): for each
   sensor `<name>_mean` and `<name>_std`, one value for a depth sensor, one per
   channel for an RGB one."""
@@ -126,7 +126,7 @@ def ensure_stats(data_path: str) -> tuple[dict | None, bool]:
   if builder.info.file_format != tfds.core.FileFormat.ARRAY_RECORD:
     return None, False  # The statistics need random access; cttp_jax reads array_record only.
   sensors = [entry["name"] for entry in (builder.info.metadata or {}).get(
-      "sensors", [{"name": n} for n in sensors_lib.LEGACY_SENSORS])]
+      "sensors", [{"name": n} for n in sensors_lib.TOUCH2TOUCH])]
   stats = compute_stats(builder.as_data_source(SPLIT), sensors=sensors)
   files.write_json_atomic(path, stats)
   return stats, True

@@ -70,8 +70,16 @@ REGISTRY = {
         "DIGIT-like RGB frame (simulated only), mounted in portrait: one counter-clockwise "
         "quarter turn brings it into the Bubble's frame."),
 }
-# Datasets built before sensors were listed in the metadata hold these two.
-LEGACY_SENSORS = ("bubble", "gelslim")
+# Touch2Touch's two sensors, in the order of every table and plot; also what a dataset
+# built before sensors were listed in its metadata holds.
+TOUCH2TOUCH = ("bubble", "gelslim")
+# The simulator's three (synthetic_touch demo3, large3, full3, tiny3).
+SIMULATED = tuple(REGISTRY)
+
+
+def title(name: str) -> str:
+  """A sensor's name for tables and plots (the name itself for one not registered)."""
+  return REGISTRY[name].title if name in REGISTRY else name
 
 
 def get(name: str) -> SensorSpec:
@@ -115,7 +123,7 @@ def from_metadata(entries: Sequence[Mapping[str, Any]] | None, where: str,
     if legacy_shapes is None:
       raise SensorError(f"{where}: metadata has no 'sensors' list")
     return tuple(DatasetSensor(get(n), tuple(int(v) for v in legacy_shapes[n]))
-                 for n in LEGACY_SENSORS)
+                 for n in TOUCH2TOUCH)
   if not isinstance(entries, (list, tuple)) or not entries:
     raise SensorError(f"{where}: metadata field 'sensors' must be a non-empty list, got "
                       f"{entries!r}")

@@ -23,17 +23,19 @@ from typing import Any, Iterable, Mapping, Sequence
 import numpy as np
 
 from data_prep import records
-from data_prep.simulator import tools as tools_lib
-
 # The real tool list and its seen/unseen split (docs/paper_settings.md §1); the simulator
-# uses the same names, so both datasets share tool labels.
-KNOWN_TOOLS = tools_lib.TOOL_NAMES
-UNSEEN_TOOLS = tools_lib.UNSEEN_TOOLS
+# (data_prep/simulator/tools.py) models these tools under the same names, so both
+# datasets share tool labels.
+KNOWN_TOOLS: tuple[str, ...] = (
+    "pattern_01_2_lines_angle_1", "pattern_02_2_lines_angle_2", "pattern_03_2_lines_angle_3",
+    "pattern_04_3_lines_angle_1", "pattern_05_3_lines_angle_2", "pattern_06_5_lines_angle_1",
+    "pattern_31_rod", "pattern_32", "pattern_33", "pattern_35", "pattern_36", "pattern_37")
+UNSEEN_TOOLS: tuple[str, ...] = ("pattern_05_3_lines_angle_2", "pattern_35", "pattern_36")
 
 TRAIN = "train"
 EXTRA_GROUPS = ("train_only", "test_only")  # Under test/, optional.
 GROUPS = (TRAIN,) + EXTRA_GROUPS
-SENSORS = ("bubbles", "gelslims")
+SENSOR_FOLDERS = ("bubbles", "gelslims")  # The real data's folder per sensor.
 _TRAIN_DIRS = {  # sensor -> (folder under the root, tool folder prefix)
     "bubbles": (os.path.join("train", "bubbles", "data"), "bubble_style_transfer_dataset_bubbles_"),
     "gelslims": (os.path.join("train", "gelslims", "data"),
@@ -241,7 +243,7 @@ def discover(root: str, skip_bad: bool = False) -> RawTree:
     pairs += _pair_tool(root, TRAIN, tool, bubbles.get(tool, []), gelslims.get(tool, []),
                         problems)
   for group in EXTRA_GROUPS:
-    (b_files, b_bad), (g_files, g_bad) = (_extra_files(root, group, s) for s in SENSORS)
+    (b_files, b_bad), (g_files, g_bad) = (_extra_files(root, group, s) for s in SENSOR_FOLDERS)
     for path in b_bad + g_bad:
       problems.report(f"{path}: file name does not match <tool>_data_<idx>.pt", [path])
     for tool in sorted(set(b_files) | set(g_files)):

@@ -20,7 +20,7 @@ from typing import Any, Mapping, Sequence
 
 import numpy as np
 
-from cttp_jax import names
+from data_prep import sensors as sensors_lib
 from cttp_jax.evaluation import pair_matrix
 from cttp_jax.evaluation import plots as plots_lib
 from cttp_jax.evaluation.evaluators import sensor_pairs
@@ -173,7 +173,7 @@ def markdown_report(summaries, model_sensors: Mapping[str, Sequence[str]],
   for name, sensors in model_sensors.items():
     if name not in summaries:
       continue
-    lines.append(f"| {name} | {', '.join(names.sensor_title(s) for s in sensors)} | "
+    lines.append(f"| {name} | {', '.join(sensors_lib.title(s) for s in sensors)} | "
                  f"{summaries[name][0]['steps']} | "
                  + " | ".join(cell(name, f"{s}/{k}") for s in SETTINGS for k in KINDS)
                  + f" | {cell(name, 'retrieval/z_R@1')} |")

@@ -96,3 +96,12 @@ def test_the_library_imports_nothing_outside_it(outside):
       names = ([a.name for a in node.names] if isinstance(node, ast.Import) else
                [node.module or ""] if isinstance(node, ast.ImportFrom) else [])
       assert not any(n == outside or n.startswith(outside + ".") for n in names), (module, names)
+
+
+def test_the_raw_frame_reader_does_not_import_the_simulator():
+  import subprocess  # pylint: disable=g-import-not-at-top
+  import sys  # pylint: disable=g-import-not-at-top
+  code = ("import sys; import cttp_jax.data.frame_files, cttp_jax.cli.embed; "
+          "print(sorted(m for m in sys.modules if m.startswith('data_prep.simulator')))")
+  out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True)
+  assert out.stdout.strip() == "[]", out.stdout

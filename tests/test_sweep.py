@@ -72,9 +72,10 @@ def test_each_run_is_the_training_config_with_arguments():
   assert config == want
 
 
-def test_bad_sweep_arguments(tmp_path):
-  with pytest.raises(SystemExit, match="Unknown preset 'huge'"):
+def test_bad_sweep_arguments(tmp_path, capsys):
+  with pytest.raises(SystemExit):
     batch_size_sweep.main(["--preset", "huge", "--workdir", str(tmp_path)])
+  assert "argument --preset: invalid choice: 'huge' (choose from" in capsys.readouterr().err
   with pytest.raises(SystemExit):
     batch_size_sweep.main(["--preset", "tiny", "--workdir", str(tmp_path), "--batch-sizes", "0,16"])
 

@@ -12,7 +12,7 @@ import pytest
 
 from cttp_jax import checkpointing
 from cttp_jax import metrics_writer
-from cttp_jax import names
+from data_prep import pose as pose_lib
 from cttp_jax import t3_train
 from cttp_jax import train_state
 from cttp_jax.configs import t3 as t3_configs
@@ -53,7 +53,7 @@ def test_run_checkpoints_pose_statistics_and_backbone(tiny_dataset_dir, tmp_path
     assert key in logged[-1]
   # Pose statistics of the train split, read here from the raw records.
   source = dataset_lib.open_dataset(tiny_dataset_dir).source("train")
-  poses = np.array([[source[i]["pose"][k] for k in names.POSE_FIELDS]
+  poses = np.array([[source[i]["pose"][k] for k in pose_lib.POSE_FIELDS]
                     for i in range(len(source))])
   state = summary["state"]
   np.testing.assert_allclose(state.pose_mean, poses.mean(0), rtol=1e-5)

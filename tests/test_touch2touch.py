@@ -486,7 +486,7 @@ def test_two_builds_are_identical(tmp_path):
 
 def test_unknown_tools_are_seen_and_need_their_label(tmp_path):
   raw, _ = small_tree(tmp_path)
-  for sensor in layout.SENSORS:  # Rename pattern_32's folders to a tool the real list (docs/paper_settings.md §1) lacks.
+  for sensor in layout.SENSOR_FOLDERS:  # Rename pattern_32's folders to a tool the real list (docs/paper_settings.md §1) lacks.
     os.rename(layout.sensor_dir(raw, sensor, BAD_TOOL), layout.sensor_dir(raw, sensor, "peg_99"))
   with pytest.raises(layout.LayoutError, match="peg_99 are not in this builder's tool names"):
     build(raw, str(tmp_path / "tfds"), spec=TINY_SPEC)

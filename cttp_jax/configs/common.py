@@ -10,7 +10,7 @@ Each config file's `get_config(arg)` reads `arg` with `loader.parse_arg`:
 
 import ml_collections
 
-from cttp_jax import names
+from data_prep import sensors as sensors_lib
 from cttp_jax.configs import loader
 
 
@@ -52,7 +52,7 @@ def base_config() -> ml_collections.ConfigDict:
 
   c.model = ml_collections.ConfigDict()
   c.model.encoder = ml_collections.ConfigDict({"name": "resnet50", "width": 64})
-  c.model.sensors = names.SENSORS
+  c.model.sensors = sensors_lib.TOUCH2TOUCH
   c.model.share_encoder = True  # One ResNet for both sensors, as the authors.
   c.model.bn_mode = "per_sensor"  # Encoder called once per sensor batch.
   # Running BatchNorm statistics per sensor, so evaluation normalises each
@@ -147,7 +147,7 @@ def add_sensor_pairs_eval(c: ml_collections.ConfigDict) -> ml_collections.Config
 def three_sensors(c: ml_collections.ConfigDict) -> ml_collections.ConfigDict:
   """`c` on the simulated three-sensor datasets (synthetic_touch *3 configs): every
   pair of the Soft Bubble, the GelSlim and the DIGIT aligned, evaluated per pair."""
-  c.model.sensors = names.SIMULATED_SENSORS
+  c.model.sensors = sensors_lib.SIMULATED
   return add_sensor_pairs_eval(c)
 
 

@@ -19,7 +19,7 @@ Expected: docs/scaling.md "Upper bounds" (the linear probe on h of cttp-eval).
 from typing import Mapping
 
 from cttp_jax import losses
-from cttp_jax import names
+from data_prep import sensors as sensors_lib
 from cttp_jax.configs import loader
 from cttp_jax.configs import reference
 from cttp_jax.configs import tiny
@@ -32,14 +32,14 @@ def get_config(arg=None):
   rest = dict(arg) if isinstance(arg, Mapping) else loader.as_mapping(arg or "")
   own = {key: str(rest.pop(key, default))
          for key, default in {"sensors": "both", "base": "reference"}.items()}
-  if own["sensors"] not in ("both",) + names.SENSORS:
+  if own["sensors"] not in ("both",) + sensors_lib.TOUCH2TOUCH:
     raise loader.ConfigError(f"config argument 'sensors' must be both or one of "
-                             f"{', '.join(names.SENSORS)}; got {own['sensors']!r}")
+                             f"{', '.join(sensors_lib.TOUCH2TOUCH)}; got {own['sensors']!r}")
   if own["base"] not in BASES:
     raise loader.ConfigError(f"config argument 'base' must be one of {', '.join(BASES)}; "
                              f"got {own['base']!r}")
   c = BASES[own["base"]].get_config(rest or None)
   c.loss.name = losses.SUPERVISED
-  c.loss.sensors = names.SENSORS if own["sensors"] == "both" else (own["sensors"],)
+  c.loss.sensors = sensors_lib.TOUCH2TOUCH if own["sensors"] == "both" else (own["sensors"],)
   c.model.head_out_dim = NUM_TOOLS
   return c

@@ -24,7 +24,7 @@ preset) runs its 10 steps in about 20 s on 2 CPU cores, most of it start-up and 
 
 import ml_collections
 
-from cttp_jax import names
+from data_prep import sensors as sensors_lib
 from cttp_jax.configs import demo as demo_config
 from cttp_jax.configs import loader
 
@@ -70,7 +70,7 @@ def get_config(arg=None):
   c.rng_impl = "rbg"  # Threefry init of a transformer compiles very slowly on CPU.
 
   c.model = ml_collections.ConfigDict(dict(size["model"], posemb="sincos2d",
-                                           sensors=names.SENSORS))
+                                           sensors=sensors_lib.TOUCH2TOUCH))
 
   c.pretraining = ml_collections.ConfigDict(dict(size["decoder"]))
   c.pretraining.mode = arg.mode

@@ -109,9 +109,9 @@ class PairedDataset:
     built before that list existed the Bubble and the GelSlim."""
     features = self.info.features
     entries = self.metadata.get("sensors")
-    legacy = {n: features[n].shape[:2] for n in sensors_lib.LEGACY_SENSORS if n in features}
-    if entries is None and len(legacy) < len(sensors_lib.LEGACY_SENSORS):
-      missing = [n for n in sensors_lib.LEGACY_SENSORS if n not in legacy]
+    legacy = {n: features[n].shape[:2] for n in sensors_lib.TOUCH2TOUCH if n in features}
+    if entries is None and len(legacy) < len(sensors_lib.TOUCH2TOUCH):
+      missing = [n for n in sensors_lib.TOUCH2TOUCH if n not in legacy]
       raise DatasetError(f"{self.directory}: not a paired-touch dataset, missing feature(s) "
                          f"{', '.join(missing)} (and no metadata 'sensors' list)")
     try:

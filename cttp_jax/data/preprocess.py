@@ -19,11 +19,11 @@ import cv2
 import grain
 import numpy as np
 
-from cttp_jax import names
+from data_prep import pose as pose_lib
 from cttp_jax.data import stats as stats_lib
 from data_prep import sensors as sensors_lib
 
-POSE_KEYS = names.POSE_FIELDS
+POSE_KEYS = pose_lib.POSE_FIELDS
 RUN_FILE = "preprocessing.json"  # describe()'s record, written into each run's workdir.
 # 2: one entry per sensor with its kind and rotation (version 1 records, two
 # sensors without them, are still read).
@@ -67,7 +67,7 @@ class Normalisation:
 
   @classmethod
   def from_stats(cls, stats: Mapping[str, Any],
-                 sensors: Sequence[str] = sensors_lib.LEGACY_SENSORS) -> "Normalisation":
+                 sensors: Sequence[str] = sensors_lib.TOUCH2TOUCH) -> "Normalisation":
     """From a cttp_stats.json dict: `<sensor>_mean` and `<sensor>_std` per sensor."""
     return cls.of(**{s: (stats[f"{s}_mean"], stats[f"{s}_std"]) for s in sensors})
 
@@ -104,7 +104,7 @@ def describe(norm: Normalisation, image_size: int,
 
 def described_sensors(description: Mapping[str, Any]) -> tuple[sensors_lib.DatasetSensor, ...]:
   """The sensors a describe() record holds (version 1: the Bubble and the GelSlim)."""
-  names_ = description.get("sensors", sensors_lib.LEGACY_SENSORS)
+  names_ = description.get("sensors", sensors_lib.TOUCH2TOUCH)
   return tuple(sensors_lib.DatasetSensor(sensors_lib.get(n),
                                          tuple(description[n]["raw_shape"])) for n in names_)
 
@@ -156,7 +156,7 @@ class Preprocess(grain.transforms.Map):
   """Decoded TFDS example -> model inputs (one per sensor of `sensors`) and labels."""
   image_size: int
   norm: Normalisation
-  sensors: tuple[str, ...] = sensors_lib.LEGACY_SENSORS
+  sensors: tuple[str, ...] = sensors_lib.TOUCH2TOUCH
 
   def map(self, example: Mapping[str, Any]) -> dict[str, np.ndarray]:
     pose = example["pose"]

@@ -31,7 +31,7 @@ import grain
 import numpy as np
 
 SAMPLERS = ("random", "pose_grouped", "one_finger")
-BIN_KEYS = ("bin_y_mm", "bin_z_mm", "bin_theta_deg")  # In the order of names.POSE_FIELDS.
+BIN_KEYS = ("bin_y_mm", "bin_z_mm", "bin_theta_deg")  # In the order of data_prep/pose.py POSE_FIELDS.
 
 
 class SamplerError(ValueError):

@@ -24,7 +24,7 @@ from typing import Any, Sequence
 
 import numpy as np
 
-from cttp_jax.names import POSE_FIELDS
+from data_prep.pose import POSE_FIELDS
 
 NUM_SAMPLES = 1000
 LEVEL = 0.95

@@ -21,7 +21,7 @@ from typing import Any, Mapping, Sequence
 
 import numpy as np
 
-from cttp_jax import names
+from data_prep import sensors as sensors_lib
 from cttp_jax.evaluation import bootstrap
 
 _BLOCK = 1024  # Rows per block of a similarity matrix.
@@ -53,7 +53,7 @@ def check_paired(bubble: Mapping[str, Any], gelslim: Mapping[str, Any], key: str
     if key not in feats:
       raise KeyError(f'{name} features have no {key!r} (keys: {sorted(feats)})')
   n_b, n_g = len(bubble[key]), len(gelslim[key])
-  first, second = (names.sensor_title(s) for s in sensors)
+  first, second = (sensors_lib.title(s) for s in sensors)
   if n_b != n_g:
     raise ValueError(f'{first} and {second} features are not paired: {n_b} vs {n_g} rows.')
   for label in ('tool', 'finger', 'grasp_id'):

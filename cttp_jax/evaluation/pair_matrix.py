@@ -26,7 +26,8 @@ import matplotlib.pyplot as plt  # pylint: disable=g-import-not-at-top
 import numpy as np
 
 from cttp_jax import io_util
-from cttp_jax import names
+from data_prep import pose as pose_lib
+from data_prep import sensors as sensors_lib
 
 Matrix = dict[str, Any]
 # Per unordered pair: metrics.pair_alignment figure -> (matrix name, label, higher is better).
@@ -77,7 +78,7 @@ def pose_matrices(pairs: Mapping[tuple[str, str], Mapping]) -> dict[str, Matrix]
                        value=lambda c, a=axis: c["abs_error"][a]["mean"],
                        interval=lambda c, a=axis: c["abs_error"][a]["ci95"],
                        higher_is_better=False)
-          for axis in names.POSE_FIELDS}
+          for axis in pose_lib.POSE_FIELDS}
 
 
 def retrieval_matrix(results: Mapping[tuple[str, str], Mapping], sensors: Sequence[str],
@@ -129,11 +130,11 @@ def _digits(m: Matrix) -> int:
 def markdown_table(m: Matrix, corner: str = "train \\ test") -> str:
   """One matrix as a Markdown table: a row per row sensor, cells `value [low, high]`."""
   digits = _digits(m)
-  head = [corner] + [names.sensor_title(c) for c in m["cols"]]
+  head = [corner] + [sensors_lib.title(c) for c in m["cols"]]
   lines = ["| " + " | ".join(head) + " |", "|" + "---|" * len(head)]
   for i, row in enumerate(m["rows"]):
     cells = [_cell_text(m, i, j, digits) for j in range(len(m["cols"]))]
-    lines.append("| " + " | ".join([f"**{names.sensor_title(row)}**"] + cells) + " |")
+    lines.append("| " + " | ".join([f"**{sensors_lib.title(row)}**"] + cells) + " |")
   return "\n".join(lines)
 
 
@@ -188,8 +189,8 @@ def heatmaps(matrices: Sequence[Matrix], path: str, title: str, *,
         dark = shade > 0.55 if m["higher_is_better"] else shade < 0.45
         ax.text(j, i, text, ha="center", va="center", fontsize=7,
                 color="white" if dark else "black")
-    ax.set_xticks(range(len(m["cols"])), [names.sensor_title(s) for s in m["cols"]], fontsize=7)
-    ax.set_yticks(range(len(m["rows"])), [names.sensor_title(s) for s in m["rows"]], fontsize=7)
+    ax.set_xticks(range(len(m["cols"])), [sensors_lib.title(s) for s in m["cols"]], fontsize=7)
+    ax.set_yticks(range(len(m["rows"])), [sensors_lib.title(s) for s in m["rows"]], fontsize=7)
     y_label, x_label = axis_labels[n] if axis_labels else ("train", "test")
     ax.set_ylabel(y_label, fontsize=8)
     ax.set_xlabel(x_label, fontsize=8)

@@ -30,11 +30,11 @@ import jax.numpy as jnp
 import numpy as np
 import optax
 
-from cttp_jax import names
+from data_prep import pose as pose_lib
 from cttp_jax.evaluation import bootstrap
 from cttp_jax.models.heads import MLPHead
 
-POSE_AXES = names.POSE_FIELDS
+POSE_AXES = pose_lib.POSE_FIELDS
 DIRECTIONS = {'B->B': ('bubble', 'bubble'), 'G->G': ('gelslim', 'gelslim'),
               'B->G': ('bubble', 'gelslim'), 'G->B': ('gelslim', 'bubble')}
 MEANS = {'within': ('B->B', 'G->G'), 'across': ('B->G', 'G->B')}

@@ -18,12 +18,12 @@ from __future__ import annotations
 
 from typing import Any, Mapping, Sequence
 
-from cttp_jax import names
+from data_prep import pose as pose_lib
 
 SETTINGS = ('unseen_grasps', 'unseen_tools')
 SETTING_TITLES = {'unseen_grasps': 'Unseen Grasps', 'unseen_tools': 'Unseen Tools'}
 SECTIONS = (('within', 'Generalization Within Sensor'), ('across', 'Generalization Across Sensors'))
-POSE_AXES = names.POSE_FIELDS
+POSE_AXES = pose_lib.POSE_FIELDS
 LATEX_PREAMBLE = ('% Needs \\usepackage{tabularx,booktabs} and '
                   '\\newcolumntype{Y}{>{\\centering\\arraybackslash}X}')
 

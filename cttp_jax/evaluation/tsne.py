@@ -21,7 +21,7 @@ import numpy as np
 from sklearn.decomposition import PCA  # pylint: disable=g-import-not-at-top
 from sklearn.manifold import TSNE  # pylint: disable=g-import-not-at-top
 
-from cttp_jax import names
+from data_prep import sensors as sensors_lib
 from cttp_jax.evaluation import metrics
 
 SENSOR_NAMES = ('Soft Bubble', 'GelSlim')
@@ -108,7 +108,7 @@ def _scatter(ax_tool, ax_sensor, emb, tool_names, colors, point_size):
 
 def _sensor_handles(sensors: Sequence[str] = ('bubble', 'gelslim')):
   return [plt.Line2D([], [], marker=m, linestyle='', color=c, markersize=6,
-                     label=names.sensor_title(s)) for s, (c, m) in zip(sensors, sensor_styles(sensors))]
+                     label=sensors_lib.title(s)) for s, (c, m) in zip(sensors, sensor_styles(sensors))]
 
 
 def _save(fig, path: str) -> str:

@@ -14,7 +14,7 @@ import flax.linen as nn
 import jax.numpy as jnp
 import numpy as np
 
-from cttp_jax import names
+from data_prep import sensors as sensors_lib
 from cttp_jax.models.heads import ProjectionHead
 from cttp_jax.models.resnet import make_resnet
 
@@ -44,7 +44,7 @@ class CTTPModel(nn.Module):
       per sensor does, so evaluation uses statistics mixed across sensors.
   """
   encoder: Mapping[str, Any]
-  sensors: tuple[str, ...] = names.SENSORS
+  sensors: tuple[str, ...] = sensors_lib.TOUCH2TOUCH
   share_encoder: bool = True
   bn_mode: str = 'per_sensor'
   head_hidden_dim: int = 2048

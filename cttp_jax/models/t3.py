@@ -26,7 +26,7 @@ import flax.linen as nn
 import jax.numpy as jnp
 import numpy as np
 
-from cttp_jax import names
+from data_prep import sensors as sensors_lib
 
 # MAE/timm initialise every Linear with xavier_uniform and zero bias.
 dense_init = nn.initializers.xavier_uniform()
@@ -162,7 +162,7 @@ class T3Model(nn.Module):
   trunk_depth: int = 9
   mlp_ratio: float = 4.0
   posemb: str = 'sincos2d'
-  sensors: tuple[str, ...] = names.SENSORS
+  sensors: tuple[str, ...] = sensors_lib.TOUCH2TOUCH
   dtype: Any = jnp.float32
 
   def setup(self):

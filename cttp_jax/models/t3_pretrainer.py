@@ -7,7 +7,7 @@
 All three modes train the same T3Model (params['backbone']) with a different
 head next to it; evaluation then discards the head and probes the cls feature
 like any other encoder. Batches are dicts of arrays: 'bubble', 'gelslim'
-[B, S, S, 3], 'tool' int [B], 'pose' float [B, 3] (names.POSE_FIELDS).
+[B, S, S, 3], 'tool' int [B], 'pose' float [B, 3] (data_prep/pose.py POSE_FIELDS).
 """
 
 from typing import Any, Mapping, Sequence

@@ -24,6 +24,8 @@ import dataclasses
 
 import numpy as np
 
+from data_prep import touch2touch_layout as layout
+
 EDGE_S = -3.0  # mm: the face's grasped long edge, just left of the grasp centre.
 FACE_WIDTH = 80.0  # mm across the face; its far edge lies outside the views.
 TIP_T = 60.0  # mm from the grasp centre to the handle's tip (out of view).
@@ -60,8 +62,9 @@ TOOLS: tuple[Tool, ...] = (
     Tool("pattern_37", "chevron"),
 )
 TOOL_NAMES: tuple[str, ...] = tuple(t.name for t in TOOLS)
-UNSEEN_TOOLS: tuple[str, ...] = (
-    "pattern_05_3_lines_angle_2", "pattern_35", "pattern_36")
+if TOOL_NAMES != layout.KNOWN_TOOLS:  # One modelled tool per real one, in its order.
+  raise AssertionError(f"simulated tools {TOOL_NAMES} differ from the real {layout.KNOWN_TOOLS}")
+UNSEEN_TOOLS: tuple[str, ...] = layout.UNSEEN_TOOLS
 SEEN_TOOLS: tuple[str, ...] = tuple(
     n for n in TOOL_NAMES if n not in UNSEEN_TOOLS)
 

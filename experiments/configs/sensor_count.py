@@ -26,10 +26,10 @@ with the build of large3; the report is docs/sensor_count_report.md.
 
 import ml_collections
 
-from cttp_jax import names
+from data_prep import sensors as sensors_lib
 from cttp_jax.configs import loader
 
-THREE = names.SIMULATED_SENSORS
+THREE = sensors_lib.SIMULATED
 MODELS = (("bubble_gelslim", ("bubble", "gelslim"), ""),
           ("all_three", THREE, ""),
           ("digit_bridge", THREE, "bubble-digit,gelslim-digit"))

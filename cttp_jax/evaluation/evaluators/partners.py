@@ -18,7 +18,7 @@ from typing import Any, Mapping
 
 import numpy as np
 
-from cttp_jax import names
+from data_prep import pose as pose_lib
 from cttp_jax.evaluation import metrics
 
 RESULT_KEY = "partners"
@@ -31,9 +31,9 @@ def splits(config) -> tuple[str, ...]:
 
 
 def _tolerance(config) -> np.ndarray:
-  """Per pose field (names.POSE_FIELDS order), the largest difference still 'near'."""
+  """Per pose field (pose_lib.POSE_FIELDS order), the largest difference still 'near'."""
   return np.array([config.pose_tolerance_deg if field.endswith("_deg") else config.pose_tolerance_mm
-                   for field in names.POSE_FIELDS], np.float64) + 1e-6
+                   for field in pose_lib.POSE_FIELDS], np.float64) + 1e-6
 
 
 def kind_shares(query: Mapping, gallery: Mapping, query_rows, gallery_rows, tol) -> dict[str, float]:

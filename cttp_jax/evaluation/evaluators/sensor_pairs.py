@@ -22,7 +22,7 @@ from __future__ import annotations
 import os
 from typing import Any, Mapping
 
-from cttp_jax import names
+from data_prep import pose as pose_lib
 from cttp_jax.evaluation import metrics
 from cttp_jax.evaluation import pair_matrix
 from cttp_jax.evaluation import probes
@@ -80,7 +80,7 @@ def _matrices(report: Mapping) -> list[tuple[dict, tuple[str, str]]]:
   """(matrix, (row label, column label)) in the order drawn and tabulated."""
   heads, search = ("train", "test"), ("query", "gallery")
   out = [(report["classification"], heads)]
-  out += [(report["pose"][axis], heads) for axis in names.POSE_FIELDS]
+  out += [(report["pose"][axis], heads) for axis in pose_lib.POSE_FIELDS]
   out += [(report["retrieval"], search)]
   out += [(m, ("sensor", "sensor")) for m in report["alignment"].values()]
   return out
