@@ -27,9 +27,9 @@ from cttp_jax.evaluation import evaluate
 from cttp_jax.evaluation import features as features_lib
 from cttp_jax.evaluation import registry
 from cttp_jax.evaluation.evaluators import tsne as tsne_evaluator
-from experiments.configs import common as presets_lib
+from experiments import presets as presets_lib
 
-CONFIG_DIR = os.path.join(os.path.dirname(os.path.abspath(__file__)), "configs")
+STUDIES_DIR = os.path.dirname(os.path.abspath(__file__))  # experiments/<study>/config.py
 
 
 def make_parser(prog: str, doc: str, presets: Sequence[str] = tuple(presets_lib.PRESETS),
@@ -49,9 +49,9 @@ def make_parser(prog: str, doc: str, presets: Sequence[str] = tuple(presets_lib.
 
 
 def load_preset(experiment: str, preset: str, prog: str) -> ml_collections.ConfigDict:
-  """experiments/configs/<experiment>.py:<preset>, or exits with the config's error."""
+  """experiments/<experiment>/config.py:<preset>, or exits with the config's error."""
   try:
-    return loader.load_config(f"{os.path.join(CONFIG_DIR, experiment)}.py:{preset}")
+    return loader.load_config(f"{os.path.join(STUDIES_DIR, experiment, 'config.py')}:{preset}")
   except loader.ConfigError as e:
     raise SystemExit(f"{prog}: error: {e}") from None
 

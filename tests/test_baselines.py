@@ -11,7 +11,7 @@ import pytest
 from tests import golden
 from cttp_jax.configs import tiny
 from cttp_jax.evaluation import encoders
-from experiments import baselines
+from experiments.baselines import run as baselines
 
 
 def test_random_init_encoder_is_deterministic_and_named():

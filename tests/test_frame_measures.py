@@ -1,14 +1,10 @@
-"""The frame measurements of benchmarks/sim_vs_real.py, on images whose answer is known."""
-
-import os
-import sys
+"""The frame measurements of data_prep/validation/sim_vs_real.py, on images whose answer is known."""
 
 import numpy as np
 from scipy import special
 
-sys.path.insert(0, os.path.join(os.path.dirname(os.path.dirname(__file__)), "benchmarks"))
-import frame_measures as fm  # pylint: disable=g-import-not-at-top,wrong-import-position
-import sim_vs_real  # pylint: disable=g-import-not-at-top,wrong-import-position
+from data_prep.validation import frame_measures as fm
+from data_prep.validation import sim_vs_real
 
 N = 103  # Tile size as cut from the authors' figures.
 

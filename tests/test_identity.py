@@ -9,7 +9,7 @@ import os
 import pytest
 
 from experiments import common
-from experiments import identity
+from experiments.identity import run as identity
 from tests import golden
 
 

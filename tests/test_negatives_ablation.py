@@ -14,8 +14,8 @@ from cttp_jax import losses
 from cttp_jax import metrics_writer
 from cttp_jax import train_config
 from experiments import common
-from experiments import negatives_ablation as ablation_lib
-from experiments import negatives_report as report
+from experiments.negatives_ablation import run as ablation_lib
+from experiments.negatives_ablation import report
 
 # The plain loss: every NT-Xent variant off (losses.HARD_NEGATIVE_DEFAULTS).
 PLAIN_NT_XENT = tuple(sorted(losses.HARD_NEGATIVE_DEFAULTS.items()))

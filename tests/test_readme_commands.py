@@ -30,7 +30,7 @@ HELP_SCRIPT = os.path.join(REPO, "tests", "scripts", "command_help.py")
 # Paths into the repository that a line may name: they must exist.
 REPO_DIRS = ("cttp_jax/", "data_prep/", "experiments/", "notebooks/", "docs/", "benchmarks/",
              "tests/")
-# The experiment commands' --preset: experiments/configs/<name>.py:<preset> must load.
+# The experiment commands' --preset: experiments/<study>/config.py:<preset> must load.
 EXPERIMENT_CONFIGS = {"cttp-sweep": "sweep", "cttp-baselines": "baselines",
                       "cttp-scaling": "scaling", "cttp-ablation": "negatives_ablation",
                       "cttp-sensors": "sensor_count", "cttp-identity": "identity"}
@@ -173,7 +173,7 @@ def _check_cttp(where: str, tokens: list[str], found: dict, problems: list[str])
         problems.append(f"{where}: {path[0]} --preset: add the command's experiment config "
                         "to EXPERIMENT_CONFIGS")
         continue
-      config = os.path.join(REPO, "experiments", "configs", f"{EXPERIMENT_CONFIGS[path[0]]}.py")
+      config = os.path.join(REPO, "experiments", EXPERIMENT_CONFIGS[path[0]], "config.py")
       try:
         loader.load_config(f"{config}:{value}")
       except Exception as e:  # pylint: disable=broad-except

@@ -102,7 +102,7 @@ def test_setup_sets_the_flags_and_preloads_mimalloc_in_one_reexecution():
 
 @pytest.mark.parametrize("module", ["cttp_jax.cli.train", "cttp_jax.cli.t3_train", "cttp_jax.cli.evaluate",
                                     "cttp_jax.cli.convert_weights",
-                                    "experiments.batch_size_sweep", "experiments.baselines"])
+                                    "experiments.sweep.run", "experiments.baselines.run"])
 def test_every_entry_point_sets_up_the_runtime_before_main(module, monkeypatch):
   entry = importlib.import_module(module)
   events = []

@@ -9,7 +9,7 @@ import numpy as np
 import pytest
 
 from tests import golden
-from experiments import scaling
+from experiments.scaling import run as scaling
 
 
 def test_a_rising_curve_has_not_flattened():

@@ -10,8 +10,8 @@ import pytest
 
 from tests import golden
 from experiments import common
-from experiments import sensor_count
-from experiments import sensor_count_report as report
+from experiments.sensor_count import run as sensor_count
+from experiments.sensor_count import report
 
 
 def _study(preset="tiny"):

@@ -10,10 +10,11 @@ import pytest
 
 from cttp_jax import provenance
 from cttp_jax.configs import loader
-from experiments import batch_size_sweep
+from experiments.sweep import run as batch_size_sweep
 from experiments import claims
 from experiments import common
-from experiments import sweep_report as sweep
+from experiments import reports
+from experiments.sweep import report as sweep
 from tests import golden
 
 
@@ -178,8 +179,8 @@ def test_learning_curves_per_batch_size(tmp_path):
   """Seeds logged at different steps are read at the sparsest seed's steps; no curves: None."""
   _write_metrics(tmp_path / "a", [10, 20, 30, 40], 1.0)
   _write_metrics(tmp_path / "b", [20, 40], 3.0)
-  path = sweep.plot_learning_curves({16: [str(tmp_path / "a"), str(tmp_path / "b")]},
+  path = reports.plot_learning_curves({16: [str(tmp_path / "a"), str(tmp_path / "b")]},
                                     str(tmp_path / "curves.png"), keys=("unseen_grasps/knn_within",))
   assert path and os.path.getsize(path) > 0
   _write_metrics(tmp_path / "c", [10, 20], 0.0)
-  assert sweep.plot_learning_curves({16: [str(tmp_path / "c")]}, str(tmp_path / "none.png")) is None
+  assert reports.plot_learning_curves({16: [str(tmp_path / "c")]}, str(tmp_path / "none.png")) is None

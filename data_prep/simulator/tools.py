@@ -9,7 +9,7 @@ telling them apart needs the pattern's orientation relative to the handle's
 edge, not just the presence of lines.
 
 The fingers hold the handle near one of its long edges, as in the real frames
-(benchmarks/sim_vs_real.py, docs/simulator.md): the edge runs along the handle
+(data_prep/validation/sim_vs_real.py, docs/simulator.md): the edge runs along the handle
 axis just beside the grasp centre, and the face extends past both sensors'
 views on the other side. The pattern sits on the face a few mm inside the edge.
 

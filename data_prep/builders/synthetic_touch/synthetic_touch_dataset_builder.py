@@ -40,7 +40,7 @@ class Builder(builders.Announced, tfds.core.GeneratorBasedBuilder):
                "§1); 1.0.0 split each tool and finger apart, so a grasp's two fingers could "
                "land in train and test. cttp_stats.json is written at build time. "
                "Simulator matched to the authors' real sample frames (docs/simulator.md, "
-               "benchmarks/sim_vs_real.py): the tool is held near its long edge so that edge "
+               "data_prep/validation/sim_vs_real.py): the tool is held near its long edge so that edge "
                "crosses both sensors' views; it pivots on the edge; the views follow the "
                "authors' alignment; the left finger's images are flipped vertically (sensors "
                "mounted turned 180 degrees) instead of mirrored; Bubble noise is mostly white; "

@@ -14,7 +14,7 @@ into WORKDIR/data first. The demo preset took 15 min 18 s on a quiet 2-core AMD
 EPYC (2026-12-18, peak 2.6 GB) and reproduces docs/sweep_demo_report.md exactly on
 the same kind of CPU and code (docs/results.md). --jobs N trains N runs side by
 side (measured no faster on 2 cores: docs/performance.md). The presets
-(dataset, training config, batch sizes, seeds, epochs) are experiments/configs/sweep.py.
+(dataset, training config, batch sizes, seeds, epochs) are experiments/sweep/config.py.
 """
 
 from __future__ import annotations
@@ -33,7 +33,8 @@ from cttp_jax.evaluation import evaluate
 from cttp_jax.evaluation import registry
 from cttp_jax.evaluation import tsne
 from experiments import common
-from experiments import sweep_report
+from experiments import reports
+from experiments.sweep import report as sweep_report
 
 
 def _sizes(text: str) -> tuple[int, ...]:
@@ -196,9 +197,9 @@ def _sweep(args, sweep, timer: timing.PhaseTimer) -> None:
                                                                  start)
     tsne_panels.append(common.tsne_panel(f"batch {bs}", os.path.join(run_dirs[bs][0], "eval")))
 
-  agg = sweep_report.aggregate(summaries)
+  agg = reports.aggregate(summaries)
   with timing.phase("plots"):
-    curves = sweep_report.plot_learning_curves(run_dirs, os.path.join(workdir, "sweep_curves.png"))
+    curves = reports.plot_learning_curves(run_dirs, os.path.join(workdir, "sweep_curves.png"))
     plots = {
         "Classification accuracy by batch size": sweep_report.plot_accuracy_bars(
             agg, os.path.join(workdir, "sweep_accuracy.png")),

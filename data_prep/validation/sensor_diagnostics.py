@@ -1,6 +1,6 @@
 r"""How much of the tool's identity each sensor's frames carry, and whether it transfers.
 
-  python benchmarks/sensor_diagnostics.py --data-dir /tmp/demo_data [--sizes 32,64]
+  python -m data_prep.validation.sensor_diagnostics --data-dir /tmp/demo_data [--sizes 32,64]
 
 For a built paired-touch dataset (e.g. `cttp-data build synthetic --config
 demo`), per sensor and image size, on unseen grasps (val + test) of the seen
@@ -12,7 +12,7 @@ tools, after the training pipeline's preprocessing (cttp_jax.data.preprocess):
   cross    the same CNN tested on the other sensor's frames of the same grasps.
 
 These are diagnostics of the data, not targets: the simulator is tuned to the
-real frames (benchmarks/sim_vs_real.py), never to these numbers.
+real frames (data_prep/validation/sim_vs_real.py), never to these numbers.
 """
 
 from __future__ import annotations

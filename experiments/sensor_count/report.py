@@ -26,7 +26,7 @@ from cttp_jax.evaluation import plots as plots_lib
 from cttp_jax.evaluation.evaluators import sensor_pairs
 from experiments import claims
 from experiments import common
-from experiments import sweep_report
+from experiments import reports
 
 SETTINGS = ("unseen_grasps", "unseen_tools")
 KINDS = ("within", "across")
@@ -38,7 +38,7 @@ BASE, ALL, BRIDGE = "bubble_gelslim", "all_three", "digit_bridge"
 
 def _group(summaries, name: str, key: str):
   return ([r[key] for r in summaries[name]],
-          sweep_report.halfwidths_of({name: summaries[name]}, key).get(name, []))
+          reports.halfwidths_of({name: summaries[name]}, key).get(name, []))
 
 
 def compare(summaries, plus: str, minus: str, key: str) -> dict[str, Any]:
@@ -121,12 +121,12 @@ def plots(summaries, model_sensors: Mapping[str, Sequence[str]],
           run_dirs: Mapping[str, Sequence[str]], workdir: str) -> dict[str, str]:
   """The Bubble <-> GelSlim bars, the learning curves and each model's K x K heat maps
   (unseen grasps): {title: file name in workdir}."""
-  agg = sweep_report.aggregate(summaries)
+  agg = reports.aggregate(summaries)
   out = {"Bubble <-> GelSlim": os.path.basename(plots_lib.grouped_accuracy_bars(
       agg, os.path.join(workdir, "sensor_count_bg.png"),
       "Bubble <-> GelSlim tool accuracy by model (linear probe on h)"))}
   batch = summaries[next(iter(summaries))][0]["batch_size"]
-  curves = sweep_report.plot_learning_curves(
+  curves = reports.plot_learning_curves(
       {n: d for n, d in run_dirs.items() if n in summaries},
       os.path.join(workdir, "sensor_count_curves.png"), batch_size=batch,
       title="Learning curves per model (Bubble <-> GelSlim)")
@@ -147,7 +147,7 @@ def plots(summaries, model_sensors: Mapping[str, Sequence[str]],
 def markdown_report(summaries, model_sensors: Mapping[str, Sequence[str]],
                     found: Mapping[str, Any], meta: Mapping[str, Any],
                     figures: Mapping[str, str]) -> str:
-  cell = lambda name, key, fmt="{:.1f}": sweep_report.cell_text(summaries, name, key, fmt)
+  cell = lambda name, key, fmt="{:.1f}": reports.cell_text(summaries, name, key, fmt)
   seeds = len(meta["seeds"])
   lines = [
       "# The sensor-count study: more than two sensors, and the DIGIT as a bridge", "",

@@ -1,4 +1,4 @@
-r"""The scaling study (experiments/scaling.py), one preset per argument.
+r"""The scaling study (experiments/scaling/run.py), one preset per argument.
 
   cttp-scaling --preset cpu --workdir runs/scaling     # docs/scaling.md, about 1 h on 2 cores
   cttp-scaling --preset tiny --workdir /tmp/scaling    # seconds per run (tests)

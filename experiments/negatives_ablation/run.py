@@ -6,7 +6,7 @@ r"""The negatives ablation: what lowers cross-sensor accuracy at a large batch?
 
 The paper explains its batch-256 drop by "the ratio of negative to positive
 samples"; its batch also sets BatchNorm's batch and the number of steps. Each
-variant of the preset (experiments/configs/negatives_ablation.py) moves one of
+variant of the preset (experiments/negatives_ablation/config.py) moves one of
 them; every run is trained, evaluated (linear probe and kNN within/across for
 unseen grasps and tools, retrieval, alignment) and then WORKDIR holds
 ablation_results.json, ablation_report.md (a table per question with 95%
@@ -30,8 +30,8 @@ from cttp_jax import train_config
 from cttp_jax.evaluation import plots
 from cttp_jax.evaluation import registry
 from experiments import common
-from experiments import negatives_report
-from experiments import sweep_report
+from experiments.negatives_ablation import report as negatives_report
+from experiments import reports
 
 
 def examples_per_run(ablation, batch_size: int, schedule: str, num_train: int) -> int:
@@ -119,7 +119,7 @@ def run_variant(ablation, variant, seeds: Sequence[int], ds, workdir: str,
 def plot_question(summaries: Mapping[str, Sequence[Mapping[str, float]]], names: Sequence[str],
                   title: str, path: str) -> str:
   """The paper's four accuracy groups, one bar per variant (std over seeds)."""
-  agg = sweep_report.aggregate({n: summaries[n] for n in names})
+  agg = reports.aggregate({n: summaries[n] for n in names})
   return plots.grouped_accuracy_bars({n: agg[n] for n in names}, path, title)
 
 

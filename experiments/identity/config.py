@@ -1,4 +1,4 @@
-r"""The identity study (experiments/identity.py, `cttp-identity`), one preset per argument.
+r"""The identity study (experiments/identity/run.py, `cttp-identity`), one preset per argument.
 
   cttp-data build synthetic --config large --data-dir DATA
   cttp-identity --preset reference --data-dir DATA/synthetic_touch/large/2.0.0 --workdir runs/identity
@@ -19,7 +19,7 @@ seeds per confirmed lever; the report is docs/identity_report.md.
 """
 
 from cttp_jax.configs import common as config_defaults
-from experiments.configs import common
+from experiments import presets
 
 # Pose-conditioned negatives: groups of up to 8 pairs of different tools at one pose
 # (exact bins of the simulator's grid: theta in 3-degree steps, y and z in 5 mm), with
@@ -55,9 +55,9 @@ def variants(batch: int) -> tuple:
 
 
 def get_config(arg=None):
-  c = common.preset_config(arg)
+  c = presets.preset_config(arg)
   if c.preset == "paper":
-    raise common.loader.ConfigError("the identity study has presets reference, demo and tiny")
+    raise presets.loader.ConfigError("the identity study has presets reference, demo and tiny")
   c.batch = {"tiny": 16, "demo": 128, "reference": 128}[c.preset]
   c.small = c.batch  # The 'steps' schedule's reference batch (unused by these variants).
   c.epochs = {"tiny": 1.0, "demo": 10.0, "reference": 10.0}[c.preset]

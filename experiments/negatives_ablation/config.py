@@ -1,4 +1,4 @@
-r"""The negatives ablation (experiments/negatives_ablation.py), one preset per argument.
+r"""The negatives ablation (experiments/negatives_ablation/run.py), one preset per argument.
 
   cttp-ablation --preset reference --data-dir DATA_LARGE --workdir runs/ablation \
       --reuse-sweep runs/sweep_reference          # the reference sweep's plain runs are reused
@@ -25,7 +25,7 @@ Expected (reference): 23 runs besides the 6 reused from the reference sweep, abo
 2 hours on 2 cores; the report is docs/negatives_ablation_report.md.
 """
 
-from experiments.configs import common
+from experiments import presets
 
 # The sigmoid loss at SigLIP's initialisation: logit scale 10 (t = 0.1), bias -10,
 # both learnt (the bias always is; cttp_jax/models/cttp.py).
@@ -70,9 +70,9 @@ def questions(s: int) -> tuple:
 
 
 def get_config(arg=None):
-  c = common.preset_config(arg)
+  c = presets.preset_config(arg)
   if c.preset == "paper":
-    raise common.loader.ConfigError("the ablation has presets reference, demo and tiny")
+    raise presets.loader.ConfigError("the ablation has presets reference, demo and tiny")
   c.small = {"tiny": 16, "demo": 64, "reference": 128}[c.preset]
   c.epochs = {"tiny": 1.0, "demo": 10.0, "reference": 10.0}[c.preset]
   c.seeds = (42,) if c.preset == "tiny" else (42, 43, 44)

@@ -6,7 +6,7 @@ r"""The sensor-count study: does aligning a third sensor help CTTP, and can it b
 
 The paper's open question (its limitations): "whether aligning the latent spaces
 of more than two tactile sensors would improve CTTP generalization". Each model
-of the preset (experiments/configs/sensor_count.py: bubble_gelslim, all_three,
+of the preset (experiments/sensor_count/config.py: bubble_gelslim, all_three,
 digit_bridge) is trained for every seed with the same compute (sensor images
 encoded), evaluated on Bubble <-> GelSlim and on every pair of its sensors, and
 then WORKDIR holds sensor_count_results.json, sensor_count_report.md (tables
@@ -30,7 +30,7 @@ from cttp_jax import train_config
 from cttp_jax.configs import common as configs_common
 from cttp_jax.evaluation import registry
 from experiments import common
-from experiments import sensor_count_report as report_lib
+from experiments.sensor_count import report as report_lib
 
 
 BUDGETS = ("images", "steps")

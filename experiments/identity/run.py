@@ -3,7 +3,7 @@ r"""The identity study: which label-free lever makes CTTP carry the tool across 
   cttp-identity --preset reference --data-dir DATA/synthetic_touch/large/2.0.0 --workdir runs/identity
   cttp-identity --preset tiny --workdir /tmp/identity_tiny       # seconds per run (tests)
 
-Each variant of the preset (experiments/configs/identity.py) switches on one lever:
+Each variant of the preset (experiments/identity/config.py) switches on one lever:
 pose-conditioned negatives, independent views per sensor, hard-negative or IFM
 losses, a lower temperature, the authors' one-finger batches. Training and
 evaluation are the negatives ablation's (`negatives_ablation.run_variant`: resumable,
@@ -38,8 +38,8 @@ from cttp_jax.evaluation import features as features_lib
 from cttp_jax.evaluation import plots
 from experiments import claims
 from experiments import common
-from experiments import negatives_ablation
-from experiments import sweep_report
+from experiments.negatives_ablation import run as negatives_ablation
+from experiments import reports
 
 DIRECTIONS = ("B->B", "G->G", "B->G", "G->B")
 STAGES = ("screen", "confirm", "combine")
@@ -181,12 +181,12 @@ def main(argv=None) -> None:
 def plot_across(summaries, path: str) -> str:
   """Across-sensor accuracy on unseen grasps per variant (mean over seeds, bars: the
   95% interval of the mean), beside within."""
-  agg = sweep_report.aggregate(summaries)
+  agg = reports.aggregate(summaries)
   return plots.grouped_accuracy_bars(agg, path, "Identity levers: linear probe on h")
 
 
 def _cell(summaries, name, key, fmt="{:.1f}"):
-  return sweep_report.cell_text(summaries, name, key, fmt) if key in summaries[name][0] else "-"
+  return reports.cell_text(summaries, name, key, fmt) if key in summaries[name][0] else "-"
 
 
 def markdown_report(summaries, screen, confirm, meta, head, figure: str) -> str:

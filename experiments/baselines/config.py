@@ -1,4 +1,4 @@
-r"""CTTP against the paper's baselines (experiments/baselines.py), one preset per argument.
+r"""CTTP against the paper's baselines (experiments/baselines/run.py), one preset per argument.
 
   cttp-baselines --preset demo --workdir runs/baselines      # this file's get_config("demo")
   cttp-baselines --preset paper --data-dir DATA --workdir runs/baselines_paper \
@@ -12,11 +12,11 @@ under its own and one other BatchNorm-statistics mode); see that page for the me
 time on a 2-core CPU.
 """
 
-from experiments.configs import common
+from experiments import presets
 
 
 def get_config(arg=None):
-  c = common.preset_config(arg)
+  c = presets.preset_config(arg)
   c.seeds = (42,) if c.preset == "tiny" else (42, 43, 44)
   # The argument of cttp_jax/configs/t3.py; tiny T3 sees the tiny dataset's 16 px.
   c.t3 = {"demo": "size=demo", "tiny": "size=tiny,image_size=16", "paper": "size=paper",

@@ -1,4 +1,4 @@
-r"""The batch-size sweep (experiments/batch_size_sweep.py), one preset per argument.
+r"""The batch-size sweep (experiments/sweep/run.py), one preset per argument.
 
   cttp-sweep --preset demo --workdir runs/sweep       # this file's get_config("demo")
   cttp-sweep --preset tiny --workdir /tmp/sweep_tiny  # seconds per run
@@ -13,11 +13,11 @@ Expected (demo): nine runs (batches 32, 128 and 256, three seeds each), the whol
 command in the time the README states, a report matching docs/sweep_demo_report.md.
 """
 
-from experiments.configs import common
+from experiments import presets
 
 
 def get_config(arg=None):
-  c = common.preset_config(arg)
+  c = presets.preset_config(arg)
   # The paper sweeps 16-256; the demo keeps 32, 128 and 256 (the range users ask for)
   # so that three seeds each fit the README's time (batch 16's 753 steps did not, with
   # the bounded-memory allocator: docs/performance.md).

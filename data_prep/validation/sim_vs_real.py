@@ -1,8 +1,8 @@
 r"""Our simulated frames against the CTTP authors' real sample figures.
 
-  python benchmarks/sim_vs_real.py render --out /tmp/new            # our frames, drawn as theirs
-  PYTHONPATH=/tmp/oldsim python benchmarks/sim_vs_real.py render --out /tmp/old   # another simulator
-  python benchmarks/sim_vs_real.py compare --sim old=/tmp/old --sim new=/tmp/new \
+  python -m data_prep.validation.sim_vs_real render --out /tmp/new            # our frames, drawn as theirs
+  (another simulator: the same command from its checkout, with this package copied in)
+  python -m data_prep.validation.sim_vs_real compare --sim old=/tmp/old --sim new=/tmp/new \
       --json /tmp/sim_vs_real.json --figure docs/images/sim_vs_real.png
 
 `render` draws 16 simulated right-finger pairs exactly as the authors drew
@@ -23,7 +23,6 @@ from __future__ import annotations
 import argparse
 import json
 import os
-import sys
 
 import cv2
 import matplotlib
@@ -32,8 +31,7 @@ matplotlib.use("Agg")
 import matplotlib.pyplot as plt  # pylint: disable=g-import-not-at-top
 import numpy as np  # pylint: disable=g-import-not-at-top
 
-sys.path.insert(0, os.path.dirname(os.path.abspath(__file__)))
-import frame_measures as fm  # pylint: disable=g-import-not-at-top
+from data_prep.validation import frame_measures as fm  # pylint: disable=g-import-not-at-top
 
 REPO = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
 DEFAULT_REAL_DIR = os.path.join(REPO, "..", "shared", "reference", "authors_samples")

@@ -3,7 +3,7 @@ r"""The scaling study: where CTTP converges on a CPU, with its upper bounds.
   cttp-scaling --preset cpu --workdir runs/scaling     # docs/scaling.md
   cttp-scaling --preset tiny --workdir /tmp/scaling    # the same code in seconds
 
-Each variant of the preset (experiments/configs/scaling.py) trains one run with
+Each variant of the preset (experiments/scaling/config.py) trains one run with
 learning curves on validation grasps (config.train_evals), is evaluated on the
 test splits, and gives one row of WORKDIR/scaling_report.md: the setting, the
 compute (pairs seen, steps, training and curve-evaluation seconds), the linear

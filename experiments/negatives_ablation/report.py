@@ -22,7 +22,7 @@ import numpy as np
 from cttp_jax import losses
 from experiments import claims
 from experiments import common
-from experiments import sweep_report
+from experiments import reports
 
 SUPPORTED = "supported"
 RULED_OUT = "ruled out"
@@ -58,7 +58,7 @@ def causes(s: int) -> tuple:
 
 def _group(summaries, name: str, key: str):
   return ([r[key] for r in summaries[name]],
-          sweep_report.halfwidths_of({name: summaries[name]}, key).get(name, []))
+          reports.halfwidths_of({name: summaries[name]}, key).get(name, []))
 
 
 def judge(drop: float, drop_se: float, recovery: float, se: float) -> str:
@@ -139,7 +139,7 @@ def question_table(summaries, names: Sequence[str]) -> list[str]:
     runs = summaries[name]
     first = runs[0]
     batch = first["pairs_seen"] // first["steps"]
-    cells = [sweep_report.cell_text(summaries, name, key, fmt) if key in first else "-"
+    cells = [reports.cell_text(summaries, name, key, fmt) if key in first else "-"
              for key, fmt in COLUMNS]
     lines.append(f"| {name} | {batch:.0f} | {first['negatives']:.0f} | {first['bn_batch']:.0f} | "
                  f"{first['steps']:.0f} | {first['pairs_seen']:.0f} | {len(runs)} | "

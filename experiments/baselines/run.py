@@ -12,7 +12,7 @@ tables and T3 Pose PT only in the classification chart, so each is judged on
 the task it was not pretrained on. Writes WORKDIR/baselines_report.md,
 baselines_results.json, baselines_classification.png, tables and a t-SNE grid.
 Every step is resumable. The presets (dataset, training config, T3 settings) are
-experiments/configs/baselines.py.
+experiments/baselines/config.py.
 """
 
 from __future__ import annotations

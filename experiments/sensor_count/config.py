@@ -1,4 +1,4 @@
-r"""The sensor-count study (experiments/sensor_count.py), one preset per argument.
+r"""The sensor-count study (experiments/sensor_count/run.py), one preset per argument.
 
   cttp-sensors --preset reference --workdir runs/sensors          # builds large3 first
   cttp-sensors --preset demo --workdir runs/sensors_demo

@@ -1,0 +1,1 @@
+"""CTTP against the paper's baselines: its driver (run.py), presets (config.py)."""

@@ -1,0 +1,1 @@
+"""The identity study: its driver (run.py), presets (config.py)."""

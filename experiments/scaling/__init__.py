@@ -1,0 +1,1 @@
+"""The scaling study: its driver (run.py), presets (config.py)."""
