@@ -82,6 +82,23 @@ def title(name: str) -> str:
   return REGISTRY[name].title if name in REGISTRY else name
 
 
+def direction(src: str, dst: str) -> str:
+  """A (training or query sensor, test or gallery sensor) pair by initials: 'B->G'."""
+  return f"{src[0].upper()}->{dst[0].upper()}"
+
+
+def directions(sensors: Sequence[str]) -> dict[str, list[tuple[str, str]]]:
+  """Every ordered pair of `sensors`, as 'within' (a sensor with itself: the diagonal,
+  in sensor order) and 'across' (the others, train-major). Two sensors give
+  within B->B, G->G and across B->G, G->B, the paper's four directions."""
+  labels = [direction(s, s) for s in sensors]
+  if len(set(labels)) != len(labels):
+    raise SensorError(f"sensors {list(sensors)} share an initial; their directions "
+                      f"({', '.join(labels)}) would not tell them apart")
+  return {"within": [(s, s) for s in sensors],
+          "across": [(s, d) for s in sensors for d in sensors if d != s]}
+
+
 def get(name: str) -> SensorSpec:
   if name not in REGISTRY:
     raise SensorError(f"unknown sensor {name!r}; the registry (data_prep/sensors.py) has "

@@ -11,6 +11,17 @@ import pytest
 from cttp_jax.evaluation import bootstrap, insertion, probes
 from cttp_jax.models.heads import MLPHead
 
+
+# The paper's four directions, written out (not the code's own list).
+DIRECTIONS = {"B->B": ("bubble", "bubble"), "G->G": ("gelslim", "gelslim"),
+              "B->G": ("bubble", "gelslim"), "G->B": ("gelslim", "bubble")}
+
+
+def _two_sensors(fn, train_b, train_g, test_b, test_g, **kw):
+  """fn (probes.*_directions) on the paper's two sensors."""
+  return fn({"bubble": train_b, "gelslim": train_g}, {"bubble": test_b, "gelslim": test_g}, **kw)
+
+
 D = 8
 
 
@@ -142,7 +153,7 @@ def test_cross_sensor_classification_aligned_and_misaligned():
   x_tr, y_tr, x_te, y_te = _class_data(rng)
   noise = lambda x: (x + 0.3 * rng.normal(size=x.shape)).astype(np.float32)
   b_tr, b_te = _feats(x_tr, y_tr), _feats(x_te, y_te)
-  aligned = probes.cross_sensor_classification(b_tr, _feats(noise(x_tr), y_tr), b_te,
+  aligned = _two_sensors(probes.classification_directions, b_tr, _feats(noise(x_tr), y_tr), b_te,
                                                _feats(noise(x_te), y_te), learning_rate=1e-2)
   for d in ('B->B', 'G->G', 'B->G', 'G->B'):
     assert aligned[d]['accuracy'] >= 0.95, d
@@ -156,7 +167,7 @@ def test_cross_sensor_classification_aligned_and_misaligned():
   shifted = {3: 5, 5: 8, 8: 3}
   means = 4.0 * rng.normal(size=(9, D))
   g = lambda y: _blobs(np.vectorize(shifted.get)(y), rng, means=means)
-  misaligned = probes.cross_sensor_classification(
+  misaligned = _two_sensors(probes.classification_directions, 
       _feats(_blobs(y_tr, rng, means=means), y_tr), _feats(g(y_tr), y_tr),
       _feats(_blobs(y_te, rng, means=means), y_te), _feats(g(y_te), y_te), learning_rate=1e-2)
   assert misaligned['within'] >= 0.95 and misaligned['across'] <= 0.1
@@ -172,7 +183,7 @@ def test_classification_intervals_resample_test_grasps():
   grasps = lambda f: {**f, 'grasp_id': np.arange(len(f['h']), dtype=np.int32) // 2}
   bad = y_te == 8
   g_te = _blobs(np.where(bad, 3, y_te), rng, means=means)
-  out = probes.cross_sensor_classification(
+  out = _two_sensors(probes.classification_directions, 
       _feats(_blobs(y_tr, rng, means=means), y_tr), _feats(_blobs(y_tr, rng, means=means), y_tr),
       grasps(_feats(_blobs(y_te, rng, means=means), y_te)), grasps(_feats(g_te, y_te)),
       learning_rate=1e-2, bootstrap_samples=300, seed=1)
@@ -193,7 +204,7 @@ def test_classification_intervals_resample_test_grasps():
   assert out['G->G']['ci95'][1] < 1.0 and out['B->B']['ci95'] == [1.0, 1.0]
   with pytest.raises(KeyError, match='grasp_id'):
     no_grasp = {k: v for k, v in _feats(x_te, y_te).items() if k != 'grasp_id'}
-    probes.cross_sensor_classification(_feats(x_tr, y_tr), _feats(x_tr, y_tr), no_grasp,
+    _two_sensors(probes.classification_directions, _feats(x_tr, y_tr), _feats(x_tr, y_tr), no_grasp,
                                        no_grasp, epochs=1)
 
 
@@ -258,7 +269,7 @@ def test_cross_sensor_pose_pools_errors():
   rng = np.random.default_rng(6)
   tr, te = _pose_feats(512, rng), _pose_feats(256, rng)
   g = lambda f: {**f, 'h': (f['h'] + 0.5 * rng.normal(size=f['h'].shape)).astype(np.float32)}
-  out = probes.cross_sensor_pose(tr, g(tr), te, g(te), **POSE_KW)
+  out = _two_sensors(probes.pose_directions, tr, g(tr), te, g(te), **POSE_KW)
   for name, (d1, d2) in (('within', ('B->B', 'G->G')), ('across', ('B->G', 'G->B'))):
     for axis in probes.POSE_AXES:
       m1, m2 = out[d1][axis]['mean'], out[d2][axis]['mean']
@@ -277,16 +288,16 @@ def test_cross_sensor_pose_intervals_pool_grasps_of_both_directions():
   te['grasp_id'] = np.arange(256, dtype=np.int32) // 2  # Fingers alternate: pairs are grasps.
   g = lambda f: {**f, 'h': (f['h'] + 0.5 * rng.normal(size=f['h'].shape)).astype(np.float32)}
   g_tr, g_te = g(tr), g(te)
-  out = probes.cross_sensor_pose(tr, g_tr, te, g_te, bootstrap_samples=200, seed=2, **POSE_KW)
+  out = _two_sensors(probes.pose_directions, tr, g_tr, te, g_te, bootstrap_samples=200, seed=2, **POSE_KW)
   # The same heads, refitted (deterministic given the seed), give the errors.
   heads = {s: probes.fit_pose_per_finger(f, seed=2, **POSE_KW) for s, f in
            (('bubble', tr), ('gelslim', g_tr))}
   tests = {'bubble': te, 'gelslim': g_te}
   err = {d: probes.predict_pose_per_finger(heads[s], tests[t]) - tests[t]['pose']
-         for d, (s, t) in probes.DIRECTIONS.items()}
+         for d, (s, t) in DIRECTIONS.items()}
   boot = dict(num_samples=200, seed=2)
   labels = (te['tool'], te['grasp_id'])
-  for d in probes.DIRECTIONS:
+  for d in DIRECTIONS:
     want = bootstrap.pose_intervals(err[d], *labels, **boot)
     np.testing.assert_allclose(out[d]['ci95']['theta_deg']['std'], want['theta_deg']['std'],
                                rtol=1e-5)
@@ -362,7 +373,7 @@ def test_a_collapsed_probe_is_warned_and_marked_and_chance_counts_the_classes_pr
   y_te = np.array([0] * 6 + [1] * 6)  # Tool 2 is not in the test split.
   flat = lambda n: np.zeros((n, D), np.float32)
   with pytest.warns(probes.CollapsedProbeWarning, match="predicts one class"):
-    found = probes.cross_sensor_classification(_feats(flat(50), y_tr), _feats(flat(50), y_tr),
+    found = _two_sensors(probes.classification_directions, _feats(flat(50), y_tr), _feats(flat(50), y_tr),
                                                _feats(flat(12), y_te), _feats(flat(12), y_te))
   assert all(found[d]['predicted_classes'] == 1 for d in ('B->B', 'G->G', 'B->G', 'G->B'))
   assert found['within'] == pytest.approx(0.5)  # The majority's share, not a result.
@@ -371,3 +382,21 @@ def test_a_collapsed_probe_is_warned_and_marked_and_chance_counts_the_classes_pr
   table = tables.classification_table({'flat': {'unseen_grasps': found, 'unseen_tools': found}})
   assert '50.0 [' in table and '(one class predicted)' in table
   assert '| Chance (1/C, classes in the test split) | 50.0 |' in table
+
+
+def test_three_sensors_within_is_the_diagonal_and_across_the_rest():
+  rng = np.random.default_rng(11)
+  x_tr, y_tr, x_te, y_te = _class_data(rng)
+  sensors = ("bubble", "gelslim", "digit")
+  noise = lambda x, s: x + s * rng.normal(size=x.shape).astype(np.float32)
+  train = {s: _feats(noise(x_tr, i), y_tr) for i, s in enumerate(sensors)}
+  test = {s: _feats(noise(x_te, i), y_te) for i, s in enumerate(sensors)}
+  out = probes.classification_directions(train, test, learning_rate=1e-2, bootstrap_samples=50)
+  pairs = probes.pairwise_classification(train, test, learning_rate=1e-2, bootstrap_samples=50)
+  acc = {f"{s[0].upper()}->{d[0].upper()}": pairs["pairs"][s, d]["accuracy"]
+         for s in sensors for d in sensors}
+  assert list(out)[:9] == ["B->B", "B->G", "B->D", "G->G", "G->B", "G->D", "D->D", "D->B", "D->G"]
+  assert out["within"] == pytest.approx(np.mean([acc["B->B"], acc["G->G"], acc["D->D"]]))
+  assert out["across"] == pytest.approx(np.mean([acc[d] for d in
+                                                 ("B->G", "B->D", "G->B", "G->D", "D->B", "D->G")]))
+  assert out["within_ci95"][0] <= out["within"] <= out["within_ci95"][1]

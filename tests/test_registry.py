@@ -73,7 +73,8 @@ def test_knn_evaluator_matches_sklearn():
   for setting, (train_split, test_split) in base.SETTINGS.items():
     got = results["knn"][setting]
     train, test = feats[train_split], feats[test_split]
-    for direction, (src, dst) in base.DIRECTIONS.items():
+    for direction, (src, dst) in {"B->B": ("bubble", "bubble"), "G->G": ("gelslim", "gelslim"),
+                                  "B->G": ("bubble", "gelslim"), "G->B": ("gelslim", "bubble")}.items():
       assert got[direction] == pytest.approx(_sklearn_knn(train[src], test[dst], 5)), direction
     assert got["within"] == pytest.approx(0.5 * (got["B->B"] + got["G->G"]))
     assert got["across"] == pytest.approx(0.5 * (got["B->G"] + got["G->B"]))

@@ -18,6 +18,16 @@ from cttp_jax.configs import common
 from cttp_jax.evaluation import pair_matrix, probes, registry, tsne
 from cttp_jax.evaluation.evaluators import alignment, base, linear_probe, retrieval, sensor_pairs
 
+
+# The paper's four directions, written out (not the code's own list).
+DIRECTIONS = {"B->B": ("bubble", "bubble"), "G->G": ("gelslim", "gelslim"),
+              "B->G": ("bubble", "gelslim"), "G->B": ("gelslim", "bubble")}
+
+
+def _two_sensors(fn, train_b, train_g, test_b, test_g, **kw):
+  """fn (probes.*_directions) on the paper's two sensors."""
+  return fn({"bubble": train_b, "gelslim": train_g}, {"bubble": test_b, "gelslim": test_g}, **kw)
+
 TOOLS = np.array([3, 5, 8])
 SENSORS = ("bubble", "gelslim", "digit")
 W_POSE = np.random.default_rng(0).normal(size=(3, 3)) * [2.0, 1.0, 8.0]
@@ -189,9 +199,9 @@ def test_pairwise_heads_reduce_to_cross_sensor_pose(planted):
   kw = dict(epochs=3, batch_size=64, bootstrap_samples=50, seed=1)
   pairs = probes.pairwise_pose({s: train[s] for s in ("bubble", "gelslim")},
                                {s: test[s] for s in ("bubble", "gelslim")}, **kw)["pairs"]
-  two = probes.cross_sensor_pose(train["bubble"], train["gelslim"], test["bubble"],
+  two = _two_sensors(probes.pose_directions, train["bubble"], train["gelslim"], test["bubble"],
                                  test["gelslim"], **kw)
-  for direction, pair in probes.DIRECTIONS.items():
+  for direction, pair in DIRECTIONS.items():
     assert {k: v for k, v in pairs[pair].items() if k != "abs_error"} == two[direction]
 
 

@@ -31,13 +31,11 @@ import numpy as np
 import optax
 
 from data_prep import pose as pose_lib
+from data_prep import sensors as sensors_lib
 from cttp_jax.evaluation import bootstrap
 from cttp_jax.models.heads import MLPHead
 
 POSE_AXES = pose_lib.POSE_FIELDS
-DIRECTIONS = {'B->B': ('bubble', 'bubble'), 'G->G': ('gelslim', 'gelslim'),
-              'B->G': ('bubble', 'gelslim'), 'G->B': ('gelslim', 'bubble')}
-MEANS = {'within': ('B->B', 'G->G'), 'across': ('B->G', 'G->B')}
 
 Params = Any
 Predict = Callable[[Params, Any], jax.Array]
@@ -215,10 +213,6 @@ def _chance(train_idx, test_idx, num_classes: int) -> dict[str, float]:
           'chance_majority': float(np.mean(test_idx == majority))}
 
 
-def _feats_by_sensor(train_b, train_g, test_b, test_g):
-  return {'bubble': train_b, 'gelslim': train_g}, {'bubble': test_b, 'gelslim': test_g}
-
-
 def _grasps(feats: Mapping, name: str) -> tuple[np.ndarray, np.ndarray]:
   """(tool, grasp_id) of a features dict: the bootstrap resamples these grasps."""
   missing = [k for k in ('tool', 'grasp_id') if k not in feats]
@@ -281,30 +275,37 @@ def pairwise_classification(train: Mapping[str, Mapping], test: Mapping[str, Map
           'classes': classes.tolist()}
 
 
-def cross_sensor_classification(train_b: Mapping, train_g: Mapping, test_b: Mapping,
-                                test_g: Mapping, key: str = 'h', num_classes: int | None = None,
-                                *, bootstrap_samples: int = bootstrap.NUM_SAMPLES, seed: int = 0,
-                                **probe_kw) -> dict[str, Any]:
-  """B->B, G->G, B->G, G->B tool accuracies; `within`/`across` are their means.
+def classification_directions(train: Mapping[str, Mapping], test: Mapping[str, Mapping],
+                              key: str = 'h', num_classes: int | None = None, *,
+                              bootstrap_samples: int = bootstrap.NUM_SAMPLES, seed: int = 0,
+                              **probe_kw) -> dict[str, Any]:
+  """Tool accuracy per direction ('B->G': trained on one sensor, tested on another)
+  with `within` (the mean of the diagonal) and `across` (the mean off it).
 
-  pairwise_classification on the two sensors: one probe per training sensor,
-  scored on both sensors' test features. Each direction carries `ci95`, and
-  `within_ci95` / `across_ci95` go with the means: 95% percentile intervals
-  from `bootstrap_samples` resamples of the test grasps (bootstrap.py; a
-  mean's two directions share the draws). `seed` seeds the probes and the
-  bootstrap.
+  pairwise_classification on train / test ({sensor: feats}, the same sensors):
+  one probe per training sensor, scored on every sensor's test features. Each
+  direction carries `ci95`, and `within_ci95` / `across_ci95` go with the means:
+  95% percentile intervals from `bootstrap_samples` resamples of the test grasps
+  (bootstrap.py; a mean's directions share the draws). `seed` seeds the probes
+  and the bootstrap. Two sensors are the paper's B->B, B->G, G->G, G->B.
   """
-  train, test = _feats_by_sensor(train_b, train_g, test_b, test_g)
   found = pairwise_classification(train, test, key, num_classes,
                                   bootstrap_samples=bootstrap_samples, seed=seed, **probe_kw)
-  # Train-major order (B->B, B->G, G->G, G->B), as results.json has always had it.
-  out: dict[str, Any] = {d: found['pairs'][DIRECTIONS[d]] for d in ('B->B', 'B->G', 'G->G', 'G->B')}
-  for name, pair in MEANS.items():
-    out[name] = 0.5 * (out[pair[0]]['accuracy'] + out[pair[1]]['accuracy'])
-    out[f'{name}_ci95'] = _pair_accuracy_ci(test, found['correct'], [DIRECTIONS[d] for d in pair],
-                                            num_samples=bootstrap_samples, seed=seed)
+  groups = sensors_lib.directions(list(train))
+  out: dict[str, Any] = {sensors_lib.direction(*p): found['pairs'][p] for p in _train_major(train)}
+  for name, pairs in groups.items():
+    if pairs:
+      out[name] = sum(found['pairs'][p]['accuracy'] for p in pairs) / len(pairs)
+      out[f'{name}_ci95'] = _pair_accuracy_ci(test, found['correct'], pairs,
+                                              num_samples=bootstrap_samples, seed=seed)
   out.update({k: v for k, v in found.items() if k not in ('pairs', 'correct')})
   return out
+
+
+def _train_major(train: Mapping) -> list[tuple[str, str]]:
+  """Each training sensor with itself first, then the others: the order results.json has
+  always had (B->B, B->G, G->G, G->B)."""
+  return [(s, d) for s in train for d in [s] + [x for x in train if x != s]]
 
 
 # ---- Pose head ----
@@ -421,28 +422,29 @@ def pairwise_pose(train: Mapping[str, Mapping], test: Mapping[str, Mapping], key
   return {'pairs': pairs, 'errors': errors}
 
 
-def cross_sensor_pose(train_b: Mapping, train_g: Mapping, test_b: Mapping, test_g: Mapping,
-                      key: str = 'h', *, bootstrap_samples: int = bootstrap.NUM_SAMPLES,
-                      seed: int = 0, **pose_kw) -> dict[str, Any]:
-  """Pose errors for B->B, G->G, B->G, G->B; `within` and `across` pool the
-  signed errors of their two directions (both fingers) before the stats.
+def pose_directions(train: Mapping[str, Mapping], test: Mapping[str, Mapping], key: str = 'h',
+                    *, bootstrap_samples: int = bootstrap.NUM_SAMPLES, seed: int = 0,
+                    **pose_kw) -> dict[str, Any]:
+  """Pose errors per direction; `within` and `across` pool the signed errors of their
+  directions (both fingers) before the stats.
 
-  pairwise_pose on the two sensors. Each of the six carries `ci95`: 95%
-  percentile intervals of every figure (bootstrap.pose_intervals) from
+  pairwise_pose on train / test ({sensor: feats}, the same sensors). Each figure
+  carries `ci95`: 95% percentile intervals (bootstrap.pose_intervals) from
   `bootstrap_samples` resamples of the test grasps; a pooled figure brings a
-  grasp's rows of both directions together. `seed` seeds the heads and the
+  grasp's rows of all its directions together. `seed` seeds the heads and the
   bootstrap.
   """
-  train, test = _feats_by_sensor(train_b, train_g, test_b, test_g)
   boot_kw = dict(num_samples=bootstrap_samples, seed=seed)
   found = pairwise_pose(train, test, key, bootstrap_samples=bootstrap_samples, seed=seed,
                         **pose_kw)
   out: dict[str, Any] = {}
-  for d in ('B->B', 'B->G', 'G->G', 'G->B'):  # Train-major, as results.json has had it.
-    out[d] = {k: v for k, v in found['pairs'][DIRECTIONS[d]].items() if k != 'abs_error'}
-  for name, pair in MEANS.items():
-    err = np.concatenate([found['errors'][DIRECTIONS[d]] for d in pair])
-    grasps = [_grasps(test[DIRECTIONS[d][1]], f'{d} test') for d in pair]
+  for p in _train_major(train):
+    out[sensors_lib.direction(*p)] = {k: v for k, v in found['pairs'][p].items() if k != 'abs_error'}
+  for name, pairs in sensors_lib.directions(list(train)).items():
+    if not pairs:
+      continue
+    err = np.concatenate([found['errors'][p] for p in pairs])
+    grasps = [_grasps(test[p[1]], f'{sensors_lib.direction(*p)} test') for p in pairs]
     tool, grasp_id = (np.concatenate([g[i] for g in grasps]) for i in (0, 1))
     out[name] = pose_error_stats(err, np.zeros_like(err))
     out[name]['ci95'] = bootstrap.pose_intervals(err, tool, grasp_id, **boot_kw)

@@ -2,9 +2,9 @@
 
 Inputs are keyed method -> setting -> result, settings being 'unseen_grasps'
 and 'unseen_tools':
-  * classification: the dict of `probes.cross_sensor_classification`
+  * classification: the dict of `probes.classification_directions`
     ('within' and 'across' accuracies as fractions, 'chance_uniform').
-  * pose: the dict of `probes.cross_sensor_pose` ('within'/'across' ->
+  * pose: the dict of `probes.pose_directions` ('within'/'across' ->
     axis -> {'mean', 'std'}, plus 'theta_within_5' / 'theta_within_10').
 Accuracies print as top-1 % with one decimal, pose cells as `mean ± std`
 with two. The paper's own numbers (docs/paper_settings.md §3 chart readings and the

@@ -17,13 +17,12 @@ from __future__ import annotations
 import dataclasses
 from typing import Any, Mapping, Sequence
 
+from data_prep import sensors as sensors_lib
+
 # setting -> (training split of the heads, test split), docs/paper_settings.md §2.
 SETTINGS = {"unseen_grasps": ("train", "unseen_grasps_test"),
             "unseen_tools": ("unseen_tools_val", "unseen_tools_test")}
 SETTING_SPLITS = ("train", "unseen_grasps_test", "unseen_tools_val", "unseen_tools_test")
-# Train on one sensor's features, test on either's.
-DIRECTIONS = {"B->B": ("bubble", "bubble"), "G->G": ("gelslim", "gelslim"),
-              "B->G": ("bubble", "gelslim"), "G->B": ("gelslim", "bubble")}
 HEAD_FIELDS = ("learning_rate", "epochs", "batch_size")  # Adam on a head: probe or pose MLP.
 
 
@@ -41,16 +40,17 @@ def head_kwargs(head: Mapping[str, Any], seed: int) -> dict[str, Any]:
 
 
 
-def per_setting_heads(features: Mapping, config, fit_and_score) -> dict[str, Any]:
-  """{setting: fit_and_score(train_b, train_g, test_b, test_g, key=..., **head settings)}:
-  heads trained on each setting's training split, scored on its test split (the
-  linear probe and the pose heads, probes.cross_sensor_*)."""
+def per_setting_heads(features: Mapping, config, fit_and_score,
+                      sensors: Sequence[str] = sensors_lib.TOUCH2TOUCH) -> dict[str, Any]:
+  """{setting: fit_and_score(train, test, key=..., **head settings)}, train / test being
+  {sensor: feats} of `sensors` (the paper's two: a three-sensor run's K x K figures
+  are the sensor_pairs evaluator's): heads trained on each setting's training split,
+  scored on its test split (probes.classification_directions, pose_directions)."""
   out = {}
   for setting, (train_split, test_split) in SETTINGS.items():
     train, test = features[train_split], features[test_split]
-    out[setting] = fit_and_score(train["bubble"], train["gelslim"], test["bubble"],
-                                 test["gelslim"], key=config.feature,
-                                 **head_kwargs(config, config.seed))
+    out[setting] = fit_and_score({s: train[s] for s in sensors}, {s: test[s] for s in sensors},
+                                 key=config.feature, **head_kwargs(config, config.seed))
   return out
 
 

@@ -11,6 +11,7 @@ from __future__ import annotations
 from typing import Any, Mapping
 
 from cttp_jax.evaluation import metrics
+from data_prep import sensors as sensors_lib
 from cttp_jax.evaluation.evaluators import base
 
 RESULT_KEY = "knn"
@@ -29,11 +30,13 @@ def evaluate(features: Mapping, config, context: base.Context) -> dict[str, Any]
   for setting, (train_split, test_split) in base.SETTINGS.items():
     train, test = features[train_split], features[test_split]
     k = min(config.k, len(train["bubble"][key]))  # A tiny split has fewer than k rows.
-    acc = {direction: metrics.knn_accuracy(test[dst][key], test[dst]["tool"], train[src][key],
-                                           train[src]["tool"], k=k)
-           for direction, (src, dst) in base.DIRECTIONS.items()}
-    out[setting] = {**acc, "within": 0.5 * (acc["B->B"] + acc["G->G"]),
-                    "across": 0.5 * (acc["B->G"] + acc["G->B"]), "k": int(k), "feature": key}
+    groups = sensors_lib.directions(sensors_lib.TOUCH2TOUCH)
+    acc = {sensors_lib.direction(src, dst): metrics.knn_accuracy(
+        test[dst][key], test[dst]["tool"], train[src][key], train[src]["tool"], k=k)
+           for src, dst in groups["within"] + groups["across"]}
+    means = {name: sum(acc[sensors_lib.direction(*p)] for p in pairs) / len(pairs)
+             for name, pairs in groups.items()}
+    out[setting] = {**acc, **means, "k": int(k), "feature": key}
   return {RESULT_KEY: out}
 
 

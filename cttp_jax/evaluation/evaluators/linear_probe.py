@@ -1,7 +1,7 @@
 """Tool classification with a linear probe on frozen features, within and across sensors.
 
 Settings: feature ('h'), the probe's learning_rate / epochs / batch_size, seed.
-Writes results['classification'][setting] (probes.cross_sensor_classification).
+Writes results['classification'][setting] (probes.classification_directions).
 """
 
 from __future__ import annotations
@@ -20,7 +20,7 @@ splits = base.head_splits
 
 def evaluate(features: Mapping, config, context: base.Context) -> dict[str, Any]:
   del context
-  return {"feature": config.feature, RESULT_KEY: base.per_setting_heads(features, config, probes.cross_sensor_classification)}
+  return {"feature": config.feature, RESULT_KEY: base.per_setting_heads(features, config, probes.classification_directions)}
 
 
 def summarise(results: Mapping[str, Any]) -> dict[str, float]:

@@ -1,7 +1,7 @@
 """In-hand pose with per-finger MLP heads on frozen features, within and across sensors.
 
 Settings: feature ('h'), the head's learning_rate / epochs / batch_size, seed.
-Writes results['pose'][setting] (probes.cross_sensor_pose).
+Writes results['pose'][setting] (probes.pose_directions).
 """
 
 from __future__ import annotations
@@ -20,4 +20,4 @@ splits = base.head_splits
 
 def evaluate(features: Mapping, config, context: base.Context) -> dict[str, Any]:
   del context
-  return {RESULT_KEY: base.per_setting_heads(features, config, probes.cross_sensor_pose)}
+  return {RESULT_KEY: base.per_setting_heads(features, config, probes.pose_directions)}
