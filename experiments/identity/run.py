@@ -131,6 +131,8 @@ def main(argv=None) -> None:
   parser.add_argument("--stage", choices=STAGES, default="combine",
                       help="the last stage to run (default: all three)")
   parser.add_argument("--only", help="comma-separated variants to screen (default: all)")
+  parser.add_argument("--confirm", help="comma-separated levers to confirm (default: every lever "
+                      "the screen found moving); the report lists the others as unconfirmed")
   args = parser.parse_args(argv)
   study = common.load_preset("identity", args.preset, "cttp-identity")
   study.reuse_stale = args.reuse_stale
@@ -151,10 +153,11 @@ def main(argv=None) -> None:
             if n != study.baseline}
   moved = [n for n, e in screen.items() if e["verdict"] != NOT_DETECTED]
   confirm, combined = {}, None
-  if STAGES.index(args.stage) >= 1 and moved and tuple(study.seeds) != tuple(study.screen_seeds):
-    for variant in [v for v in variants if v[0] in moved or v[0] == study.baseline]:
+  chosen = [n for n in moved if not args.confirm or n in args.confirm.split(",")]
+  if STAGES.index(args.stage) >= 1 and chosen and tuple(study.seeds) != tuple(study.screen_seeds):
+    for variant in [v for v in variants if v[0] in chosen or v[0] == study.baseline]:
       _train(study, variant, study.seeds, ds, workdir, summaries, run_dirs)
-    confirm = {n: lever_effect(summaries, n, study.baseline) for n in moved}
+    confirm = {n: lever_effect(summaries, n, study.baseline) for n in chosen}
   effects = confirm or screen  # The strongest lever last, so its value wins a shared field.
   raised = sorted((n for n, e in effects.items() if e["verdict"] == RAISED),
                   key=lambda n: effects[n]["difference"])
@@ -167,8 +170,10 @@ def main(argv=None) -> None:
   head = common.report_provenance(run_dirs, started, ds)
   meta = {"preset": study.preset, "dataset": ds.record(), "train_config": study.train_config,
           "batch": study.batch, "epochs": study.epochs, "baseline": study.baseline,
+          "seeds": list(study.seeds),
           "variants": {v[0]: [v[1], v[2], [list(f) for f in v[3]]] for v in
                        variants + ([combined] if combined else [])},
+          "unconfirmed": [n for n in moved if n not in confirm] if confirm else [],
           "runs": run_dirs}
   io_util.write_json_atomic(os.path.join(workdir, "identity_results.json"), {
       "provenance": head, "meta": meta, "per_run": summaries, "screen": screen,
@@ -229,6 +234,10 @@ def markdown_report(summaries, screen, confirm, meta, head, figure: str) -> str:
       lines.append(f"- {n}: {e['difference']:+.1f} points (standard error "
                    f"{e['standard_error']:.1f}, {e['seeds']} seed(s)): **{e['verdict']}**.")
     lines.append("")
+  if meta.get("unconfirmed"):
+    lines += [f"Moved in the screen but not confirmed at {len(meta['seeds'])} seeds "
+              f"(left out with --confirm): {', '.join(meta['unconfirmed'])}; their verdicts "
+              "rest on one seed.", ""]
   return "\n".join(lines) + "\n"
 
 
