@@ -151,16 +151,16 @@ def pair_retrieval(feats: dict, settings) -> dict:
   """Retrieval on z between every two of the sensors in `feats` ({sensor: features}), with
   the retrieval evaluator's settings: {'sensors', 'gallery_size', 'chance_R@1', 'R@1':
   {'query->gallery': fraction}}, each unordered pair's two directions together."""
-  import itertools  # pylint: disable=g-import-not-at-top
   from cttp_jax.evaluation import metrics  # pylint: disable=g-import-not-at-top
+  from data_prep import sensors as sensors_lib  # pylint: disable=g-import-not-at-top
   sensors = list(feats)
-  found, galleries = {}, []
-  for a, b in itertools.combinations(sensors, 2):
-    result = metrics.cross_sensor_retrieval(feats[a]["z"], feats[b]["z"],
-                                            gallery_size=settings.gallery_size, seed=settings.seed)
-    found[f"{a}->{b}"], found[f"{b}->{a}"] = result["B->G"]["R@1"], result["G->B"]["R@1"]
-    galleries.append(result["gallery_size"])
-  gallery = min(galleries, default=None)
+  results = metrics.pairwise_retrieval({s: feats[s]["z"] for s in sensors},
+                                       gallery_size=settings.gallery_size, seed=settings.seed)
+  found = {}
+  for (a, b), result in results.items():
+    found[f"{a}->{b}"] = result[sensors_lib.direction(a, b)]["R@1"]
+    found[f"{b}->{a}"] = result[sensors_lib.direction(b, a)]["R@1"]
+  gallery = min((r["gallery_size"] for r in results.values()), default=None)
   return {"sensors": sensors, "gallery_size": gallery,
           "chance_R@1": None if gallery is None else 1.0 / gallery, "R@1": found}
 

@@ -80,9 +80,11 @@ def rank_summary(ranks, ks: Sequence[int] = (1, 5, 10)) -> dict[str, float]:
   return out
 
 
-def cross_sensor_retrieval(bubble, gelslim, *, gallery_size: int | None = 256, seed: int = 0,
-                           num_galleries: int = 1, ks: Sequence[int] = (1, 5, 10)) -> dict[str, Any]:
-  """Bubble->GelSlim and GelSlim->Bubble retrieval of the paired row.
+def cross_sensor_retrieval(x, y, *, gallery_size: int | None = 256, seed: int = 0,
+                           num_galleries: int = 1, ks: Sequence[int] = (1, 5, 10),
+                           sensors: Sequence[str] = sensors_lib.TOUCH2TOUCH) -> dict[str, Any]:
+  """Retrieval of the paired row, x querying y's gallery and the reverse, under the
+  directions of `sensors` (the names of x and y: 'B->G' and 'G->B' by default).
 
   A fixed-size gallery keeps R@k comparable across runs and splits (R@1 on
   a gallery of 10k is not R@1 on 256). Each gallery is a seeded subsample of
@@ -90,23 +92,32 @@ def cross_sensor_retrieval(bubble, gelslim, *, gallery_size: int | None = 256, s
   drawn with seeds seed, seed+1, ... (and `std` holds their spread). R@k are
   fractions in [0, 1].
   """
-  bubble, gelslim = np.asarray(bubble), np.asarray(gelslim)
-  n = len(bubble)
-  if n != len(gelslim):
-    raise ValueError(f'Retrieval needs paired rows: {n} vs {len(gelslim)}.')
+  x, y = np.asarray(x), np.asarray(y)
+  n = len(x)
+  if n != len(y):
+    raise ValueError(f'Retrieval needs paired rows: {n} vs {len(y)}.')
+  forward, backward = (sensors_lib.direction(*sensors), sensors_lib.direction(*sensors[::-1]))
   size = n if gallery_size is None else min(gallery_size, n)
   num_galleries = 1 if size == n else num_galleries  # Every gallery would be the same.
-  per_gallery = {'B->G': [], 'G->B': []}
+  per_gallery = {forward: [], backward: []}
   for g in range(num_galleries):
     idx = subsample_indices(n, size, seed + g)
-    per_gallery['B->G'].append(rank_summary(retrieval_ranks(bubble[idx], gelslim[idx]), ks))
-    per_gallery['G->B'].append(rank_summary(retrieval_ranks(gelslim[idx], bubble[idx]), ks))
+    per_gallery[forward].append(rank_summary(retrieval_ranks(x[idx], y[idx]), ks))
+    per_gallery[backward].append(rank_summary(retrieval_ranks(y[idx], x[idx]), ks))
   out: dict[str, Any] = {'gallery_size': int(size), 'num_galleries': int(num_galleries)}
   for direction, summaries in per_gallery.items():
     out[direction] = {m: float(np.mean([s[m] for s in summaries])) for m in summaries[0]}
     if num_galleries > 1:
       out[direction]['std'] = {m: float(np.std([s[m] for s in summaries])) for m in summaries[0]}
   return out
+
+
+def pairwise_retrieval(feats: Mapping[str, Any], **retrieval_kw) -> dict[tuple[str, str], Any]:
+  """cross_sensor_retrieval of every unordered pair (a, b) of {sensor: paired rows}, a
+  before b in `feats`' order: each result holds both directions ('B->G', 'G->B')."""
+  names = list(feats)
+  return {(a, b): cross_sensor_retrieval(feats[a], feats[b], sensors=(a, b), **retrieval_kw)
+          for i, a in enumerate(names) for b in names[i + 1:]}
 
 
 # ---- Wang & Isola (2020) alignment / uniformity, modality gap ----

@@ -85,12 +85,13 @@ def retrieval_matrix(results: Mapping[tuple[str, str], Mapping], sensors: Sequen
                      metric: str = "R@1") -> Matrix:
   """Retrieval `metric` [row: query sensor, column: gallery sensor]; diagonal None.
 
-  results[a, b] = metrics.cross_sensor_retrieval(feats[a], feats[b]): its
-  'B->G' is a querying b's gallery, 'G->B' the reverse.
+  results[a, b] = metrics.cross_sensor_retrieval(feats[a], feats[b], sensors=(a, b)):
+  its direction a->b is a querying b's gallery.
   """
   cells = {}
   for (a, b), result in results.items():
-    cells[a, b], cells[b, a] = result["B->G"][metric], result["G->B"][metric]
+    cells[a, b] = result[sensors_lib.direction(a, b)][metric]
+    cells[b, a] = result[sensors_lib.direction(b, a)][metric]
   return matrix(cells, sensors, sensors, name=metric, label=f"retrieval {metric} (%)",
                 value=lambda v: v, scale=100.0)
 

@@ -54,9 +54,8 @@ def setting_report(train: Mapping, test: Mapping, sensors, config) -> dict[str, 
   pose = probes.pairwise_pose(train, test, config.feature,
                               **base.head_kwargs(config.pose, config.seed))
   pairs = pair_matrix.unordered_pairs(sensors)
-  retrieval = {(a, b): metrics.cross_sensor_retrieval(
-      test[a][ALIGNMENT_KEY], test[b][ALIGNMENT_KEY], gallery_size=config.gallery_size,
-      seed=config.seed) for a, b in pairs}
+  retrieval = metrics.pairwise_retrieval({s: test[s][ALIGNMENT_KEY] for s in sensors},
+                                         gallery_size=config.gallery_size, seed=config.seed)
   alignment = {(a, b): metrics.pair_alignment(test[a], test[b], ALIGNMENT_KEY,
                                               k_mixing=config.k, seed=config.seed,
                                               sensors=(a, b)) for a, b in pairs}
