@@ -1,7 +1,9 @@
 """How close the simulator's frames are to the real ones (docs/simulator.md).
 
-  python -m data_prep.validation.sim_vs_real --real REAL_DIR --sim SIM_DIR   # frame measures, side by side
-  python -m data_prep.validation.sensor_diagnostics --data-dir DATA          # what each sensor carries
+  python -m data_prep.validation.sim_vs_real render --out /tmp/new     # our frames, drawn as theirs
+  python -m data_prep.validation.sim_vs_real compare --sim new=/tmp/new --json out.json
 
-`frame_measures` holds the measures both use (the edge, the bars, the shared structure).
+`frame_measures` holds the measures `sim_vs_real` compares (the edge, the bars, the
+shared structure). What each sensor carries about the tool trains a CNN, so it lives
+with the studies: `python -m experiments.sensor_diagnostics.run --data-dir DATA`.
 """

@@ -234,11 +234,37 @@ def markdown_report(summaries, screen, confirm, meta, head, figure: str) -> str:
       lines.append(f"- {n}: {e['difference']:+.1f} points (standard error "
                    f"{e['standard_error']:.1f}, {e['seeds']} seed(s)): **{e['verdict']}**.")
     lines.append("")
+  lines += standing(summaries, meta["baseline"])
   if meta.get("unconfirmed"):
     lines += [f"Moved in the screen but not confirmed at {len(meta['seeds'])} seeds "
               f"(left out with --confirm): {', '.join(meta['unconfirmed'])}; their verdicts "
               "rest on one seed.", ""]
   return "\n".join(lines) + "\n"
+
+
+TARGET_ACROSS = 60.0  # The issue's target on unseen grasps; the supervised ceiling is 85.
+
+
+def standing(summaries, baseline: str) -> list[str]:
+  """Where the best variant stands against the target, and what the figures say holds
+  it back: memorised pairs (held-out NT-Xent far above train) and the weaker branch."""
+  mean = lambda n, k: float(np.mean([r[k] for r in summaries[n]])) if k in summaries[n][0] else None
+  best = max(summaries, key=lambda n: mean(n, "unseen_grasps/across"))
+  across = mean(best, "unseen_grasps/across")
+  lines = ["## Where it stands", "",
+           f"Best across-sensor accuracy on unseen grasps: `{best}`, {across:.1f} % "
+           f"({len(summaries[best])} seed(s)), against the target of {TARGET_ACROSS:.0f} %: "
+           + ("**reached**." if across >= TARGET_ACROSS else
+              f"**not reached** ({TARGET_ACROSS - across:.1f} points short).")]
+  for n in dict.fromkeys((baseline, best)):
+    train, held = mean(n, "train_loss_eval"), mean(n, "heldout_loss")
+    bb, gg = mean(n, "unseen_grasps/B->B"), mean(n, "unseen_grasps/G->G")
+    if None not in (train, held, bb, gg):
+      lines.append(f"- `{n}`: NT-Xent {train:.2f} on train pairs against {held:.2f} on held-out "
+                   f"grasps (a gap of {held - train:.2f}: "
+                   + ("the training pairs are memorised" if held - train > 0.5 else "little memorised")
+                   + f"); the Bubble's probe B->B {bb:.1f} % against the GelSlim's G->G {gg:.1f} %.")
+  return lines + [""]
 
 
 def run() -> None:

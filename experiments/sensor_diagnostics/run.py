@@ -1,6 +1,6 @@
 r"""How much of the tool's identity each sensor's frames carry, and whether it transfers.
 
-  python -m data_prep.validation.sensor_diagnostics --data-dir /tmp/demo_data [--sizes 32,64]
+  python -m experiments.sensor_diagnostics.run --data-dir /tmp/demo_data [--sizes 32,64]
 
 For a built paired-touch dataset (e.g. `cttp-data build synthetic --config
 demo`), per sensor and image size, on unseen grasps (val + test) of the seen
