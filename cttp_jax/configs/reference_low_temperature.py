@@ -1,0 +1,27 @@
+r"""Reference with a low NT-Xent temperature (0.1): the identity study's best label-free lever.
+
+  cttp-data build synthetic --config large --data-dir data_large
+  cttp-train --config cttp_jax/configs/reference_low_temperature.py \
+      --data-dir data_large/synthetic_touch/large/2.0.0 --workdir runs/ref_t01
+  cttp-eval --workdir runs/ref_t01
+
+Everything is `reference.py`'s (its arguments too: batch_size, seed, num_examples,
+image_size, width, epochs, learning_rate) but the temperature, 0.1 instead of the
+authors' 0.5. Why: at 0.5 the loss saturates once the two sensors agree on the edge's
+pose (positive cosine 0.98, negatives near 0: little gradient is left for the tool's
+pattern); a lower temperature weighs the hard negatives, other tools at a near pose.
+No tool label is used at any point.
+Expected (docs/identity_report.md, `large`, batch 128, 10 epochs: 370 steps here, 377
+in the study, which counts 10 x 4,836 pairs; about 6 minutes on 2 cores): a linear probe on h classifies the tool on unseen grasps at
+about 38 % within a sensor and 28 % across (authors' settings: 35 / 20), with the
+cross-sensor pose (theta within 5 degrees) 91 % against 93 %. Far from the paper's
+93 / 85: see the report for what holds it back.
+"""
+
+from cttp_jax.configs import reference
+
+
+def get_config(arg=None):
+  c = reference.get_config(arg)
+  c.loss.temperature = 0.1
+  return c
