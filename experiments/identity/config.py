@@ -14,7 +14,7 @@ The screen trains every variant at `screen_seeds`; a lever whose across-sensor
 accuracy on unseen grasps moves by more than twice its standard error from
 `baseline` is confirmed at `seeds`, and so is the baseline; `combined` (the
 fields of every confirmed lever that raised it, together) then runs at `seeds`.
-Expected (reference): 13 screen runs of about 6 min each on 2 cores, then 2 more
+Expected (reference): 14 screen runs of about 6 min each on 2 cores, then 2 more
 seeds per confirmed lever; the report is docs/identity_report.md.
 """
 
@@ -48,6 +48,7 @@ def variants(batch: int) -> tuple:
       # group), batches that share the coarse pose, and a temperature low enough
       # that such hard negatives carry the gradient.
       ("grouped_t0.1", batch, "examples", (("data.sampler", POSE_GROUPED), ("loss.temperature", 0.1))),
+      ("grouped_t0.05", batch, "examples", (("data.sampler", POSE_GROUPED), ("loss.temperature", 0.05))),
       ("views_t0.05", batch, "examples", (("data.view_augment", VIEWS), ("loss.temperature", 0.05))),
       ("views_grouped_t0.05", batch, "examples", (("data.view_augment", VIEWS),
                                                   ("data.sampler", POSE_GROUPED),
