@@ -199,13 +199,19 @@ def test_two_trainings_on_one_workdir(tiny_dataset_dir, tmp_path):
   deadline = time.time() + 120
   while not (os.path.exists(lock) and os.path.getsize(lock)) and time.time() < deadline:
     time.sleep(0.05)
-  for config in (TINY, TINY + ":batch_size=32"):
-    second = subprocess.run(_train_cmd(workdir, tiny_dataset_dir, config), cwd=REPO,
-                            capture_output=True, text=True, timeout=120)
-    assert second.returncode == 2, second.stderr[-2000:]
-    last = second.stderr.strip().splitlines()[-1]
-    assert last.startswith(f"cttp-train: error: {workdir} is in use by another run: "
-                           f"PID {first.pid}"), last
+  # The first run is paused (its lock still held) while the second ones try: on a busy
+  # machine its 20 steps could otherwise end before a second one starts.
+  os.kill(first.pid, signal.SIGSTOP)
+  try:
+    for config in (TINY, TINY + ":batch_size=32"):
+      second = subprocess.run(_train_cmd(workdir, tiny_dataset_dir, config), cwd=REPO,
+                              capture_output=True, text=True, timeout=120)
+      assert second.returncode == 2, second.stderr[-2000:]
+      last = second.stderr.strip().splitlines()[-1]
+      assert last.startswith(f"cttp-train: error: {workdir} is in use by another run: "
+                             f"PID {first.pid}"), last
+  finally:
+    os.kill(first.pid, signal.SIGCONT)
   assert first.wait(timeout=300) == 0, first.stderr.read()[-2000:]
   assert sorted(os.listdir(os.path.join(workdir, "checkpoints"))) == ["15", "20"]
   assert [m["step"] for m in metrics_writer.read_metrics(workdir)] == [5, 10, 15, 20]
