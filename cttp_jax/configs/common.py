@@ -18,6 +18,11 @@ from cttp_jax.configs import loader
 SAMPLER_DEFAULTS = {"name": "random", "group_size": 8, "mix": 0.0, "bin_y_mm": 1.0,
                     "bin_z_mm": 1.0, "bin_theta_deg": 1.0}
 VIEW_AUGMENT_DEFAULTS = {"shift": 0.0, "rotate_deg": 0.0, "scale": 0.0}
+# Pose-conditioned negatives as the identity study runs them: groups of up to 8 pairs
+# of different tools at one pose (bins finer than the simulator's grid: theta in
+# 3-degree steps, y and z in 5 mm), a quarter of the pairs in ordinary random batches
+# so that pose is still learnt.
+POSE_GROUPED_SAMPLER = dict(SAMPLER_DEFAULTS, name="pose_grouped", group_size=8, mix=0.25)
 
 
 def parse_run_arg(arg: str | None, batch_size: int, **extra) -> ml_collections.ConfigDict:

@@ -21,11 +21,8 @@ seeds per confirmed lever; the report is docs/identity_report.md.
 from cttp_jax.configs import common as config_defaults
 from experiments import presets
 
-# Pose-conditioned negatives: groups of up to 8 pairs of different tools at one pose
-# (exact bins of the simulator's grid: theta in 3-degree steps, y and z in 5 mm), with
-# a quarter of the pairs in ordinary random batches so that pose is still learnt.
-POSE_GROUPED = dict(config_defaults.SAMPLER_DEFAULTS, name="pose_grouped", group_size=8, mix=0.25,
-                    bin_y_mm=1.0, bin_z_mm=1.0, bin_theta_deg=1.0)
+# Pose-conditioned negatives (cttp_jax/configs/common.py says how they are grouped).
+POSE_GROUPED = config_defaults.POSE_GROUPED_SAMPLER
 # InfoMin-style independent views: up to 10% of the side, 15 degrees, 10% of scale.
 VIEWS = {"shift": 0.1, "rotate_deg": 15.0, "scale": 0.1}
 
