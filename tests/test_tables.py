@@ -131,3 +131,14 @@ def test_classification_table_with_intervals_and_bn_statistics():
   tex = tables.classification_table(results, 'latex')
   assert r'\textbf{Method} & BN & Within' in tex and r'50.0 {\scriptsize [40.0, 60.0]}' in tex
   assert r'\cmidrule(lr){3-4} \cmidrule(lr){5-6}' in tex
+
+
+def test_the_console_line_gives_chance_over_the_tools_the_split_holds():
+  from cttp_jax.evaluation import evaluate  # pylint: disable=g-import-not-at-top
+  cell = lambda present: {"within": 0.4, "across": 0.2, "chance_uniform": 1 / 9,
+                          "num_classes": 9, "test_classes": present, "chance_present": 1 / present}
+  line = evaluate.summary_line({"classification": {"unseen_grasps": cell(7),
+                                                   "unseen_tools": cell(9)}})
+  assert "(chance 11.1%, 14.3% over the 7 of 9 tools the test split holds)" in line
+  full = evaluate.summary_line({"classification": {"unseen_grasps": cell(9), "unseen_tools": cell(9)}})
+  assert "(chance 11.1%);" in full and "over the" not in full

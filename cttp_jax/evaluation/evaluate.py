@@ -111,6 +111,15 @@ def write_report(results_by_method: Mapping[str, Mapping[str, Any]], out_dir: st
   return paths
 
 
+def _chance_text(c: Mapping[str, Any]) -> str:
+  """Chance over the probe's classes, and over the test split's where it lacks some."""
+  text = f"chance {100 * c['chance_uniform']:.1f}%"
+  if c.get("test_classes", c.get("num_classes")) != c.get("num_classes"):
+    text += (f", {100 * c['chance_present']:.1f}% over the {c['test_classes']} of "
+             f"{c['num_classes']} tools the test split holds")
+  return text
+
+
 def summary_line(results: Mapping[str, Any]) -> str:
   """One line of the headline figures among `results`."""
   parts = []
@@ -118,9 +127,8 @@ def summary_line(results: Mapping[str, Any]) -> str:
     c = results["classification"]
     parts.append(
         f"classification unseen grasps within {100 * c['unseen_grasps']['within']:.1f}% / "
-        f"across {100 * c['unseen_grasps']['across']:.1f}% (chance "
-        f"{100 * c['unseen_grasps']['chance_uniform']:.1f}%); unseen tools within "
-        f"{100 * c['unseen_tools']['within']:.1f}% / across "
+        f"across {100 * c['unseen_grasps']['across']:.1f}% ({_chance_text(c['unseen_grasps'])}); "
+        f"unseen tools within {100 * c['unseen_tools']['within']:.1f}% / across "
         f"{100 * c['unseen_tools']['across']:.1f}%")
   if "alignment" in results:
     r = results["alignment"]["unseen_grasps"]["z"]["retrieval"]
