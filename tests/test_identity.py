@@ -65,16 +65,18 @@ def test_tiny_identity_study_end_to_end(tiny_dataset_dir, tmp_path):
   assert os.path.getsize(os.path.join(workdir, "identity_across.png")) > 1000
 
 
-def test_the_named_config_is_the_screened_temperature_variant():
-  """cttp_jax/configs/reference_low_temperature.py trains what the study measured as
-  `temperature_0.1` (10 epochs of the large train split, 4,836 pairs)."""
+@pytest.mark.parametrize("name, variant", [("reference_low_temperature", "temperature_0.1"),
+                                           ("reference_pose_grouped", "grouped_t0.1")])
+def test_the_named_configs_are_the_screened_variants(name, variant):
+  """cttp_jax/configs/<name>.py trains what the study measured as `variant` (10 epochs
+  of the large train split, 4,836 pairs)."""
   from cttp_jax import metrics_writer  # pylint: disable=g-import-not-at-top
   from cttp_jax.configs import loader  # pylint: disable=g-import-not-at-top
   from experiments.negatives_ablation import run as ablation  # pylint: disable=g-import-not-at-top
   study = common.load_preset("identity", "reference", "test")
-  variant = next(v for v in study.variants if v[0] == "temperature_0.1")
+  variant = next(v for v in study.variants if v[0] == variant)
   measured = ablation.run_config(study, variant, 42, "/data", 4836)
-  named = loader.load_config(loader.config_path("reference_low_temperature"), ["data.dir=/data"])
+  named = loader.load_config(loader.config_path(name), ["data.dir=/data"])
   strip = lambda c: {k: v for k, v in metrics_writer.config_to_dict(c).items() if k != "train"}
   assert strip(named) == strip(measured)
   # 10 epochs of whole batches (370 steps) against 10 x 4,836 pairs (377): within 2 %.

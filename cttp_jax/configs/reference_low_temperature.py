@@ -1,4 +1,5 @@
-r"""Reference with a low NT-Xent temperature (0.1): the identity study's best label-free lever.
+r"""Reference with a low NT-Xent temperature (0.1): the identity study's best single lever
+that keeps cross-sensor pose.
 
   cttp-data build synthetic --config large --data-dir data_large
   cttp-train --config cttp_jax/configs/reference_low_temperature.py \
@@ -15,7 +16,9 @@ Expected (docs/identity_report.md, `large`, batch 128, 10 epochs: 370 steps here
 in the study, which counts 10 x 4,836 pairs; about 6 minutes on 2 cores): a linear probe on h classifies the tool on unseen grasps at
 about 38 % within a sensor and 28 % across (authors' settings: 35 / 20), with the
 cross-sensor pose (theta within 5 degrees) 91 % against 93 %. Far from the paper's
-93 / 85: see the report for what holds it back.
+93 / 85, and below pose-grouped negatives at the same temperature
+(reference_pose_grouped.py: 38 % across at 3 seeds), which cost more pose. One seed
+(the screen): see the report for what holds it back.
 """
 
 from cttp_jax.configs import reference

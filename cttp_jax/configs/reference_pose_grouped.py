@@ -1,0 +1,38 @@
+r"""Reference with pose-grouped negatives at temperature 0.1: the identity study's best
+label-free setting across sensors.
+
+  cttp-data build synthetic --config large --data-dir data_large
+  cttp-train --config cttp_jax/configs/reference_pose_grouped.py \
+      --data-dir data_large/synthetic_touch/large/2.0.0 --workdir runs/ref_grouped
+  cttp-eval --workdir runs/ref_grouped
+
+Everything is `reference.py`'s (its arguments too) but two fields:
+  * config.data.sampler: batches filled with groups of up to 8 pairs of *different
+    tools touched at the same pose* (configs/common.POSE_GROUPED_SAMPLER, a quarter of
+    the pairs in random batches), so the edge's pose cannot tell a group apart and
+    the tool's pattern must (conditional negatives, Tsai et al. 2021);
+  * config.loss.temperature 0.1 instead of the authors' 0.5: at 0.5 the grouped
+    negatives carry little gradient (the screen: pose-grouped at 0.5 did nothing).
+It reads the pose labels (theta, y, z) that the real Touch2Touch data carries too;
+no tool label is used at any point.
+Expected (docs/identity_report.md, `large`, batch 128, 10 epochs; 370 steps here, 377 in
+the study, which counts 10 x 4,836 pairs; 4-8 minutes on 2 cores), 3 seeds: a linear
+probe on h classifies the tool on unseen grasps at 47.9 +- 7.1 % within a sensor and
+38.4 +- 6.8 % across (the authors' settings: 33.6 / 18.9; +19.5 points across,
+standard error 4.4: raised); cross-sensor pose (theta within 5 degrees) 85.8 % against
+91.4 %, and retrieval R@1 33 % against 45 %: the price of ignoring the pose. The issue's
+targets (60 % across, 80 % within) are not reached: the training pairs are memorised
+(NT-Xent 1.0 on train against 2.9 held out).
+"""
+
+import ml_collections
+
+from cttp_jax.configs import common
+from cttp_jax.configs import reference
+
+
+def get_config(arg=None):
+  c = reference.get_config(arg)
+  c.data.sampler = ml_collections.ConfigDict(dict(common.POSE_GROUPED_SAMPLER))
+  c.loss.temperature = 0.1
+  return c
