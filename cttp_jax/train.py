@@ -64,7 +64,8 @@ def run_parts(config: ml_collections.ConfigDict, ds: dataset_lib.PairedDataset, 
   tx = train_state.make_optimizer(config, steps)
   supervised = train_config.supervised_sensors(config, ds)
   keys = model.sensors + (("tool",) if supervised else ())
-  return steps, model, tx, train_step.make_step(model, tx, config.loss.name, supervised, **options), keys
+  step = train_step.make_step(model, tx, config.loss.name, supervised, **options)
+  return steps, model, tx, step, keys
 
 
 def start_run(config: ml_collections.ConfigDict, ds: dataset_lib.PairedDataset,
@@ -74,7 +75,8 @@ def start_run(config: ml_collections.ConfigDict, ds: dataset_lib.PairedDataset,
   if jax.process_index() == 0:  # What raw frames need to be embedded (cttp_jax/inference.py).
     io_util.write_json_atomic(os.path.join(workdir, preprocess_lib.RUN_FILE),
                               pipeline.describe_preprocessing(ds, config.data.image_size))
-  return iter(pipeline.train_dataset(ds, config.data.train_split, train_config.input_config(config)))
+  inputs = train_config.input_config(config)
+  return iter(pipeline.train_dataset(ds, config.data.train_split, inputs))
 
 
 def has_train_evals(config: ml_collections.ConfigDict) -> bool:
@@ -102,7 +104,8 @@ def _train_locked(config, ds, workdir, eval_hook) -> dict[str, Any]:
   data_iter = start_run(config, ds, workdir)
   result = training_loop.run(
       config, workdir, init_state=lambda: train_state.init_state(model, tx, config),
-      step_fn=train_step.cached_step(config, step, mesh, training_loop.jit_step), data_iter=data_iter,
+      step_fn=train_step.cached_step(config, step, mesh, training_loop.jit_step),
+      data_iter=data_iter,
       num_steps=steps, prepare_batch=lambda batch: training_loop.shard_batch(batch, mesh, keys),
       mesh=mesh, eval_hook=eval_hook, desc="cttp-train")
   return run_summary(config, workdir, steps, result)
