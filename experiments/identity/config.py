@@ -14,7 +14,7 @@ The screen trains every variant at `screen_seeds`; a lever whose across-sensor
 accuracy on unseen grasps moves by more than twice its standard error from
 `baseline` is confirmed at `seeds`, and so is the baseline; `combined` (the
 fields of every confirmed lever that raised it, together) then runs at `seeds`.
-Expected (reference): 14 screen runs of about 6 min each on 2 cores, then 2 more
+Expected (reference): 13 screen runs of about 6 min each on 2 cores, then 2 more
 seeds per confirmed lever; the report is docs/identity_report.md.
 """
 
