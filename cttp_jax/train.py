@@ -79,10 +79,6 @@ def start_run(config: ml_collections.ConfigDict, ds: dataset_lib.PairedDataset,
   return iter(pipeline.train_dataset(ds, config.data.train_split, inputs))
 
 
-def has_train_evals(config: ml_collections.ConfigDict) -> bool:
-  return bool(config.get("train_evals") and config.train_evals.names)
-
-
 def run_summary(config: ml_collections.ConfigDict, workdir: str, steps: int,
                 result: training_loop.LoopResult) -> dict[str, Any]:
   """What `train` returns, with the learning curves' plot when the run has them."""
@@ -99,7 +95,7 @@ def run_summary(config: ml_collections.ConfigDict, workdir: str, steps: int,
 def _train_locked(config, ds, workdir, eval_hook) -> dict[str, Any]:
   mesh = training_loop.make_mesh()
   steps, model, tx, step, keys = run_parts(config, ds, mesh)
-  if eval_hook is None and has_train_evals(config):
+  if eval_hook is None and periodic.enabled(config):
     eval_hook = periodic.periodic_evals(config, ds, model, steps)
   data_iter = start_run(config, ds, workdir)
   result = training_loop.run(

@@ -260,7 +260,7 @@ def train_seeds(configs: Sequence[ml_collections.ConfigDict],
 def _train_locked(configs, ds, workdirs) -> list[dict[str, Any]]:
   mesh = training_loop.make_mesh()
   steps, model, tx, step, keys = train.run_parts(configs[0], ds, mesh)
-  hooks = [periodic.periodic_evals(c, ds, model, steps) if train.has_train_evals(c) else None
+  hooks = [periodic.periodic_evals(c, ds, model, steps) if periodic.enabled(c) else None
            for c in configs]
   data_iters = [train.start_run(c, ds, w) for c, w in zip(configs, workdirs)]
   step_fn = train_step.cached_step(configs[0], step, mesh, jit_seeds_step)

@@ -16,7 +16,6 @@ it, unless --skip-bad.
 from __future__ import annotations
 
 import json
-import os
 import sys
 
 import numpy as np

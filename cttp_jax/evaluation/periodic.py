@@ -11,6 +11,11 @@ from cttp_jax.evaluation import registry
 from cttp_jax.models import cttp as cttp_lib
 
 
+def enabled(config: ml_collections.ConfigDict) -> bool:
+  """Whether the config asks for learning-curve evals (config.train_evals.names)."""
+  return bool(config.get("train_evals") and config.train_evals.names)
+
+
 def periodic_evals(config: ml_collections.ConfigDict, ds: dataset_lib.PairedDataset,
                    model: cttp_lib.CTTPModel, num_steps: int) -> training_loop.EvalHook:
   """An eval hook running the evaluators config.train_evals.names (entries of
