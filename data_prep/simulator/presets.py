@@ -10,6 +10,17 @@
     large: 3/8), 48x36 (tiny). Their Bubble and GelSlim images are those of
     the two-sensor preset, bit for bit.
 Lower resolutions keep the same physical fields of view (larger pixels).
+
+Sensitivity axes (the identity study's data side, docs/identity_report.md): each
+is `large` with one thing changed, never the default simulator, which stays
+matched to the real frames (docs/simulator.md).
+  xlarge: the real data's number of grasps (12 x 1344, 4x large) at large's
+    resolution, so that only the data scale changes.
+  large_relief0.5, large_relief2: ridges half / twice as tall and grooves half /
+    twice as deep (3 mm and 1.5 mm printed): how visible the tool's pattern is.
+  large_pose0.5: grasp poses half as spread (theta within 15 degrees instead of
+    30, y and z within 2.5 mm instead of 5): how diverse the poses are.
+  tiny_relief2: the tiny preset with twice the relief (tests).
 """
 
 from __future__ import annotations
@@ -53,10 +64,21 @@ _TWO_SENSORS = {
 }
 _DIGIT_SHAPES = {"full": (320, 240), "demo": (120, 90), "large": (120, 90), "tiny": (48, 36)}
 
+_LARGE = _TWO_SENSORS["large"]
+_SENSITIVITY = {
+    "xlarge": dataclasses.replace(_LARGE, num_positions=64),
+    "large_relief0.5": dataclasses.replace(_LARGE, relief_scale=0.5),
+    "large_relief2": dataclasses.replace(_LARGE, relief_scale=2.0),
+    "large_pose0.5": dataclasses.replace(_LARGE, theta_range_deg=15.0, y_range_mm=2.5,
+                                         z_range_mm=2.5),
+    "tiny_relief2": dataclasses.replace(_TWO_SENSORS["tiny"], relief_scale=2.0),
+}
+
 PRESETS = {
     **_TWO_SENSORS,
     **{f"{name}3": _with_digit(config, _DIGIT_SHAPES[name])
        for name, config in _TWO_SENSORS.items()},
+    **_SENSITIVITY,
 }
 
 

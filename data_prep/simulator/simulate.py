@@ -53,6 +53,9 @@ class SimConfig:
   digit_press_mm: float = 1.3
   digit_press_jitter: float = 0.2
   digit_tilt_deg: tuple[float, float] = (3.0, 1.5)
+  # Ridge height and groove depth times this (tools.Tool.relief_scale): 1 for
+  # the printed tools, other values only in sensitivity presets.
+  relief_scale: float = 1.0
   capture_pose_jitter_mm: float = 0.25  # Robot repeatability between recordings.
   capture_pose_jitter_deg: float = 0.3
   bubble: bubble_lib.BubbleParams = bubble_lib.BubbleParams()
@@ -63,6 +66,8 @@ class SimConfig:
   def __post_init__(self):
     if self.num_positions <= 0:
       raise ValueError(f"num_positions must be positive, got {self.num_positions}")
+    if self.relief_scale <= 0:
+      raise ValueError(f"relief_scale must be positive, got {self.relief_scale}")
 
   @property
   def num_grasps(self) -> int:
@@ -176,7 +181,7 @@ def render_finger(config: SimConfig, tool_name: str, grasp_index: int, finger: i
   the DIGIT records them (digit.DIGIT_ROTATE_K quarter turns from the Bubble).
   The references are the session's (shared, read-only arrays).
   """
-  tool = tools_lib.get_tool(tool_name)
+  tool = dataclasses.replace(tools_lib.get_tool(tool_name), relief_scale=config.relief_scale)
   tool_index = tools_lib.TOOL_NAMES.index(tool_name)
   pose = commanded_pose(config, grasp_index)
   out = {}

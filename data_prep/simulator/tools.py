@@ -45,6 +45,9 @@ class Tool:
   num_lines: int = 0
   angle_deg: float = 0.0  # Line angle relative to the peg axis.
   spacing: float = 8.0  # mm between neighbouring lines.
+  # Ridge height and groove depth times this: 1 for the printed tools; other
+  # values only in the simulator's sensitivity presets (presets.py, *_relief*).
+  relief_scale: float = 1.0
 
 
 TOOLS: tuple[Tool, ...] = (
@@ -141,9 +144,9 @@ def face_relief(tool: Tool, s: np.ndarray, t: np.ndarray,
     height = height - (s - np.float32(EDGE_S)) * np.float32(np.tan(np.radians(tilt_deg)))
     dist = _pattern_distance(tool, s - np.float32(PATTERN_S), t)
     if tool.kind == "ridge":
-      height = height + _ridge_profile(dist, RIDGE_HALF_WIDTH, RIDGE_HEIGHT)
+      height = height + _ridge_profile(dist, RIDGE_HALF_WIDTH, RIDGE_HEIGHT * tool.relief_scale)
     else:
-      height = height - _ridge_profile(dist, RIDGE_HALF_WIDTH, GROOVE_DEPTH)
+      height = height - _ridge_profile(dist, RIDGE_HALF_WIDTH, GROOVE_DEPTH * tool.relief_scale)
   return height.astype(np.float32), inside
 
 
@@ -151,4 +154,4 @@ def max_relief(tool: Tool) -> float:
   """The face's highest point above the flat face (mm): where contact starts."""
   if tool.family == "rod":
     return 0.0
-  return RIDGE_HEIGHT if tool.kind == "ridge" else 0.0
+  return RIDGE_HEIGHT * tool.relief_scale if tool.kind == "ridge" else 0.0

@@ -13,7 +13,8 @@ fields set on `train_config` at that batch and seed; schedule 'examples' is
 The screen trains every variant at `screen_seeds`; a lever whose across-sensor
 accuracy on unseen grasps moves by more than twice its standard error from
 `baseline` is confirmed at `seeds`, and so is the baseline; `combined` (the
-fields of every confirmed lever that raised it, together) then runs at `seeds`.
+fields of every confirmed lever that raised it, together) then runs at `seeds`; the
+data side runs `axis_variants` on each of `data_axes` (data_prep/simulator/presets.py).
 Expected (reference): 13 screen runs of about 6 min each on 2 cores, then 2 more
 seeds per confirmed lever; the report is docs/identity_report.md.
 """
@@ -68,4 +69,9 @@ def get_config(arg=None):
   # nearest other-sensor frame shares (partners), and in-hand pose within / across.
   c.evals = ("linear_probe", "retrieval", "alignment", "partners", "pose")
   c.seeds_together = False
+  # The data side (stage 'axes'): the baseline and the best lever (docs/identity_report.md)
+  # at screen_seeds on simulator sensitivity presets, cheapest first.
+  c.axis_variants = ("authors", "grouped_t0.1")
+  c.data_axes = (("tiny_relief2",) if c.preset == "tiny" else
+                 ("large_relief0.5", "large_relief2", "large_pose0.5", "xlarge"))
   return c

@@ -13,13 +13,18 @@ in one resumable call:
   screen   every variant at `screen_seeds`;
   confirm  the baseline and each variant whose across-sensor accuracy on unseen
            grasps moved by more than twice its standard error, at `seeds`;
-  combine  the fields of every confirmed lever that raised it, together, at `seeds`.
+  combine  the fields of every confirmed lever that raised it, together, at `seeds`;
+  axes     the data side: `axis_variants` (the baseline and the best lever) at
+           `screen_seeds` on each simulator sensitivity preset of `data_axes`
+           (data_prep/simulator/presets.py: more grasps, taller or lower relief,
+           less diverse poses), each built into WORKDIR/axes/<preset>/data.
 
 WORKDIR then holds identity_results.json, identity_report.md (per variant: within /
 across on unseen grasps and tools with intervals, the four directions, retrieval,
 the nearest-neighbour shares, cross-sensor pose, the final training and held-out
-contrastive losses, training time; a verdict per lever) and identity_across.png.
---stage screen stops after the screen.
+contrastive losses, training time; a verdict per lever; the data side's table)
+and identity_across.png (identity_axes.png for the data side). --stage screen
+stops after the screen.
 """
 
 from __future__ import annotations
@@ -42,7 +47,7 @@ from experiments.negatives_ablation import run as negatives_ablation
 from experiments import reports
 
 DIRECTIONS = ("B->B", "G->G", "B->G", "G->B")
-STAGES = ("screen", "confirm", "combine")
+STAGES = ("screen", "confirm", "combine", "axes")
 RAISED, LOWERED, NOT_DETECTED = "raised", "lowered", claims.NOT_DETECTED
 
 
@@ -116,6 +121,8 @@ def combined_variant(study, confirmed: Sequence[str]):
 
 
 def _train(study, variant, seeds, ds, workdir, summaries, run_dirs):
+  """Trains and evaluates `variant` at `seeds` into workdir/runs; adds its figures
+  to `summaries` and its run dirs to `run_dirs`, under its name."""
   found, dirs, _ = negatives_ablation.run_variant(study, variant, seeds, ds, workdir, None)
   num_train = ds.num_examples("train")
   for summary, seed, run_dir in zip(found, seeds, dirs):
@@ -128,8 +135,8 @@ def _train(study, variant, seeds, ds, workdir, summaries, run_dirs):
 def main(argv=None) -> None:
   parser = common.make_parser("cttp-identity", __doc__, ("reference", "demo", "tiny"))
   parser.set_defaults(preset="reference")
-  parser.add_argument("--stage", choices=STAGES, default="combine",
-                      help="the last stage to run (default: all three)")
+  parser.add_argument("--stage", choices=STAGES, default="axes",
+                      help="the last stage to run (default: all four)")
   parser.add_argument("--only", help="comma-separated variants to screen (default: all)")
   parser.add_argument("--confirm", help="comma-separated levers to confirm (default: every lever "
                       "the screen found moving); the report lists the others as unconfirmed")
@@ -166,6 +173,11 @@ def main(argv=None) -> None:
     if combined:
       _train(study, combined, study.seeds, ds, workdir, summaries, run_dirs)
       confirm["combined"] = lever_effect(summaries, "combined", study.baseline)
+  axes = {}
+  if STAGES.index(args.stage) >= 3:
+    screened = {n: [r for r in summaries[n] if r["seed"] in study.screen_seeds]
+                for n in study.axis_variants}
+    axes = data_axes(study, {v[0]: v for v in variants}, screened, ds, workdir, run_dirs)
   figure = plot_across(summaries, os.path.join(workdir, "identity_across.png"))
   head = common.report_provenance(run_dirs, started, ds)
   meta = {"preset": study.preset, "dataset": ds.record(), "train_config": study.train_config,
@@ -177,10 +189,80 @@ def main(argv=None) -> None:
           "runs": run_dirs}
   io_util.write_json_atomic(os.path.join(workdir, "identity_results.json"), {
       "provenance": head, "meta": meta, "per_run": summaries, "screen": screen,
-      "confirm": confirm})
-  io_util.write_text_atomic(os.path.join(workdir, "identity_report.md"),
-                            markdown_report(summaries, screen, confirm, meta, head, figure))
+      "confirm": confirm, "axes": axes})
+  report = markdown_report(summaries, screen, confirm, meta, head, figure)
+  if axes:
+    report += axes_report(axes, study, plot_axes(axes, os.path.join(workdir, "identity_axes.png")))
+  io_util.write_text_atomic(os.path.join(workdir, "identity_report.md"), report)
   print(f"[identity] wrote {workdir}/identity_report.md in {time.perf_counter() - start:.0f} s")
+
+
+def data_axes(study, by_name, reference, ds, workdir: str, run_dirs) -> dict[str, Any]:
+  """Stage 'axes': study.axis_variants at the screen's seeds on each sensitivity
+  dataset. `reference` holds those variants' screen runs on the study's own
+  dataset `ds`. Returns {dataset: {"dataset", "train_pairs", "per_run", "lever",
+  "data"}}: the lever's effect on that data, and the data's effect on each variant
+  (against the same variant on `ds`), both as lever_effect gives them."""
+  baseline, lever = study.axis_variants
+  out = {ds.record()["config"] or "reference": {
+      "dataset": ds.record(), "train_pairs": ds.num_examples("train"), "per_run": reference,
+      "lever": lever_effect(reference, lever, baseline), "data": {}}}
+  for preset in study.data_axes:
+    axis_dir = os.path.join(workdir, "axes", preset)
+    axis_ds = common.ensure_dataset(None, axis_dir, preset)
+    summaries, dirs = {}, {}
+    for name in study.axis_variants:
+      _train(study, by_name[name], study.screen_seeds, axis_ds, axis_dir, summaries, dirs)
+      run_dirs[f"{preset}/{name}"] = dirs[name]
+      s = summaries[name][0]
+      print(f"[identity] axis {preset} {name}: across (unseen grasps) "
+            f"{s['unseen_grasps/across']:.1f}, within {s['unseen_grasps/within']:.1f}", flush=True)
+    out[preset] = {
+        "dataset": axis_ds.record(), "train_pairs": axis_ds.num_examples("train"),
+        "per_run": summaries, "lever": lever_effect(summaries, lever, baseline),
+        "data": {n: lever_effect({"axis": summaries[n], "reference": reference[n]}, "axis",
+                                 "reference") for n in study.axis_variants}}
+  return out
+
+
+def plot_axes(axes, path: str) -> str:
+  """Each variant's accuracies on each dataset of the data side."""
+  series = {f"{preset}: {n}": runs for preset, a in axes.items() for n, runs in a["per_run"].items()}
+  return plots.grouped_accuracy_bars(reports.aggregate(series), path,
+                                     "Identity, the data side: linear probe on h")
+
+
+def axes_report(axes, study, figure: str) -> str:
+  """The data side's section of the report."""
+  baseline, lever = study.axis_variants
+  lines = ["## The data side: under which data conditions does CTTP carry the tool?", "",
+           f"`{baseline}` and `{lever}` at seed(s) {', '.join(map(str, study.screen_seeds))} on "
+           "simulator presets that each change one thing of the reference data "
+           "(data_prep/simulator/presets.py); the default simulator is not retuned. Unseen "
+           "grasps, linear probe on h, % [95% bootstrap interval over test grasps]. 'Data "
+           "effect': the variant on this data against itself on the reference data.", "",
+           "| data | train pairs | variant | within | across | B->B | G->G | R@1 | "
+           "pose theta<=5 across | NT-Xent train | NT-Xent held-out | data effect (across) |",
+           "|" + "---|" * 12]
+  for preset, a in axes.items():
+    for n, runs in a["per_run"].items():
+      effect = a["data"].get(n)
+      cells = [_cell(a["per_run"], n, k, f) for k, f in (
+          ("unseen_grasps/within", "{:.1f}"), ("unseen_grasps/across", "{:.1f}"),
+          ("unseen_grasps/B->B", "{:.1f}"), ("unseen_grasps/G->G", "{:.1f}"),
+          ("unseen_grasps/retrieval_R@1", "{:.1f}"), ("unseen_grasps/pose_theta5_across", "{:.1f}"),
+          ("train_loss_eval", "{:.2f}"), ("heldout_loss", "{:.2f}"))]
+      effect_text = (f"{effect['difference']:+.1f} (s.e. {effect['standard_error']:.1f}): "
+                     f"{effect['verdict']}" if effect else "reference")
+      lines.append(f"| {preset} | {a['train_pairs']} | {n} | " + " | ".join(cells)
+                   + f" | {effect_text} |")
+  lines += ["", f"![the data side]({os.path.basename(figure)})", "",
+            f"**`{lever}` against `{baseline}` (across, unseen grasps) on each dataset:**"]
+  for preset, a in axes.items():
+    e = a["lever"]
+    lines.append(f"- {preset}: {e['difference']:+.1f} points (standard error "
+                 f"{e['standard_error']:.1f}, {e['seeds']} seed(s)): **{e['verdict']}**.")
+  return "\n".join(lines + [""]) + "\n"
 
 
 def plot_across(summaries, path: str) -> str:

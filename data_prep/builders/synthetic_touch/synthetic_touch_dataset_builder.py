@@ -57,6 +57,12 @@ class Builder(builders.Announced, tfds.core.GeneratorBasedBuilder):
       SyntheticTouchConfig(name="large3", description="large plus a simulated DIGIT (sensor-count study)."),
       SyntheticTouchConfig(name="full3", description="full plus a simulated DIGIT at 320 x 240."),
       SyntheticTouchConfig(name="tiny3", description="tiny plus a simulated DIGIT (tests)."),
+      # Sensitivity axes of the identity study: large with one thing changed.
+      SyntheticTouchConfig(name="xlarge", description="12 tools x 1344 grasps (the real count) at large's resolution."),
+      SyntheticTouchConfig(name="large_relief0.5", description="large with ridges and grooves half as tall / deep."),
+      SyntheticTouchConfig(name="large_relief2", description="large with ridges and grooves twice as tall / deep."),
+      SyntheticTouchConfig(name="large_pose0.5", description="large with grasp poses half as spread (theta, y, z)."),
+      SyntheticTouchConfig(name="tiny_relief2", description="tiny with twice the relief (tests)."),
   ]
   DEFAULT_CONFIG_NAME = "demo"
 
