@@ -32,7 +32,8 @@ EVAL_KEYS = ("evals", "eval_batch_size", "eval", "train_evals")
 ADDED_FIELDS = {"loss.num_negatives": 0, "loss.init_bias": -10.0, "train.chunk_size": 0,
                 "data.cache_dtype": "float32", "train.chunk_loop": "auto", "loss.pairs": "",
                 "loss.hard_negative_beta": 0.0, "loss.debias_tau_plus": 0.0,
-                "loss.ifm_epsilon": 0.0, "loss.ifm_alpha": 1.0,
+                "loss.ifm_epsilon": 0.0, "loss.ifm_alpha": 1.0, "loss.pose_kernel_deg": 0.0,
+                "loss.pose_kernel_mm": 0.0, "loss.pose_kernel_mix": 0.25,
                 "data.sampler": config_defaults.SAMPLER_DEFAULTS,
                 "data.view_augment": config_defaults.VIEW_AUGMENT_DEFAULTS}
 # What every saved checkpoint holds (orbax 0.12): its commit marker and step

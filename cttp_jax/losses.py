@@ -100,27 +100,56 @@ HARD_NEGATIVE_DEFAULTS = {'hard_negative_beta': 0.0, 'debias_tau_plus': 0.0,
                           'ifm_epsilon': 0.0, 'ifm_alpha': 1.0}
 
 
+# Pose-kernel negatives (conditional contrastive learning with a kernel, as CCL-K:
+# Tsai et al., ICLR 2022): each negative weighted by how near its pose is to the
+# anchor's, exp(-(dtheta / pose_kernel_deg)^2 / 2 - |dy, dz|^2 / pose_kernel_mm^2 / 2),
+# zero across fingers, plus pose_kernel_mix for every negative. 0 bandwidths: off.
+POSE_KERNEL_DEFAULTS = {'pose_kernel_deg': 0.0, 'pose_kernel_mm': 0.0, 'pose_kernel_mix': 0.25}
+HARD_NEGATIVE_DEFAULTS.update(POSE_KERNEL_DEFAULTS)
+
+
 def check_hard_negatives(name: str, hard_negative_beta: float = 0.0, debias_tau_plus: float = 0.0,
-                         ifm_epsilon: float = 0.0, ifm_alpha: float = 1.0) -> None:
+                         ifm_epsilon: float = 0.0, ifm_alpha: float = 1.0,
+                         pose_kernel_deg: float = 0.0, pose_kernel_mm: float = 0.0,
+                         pose_kernel_mix: float = 0.25) -> None:
   """Raises ValueError naming the config.loss key out of range, or set on a loss
   other than nt_xent."""
   ranges = {'hard_negative_beta': (hard_negative_beta, 0.0, 10.0),
             'debias_tau_plus': (debias_tau_plus, 0.0, 0.99),
-            'ifm_epsilon': (ifm_epsilon, 0.0, 1.0), 'ifm_alpha': (ifm_alpha, 0.0, 10.0)}
+            'ifm_epsilon': (ifm_epsilon, 0.0, 1.0), 'ifm_alpha': (ifm_alpha, 0.0, 10.0),
+            'pose_kernel_deg': (pose_kernel_deg, 0.0, 180.0),
+            'pose_kernel_mm': (pose_kernel_mm, 0.0, 100.0),
+            'pose_kernel_mix': (pose_kernel_mix, 0.0, 1.0)}
   for key, (value, low, high) in ranges.items():
     if not low <= value <= high:
       raise ValueError(f'config.loss.{key} must be in [{low}, {high}], got {value}')
-  if name != 'nt_xent' and (hard_negative_beta or debias_tau_plus or ifm_epsilon):
-    raise ValueError(f'config.loss.hard_negative_beta, debias_tau_plus and ifm_epsilon apply '
-                     f'to nt_xent only; config.loss.name is {name!r}')
+  if bool(pose_kernel_deg) != bool(pose_kernel_mm):
+    raise ValueError('config.loss.pose_kernel_deg and pose_kernel_mm are set together (both > 0: '
+                     f'the kernel; both 0: off), got {pose_kernel_deg} and {pose_kernel_mm}')
+  if name != 'nt_xent' and (hard_negative_beta or debias_tau_plus or ifm_epsilon or pose_kernel_deg):
+    raise ValueError(f'config.loss.hard_negative_beta, debias_tau_plus, ifm_epsilon and '
+                     f'pose_kernel_* apply to nt_xent only; config.loss.name is {name!r}')
 
 
-def _nt_xent_terms(logits, positive, negative, temperature, beta: float, tau_plus: float):
+def pose_kernel_weights(pose, finger, pose_kernel_deg: float, pose_kernel_mm: float,
+                        pose_kernel_mix: float):
+  """[N, N] weights of example j as a negative for example i (POSE_KERNEL_DEFAULTS):
+  `pose` [N, 3] is (y_mm, z_mm, theta_deg) as the batch holds it, `finger` [N]."""
+  pose = jnp.asarray(pose, jnp.float32)
+  scale = jnp.asarray([pose_kernel_mm, pose_kernel_mm, pose_kernel_deg], jnp.float32)
+  d = (pose[:, None, :] - pose[None, :, :]) / scale
+  near = jnp.exp(-0.5 * jnp.sum(d * d, axis=-1)) * (finger[:, None] == finger[None, :])
+  return pose_kernel_mix + (1.0 - pose_kernel_mix) * near
+
+
+def _nt_xent_terms(logits, positive, negative, temperature, beta: float, tau_plus: float,
+                   weights=None):
   """-log(exp(l_ap) / (sum_p' exp(l_ap') + Ng_a)) per (anchor a, positive p), with
   Robinson et al.'s negative term Ng_a: the M negatives' exp(l) weighted by
-  exp(beta * l) / mean exp(beta * l), debiased by tau_plus and clamped at M e^{-1/t}.
-  beta = tau_plus = 0 gives sum_j exp(l_aj): NT-Xent's denominator. Row-shifted by
-  the row's largest candidate logit, so no exp overflows."""
+  w_aj exp(beta * l) / mean_j (w_aj exp(beta * l)), debiased by tau_plus and clamped
+  at M e^{-1/t}; `weights` w ([NK, NK], e.g. the pose kernel; None: all 1).
+  beta = tau_plus = 0 and no weights give sum_j exp(l_aj): NT-Xent's denominator.
+  Row-shifted by the row's largest candidate logit, so no exp overflows."""
   inv_t = 1.0 / jnp.asarray(temperature, jnp.float32)
   candidate = positive | negative
   top = jnp.max(jnp.where(candidate, logits, _MASK), axis=-1, keepdims=True)
@@ -128,9 +157,11 @@ def _nt_xent_terms(logits, positive, negative, temperature, beta: float, tau_plu
   neg_exp = jnp.where(negative, jnp.exp(shifted), 0.0)
   pos_exp = jnp.where(positive, jnp.exp(shifted), 0.0)
   m = jnp.sum(negative, axis=-1, keepdims=True).astype(jnp.float32)
-  if beta:
-    neg_top = jnp.max(jnp.where(negative, logits, _MASK), axis=-1, keepdims=True)
-    importance = jnp.where(negative, jnp.exp(beta * (logits - neg_top)), 0.0)
+  if beta or weights is not None:
+    importance = jnp.where(negative, 1.0 if weights is None else weights, 0.0)
+    if beta:
+      neg_top = jnp.max(jnp.where(negative, logits, _MASK), axis=-1, keepdims=True)
+      importance = importance * jnp.where(negative, jnp.exp(beta * (logits - neg_top)), 0.0)
     weighted = jnp.sum(importance * neg_exp, -1, keepdims=True) / (
         jnp.sum(importance, -1, keepdims=True) / jnp.maximum(m, 1.0))
   else:
@@ -147,7 +178,7 @@ def _nt_xent_terms(logits, positive, negative, temperature, beta: float, tau_plu
 
 def multi_sensor_nt_xent(z, temperature, keep=None, pairs=None, *, hard_negative_beta: float = 0.0,
                          debias_tau_plus: float = 0.0, ifm_epsilon: float = 0.0,
-                         ifm_alpha: float = 1.0):
+                         ifm_alpha: float = 1.0, negative_weights=None):
   """NT-Xent for K >= 2 sensors; equals `nt_xent` for K = 2.
 
   Anchors are all N*K embeddings. For anchor a and each of its K-1 positives p
@@ -171,7 +202,9 @@ def multi_sensor_nt_xent(z, temperature, keep=None, pairs=None, *, hard_negative
   `ifm_epsilon` > 0 adds `ifm_alpha` times the loss on cosine similarities moved
   adversarially by epsilon (positives - epsilon, negatives + epsilon: implicit
   feature modification, Robinson et al. 2021), which the features shared most
-  easily cannot satisfy alone.
+  easily cannot satisfy alone. `negative_weights` ([N, N], `pose_kernel_weights`)
+  weights example j among example i's negatives (any sensors), normalised to mean 1
+  over each anchor's negatives, so the nearest in pose count most.
   """
   _check_multi(z)
   n, k, _ = z.shape
@@ -193,17 +226,20 @@ def multi_sensor_nt_xent(z, temperature, keep=None, pairs=None, *, hard_negative
     per_anchor = jnp.sum(jnp.where(positive, terms, 0.0), axis=-1) / jnp.maximum(num_positives, 1)
     return jnp.sum(jnp.where(has_positive, per_anchor, 0.0)) / jnp.sum(has_positive)
 
-  if not (hard_negative_beta or debias_tau_plus or ifm_epsilon):
+  if not (hard_negative_beta or debias_tau_plus or ifm_epsilon) and negative_weights is None:
     log_p = jax.nn.log_softmax(jnp.where(candidate, logits, _MASK), axis=-1)
     return mean_over_anchors(-log_p)
   negative = candidate & ~positive
-  loss = mean_over_anchors(_nt_xent_terms(logits, positive, negative, temperature,
-                                          hard_negative_beta, debias_tau_plus))
+  weights = None
+  if negative_weights is not None:
+    weights = jnp.asarray(negative_weights, jnp.float32)[example[:, None], example[None, :]]
+  terms = lambda l: _nt_xent_terms(l, positive, negative, temperature, hard_negative_beta,
+                                   debias_tau_plus, weights)
+  loss = mean_over_anchors(terms(logits))
   if ifm_epsilon:
     moved = logits + jnp.where(positive, -ifm_epsilon, ifm_epsilon) / jnp.asarray(
         temperature, jnp.float32)
-    loss = loss + ifm_alpha * mean_over_anchors(_nt_xent_terms(
-        moved, positive, negative, temperature, hard_negative_beta, debias_tau_plus))
+    loss = loss + ifm_alpha * mean_over_anchors(terms(moved))
   return loss
 
 
@@ -294,13 +330,19 @@ def _check_name(name: str) -> None:
 
 
 def contrastive_loss(name: str, z, temperature, *, bias=0.0, num_negatives: int = 0, rng=None,
-                     pairs=None, **hard_negatives):
+                     pairs=None, pose=None, finger=None, **hard_negatives):
   """Dispatch by config name; z is [N, K, D]. `bias` is the sigmoid loss's logit bias.
   num_negatives > 0 keeps that many random negatives per anchor (drawn with `rng`).
   `pairs` ([K, K] bool, `pair_mask`; None: all) restricts the sensor pairs aligned.
-  `hard_negatives`: NT-Xent's variants (HARD_NEGATIVE_DEFAULTS' keys)."""
+  `hard_negatives`: NT-Xent's variants (HARD_NEGATIVE_DEFAULTS' keys); the pose
+  kernel's need the batch's `pose` [N, 3] and `finger` [N]."""
   _check_name(name)
   check_hard_negatives(name, **hard_negatives)
+  kernel = {k: hard_negatives.pop(k, v) for k, v in POSE_KERNEL_DEFAULTS.items()}
+  if kernel['pose_kernel_deg']:
+    if pose is None or finger is None:
+      raise ValueError('config.loss.pose_kernel_* needs the batch\'s pose and finger labels')
+    hard_negatives['negative_weights'] = pose_kernel_weights(pose, finger, **kernel)
   n, k = z.shape[0], z.shape[1]
   keep = None
   if num_negatives and pairs is not None:

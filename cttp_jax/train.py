@@ -63,7 +63,7 @@ def run_parts(config: ml_collections.ConfigDict, ds: dataset_lib.PairedDataset, 
   model = train_state.create_model(config)
   tx = train_state.make_optimizer(config, steps)
   supervised = train_config.supervised_sensors(config, ds)
-  keys = model.sensors + (("tool",) if supervised else ())
+  keys = train_config.batch_keys(config, model.sensors, supervised)
   step = train_step.make_step(model, tx, config.loss.name, supervised, **options)
   return steps, model, tx, step, keys
 

@@ -8,7 +8,7 @@ what the input pipeline and the step take.
 
 from __future__ import annotations
 
-from typing import Any
+from typing import Any, Sequence
 
 import ml_collections
 
@@ -157,6 +157,15 @@ def check_config(config: ml_collections.ConfigDict) -> None:
 def hard_negative_options(config: ml_collections.ConfigDict) -> dict[str, float]:
   """The NT-Xent variants' settings (losses.multi_sensor_nt_xent); absent: the plain loss."""
   return {k: float(config.loss.get(k, default)) for k, default in losses.HARD_NEGATIVE_DEFAULTS.items()}
+
+
+def batch_keys(config: ml_collections.ConfigDict, sensors: Sequence[str], supervised: Sequence[str]
+               ) -> tuple[str, ...]:
+  """The batch fields the step reads: each sensor's input, the tool labels for the
+  supervised loss, and pose and finger for pose-kernel negatives."""
+  kernel = hard_negative_options(config)["pose_kernel_deg"]
+  return (tuple(sensors) + (("tool",) if supervised else ())
+          + (("pose", "finger") if kernel else ()))
 
 
 def step_options(config: ml_collections.ConfigDict) -> dict[str, Any]:

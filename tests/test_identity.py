@@ -65,6 +65,29 @@ def test_tiny_identity_study_end_to_end(tiny_dataset_dir, tmp_path):
   assert os.path.getsize(os.path.join(workdir, "identity_across.png")) > 1000
 
 
+@pytest.mark.slow
+def test_tiny_identity_data_side(tiny_dataset_dir, tmp_path):
+  """Stage 'axes': the baseline and the best lever on the reference data and on each
+  sensitivity dataset (tiny: twice the relief), built into WORKDIR/axes/<preset>."""
+  workdir = str(tmp_path / "identity")
+  identity.main(["--preset", "tiny", "--workdir", workdir, "--data-dir", tiny_dataset_dir,
+                 "--only", "none"])
+  with open(os.path.join(workdir, "identity_results.json")) as f:
+    axes = json.load(f)["axes"]
+  assert list(axes) == ["tiny", "tiny_relief2"]
+  relief = axes["tiny_relief2"]
+  assert relief["dataset"]["config"] == "tiny_relief2"
+  assert relief["dataset"]["dir"].startswith(os.path.join(workdir, "axes", "tiny_relief2"))
+  assert set(relief["per_run"]) == {"authors", "grouped_t0.1"}
+  assert set(relief["data"]) == {"authors", "grouped_t0.1"}
+  assert relief["lever"]["seeds"] == 1 and "verdict" in relief["lever"]
+  # Same grasps, other images: the relief changed the data, not the split.
+  assert relief["train_pairs"] == axes["tiny"]["train_pairs"]
+  text = open(os.path.join(workdir, "identity_report.md")).read()
+  assert "## The data side" in text and "| tiny_relief2 | " in text
+  assert os.path.getsize(os.path.join(workdir, "identity_axes.png")) > 1000
+
+
 @pytest.mark.parametrize("name, variant", [("reference_low_temperature", "temperature_0.1"),
                                            ("reference_pose_grouped", "grouped_t0.1")])
 def test_the_named_configs_are_the_screened_variants(name, variant):

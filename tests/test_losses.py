@@ -1,6 +1,7 @@
 """Losses against plain-numpy references written out with explicit loops."""
 
 import itertools
+import math
 
 import jax
 import jax.numpy as jnp
@@ -428,3 +429,57 @@ def test_hard_negative_loss_has_finite_gradients_at_low_temperature():
   grad = jax.grad(lambda z: losses.contrastive_loss(
       'nt_xent', z, 0.05, hard_negative_beta=2.0, debias_tau_plus=0.1, ifm_epsilon=0.1))(z)
   assert np.all(np.isfinite(np.asarray(grad)))
+
+
+# ---- Pose-kernel negatives (conditional contrastive learning with a kernel) ----
+
+def ref_pose_kernel_nt_xent(z, t, pose, finger, deg, mm, mix, beta=0.0):
+  """Written out per anchor and positive, in float64: negative j of anchor i (any
+  sensor) weighted by w_ij = mix + (1 - mix) exp(-dtheta^2 / 2 deg^2 - (dy^2 + dz^2)
+  / 2 mm^2) [same finger], times exp(beta s / t); Ng = M sum_j w_j neg_j / sum_j w_j."""
+  z = _unit(z)
+  n, k, _ = z.shape
+  terms_all = []
+  for i, p in itertools.product(range(n), range(k)):
+    pos = [np.exp(z[i, p] @ z[i, q] / t) for q in range(k) if q != p]
+    negs, weights = [], []
+    for j, q in itertools.product(range(n), range(k)):
+      if j == i:
+        continue
+      dy, dz, dtheta = (float(a) - float(b) for a, b in zip(pose[i], pose[j]))
+      near = math.exp(-dtheta ** 2 / (2 * deg ** 2) - (dy ** 2 + dz ** 2) / (2 * mm ** 2))
+      s = z[i, p] @ z[j, q] / t
+      negs.append(math.exp(s))
+      weights.append((mix + (1 - mix) * near * (finger[i] == finger[j])) * math.exp(beta * s))
+    ng = len(negs) * np.dot(weights, negs) / np.sum(weights)
+    terms_all.append(np.mean([-np.log(pq / (sum(pos) + ng)) for pq in pos]))
+  return np.mean(terms_all)
+
+
+@pytest.mark.parametrize('n,k,t,deg,mm,mix,beta', [
+    (6, 2, 0.5, 3.0, 2.0, 0.25, 0.0), (5, 3, 0.1, 6.0, 1.0, 0.0, 0.0),
+    (6, 2, 0.1, 3.0, 2.0, 1.0, 0.0), (5, 2, 0.2, 3.0, 2.0, 0.25, 1.0)])
+def test_pose_kernel_negatives_match_numpy(n, k, t, deg, mm, mix, beta):
+  z = _random((n, k, 8), 6)
+  rng = np.random.default_rng(7)
+  pose = rng.uniform([-5, -5, -30], [5, 5, 30], (n, 3)).astype(np.float32)
+  pose[1] = pose[0] + [0.3, -0.2, 1.0]  # A near pose, so the kernel's weights differ.
+  finger = rng.integers(0, 2, n).astype(np.int32)
+  finger[1] = finger[0]
+  got = losses.contrastive_loss('nt_xent', jnp.asarray(z), t, pose=jnp.asarray(pose),
+                                finger=jnp.asarray(finger), pose_kernel_deg=deg, pose_kernel_mm=mm,
+                                pose_kernel_mix=mix, hard_negative_beta=beta)
+  np.testing.assert_allclose(float(got), ref_pose_kernel_nt_xent(z, t, pose, finger, deg, mm, mix,
+                                                                 beta), rtol=2e-5)
+  if mix == 1.0:  # Every weight 1: the plain loss.
+    np.testing.assert_allclose(float(got), ref_multi_nt_xent(z, t), rtol=2e-5)
+
+
+def test_pose_kernel_needs_both_bandwidths_and_the_labels():
+  z = jnp.asarray(_random((4, 2, 8), 8))
+  with pytest.raises(ValueError, match='pose_kernel_deg and pose_kernel_mm are set together'):
+    losses.contrastive_loss('nt_xent', z, 0.5, pose_kernel_deg=3.0)
+  with pytest.raises(ValueError, match="needs the batch's pose and finger"):
+    losses.contrastive_loss('nt_xent', z, 0.5, pose_kernel_deg=3.0, pose_kernel_mm=2.0)
+  with pytest.raises(ValueError, match='apply to nt_xent only'):
+    losses.contrastive_loss('sigmoid', z, 0.5, pose_kernel_deg=3.0, pose_kernel_mm=2.0)

@@ -412,3 +412,33 @@ def test_contact_sheet_draws_the_digit(tmp_path):
                                            ["pattern_31_rod"], [0])
   with open(path, "rb") as f:
     assert f.read(8) == b"\x89PNG\r\n\x1a\n"
+
+
+def test_relief_scale_scales_the_pattern_and_nothing_else():
+  """face_relief is the flat face's shape plus relief_scale times the ridge (groove)
+  profile, so it is linear in the scale: h(2) - h(1) = 2 (h(1) - h(0.5))."""
+  s, t = np.meshgrid(np.linspace(-30, 30, 61), np.linspace(-20, 40, 61))
+  for tool in (tools_lib.TOOLS[0], next(x for x in tools_lib.TOOLS if x.kind == "groove")):
+    h = {k: tools_lib.face_relief(dataclasses.replace(tool, relief_scale=k), s, t, 3.0)
+         for k in (0.5, 1.0, 2.0)}
+    assert np.array_equal(h[0.5][1], h[2.0][1])  # The footprint does not change.
+    np.testing.assert_allclose(h[2.0][0] - h[1.0][0], 2 * (h[1.0][0] - h[0.5][0]), atol=1e-5)
+    assert np.abs(h[2.0][0] - h[1.0][0]).max() > 0.5  # The pattern is there and grows.
+    assert tools_lib.max_relief(dataclasses.replace(tool, relief_scale=2.0)) == \
+        2 * tools_lib.max_relief(tool)
+
+
+def test_sensitivity_presets_change_one_thing_of_large():
+  """Each sensitivity preset is `large` with only its named fields changed."""
+  large = presets.get_preset("large")
+  changed = {"xlarge": {"num_positions"}, "large_relief0.5": {"relief_scale"},
+             "large_relief2": {"relief_scale"},
+             "large_pose0.5": {"theta_range_deg", "y_range_mm", "z_range_mm"}}
+  for name, fields in changed.items():
+    preset = presets.get_preset(name)
+    differ = {f.name for f in dataclasses.fields(preset)
+              if getattr(preset, f.name) != getattr(large, f.name)}
+    assert differ == fields, name
+  assert presets.get_preset("xlarge").num_grasps == simulate.SimConfig().num_grasps  # The real 1344.
+  with pytest.raises(ValueError, match="relief_scale must be positive"):
+    dataclasses.replace(large, relief_scale=0.0)

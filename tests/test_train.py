@@ -174,6 +174,9 @@ def test_eight_devices_match_one_device():
   assert out["three_sensors"] == ["bubble", "gelslim", "digit"]
   assert out["three_loss_8"] == pytest.approx(out["three_loss_1"], rel=1e-5)
   assert out["three_max_diff"] < 1e-5
+  assert out["kernel_keys"] == ["bubble", "gelslim", "pose", "finger"]
+  assert out["kernel_loss_8"] == pytest.approx(out["kernel_loss_1"], rel=1e-5)
+  assert out["kernel_max_diff"] < 1e-5
   assert "not divisible by the 8 devices" in out["refused"]
 
 

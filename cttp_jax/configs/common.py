@@ -84,6 +84,11 @@ def base_config() -> ml_collections.ConfigDict:
   c.loss.debias_tau_plus = 0.0
   c.loss.ifm_epsilon = 0.0
   c.loss.ifm_alpha = 1.0
+  # Pose-kernel negatives (losses.POSE_KERNEL_DEFAULTS): theta and y, z bandwidths
+  # (0: off) and the weight every negative keeps.
+  c.loss.pose_kernel_deg = 0.0
+  c.loss.pose_kernel_mm = 0.0
+  c.loss.pose_kernel_mix = 0.25
 
   c.optim = ml_collections.ConfigDict()
   c.optim.learning_rate = 3e-4

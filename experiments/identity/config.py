@@ -47,6 +47,12 @@ def variants(batch: int) -> tuple:
       # that such hard negatives carry the gradient.
       ("grouped_t0.1", batch, "examples", (("data.sampler", POSE_GROUPED), ("loss.temperature", 0.1))),
       ("grouped_t0.05", batch, "examples", (("data.sampler", POSE_GROUPED), ("loss.temperature", 0.05))),
+      # The grouped batches' in-group negatives weighted up further by a kernel on
+      # pose (CCL-K): theta 2 degrees and y, z 1.5 mm wide, every negative keeping 0.25.
+      ("grouped_kernel_t0.1", batch, "examples", (("data.sampler", POSE_GROUPED),
+                                                  ("loss.temperature", 0.1),
+                                                  ("loss.pose_kernel_deg", 2.0),
+                                                  ("loss.pose_kernel_mm", 1.5))),
       ("views_t0.05", batch, "examples", (("data.view_augment", VIEWS), ("loss.temperature", 0.05))),
       ("views_grouped_t0.05", batch, "examples", (("data.view_augment", VIEWS),
                                                   ("data.sampler", POSE_GROUPED),

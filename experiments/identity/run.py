@@ -175,9 +175,12 @@ def main(argv=None) -> None:
       confirm["combined"] = lever_effect(summaries, "combined", study.baseline)
   axes = {}
   if STAGES.index(args.stage) >= 3:
+    by_name = {v[0]: v for v in study.variants}
+    for name in [n for n in study.axis_variants if n not in summaries]:  # Left out by --only.
+      _train(study, by_name[name], study.screen_seeds, ds, workdir, summaries, run_dirs)
     screened = {n: [r for r in summaries[n] if r["seed"] in study.screen_seeds]
                 for n in study.axis_variants}
-    axes = data_axes(study, {v[0]: v for v in variants}, screened, ds, workdir, run_dirs)
+    axes = data_axes(study, by_name, screened, ds, workdir, run_dirs)
   figure = plot_across(summaries, os.path.join(workdir, "identity_across.png"))
   head = common.report_provenance(run_dirs, started, ds)
   meta = {"preset": study.preset, "dataset": ds.record(), "train_config": study.train_config,

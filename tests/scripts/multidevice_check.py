@@ -90,6 +90,20 @@ def main():
                            "state": jax.device_get({"params": new_state.params,
                                                     "batch_stats": new_state.batch_stats})}
 
+  # Pose-kernel negatives: the loss reads the batch's pose and finger, sharded too.
+  kernel = tiny.get_config()
+  kernel.loss.temperature, kernel.loss.pose_kernel_deg, kernel.loss.pose_kernel_mm = 0.1, 2.0, 1.5
+  labelled = dict(batch, pose=rng.uniform(-5, 5, (16, 3)).astype(np.float32),
+                  finger=rng.integers(0, 2, 16).astype(np.int32))
+  keys = train_config.batch_keys(kernel, model.sensors, ())
+  for n in (1, 8):
+    mesh = training_loop.make_mesh(jax.devices()[:n])
+    step = train_step.compile_step(model, tx, kernel.loss.name, mesh,
+                                   **train_config.step_options(kernel))
+    state = jax.device_put(state0, jax.sharding.NamedSharding(mesh, jax.sharding.PartitionSpec()))
+    new_state, metrics = step(state, training_loop.shard_batch(labelled, mesh, keys))
+    results[n]["kernel"] = {"loss": float(metrics["loss"]), "params": jax.device_get(new_state.params)}
+
   try:
     training_loop.check_batch_divides(12, training_loop.make_mesh())
     refused = None
@@ -109,6 +123,9 @@ def main():
       "three_loss_1": results[1]["three"]["loss"], "three_loss_8": results[8]["three"]["loss"],
       "three_max_diff": max_diff(results[1]["three"]["state"], results[8]["three"]["state"]),
       "three_sensors": list(model3.sensors),
+      "kernel_keys": list(keys), "kernel_loss_1": results[1]["kernel"]["loss"],
+      "kernel_loss_8": results[8]["kernel"]["loss"],
+      "kernel_max_diff": max_diff(results[1]["kernel"]["params"], results[8]["kernel"]["params"]),
       "refused": refused,
   }))
 
