@@ -138,7 +138,7 @@ def test_retrieval_line_names_every_pair_of_three_sensors():
   directions, the Bubble-GelSlim pair equal to cross_sensor_retrieval's."""
   import ml_collections  # pylint: disable=g-import-not-at-top
   import numpy as np  # pylint: disable=g-import-not-at-top
-  from cttp_jax.evaluation import metrics  # pylint: disable=g-import-not-at-top
+  from cttp_jax.evaluation.evaluators import retrieval as retrieval_eval  # pylint: disable=g-import-not-at-top
   rng = np.random.default_rng(0)
   shared = rng.normal(size=(40, 8))
   feats = {s: {"z": shared + rng.normal(scale=1.0, size=shared.shape)}
@@ -149,7 +149,7 @@ def test_retrieval_line_names_every_pair_of_three_sensors():
   assert pairs["sensors"] == ["bubble", "gelslim", "digit"] and pairs["gallery_size"] == 32
   assert list(pairs["R@1"]) == ["bubble->gelslim", "gelslim->bubble", "bubble->digit",
                                 "digit->bubble", "gelslim->digit", "digit->gelslim"]
-  direct = metrics.cross_sensor_retrieval(feats["bubble"]["z"], feats["gelslim"]["z"],
+  direct = retrieval_eval.cross_sensor_retrieval(feats["bubble"]["z"], feats["gelslim"]["z"],
                                           gallery_size=32, seed=0)
   assert pairs["R@1"]["bubble->gelslim"] == direct["B->G"]["R@1"]
   summary = {"workdir": "/runs/tiny3", "steps": 20, "start_step": 0, "final_loss": 3.2,

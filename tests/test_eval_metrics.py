@@ -8,6 +8,9 @@ import pytest
 from scipy.spatial.distance import pdist
 
 from cttp_jax.evaluation import metrics, tsne
+from cttp_jax.evaluation.evaluators import alignment as alignment_eval
+from cttp_jax.evaluation.evaluators import knn as knn_eval
+from cttp_jax.evaluation.evaluators import retrieval as retrieval_eval
 
 
 def _angles(degrees):
@@ -30,9 +33,9 @@ G3 = np.array([[0.6, 0.8], [1.0, 0.0], [0.0, 1.0]])
 
 def test_retrieval_ranks_hand_made():
   scale = np.array([[3.0], [0.5], [7.0]])  # Cosine: row norms must not matter.
-  np.testing.assert_array_equal(metrics.retrieval_ranks(B3 * scale, G3), [2, 2, 1])
-  np.testing.assert_array_equal(metrics.retrieval_ranks(G3, B3 * scale), [3, 2, 1])
-  out = metrics.cross_sensor_retrieval(B3, G3, gallery_size=256)
+  np.testing.assert_array_equal(retrieval_eval.retrieval_ranks(B3 * scale, G3), [2, 2, 1])
+  np.testing.assert_array_equal(retrieval_eval.retrieval_ranks(G3, B3 * scale), [3, 2, 1])
+  out = retrieval_eval.cross_sensor_retrieval(B3, G3, gallery_size=256)
   assert out['gallery_size'] == 3 and out['num_galleries'] == 1
   assert out['B->G'] == pytest.approx({'R@1': 1 / 3, 'R@5': 1.0, 'R@10': 1.0,
                                        'median_rank': 2.0, 'mean_rank': 5 / 3})
@@ -42,22 +45,22 @@ def test_retrieval_ranks_hand_made():
 
 def test_retrieval_ties_are_pessimistic():
   same = np.ones((5, 4))  # A collapsed representation must not score R@1 = 1.
-  np.testing.assert_array_equal(metrics.retrieval_ranks(same, same), [5] * 5)
+  np.testing.assert_array_equal(retrieval_eval.retrieval_ranks(same, same), [5] * 5)
 
 
 def test_retrieval_fixed_gallery():
   rng = np.random.default_rng(0)
   b = rng.normal(size=(50, 8))
   g = b + 0.01 * rng.normal(size=b.shape)
-  out = metrics.cross_sensor_retrieval(b, g, gallery_size=20, seed=3)
+  out = retrieval_eval.cross_sensor_retrieval(b, g, gallery_size=20, seed=3)
   assert out['gallery_size'] == 20 and out['B->G']['R@1'] == 1.0 and out['G->B']['median_rank'] == 1
-  assert metrics.cross_sensor_retrieval(b, g, gallery_size=20, seed=3) == out  # Deterministic.
+  assert retrieval_eval.cross_sensor_retrieval(b, g, gallery_size=20, seed=3) == out  # Deterministic.
   # A random gallery of 20 pairs: rank of the partner is ~uniform on 1..20.
-  noise = metrics.cross_sensor_retrieval(b, rng.normal(size=b.shape), gallery_size=20,
+  noise = retrieval_eval.cross_sensor_retrieval(b, rng.normal(size=b.shape), gallery_size=20,
                                          num_galleries=4)
   assert noise['num_galleries'] == 4 and set(noise['B->G']['std']) == set(noise['B->G']) - {'std'}
   assert 5 < noise['B->G']['mean_rank'] < 16
-  small = metrics.cross_sensor_retrieval(b[:10], g[:10], gallery_size=20, num_galleries=4)
+  small = retrieval_eval.cross_sensor_retrieval(b[:10], g[:10], gallery_size=20, num_galleries=4)
   assert small['gallery_size'] == 10 and small['num_galleries'] == 1  # All rows; one gallery.
   np.testing.assert_array_equal(metrics.subsample_indices(50, 20, 3),
                                 np.sort(np.random.default_rng(3).choice(50, 20, replace=False)))
@@ -67,34 +70,34 @@ def test_retrieval_fixed_gallery():
 
 def test_alignment_hand_made():
   x = np.array([[1.0, 0.0], [0.0, 2.0]])
-  assert metrics.alignment(x, 5 * x) == 0.0
+  assert alignment_eval.alignment(x, 5 * x) == 0.0
   # Pair 0: (1,0) vs (0,1), squared distance 2. Pair 1: (0,1) vs (0,1), 0.
   y = np.array([[0.0, 1.0], [0.0, 3.0]])
-  assert metrics.alignment(x, y) == pytest.approx(1.0)
-  assert metrics.alignment(x, y, alpha=1.0) == pytest.approx(np.sqrt(2) / 2)
+  assert alignment_eval.alignment(x, y) == pytest.approx(1.0)
+  assert alignment_eval.alignment(x, y, alpha=1.0) == pytest.approx(np.sqrt(2) / 2)
 
 
 def test_uniformity_hand_made_and_blocked():
   # 0, 90, 180 degrees: squared distances 2, 4, 2.
   expected = np.log((2 * np.exp(-2 * 2) + np.exp(-2 * 4)) / 3)
-  assert metrics.uniformity(_angles([0, 90, 180]) * [[1], [2], [3]]) == pytest.approx(expected)
+  assert alignment_eval.uniformity(_angles([0, 90, 180]) * [[1], [2], [3]]) == pytest.approx(expected)
   # More rows than one block (1024): compare with scipy's pdist.
   x = np.random.default_rng(1).normal(size=(1100, 6))
   u = x / np.linalg.norm(x, axis=1, keepdims=True)
   ref = np.log(np.mean(np.exp(-2 * pdist(u, 'sqeuclidean'))))
-  assert metrics.uniformity(x) == pytest.approx(ref, rel=1e-10)
+  assert alignment_eval.uniformity(x) == pytest.approx(ref, rel=1e-10)
 
 
 def test_modality_gap_hand_made():
   b = np.array([[2.0, 0.0], [0.0, 1.0]])  # Centroid of normalised rows (.5, .5).
   g = np.array([[-1.0, 0.0], [0.0, -4.0]])  # (-.5, -.5).
-  assert metrics.modality_gap(b, g) == pytest.approx(np.sqrt(2))
-  assert metrics.modality_gap(b, 3 * b) == pytest.approx(0.0)
+  assert alignment_eval.modality_gap(b, g) == pytest.approx(np.sqrt(2))
+  assert alignment_eval.modality_gap(b, 3 * b) == pytest.approx(0.0)
   # A set and its copy rotated by 90 degrees: centroids (cos 10, sin 10)-ish, gap
   # = |c| * |1 - e^{i 90}| = |c| sqrt 2, with c the mean of the unit vectors.
   a = _angles([0, 20])
   c = np.linalg.norm(a.mean(0))
-  assert metrics.modality_gap(a, _angles([90, 110])) == pytest.approx(c * np.sqrt(2))
+  assert alignment_eval.modality_gap(a, _angles([90, 110])) == pytest.approx(c * np.sqrt(2))
 
 
 # ---- Sensor mixing ----
@@ -102,23 +105,23 @@ def test_modality_gap_hand_made():
 def test_mixing_alternating_circle_and_separated_clusters():
   ring = _angles(np.arange(8) * 45.0)
   b, g = ring[0::2], ring[1::2]  # Alternating: both neighbours are the other sensor.
-  out = metrics.sensor_mixing(b, g, k=2)
+  out = alignment_eval.sensor_mixing(b, g, k=2)
   assert out['mixing'] == 1.0 and out['ideal'] == pytest.approx(4 / 7)
   assert out['normalised'] == pytest.approx(7 / 4) and out['k'] == 2
   # Two tight clusters, one per sensor: no neighbour comes from the other.
   rng = np.random.default_rng(0)
   b = _angles(rng.uniform(-5, 5, 5))
   g = _angles(rng.uniform(85, 95, 5))
-  assert metrics.sensor_mixing(b, g, k=4)['mixing'] == 0.0
+  assert alignment_eval.sensor_mixing(b, g, k=4)['mixing'] == 0.0
   # k = everyone else: observed equals the ideal n_other / (n - 1) = 5/9.
-  full = metrics.sensor_mixing(b, g, k=9)
+  full = alignment_eval.sensor_mixing(b, g, k=9)
   assert full['mixing'] == pytest.approx(5 / 9) and full['normalised'] == pytest.approx(1.0)
 
 
 def test_mixing_ideal_unequal_sizes():
   rng = np.random.default_rng(0)
   # 2 + 4 points. Ideal: 2 points with 4/5 others, 4 points with 2/5: 16/30.
-  out = metrics.sensor_mixing(rng.normal(size=(2, 3)), rng.normal(size=(4, 3)), k=5)
+  out = alignment_eval.sensor_mixing(rng.normal(size=(2, 3)), rng.normal(size=(4, 3)), k=5)
   assert out['ideal'] == pytest.approx(8 / 15) and out['mixing'] == pytest.approx(8 / 15)
 
 
@@ -141,11 +144,11 @@ TOY_LABELS = np.array([0, 0, 1, 1, 1, 0])
     (3, 2),
 ])
 def test_knn_accuracy_leave_one_out(k, correct):
-  assert metrics.knn_accuracy(TOY, TOY_LABELS, k=k) == pytest.approx(correct / 6)
+  assert knn_eval.knn_accuracy(TOY, TOY_LABELS, k=k) == pytest.approx(correct / 6)
 
 
 def test_tool_purity_paired_copies():
-  out = metrics.tool_purity(TOY, 2 * TOY, TOY_LABELS, k=1)
+  out = alignment_eval.tool_purity(TOY, 2 * TOY, TOY_LABELS, k=1)
   # Pooled / across: every point's nearest neighbour is its twin from the other sensor.
   assert out['pooled'] == 1.0 and out['across'] == 1.0 and out['B->G'] == 1.0
   assert out['bubble'] == pytest.approx(4 / 6) and out['gelslim'] == pytest.approx(4 / 6)
@@ -193,16 +196,16 @@ def test_sensor_mixing_excludes_own_grasp_brute_force():
     shares.append(np.mean(sensor[nn] != sensor[i]))
     other = [j for j in range(60) if groups[j] != groups[i] and sensor[j] != sensor[i]]
     ideals.append(len(other) / n_cands)
-  got = metrics.sensor_mixing(x, y, k=k, grasp_x=grasp, grasp_y=grasp)
+  got = alignment_eval.sensor_mixing(x, y, k=k, grasp_x=grasp, grasp_y=grasp)
   assert got['mixing'] == pytest.approx(np.mean(shares), abs=1e-12)
   assert got['ideal'] == pytest.approx(np.mean(ideals), abs=1e-12)
   assert got['ideal'] == pytest.approx(28 / 56)  # 28 other-sensor rows of 56 candidates.
   # Without grasp keys a point's 3 nearest are its grasp's other rows (its
   # other finger, and both fingers in the other sensor): mixing 2/3 exactly.
-  assert metrics.sensor_mixing(x, y, k=3)['mixing'] == pytest.approx(2 / 3)
-  assert metrics.sensor_mixing(x, y, k=3, grasp_x=grasp, grasp_y=grasp)['mixing'] < 0.6
+  assert alignment_eval.sensor_mixing(x, y, k=3)['mixing'] == pytest.approx(2 / 3)
+  assert alignment_eval.sensor_mixing(x, y, k=3, grasp_x=grasp, grasp_y=grasp)['mixing'] < 0.6
   with pytest.raises(ValueError, match='both sensors'):
-    metrics.sensor_mixing(x, y, k=k, grasp_x=grasp)
+    alignment_eval.sensor_mixing(x, y, k=k, grasp_x=grasp)
 
 
 def test_tool_purity_excludes_own_grasp_brute_force():
@@ -229,7 +232,7 @@ def test_tool_purity_excludes_own_grasp_brute_force():
       hits.append(vote(tool[[j for _, j in cands[:k]]]) == tool[i])
     return np.mean(hits)
 
-  got = metrics.tool_purity(x, y, tool, k=k, grasp=grasp)
+  got = alignment_eval.tool_purity(x, y, tool, k=k, grasp=grasp)
   assert got['bubble'] == pytest.approx(loo(x, tool, grasp))
   assert got['gelslim'] == pytest.approx(loo(y, tool, grasp))
   assert got['pooled'] == pytest.approx(loo(np.concatenate([x, y]), np.r_[tool, tool],
@@ -237,8 +240,8 @@ def test_tool_purity_excludes_own_grasp_brute_force():
   assert got['B->G'] == pytest.approx(across(x, y))
   assert got['G->B'] == pytest.approx(across(y, x))
   # Without exclusion the partner alone decides k=1 across: always right.
-  assert metrics.tool_purity(x, y, tool, k=1)['across'] == 1.0
-  assert metrics.tool_purity(x, y, tool, k=1, grasp=grasp)['across'] < 1.0
+  assert alignment_eval.tool_purity(x, y, tool, k=1)['across'] == 1.0
+  assert alignment_eval.tool_purity(x, y, tool, k=1, grasp=grasp)['across'] < 1.0
 
 
 def test_knn_group_exclusion_checks_k():
@@ -264,7 +267,7 @@ def test_alignment_report_identical_sensors():
   rng = np.random.default_rng(0)
   tool = rng.integers(0, 3, 40)
   h = rng.normal(size=(3, 16))[tool] + 0.3 * rng.normal(size=(40, 16))
-  rep = metrics.alignment_report(_feats(h, tool), _feats(2 * h, tool), gallery_size=32)
+  rep = alignment_eval.alignment_report(_feats(h, tool), _feats(2 * h, tool), gallery_size=32)
   json.dumps(rep)  # JSON-safe.
   assert rep['num_pairs'] == 40 and rep['retrieval']['gallery_size'] == 32
   assert rep['alignment'] == pytest.approx(0.0, abs=1e-12)
@@ -284,11 +287,11 @@ def test_alignment_report_rejects_unpaired():
   rng = np.random.default_rng(0)
   h = rng.normal(size=(10, 4))
   with pytest.raises(ValueError, match='not paired'):
-    metrics.alignment_report(_feats(h, np.zeros(10, int)), _feats(h[:9], np.zeros(9, int)))
+    alignment_eval.alignment_report(_feats(h, np.zeros(10, int)), _feats(h[:9], np.zeros(9, int)))
   with pytest.raises(ValueError, match="'tool'"):
-    metrics.alignment_report(_feats(h, np.zeros(10, int)), _feats(h, np.ones(10, int)))
+    alignment_eval.alignment_report(_feats(h, np.zeros(10, int)), _feats(h, np.ones(10, int)))
   with pytest.raises(KeyError, match="'z'"):
-    metrics.alignment_report(_feats(h, np.zeros(10, int)), _feats(h, np.zeros(10, int)), key='z')
+    alignment_eval.alignment_report(_feats(h, np.zeros(10, int)), _feats(h, np.zeros(10, int)), key='z')
 
 
 # ---- t-SNE figure ----

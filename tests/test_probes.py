@@ -9,6 +9,8 @@ import numpy as np
 import pytest
 
 from cttp_jax.evaluation import bootstrap, insertion, probes
+from cttp_jax.evaluation.evaluators import linear_probe as linear_probe_eval
+from cttp_jax.evaluation.evaluators import pose as pose_eval
 from cttp_jax.models.heads import MLPHead
 
 
@@ -153,7 +155,7 @@ def test_cross_sensor_classification_aligned_and_misaligned():
   x_tr, y_tr, x_te, y_te = _class_data(rng)
   noise = lambda x: (x + 0.3 * rng.normal(size=x.shape)).astype(np.float32)
   b_tr, b_te = _feats(x_tr, y_tr), _feats(x_te, y_te)
-  aligned = _two_sensors(probes.classification_directions, b_tr, _feats(noise(x_tr), y_tr), b_te,
+  aligned = _two_sensors(linear_probe_eval.classification_directions, b_tr, _feats(noise(x_tr), y_tr), b_te,
                                                _feats(noise(x_te), y_te), learning_rate=1e-2)
   for d in ('B->B', 'G->G', 'B->G', 'G->B'):
     assert aligned[d]['accuracy'] >= 0.95, d
@@ -167,7 +169,7 @@ def test_cross_sensor_classification_aligned_and_misaligned():
   shifted = {3: 5, 5: 8, 8: 3}
   means = 4.0 * rng.normal(size=(9, D))
   g = lambda y: _blobs(np.vectorize(shifted.get)(y), rng, means=means)
-  misaligned = _two_sensors(probes.classification_directions, 
+  misaligned = _two_sensors(linear_probe_eval.classification_directions, 
       _feats(_blobs(y_tr, rng, means=means), y_tr), _feats(g(y_tr), y_tr),
       _feats(_blobs(y_te, rng, means=means), y_te), _feats(g(y_te), y_te), learning_rate=1e-2)
   assert misaligned['within'] >= 0.95 and misaligned['across'] <= 0.1
@@ -183,7 +185,7 @@ def test_classification_intervals_resample_test_grasps():
   grasps = lambda f: {**f, 'grasp_id': np.arange(len(f['h']), dtype=np.int32) // 2}
   bad = y_te == 8
   g_te = _blobs(np.where(bad, 3, y_te), rng, means=means)
-  out = _two_sensors(probes.classification_directions, 
+  out = _two_sensors(linear_probe_eval.classification_directions, 
       _feats(_blobs(y_tr, rng, means=means), y_tr), _feats(_blobs(y_tr, rng, means=means), y_tr),
       grasps(_feats(_blobs(y_te, rng, means=means), y_te)), grasps(_feats(g_te, y_te)),
       learning_rate=1e-2, bootstrap_samples=300, seed=1)
@@ -204,7 +206,7 @@ def test_classification_intervals_resample_test_grasps():
   assert out['G->G']['ci95'][1] < 1.0 and out['B->B']['ci95'] == [1.0, 1.0]
   with pytest.raises(KeyError, match='grasp_id'):
     no_grasp = {k: v for k, v in _feats(x_te, y_te).items() if k != 'grasp_id'}
-    _two_sensors(probes.classification_directions, _feats(x_tr, y_tr), _feats(x_tr, y_tr), no_grasp,
+    _two_sensors(linear_probe_eval.classification_directions, _feats(x_tr, y_tr), _feats(x_tr, y_tr), no_grasp,
                                        no_grasp, epochs=1)
 
 
@@ -243,7 +245,7 @@ POSE_KW = dict(epochs=30, batch_size=64)
 def test_pose_head_recovers_linear_map_per_finger():
   rng = np.random.default_rng(4)
   train, test = _pose_feats(512, rng), _pose_feats(256, rng)
-  out = probes.pose_estimation(train, test, **POSE_KW)
+  out = pose_eval.pose_estimation(train, test, **POSE_KW)
   target_std = test['pose'].std(0)
   for i, axis in enumerate(probes.POSE_AXES):
     assert out[axis]['std'] < 0.1 * target_std[i], axis
@@ -269,7 +271,7 @@ def test_cross_sensor_pose_pools_errors():
   rng = np.random.default_rng(6)
   tr, te = _pose_feats(512, rng), _pose_feats(256, rng)
   g = lambda f: {**f, 'h': (f['h'] + 0.5 * rng.normal(size=f['h'].shape)).astype(np.float32)}
-  out = _two_sensors(probes.pose_directions, tr, g(tr), te, g(te), **POSE_KW)
+  out = _two_sensors(pose_eval.pose_directions, tr, g(tr), te, g(te), **POSE_KW)
   for name, (d1, d2) in (('within', ('B->B', 'G->G')), ('across', ('B->G', 'G->B'))):
     for axis in probes.POSE_AXES:
       m1, m2 = out[d1][axis]['mean'], out[d2][axis]['mean']
@@ -288,7 +290,7 @@ def test_cross_sensor_pose_intervals_pool_grasps_of_both_directions():
   te['grasp_id'] = np.arange(256, dtype=np.int32) // 2  # Fingers alternate: pairs are grasps.
   g = lambda f: {**f, 'h': (f['h'] + 0.5 * rng.normal(size=f['h'].shape)).astype(np.float32)}
   g_tr, g_te = g(tr), g(te)
-  out = _two_sensors(probes.pose_directions, tr, g_tr, te, g_te, bootstrap_samples=200, seed=2, **POSE_KW)
+  out = _two_sensors(pose_eval.pose_directions, tr, g_tr, te, g_te, bootstrap_samples=200, seed=2, **POSE_KW)
   # The same heads, refitted (deterministic given the seed), give the errors.
   heads = {s: probes.fit_pose_per_finger(f, seed=2, **POSE_KW) for s, f in
            (('bubble', tr), ('gelslim', g_tr))}
@@ -373,7 +375,7 @@ def test_a_collapsed_probe_is_warned_and_marked_and_chance_counts_the_classes_pr
   y_te = np.array([0] * 6 + [1] * 6)  # Tool 2 is not in the test split.
   flat = lambda n: np.zeros((n, D), np.float32)
   with pytest.warns(probes.CollapsedProbeWarning, match="predicts one class"):
-    found = _two_sensors(probes.classification_directions, _feats(flat(50), y_tr), _feats(flat(50), y_tr),
+    found = _two_sensors(linear_probe_eval.classification_directions, _feats(flat(50), y_tr), _feats(flat(50), y_tr),
                                                _feats(flat(12), y_te), _feats(flat(12), y_te))
   assert all(found[d]['predicted_classes'] == 1 for d in ('B->B', 'G->G', 'B->G', 'G->B'))
   assert found['within'] == pytest.approx(0.5)  # The majority's share, not a result.
@@ -391,8 +393,8 @@ def test_three_sensors_within_is_the_diagonal_and_across_the_rest():
   noise = lambda x, s: x + s * rng.normal(size=x.shape).astype(np.float32)
   train = {s: _feats(noise(x_tr, i), y_tr) for i, s in enumerate(sensors)}
   test = {s: _feats(noise(x_te, i), y_te) for i, s in enumerate(sensors)}
-  out = probes.classification_directions(train, test, learning_rate=1e-2, bootstrap_samples=50)
-  pairs = probes.pairwise_classification(train, test, learning_rate=1e-2, bootstrap_samples=50)
+  out = linear_probe_eval.classification_directions(train, test, learning_rate=1e-2, bootstrap_samples=50)
+  pairs = linear_probe_eval.pairwise_classification(train, test, learning_rate=1e-2, bootstrap_samples=50)
   acc = {f"{s[0].upper()}->{d[0].upper()}": pairs["pairs"][s, d]["accuracy"]
          for s in sensors for d in sensors}
   assert list(out)[:9] == ["B->B", "B->G", "B->D", "G->G", "G->B", "G->D", "D->D", "D->B", "D->G"]

@@ -17,6 +17,7 @@ import pytest
 from cttp_jax.configs import common
 from cttp_jax.evaluation import pair_matrix, probes, registry, tsne
 from cttp_jax.evaluation.evaluators import alignment, base, linear_probe, retrieval, sensor_pairs
+from cttp_jax.evaluation.evaluators import pose as pose_eval
 
 
 # The paper's four directions, written out (not the code's own list).
@@ -108,7 +109,7 @@ def test_planted_accuracies_and_one_cell_by_numpy(planted, three):
   assert m["chance_uniform"] == pytest.approx(1 / 3) and m["num_classes"] == 3
   # Bubble -> GelSlim with its interval, recomputed from the known correct rows.
   test = features["unseen_grasps_test"]["gelslim"]
-  found = probes.pairwise_classification(
+  found = linear_probe.pairwise_classification(
       {"bubble": features["train"]["bubble"]}, {"gelslim": test}, learning_rate=1e-2, epochs=30,
       bootstrap_samples=BOOT, seed=0)["pairs"]["bubble", "gelslim"]
   np.testing.assert_allclose(found["ci95"], _numpy_interval((~bad).astype(float), test["tool"],
@@ -197,9 +198,9 @@ def test_pairwise_heads_reduce_to_cross_sensor_pose(planted):
   features, _ = planted
   train, test = features["train"], features["unseen_grasps_test"]
   kw = dict(epochs=3, batch_size=64, bootstrap_samples=50, seed=1)
-  pairs = probes.pairwise_pose({s: train[s] for s in ("bubble", "gelslim")},
+  pairs = pose_eval.pairwise_pose({s: train[s] for s in ("bubble", "gelslim")},
                                {s: test[s] for s in ("bubble", "gelslim")}, **kw)["pairs"]
-  two = _two_sensors(probes.pose_directions, train["bubble"], train["gelslim"], test["bubble"],
+  two = _two_sensors(pose_eval.pose_directions, train["bubble"], train["gelslim"], test["bubble"],
                                  test["gelslim"], **kw)
   for direction, pair in DIRECTIONS.items():
     assert {k: v for k, v in pairs[pair].items() if k != "abs_error"} == two[direction]

@@ -151,10 +151,10 @@ def pair_retrieval(feats: dict, settings) -> dict:
   """Retrieval on z between every two of the sensors in `feats` ({sensor: features}), with
   the retrieval evaluator's settings: {'sensors', 'gallery_size', 'chance_R@1', 'R@1':
   {'query->gallery': fraction}}, each unordered pair's two directions together."""
-  from cttp_jax.evaluation import metrics  # pylint: disable=g-import-not-at-top
+  from cttp_jax.evaluation.evaluators import retrieval as retrieval_eval  # pylint: disable=g-import-not-at-top
   from data_prep import sensors as sensors_lib  # pylint: disable=g-import-not-at-top
   sensors = list(feats)
-  results = metrics.pairwise_retrieval({s: feats[s]["z"] for s in sensors},
+  results = retrieval_eval.pairwise_retrieval({s: feats[s]["z"] for s in sensors},
                                        gallery_size=settings.gallery_size, seed=settings.seed)
   found = {}
   for (a, b), result in results.items():

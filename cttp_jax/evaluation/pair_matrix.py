@@ -9,8 +9,8 @@ A matrix is a JSON-able dict
 with None where a cell does not apply (retrieval and alignment of a sensor
 with itself). `scale` multiplies stored values for display (100: fractions
 shown as percent). Inputs are the per-pair results of
-probes.pairwise_classification / pairwise_pose ({(src, dst): ...}),
-metrics.cross_sensor_retrieval and metrics.pair_alignment (per unordered
+pairwise_classification / pairwise_pose ({(src, dst): ...}, evaluators/linear_probe.py,
+pose.py), cross_sensor_retrieval and pair_alignment (per unordered, retrieval.py, alignment.py
 pair {(a, b): ...}).
 """
 
@@ -30,7 +30,7 @@ from data_prep import pose as pose_lib
 from data_prep import sensors as sensors_lib
 
 Matrix = dict[str, Any]
-# Per unordered pair: metrics.pair_alignment figure -> (matrix name, label, higher is better).
+# Per unordered pair: pair_alignment figure -> (matrix name, label, higher is better).
 ALIGNMENT_METRICS = {
     "alignment": ("alignment", "alignment ||z_a - z_b||^2 (z)", False),
     "modality_gap": ("modality_gap", "modality gap (z)", False),
@@ -85,7 +85,7 @@ def retrieval_matrix(results: Mapping[tuple[str, str], Mapping], sensors: Sequen
                      metric: str = "R@1") -> Matrix:
   """Retrieval `metric` [row: query sensor, column: gallery sensor]; diagonal None.
 
-  results[a, b] = metrics.cross_sensor_retrieval(feats[a], feats[b], sensors=(a, b)):
+  results[a, b] = cross_sensor_retrieval(feats[a], feats[b], sensors=(a, b)):
   its direction a->b is a querying b's gallery.
   """
   cells = {}
@@ -98,7 +98,7 @@ def retrieval_matrix(results: Mapping[tuple[str, str], Mapping], sensors: Sequen
 
 def alignment_matrices(results: Mapping[tuple[str, str], Mapping],
                        sensors: Sequence[str]) -> dict[str, Matrix]:
-  """{metric: symmetric matrix} of metrics.pair_alignment per unordered pair; diagonal None."""
+  """{metric: symmetric matrix} of pair_alignment per unordered pair; diagonal None."""
   out = {}
   for metric, (name, label, higher) in ALIGNMENT_METRICS.items():
     cells = {}

@@ -4,13 +4,9 @@ As the authors did (docs/paper_settings.md §2): the probe is logistic regressio
 linear layer, cross-entropy) trained with Adam 3e-4, batch 256, 20 epochs on
 unstandardised features; the pose head is an MLP D -> 256 -> 256 -> 3
 (y, z, theta) trained with MSE on standardised targets, one per finger.
-"Within sensor" = mean of B->B and G->G, "across sensors" = mean of B->G and
-G->B (train on one sensor's features, test on the other's). For K sensors,
-pairwise_classification / pairwise_pose fit one head per training sensor and
-score it on every test sensor (every ordered pair); the two-sensor
-cross_sensor_* functions are those on Bubble and GelSlim plus the means. They
-give every pair's and mean's accuracy and pose figures a 95% bootstrap
-interval over test grasps (bootstrap.py; the per-finger breakdown has none).
+This module fits and applies the heads; scoring them per direction (within
+and across sensors, any K, with bootstrap intervals) is the linear_probe and
+pose evaluators' (evaluators/linear_probe.py, evaluators/pose.py).
 
 Training: one jitted epoch (lax.scan over batches) reused for every epoch
 and every call of the same shapes. Shuffling is numpy-seeded and the last
@@ -21,7 +17,6 @@ DataLoader default, drop_last=False). Deterministic given `seed`.
 from __future__ import annotations
 
 import functools
-import warnings
 from typing import Any, Callable, Mapping, Sequence
 
 import flax.linen as nn
@@ -31,8 +26,6 @@ import numpy as np
 import optax
 
 from data_prep import pose as pose_lib
-from data_prep import sensors as sensors_lib
-from cttp_jax.evaluation import bootstrap
 from cttp_jax.models.heads import MLPHead
 
 POSE_AXES = pose_lib.POSE_FIELDS
@@ -166,6 +159,20 @@ def _predict_standardised(module, params, x):
   return _apply(module, params['head'], x)
 
 
+def accuracy_summary(correct) -> dict[str, float]:
+  return {'accuracy': float(np.mean(correct)), 'num_test': int(len(correct))}
+
+
+def chance_levels(train_idx, test_idx, num_classes: int) -> dict[str, float]:
+  """Chance: 1/C over the C classes the probe was trained on, 1/C' over the C' classes
+  the test split holds (a split may lack some), and the train majority's test share."""
+  majority = np.bincount(train_idx, minlength=num_classes).argmax()
+  present = int(len(np.unique(test_idx)))
+  return {'num_classes': int(num_classes), 'chance_uniform': 1.0 / num_classes,
+          'test_classes': present, 'chance_present': 1.0 / max(present, 1),
+          'chance_majority': float(np.mean(test_idx == majority))}
+
+
 def classify(train_feats, train_labels, test_feats, test_labels, num_classes: int | None = None,
              **probe_kw) -> dict[str, Any]:
   """Fit the probe on train, top-1 accuracy on test.
@@ -181,12 +188,12 @@ def classify(train_feats, train_labels, test_feats, test_labels, num_classes: in
     raise ValueError(f'Expected {num_classes} classes, train has {len(classes)}: '
                      f'{classes.tolist()}')
   params, predict = fit_linear_probe(train_feats, train_idx, len(classes), **probe_kw)
-  result = _score(_correct(predict, params, test_feats, test_idx))
-  return {**result, **_chance(train_idx, test_idx, len(classes)), 'classes': classes.tolist(),
+  result = accuracy_summary(correct_rows(predict, params, test_feats, test_idx))
+  return {**result, **chance_levels(train_idx, test_idx, len(classes)), 'classes': classes.tolist(),
           'num_train': int(len(train_idx)), 'train_loss': float(params['loss_history'][-1])}
 
 
-def _correct(predict, params, feats, labels) -> np.ndarray:
+def correct_rows(predict, params, feats, labels) -> np.ndarray:
   """Per-row top-1 correctness [N] (bool)."""
   return np.asarray(jnp.argmax(predict(params, feats), -1)) == np.asarray(labels)
 
@@ -195,117 +202,8 @@ class CollapsedProbeWarning(UserWarning):
   """A probe predicted one class for every test row: its accuracy is that class's share."""
 
 
-def _predicted_classes(predict, params, feats) -> int:
+def predicted_classes(predict, params, feats) -> int:
   return int(len(np.unique(np.asarray(jnp.argmax(predict(params, feats), -1)))))
-
-
-def _score(correct) -> dict[str, float]:
-  return {'accuracy': float(np.mean(correct)), 'num_test': int(len(correct))}
-
-
-def _chance(train_idx, test_idx, num_classes: int) -> dict[str, float]:
-  """Chance: 1/C over the C classes the probe was trained on, 1/C' over the C' classes
-  the test split holds (a split may lack some), and the train majority's test share."""
-  majority = np.bincount(train_idx, minlength=num_classes).argmax()
-  present = int(len(np.unique(test_idx)))
-  return {'num_classes': int(num_classes), 'chance_uniform': 1.0 / num_classes,
-          'test_classes': present, 'chance_present': 1.0 / max(present, 1),
-          'chance_majority': float(np.mean(test_idx == majority))}
-
-
-def _grasps(feats: Mapping, name: str) -> tuple[np.ndarray, np.ndarray]:
-  """(tool, grasp_id) of a features dict: the bootstrap resamples these grasps."""
-  missing = [k for k in ('tool', 'grasp_id') if k not in feats]
-  if missing:
-    raise KeyError(f'{name} features have no {missing} (keys: {sorted(feats)}); the '
-                   'bootstrap over test grasps needs both.')
-  return np.asarray(feats['tool']), np.asarray(feats['grasp_id'])
-
-
-def _check_sensors(train: Mapping, test: Mapping) -> None:
-  if not train or not test:
-    raise ValueError(f'Sensor pairs need at least one training and one test sensor, got '
-                     f'train {list(train)} and test {list(test)}.')
-
-
-def _pair_accuracy_ci(test, correct, pairs, **boot_kw) -> list[float]:
-  """CI of the mean accuracy of the (src, dst) `pairs`, one grasp draw for all of them."""
-  parts = [(correct[p], *_grasps(test[p[1]], f'{p[0]}->{p[1]} test')) for p in pairs]
-  return bootstrap.mean_accuracy_interval(parts, **boot_kw)
-
-
-def pairwise_classification(train: Mapping[str, Mapping], test: Mapping[str, Mapping],
-                            key: str = 'h', num_classes: int | None = None, *,
-                            bootstrap_samples: int = bootstrap.NUM_SAMPLES, seed: int = 0,
-                            **probe_kw) -> dict[str, Any]:
-  """Tool accuracy of every ordered (training sensor, test sensor) pair.
-
-  train / test: {sensor: feats}, any K >= 1 sensors each, rows paired across
-  sensors. ONE probe is fitted per training sensor (seeded by `seed`) and
-  scored on every test sensor. Returns
-    'pairs':   {(src, dst): {'accuracy', 'num_test', 'ci95'}}, in train-major order;
-    'correct': {(src, dst): bool [N] per-row correctness} (for pooled intervals);
-    'num_classes', 'chance_uniform', 'chance_majority', 'classes'
-  with ci95 the 95% percentile interval over `bootstrap_samples` resamples of
-  the test grasps (bootstrap.py). Chance is from the first training and test
-  sensors' labels, which paired rows share.
-  """
-  _check_sensors(train, test)
-  boot_kw = dict(num_samples=bootstrap_samples, seed=seed)
-  pairs, correct = {}, {}
-  for src, train_feats in train.items():
-    train_idx, _, classes = remap_labels(train_feats['tool'])
-    if num_classes is not None and num_classes != len(classes):
-      raise ValueError(f'Expected {num_classes} classes, {src} train has {len(classes)}.')
-    params, predict = fit_linear_probe(train_feats[key], train_idx, len(classes), seed=seed,
-                                       **probe_kw)
-    for dst, test_feats in test.items():
-      _, test_idx, _ = remap_labels(train_feats['tool'], test_feats['tool'])
-      correct[src, dst] = _correct(predict, params, test_feats[key], test_idx)
-      predicted = _predicted_classes(predict, params, test_feats[key])
-      if predicted == 1 and len(np.unique(test_idx)) > 1:
-        warnings.warn(f'the {src}->{dst} probe predicts one class for all {len(test_idx)} '
-                      'test rows: its accuracy is that class\'s share, not a result',
-                      CollapsedProbeWarning, stacklevel=2)
-      pairs[src, dst] = {**_score(correct[src, dst]), 'predicted_classes': predicted,
-                         'ci95': _pair_accuracy_ci(test, correct, [(src, dst)], **boot_kw)}
-  first_train, first_test = next(iter(train.values())), next(iter(test.values()))
-  train_idx, test_idx, classes = remap_labels(first_train['tool'], first_test['tool'])
-  return {'pairs': pairs, 'correct': correct, **_chance(train_idx, test_idx, len(classes)),
-          'classes': classes.tolist()}
-
-
-def classification_directions(train: Mapping[str, Mapping], test: Mapping[str, Mapping],
-                              key: str = 'h', num_classes: int | None = None, *,
-                              bootstrap_samples: int = bootstrap.NUM_SAMPLES, seed: int = 0,
-                              **probe_kw) -> dict[str, Any]:
-  """Tool accuracy per direction ('B->G': trained on one sensor, tested on another)
-  with `within` (the mean of the diagonal) and `across` (the mean off it).
-
-  pairwise_classification on train / test ({sensor: feats}, the same sensors):
-  one probe per training sensor, scored on every sensor's test features. Each
-  direction carries `ci95`, and `within_ci95` / `across_ci95` go with the means:
-  95% percentile intervals from `bootstrap_samples` resamples of the test grasps
-  (bootstrap.py; a mean's directions share the draws). `seed` seeds the probes
-  and the bootstrap. Two sensors are the paper's B->B, B->G, G->G, G->B.
-  """
-  found = pairwise_classification(train, test, key, num_classes,
-                                  bootstrap_samples=bootstrap_samples, seed=seed, **probe_kw)
-  groups = sensors_lib.directions(list(train))
-  out: dict[str, Any] = {sensors_lib.direction(*p): found['pairs'][p] for p in _train_major(train)}
-  for name, pairs in groups.items():
-    if pairs:
-      out[name] = sum(found['pairs'][p]['accuracy'] for p in pairs) / len(pairs)
-      out[f'{name}_ci95'] = _pair_accuracy_ci(test, found['correct'], pairs,
-                                              num_samples=bootstrap_samples, seed=seed)
-  out.update({k: v for k, v in found.items() if k not in ('pairs', 'correct')})
-  return out
-
-
-def _train_major(train: Mapping) -> list[tuple[str, str]]:
-  """Each training sensor with itself first, then the others: the order results.json has
-  always had (B->B, B->G, G->G, G->B)."""
-  return [(s, d) for s in train for d in [s] + [x for x in train if x != s]]
 
 
 # ---- Pose head ----
@@ -374,78 +272,3 @@ def pose_error_stats(pred, true) -> dict[str, Any]:
   return out
 
 
-def _pose_eval(heads, feats, key) -> dict[str, Any]:
-  pred = predict_pose_per_finger(heads, feats, key).astype(np.float64)
-  true = np.asarray(feats['pose'], np.float64)
-  finger = np.asarray(feats['finger'])
-  out = pose_error_stats(pred, true)  # Pooled over both fingers.
-  out['per_finger'] = {f'finger_{int(f)}': pose_error_stats(pred[finger == f], true[finger == f])
-                       for f in np.unique(finger)}
-  return out, pred - true
-
-
-def pose_estimation(train_feats: Mapping, test_feats: Mapping, key: str = 'h',
-                    **pose_kw) -> dict[str, Any]:
-  """Per-finger pose heads fitted on train, error stats on test (pooled and per finger)."""
-  return _pose_eval(fit_pose_per_finger(train_feats, key, **pose_kw), test_feats, key)[0]
-
-
-def pairwise_pose(train: Mapping[str, Mapping], test: Mapping[str, Mapping], key: str = 'h', *,
-                  bootstrap_samples: int = bootstrap.NUM_SAMPLES, seed: int = 0,
-                  **pose_kw) -> dict[str, Any]:
-  """Pose errors of every ordered (training sensor, test sensor) pair.
-
-  train / test: {sensor: feats}, any K >= 1 sensors each. ONE set of
-  per-finger heads is fitted per training sensor and run on every test
-  sensor. Returns
-    'pairs':  {(src, dst): pose_error_stats (pooled over fingers, with 'per_finger')
-               plus 'ci95' (bootstrap.pose_intervals) and 'abs_error':
-               {axis: {'mean', 'ci95'}}, the mean absolute error per pose field};
-    'errors': {(src, dst): signed errors [N, 3]} (for pooled figures).
-  Intervals: 95% percentile, `bootstrap_samples` resamples of the test grasps.
-  """
-  _check_sensors(train, test)
-  boot_kw = dict(num_samples=bootstrap_samples, seed=seed)
-  pairs, errors = {}, {}
-  for src, train_feats in train.items():
-    heads = fit_pose_per_finger(train_feats, key, seed=seed, **pose_kw)
-    for dst, test_feats in test.items():
-      found, err = _pose_eval(heads, test_feats, key)
-      grasps = _grasps(test_feats, f'{src}->{dst} test')
-      found['ci95'] = bootstrap.pose_intervals(err, *grasps, **boot_kw)
-      found['abs_error'] = {
-          axis: {'mean': float(np.mean(np.abs(err[:, i]))),
-                 'ci95': bootstrap.mean_accuracy_interval([(np.abs(err[:, i]), *grasps)],
-                                                          **boot_kw)}  # Any per-row mean.
-          for i, axis in enumerate(POSE_AXES)}
-      pairs[src, dst], errors[src, dst] = found, err
-  return {'pairs': pairs, 'errors': errors}
-
-
-def pose_directions(train: Mapping[str, Mapping], test: Mapping[str, Mapping], key: str = 'h',
-                    *, bootstrap_samples: int = bootstrap.NUM_SAMPLES, seed: int = 0,
-                    **pose_kw) -> dict[str, Any]:
-  """Pose errors per direction; `within` and `across` pool the signed errors of their
-  directions (both fingers) before the stats.
-
-  pairwise_pose on train / test ({sensor: feats}, the same sensors). Each figure
-  carries `ci95`: 95% percentile intervals (bootstrap.pose_intervals) from
-  `bootstrap_samples` resamples of the test grasps; a pooled figure brings a
-  grasp's rows of all its directions together. `seed` seeds the heads and the
-  bootstrap.
-  """
-  boot_kw = dict(num_samples=bootstrap_samples, seed=seed)
-  found = pairwise_pose(train, test, key, bootstrap_samples=bootstrap_samples, seed=seed,
-                        **pose_kw)
-  out: dict[str, Any] = {}
-  for p in _train_major(train):
-    out[sensors_lib.direction(*p)] = {k: v for k, v in found['pairs'][p].items() if k != 'abs_error'}
-  for name, pairs in sensors_lib.directions(list(train)).items():
-    if not pairs:
-      continue
-    err = np.concatenate([found['errors'][p] for p in pairs])
-    grasps = [_grasps(test[p[1]], f'{sensors_lib.direction(*p)} test') for p in pairs]
-    tool, grasp_id = (np.concatenate([g[i] for g in grasps]) for i in (0, 1))
-    out[name] = pose_error_stats(err, np.zeros_like(err))
-    out[name]['ci95'] = bootstrap.pose_intervals(err, tool, grasp_id, **boot_kw)
-  return out

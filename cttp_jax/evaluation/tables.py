@@ -2,9 +2,9 @@
 
 Inputs are keyed method -> setting -> result, settings being 'unseen_grasps'
 and 'unseen_tools':
-  * classification: the dict of `probes.classification_directions`
+  * classification: the dict of `classification_directions` (evaluators/linear_probe.py)
     ('within' and 'across' accuracies as fractions, 'chance_uniform').
-  * pose: the dict of `probes.pose_directions` ('within'/'across' ->
+  * pose: the dict of `pose_directions` (evaluators/pose.py) ('within'/'across' ->
     axis -> {'mean', 'std'}, plus 'theta_within_5' / 'theta_within_10').
 Accuracies print as top-1 % with one decimal, pose cells as `mean ± std`
 with two. The paper's own numbers (docs/paper_settings.md §3 chart readings and the

@@ -17,13 +17,17 @@ from __future__ import annotations
 import dataclasses
 from typing import Any, Mapping, Sequence
 
+import numpy as np
+
 from data_prep import sensors as sensors_lib
 
 # setting -> (training split of the heads, test split), docs/paper_settings.md §2.
 SETTINGS = {"unseen_grasps": ("train", "unseen_grasps_test"),
             "unseen_tools": ("unseen_tools_val", "unseen_tools_test")}
 SETTING_SPLITS = ("train", "unseen_grasps_test", "unseen_tools_val", "unseen_tools_test")
-HEAD_FIELDS = ("learning_rate", "epochs", "batch_size")  # Adam on a head: probe or pose MLP.
+HEAD_FIELDS = ("learning_rate", "epochs", "batch_size")
+# The paper's two sensors: what the two-sensor evaluators read (any K: sensor_pairs).
+PAPER_SENSORS = sensors_lib.TOUCH2TOUCH  # Adam on a head: probe or pose MLP.
 
 
 @dataclasses.dataclass(frozen=True)
@@ -34,6 +38,27 @@ class Context:
   tool_names: Sequence[str] | None = None
 
 
+def grasps_of(feats: Mapping, name: str) -> tuple[np.ndarray, np.ndarray]:
+  """(tool, grasp_id) of a features dict: the bootstrap resamples these grasps."""
+  missing = [k for k in ('tool', 'grasp_id') if k not in feats]
+  if missing:
+    raise KeyError(f'{name} features have no {missing} (keys: {sorted(feats)}); the '
+                   'bootstrap over test grasps needs both.')
+  return np.asarray(feats['tool']), np.asarray(feats['grasp_id'])
+
+
+def check_sensors(train: Mapping, test: Mapping) -> None:
+  if not train or not test:
+    raise ValueError(f'Sensor pairs need at least one training and one test sensor, got '
+                     f'train {list(train)} and test {list(test)}.')
+
+
+def train_major(train: Mapping) -> list[tuple[str, str]]:
+  """Each training sensor with itself first, then the others: the order results.json has
+  always had (B->B, B->G, G->G, G->B)."""
+  return [(s, d) for s in train for d in [s] + [x for x in train if x != s]]
+
+
 def head_kwargs(head: Mapping[str, Any], seed: int) -> dict[str, Any]:
   """Keyword arguments of probes.fit_linear_probe / fit_pose_head from settings."""
   return {**{k: head[k] for k in HEAD_FIELDS}, "seed": seed}
@@ -41,11 +66,11 @@ def head_kwargs(head: Mapping[str, Any], seed: int) -> dict[str, Any]:
 
 
 def per_setting_heads(features: Mapping, config, fit_and_score,
-                      sensors: Sequence[str] = sensors_lib.TOUCH2TOUCH) -> dict[str, Any]:
+                      sensors: Sequence[str] = PAPER_SENSORS) -> dict[str, Any]:
   """{setting: fit_and_score(train, test, key=..., **head settings)}, train / test being
   {sensor: feats} of `sensors` (the paper's two: a three-sensor run's K x K figures
   are the sensor_pairs evaluator's): heads trained on each setting's training split,
-  scored on its test split (probes.classification_directions, pose_directions)."""
+  scored on its test split (linear_probe.classification_directions, pose_directions)."""
   out = {}
   for setting, (train_split, test_split) in SETTINGS.items():
     train, test = features[train_split], features[test_split]

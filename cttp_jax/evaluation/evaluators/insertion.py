@@ -26,7 +26,8 @@ def splits(config) -> tuple[str, ...]:
 def evaluate(features: Mapping, config, context: base.Context) -> dict[str, Any]:
   del context
   return {RESULT_KEY: insertion_lib.insertion_proxy(
-      features[TRAIN_SPLIT]["bubble"], features[TEST_SPLIT]["gelslim"], config.feature,
+      features[TRAIN_SPLIT][base.PAPER_SENSORS[0]], features[TEST_SPLIT][base.PAPER_SENSORS[1]],
+      config.feature,
       num_trials=config.num_trials, theta_tol_deg=config.theta_tol_deg,
       yz_tol_mm=config.yz_tol_mm, seed=config.seed,
       probe_kw=base.head_kwargs(config.probe, config.seed),

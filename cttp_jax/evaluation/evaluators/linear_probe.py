@@ -1,18 +1,97 @@
 """Tool classification with a linear probe on frozen features, within and across sensors.
 
 Settings: feature ('h'), the probe's learning_rate / epochs / batch_size, seed.
-Writes results['classification'][setting] (probes.classification_directions).
+Writes results['classification'][setting] (classification_directions).
 """
 
 from __future__ import annotations
 
+import warnings
 from typing import Any, Mapping
 
+import numpy as np
+
+from cttp_jax.evaluation import bootstrap
 from cttp_jax.evaluation import probes
+from data_prep import sensors as sensors_lib
 from cttp_jax.evaluation.evaluators import base
 
 RESULT_KEY = "classification"
 FIELDS = ("feature", "seed") + base.HEAD_FIELDS
+
+
+def _pair_accuracy_ci(test, correct, pairs, **boot_kw) -> list[float]:
+  """CI of the mean accuracy of the (src, dst) `pairs`, one grasp draw for all of them."""
+  parts = [(correct[p], *base.grasps_of(test[p[1]], f'{p[0]}->{p[1]} test')) for p in pairs]
+  return bootstrap.mean_accuracy_interval(parts, **boot_kw)
+
+
+def pairwise_classification(train: Mapping[str, Mapping], test: Mapping[str, Mapping],
+                            key: str = 'h', num_classes: int | None = None, *,
+                            bootstrap_samples: int = bootstrap.NUM_SAMPLES, seed: int = 0,
+                            **probe_kw) -> dict[str, Any]:
+  """Tool accuracy of every ordered (training sensor, test sensor) pair.
+
+  train / test: {sensor: feats}, any K >= 1 sensors each, rows paired across
+  sensors. ONE probe is fitted per training sensor (seeded by `seed`) and
+  scored on every test sensor. Returns
+    'pairs':   {(src, dst): {'accuracy', 'num_test', 'ci95'}}, in train-major order;
+    'correct': {(src, dst): bool [N] per-row correctness} (for pooled intervals);
+    'num_classes', 'chance_uniform', 'chance_majority', 'classes'
+  with ci95 the 95% percentile interval over `bootstrap_samples` resamples of
+  the test grasps (bootstrap.py). Chance is from the first training and test
+  sensors' labels, which paired rows share.
+  """
+  base.check_sensors(train, test)
+  boot_kw = dict(num_samples=bootstrap_samples, seed=seed)
+  pairs, correct = {}, {}
+  for src, train_feats in train.items():
+    train_idx, _, classes = probes.remap_labels(train_feats['tool'])
+    if num_classes is not None and num_classes != len(classes):
+      raise ValueError(f'Expected {num_classes} classes, {src} train has {len(classes)}.')
+    params, predict = probes.fit_linear_probe(train_feats[key], train_idx, len(classes), seed=seed,
+                                       **probe_kw)
+    for dst, test_feats in test.items():
+      _, test_idx, _ = probes.remap_labels(train_feats['tool'], test_feats['tool'])
+      correct[src, dst] = probes.correct_rows(predict, params, test_feats[key], test_idx)
+      predicted = probes.predicted_classes(predict, params, test_feats[key])
+      if predicted == 1 and len(np.unique(test_idx)) > 1:
+        warnings.warn(f'the {src}->{dst} probe predicts one class for all {len(test_idx)} '
+                      'test rows: its accuracy is that class\'s share, not a result',
+                      probes.CollapsedProbeWarning, stacklevel=2)
+      pairs[src, dst] = {**probes.accuracy_summary(correct[src, dst]), 'predicted_classes': predicted,
+                         'ci95': _pair_accuracy_ci(test, correct, [(src, dst)], **boot_kw)}
+  first_train, first_test = next(iter(train.values())), next(iter(test.values()))
+  train_idx, test_idx, classes = probes.remap_labels(first_train['tool'], first_test['tool'])
+  return {'pairs': pairs, 'correct': correct, **probes.chance_levels(train_idx, test_idx, len(classes)),
+          'classes': classes.tolist()}
+
+
+def classification_directions(train: Mapping[str, Mapping], test: Mapping[str, Mapping],
+                              key: str = 'h', num_classes: int | None = None, *,
+                              bootstrap_samples: int = bootstrap.NUM_SAMPLES, seed: int = 0,
+                              **probe_kw) -> dict[str, Any]:
+  """Tool accuracy per direction ('B->G': trained on one sensor, tested on another)
+  with `within` (the mean of the diagonal) and `across` (the mean off it).
+
+  pairwise_classification on train / test ({sensor: feats}, the same sensors):
+  one probe per training sensor, scored on every sensor's test features. Each
+  direction carries `ci95`, and `within_ci95` / `across_ci95` go with the means:
+  95% percentile intervals from `bootstrap_samples` resamples of the test grasps
+  (bootstrap.py; a mean's directions share the draws). `seed` seeds the probes
+  and the bootstrap. Two sensors are the paper's B->B, B->G, G->G, G->B.
+  """
+  found = pairwise_classification(train, test, key, num_classes,
+                                  bootstrap_samples=bootstrap_samples, seed=seed, **probe_kw)
+  groups = sensors_lib.directions(list(train))
+  out: dict[str, Any] = {sensors_lib.direction(*p): found['pairs'][p] for p in base.train_major(train)}
+  for name, pairs in groups.items():
+    if pairs:
+      out[name] = sum(found['pairs'][p]['accuracy'] for p in pairs) / len(pairs)
+      out[f'{name}_ci95'] = _pair_accuracy_ci(test, found['correct'], pairs,
+                                              num_samples=bootstrap_samples, seed=seed)
+  out.update({k: v for k, v in found.items() if k not in ('pairs', 'correct')})
+  return out
 
 
 splits = base.head_splits
@@ -20,7 +99,7 @@ splits = base.head_splits
 
 def evaluate(features: Mapping, config, context: base.Context) -> dict[str, Any]:
   del context
-  return {"feature": config.feature, RESULT_KEY: base.per_setting_heads(features, config, probes.classification_directions)}
+  return {"feature": config.feature, RESULT_KEY: base.per_setting_heads(features, config, classification_directions)}
 
 
 def summarise(results: Mapping[str, Any]) -> dict[str, float]:

@@ -18,8 +18,10 @@ from typing import Any, Mapping
 
 import numpy as np
 
-from data_prep import pose as pose_lib
 from cttp_jax.evaluation import metrics
+from cttp_jax.evaluation.evaluators import base
+from data_prep import pose as pose_lib
+from data_prep import sensors as sensors_lib
 
 RESULT_KEY = "partners"
 FIELDS = ("split", "key", "pose_tolerance_mm", "pose_tolerance_deg")
@@ -52,10 +54,12 @@ def evaluate(features: Mapping, config, context) -> dict[str, Any]:
   del context
   feats, tol = features[config.split], _tolerance(config)
   out: dict[str, Any] = {"split": config.split, "key": config.key}
-  for direction, (src, dst) in {"B->G": ("bubble", "gelslim"), "G->B": ("gelslim", "bubble")}.items():
+  first, second = base.PAPER_SENSORS
+  for src, dst in ((first, second), (second, first)):
     match = np.argmax(metrics.cosine_similarity(feats[src][config.key], feats[dst][config.key]), axis=1)
-    out[direction] = kind_shares(feats[src], feats[dst], np.arange(len(match)), match, tol)
-  out["chance"] = _chance(feats["bubble"], feats["gelslim"], tol)
+    out[sensors_lib.direction(src, dst)] = kind_shares(feats[src], feats[dst],
+                                                       np.arange(len(match)), match, tol)
+  out["chance"] = _chance(feats[first], feats[second], tol)
   return {RESULT_KEY: out}
 
 

@@ -7,14 +7,72 @@ key with R@k, ranks and 'chance_R@1'.
 
 from __future__ import annotations
 
-from typing import Any, Mapping
+from typing import Any, Mapping, Sequence
+
+import numpy as np
 
 from cttp_jax.evaluation import metrics
+from data_prep import sensors as sensors_lib
 from cttp_jax.evaluation.evaluators import base
 
 RESULT_KEY = "retrieval"
 FIELDS = ("split", "gallery_size", "seed")
 KEYS = ("h", "z")
+
+
+def retrieval_ranks(query, gallery) -> np.ndarray:
+  """1-based rank of gallery[i] among all gallery rows for query[i] (pessimistic ties)."""
+  sim = metrics.cosine_similarity(query, gallery)
+  positive = np.diag(sim)[:, None]
+  return np.sum(sim >= positive, axis=1)
+
+
+def rank_summary(ranks, ks: Sequence[int] = (1, 5, 10)) -> dict[str, float]:
+  ranks = np.asarray(ranks)
+  out = {f'R@{k}': float(np.mean(ranks <= k)) for k in ks}
+  out['median_rank'] = float(np.median(ranks))
+  out['mean_rank'] = float(np.mean(ranks))
+  return out
+
+
+def cross_sensor_retrieval(x, y, *, gallery_size: int | None = 256, seed: int = 0,
+                           num_galleries: int = 1, ks: Sequence[int] = (1, 5, 10),
+                           sensors: Sequence[str] = sensors_lib.TOUCH2TOUCH) -> dict[str, Any]:
+  """Retrieval of the paired row, x querying y's gallery and the reverse, under the
+  directions of `sensors` (the names of x and y: 'B->G' and 'G->B' by default).
+
+  A fixed-size gallery keeps R@k comparable across runs and splits (R@1 on
+  a gallery of 10k is not R@1 on 256). Each gallery is a seeded subsample of
+  paired rows; with num_galleries > 1 the figures are means over galleries
+  drawn with seeds seed, seed+1, ... (and `std` holds their spread). R@k are
+  fractions in [0, 1].
+  """
+  x, y = np.asarray(x), np.asarray(y)
+  n = len(x)
+  if n != len(y):
+    raise ValueError(f'Retrieval needs paired rows: {n} vs {len(y)}.')
+  forward, backward = (sensors_lib.direction(*sensors), sensors_lib.direction(*sensors[::-1]))
+  size = n if gallery_size is None else min(gallery_size, n)
+  num_galleries = 1 if size == n else num_galleries  # Every gallery would be the same.
+  per_gallery = {forward: [], backward: []}
+  for g in range(num_galleries):
+    idx = metrics.subsample_indices(n, size, seed + g)
+    per_gallery[forward].append(rank_summary(retrieval_ranks(x[idx], y[idx]), ks))
+    per_gallery[backward].append(rank_summary(retrieval_ranks(y[idx], x[idx]), ks))
+  out: dict[str, Any] = {'gallery_size': int(size), 'num_galleries': int(num_galleries)}
+  for direction, summaries in per_gallery.items():
+    out[direction] = {m: float(np.mean([s[m] for s in summaries])) for m in summaries[0]}
+    if num_galleries > 1:
+      out[direction]['std'] = {m: float(np.std([s[m] for s in summaries])) for m in summaries[0]}
+  return out
+
+
+def pairwise_retrieval(feats: Mapping[str, Any], **retrieval_kw) -> dict[tuple[str, str], Any]:
+  """cross_sensor_retrieval of every unordered pair (a, b) of {sensor: paired rows}, a
+  before b in `feats`' order: each result holds both directions ('B->G', 'G->B')."""
+  names = list(feats)
+  return {(a, b): cross_sensor_retrieval(feats[a], feats[b], sensors=(a, b), **retrieval_kw)
+          for i, a in enumerate(names) for b in names[i + 1:]}
 
 
 def splits(config) -> tuple[str, ...]:
@@ -26,8 +84,9 @@ def evaluate(features: Mapping, config, context: base.Context) -> dict[str, Any]
   feats = features[config.split]
   out: dict[str, Any] = {"split": config.split}
   for key in KEYS:
-    result = metrics.cross_sensor_retrieval(feats["bubble"][key], feats["gelslim"][key],
-                                            gallery_size=config.gallery_size, seed=config.seed)
+    first, second = base.PAPER_SENSORS
+    result = cross_sensor_retrieval(feats[first][key], feats[second][key],
+                                    gallery_size=config.gallery_size, seed=config.seed)
     result["chance_R@1"] = 1.0 / result["gallery_size"]
     out[key] = result
   return {RESULT_KEY: out}

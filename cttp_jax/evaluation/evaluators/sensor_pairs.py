@@ -1,10 +1,10 @@
 """Every ordered pair of the dataset's K sensors, as K x K matrices (pair_matrix.py).
 
 For each setting (base.SETTINGS): one linear probe and one set of per-finger
-pose heads per training sensor (probes.pairwise_classification /
+pose heads per training sensor (linear_probe.pairwise_classification /
 pairwise_pose), scored on every test sensor; cross-sensor retrieval R@1 of
 every (query, gallery) pair of distinct sensors; and alignment, modality gap
-and sensor mixing of every unordered pair (metrics.pair_alignment). Heads
+and sensor mixing of every unordered pair (alignment.pair_alignment). Heads
 read `feature`; retrieval and alignment read z, the contrastive space, as the
 alignment evaluator's summary does. With two sensors the figures are those of
 the linear_probe, pose, retrieval (z, on unseen_grasps_test) and alignment (z)
@@ -23,10 +23,12 @@ import os
 from typing import Any, Mapping
 
 from data_prep import pose as pose_lib
-from cttp_jax.evaluation import metrics
 from cttp_jax.evaluation import pair_matrix
-from cttp_jax.evaluation import probes
+from cttp_jax.evaluation.evaluators import alignment as alignment_eval
 from cttp_jax.evaluation.evaluators import base
+from cttp_jax.evaluation.evaluators import linear_probe as linear_probe_eval
+from cttp_jax.evaluation.evaluators import pose as pose_eval
+from cttp_jax.evaluation.evaluators import retrieval as retrieval_eval
 
 RESULT_KEY = "sensor_pairs"
 FIELDS = ("feature", "seed", "probe", "pose", "gallery_size", "k")
@@ -49,14 +51,14 @@ def setting_report(train: Mapping, test: Mapping, sensors, config) -> dict[str, 
   """The four kinds of matrices of one setting (heads on train, scored on test)."""
   train = {s: train[s] for s in sensors}
   test = {s: test[s] for s in sensors}
-  classification = probes.pairwise_classification(
+  classification = linear_probe_eval.pairwise_classification(
       train, test, config.feature, **base.head_kwargs(config.probe, config.seed))
-  pose = probes.pairwise_pose(train, test, config.feature,
+  pose = pose_eval.pairwise_pose(train, test, config.feature,
                               **base.head_kwargs(config.pose, config.seed))
   pairs = pair_matrix.unordered_pairs(sensors)
-  retrieval = metrics.pairwise_retrieval({s: test[s][ALIGNMENT_KEY] for s in sensors},
+  retrieval = retrieval_eval.pairwise_retrieval({s: test[s][ALIGNMENT_KEY] for s in sensors},
                                          gallery_size=config.gallery_size, seed=config.seed)
-  alignment = {(a, b): metrics.pair_alignment(test[a], test[b], ALIGNMENT_KEY,
+  alignment = {(a, b): alignment_eval.pair_alignment(test[a], test[b], ALIGNMENT_KEY,
                                               k_mixing=config.k, seed=config.seed,
                                               sensors=(a, b)) for a, b in pairs}
   gallery = min((r["gallery_size"] for r in retrieval.values()), default=None)
