@@ -311,11 +311,12 @@ def test_tsne_png(tmp_path):
   h = 4 * rng.normal(size=(8, 6))[tool] + rng.normal(size=(30, 6))
   b, g = _feats(h, tool), _feats(h + rng.normal(size=h.shape), tool)
   names = [f'pattern_{i:02d}' for i in range(12)]
-  path = tsne.plot_tsne(b, g, str(tmp_path / 'tsne.png'), tool_names=names, max_iter=250)
+  path = tsne.plot_tsne_sensors({'bubble': b, 'gelslim': g}, str(tmp_path / 'tsne.png'),
+                                tool_names=names, max_iter=250)
   _png_ok(path, min_width=600)
   grid = tsne.tsne_grid([('bs 16', b, g), ('bs 128', g, b)], str(tmp_path / 'grid.png'),
                         tool_names=names, max_iter=250, max_points=20)
   _png_ok(grid, min_width=500)
-  emb = tsne.embed(b, g, max_iter=250, max_points=20)
+  emb = tsne.embed_sensors({'bubble': b, 'gelslim': g}, max_iter=250, max_points=20)
   assert emb['xy'].shape == (40, 2) and emb['sensor'].tolist() == [0] * 20 + [1] * 20
   np.testing.assert_array_equal(emb['tool'][:20], emb['tool'][20:])  # Same rows per sensor.

@@ -67,13 +67,6 @@ def embed_sensors(feats: Mapping[str, Mapping[str, Any]], key: str = 'h', *,
           'tool': np.tile(tool, k), 'row': np.tile(rows, k)}
 
 
-def embed(bubble_feats: Mapping[str, Any], gelslim_feats: Mapping[str, Any], key: str = 'h',
-          **embed_kw) -> dict[str, np.ndarray]:
-  """2-D t-SNE of the pooled sensors: {'xy' [M, 2], 'sensor' (0 Bubble, 1 GelSlim), 'tool', 'row'}."""
-  emb = embed_sensors({'bubble': bubble_feats, 'gelslim': gelslim_feats}, key, **embed_kw)
-  return {k: v for k, v in emb.items() if k != 'sensors'}
-
-
 def _tool_colors(tools: Sequence[int]) -> dict[int, Any]:
   # tab20's dark shades first, then its light ones: up to 10 tools get 10
   # distinct hues, and the 12 real tools never put two shades of a hue side by side.
@@ -135,12 +128,6 @@ def plot_tsne_sensors(feats: Mapping[str, Mapping[str, Any]], path: str, *, key:
     fig.suptitle(title)
   fig.tight_layout()
   return _save(fig, path)
-
-
-def plot_tsne(bubble_feats: Mapping[str, Any], gelslim_feats: Mapping[str, Any], path: str,
-              **plot_kw) -> str:
-  """PNG with two panels, coloured by tool and by sensor; returns `path`."""
-  return plot_tsne_sensors({'bubble': bubble_feats, 'gelslim': gelslim_feats}, path, **plot_kw)
 
 
 def _panel_sensors(panel) -> tuple[str, Mapping[str, Mapping[str, Any]]]:
