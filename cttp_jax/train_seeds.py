@@ -146,6 +146,8 @@ def _save(lanes, stepping, states, done: int) -> None:
 def run_seeds(configs, workdirs, *, init_states, step_fn, data_iters, num_steps: int,
               keys, mesh, eval_hooks=None, desc: str = "train") -> list[training_loop.LoopResult]:
   """training_loop.run for S runs trained as one program (seeds of one configuration).
+  (Longer than the plain loop: each seed keeps its own resume, checkpoint, metrics
+  and stopping, written out here rather than hidden in more helpers.)
 
   `step_fn` is `jit_seeds_step(step, mesh)`; configs[i], workdirs[i],
   init_states[i], data_iters[i] and eval_hooks[i] are seed i's, and each

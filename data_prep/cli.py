@@ -296,6 +296,7 @@ def _presets_help() -> str:
 
 
 def build_parser() -> argparse.ArgumentParser:
+  """cttp-data's subcommands and their flags (one flat list, long as the CLI is)."""
   presets_help = _presets_help()
   parser = argparse.ArgumentParser(prog="cttp-data", description=__doc__,
                                    formatter_class=argparse.RawDescriptionHelpFormatter)

@@ -55,7 +55,8 @@ def write_contact_sheet(path: str, config: simulate.SimConfig, tool_names: Seque
                         grasp_indices: Sequence[int], finger: int = 0,
                         diff_gain: float = 3.0) -> str:
   """Writes a PNG: one row per tool; per grasp, Bubble | GelSlim | GelSlim diff,
-  then DIGIT | DIGIT diff when `config.digit` is set.
+  then DIGIT | DIGIT diff when `config.digit` is set. (Long: the figure's layout,
+  panel by panel, in reading order.)
 
   The GelSlim and DIGIT panels are shown as the sensors record them (rotated
   180 degrees and a clockwise quarter turn relative to the Bubble); the dashed

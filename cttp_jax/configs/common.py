@@ -32,7 +32,8 @@ def parse_run_arg(arg: str | None, batch_size: int, **extra) -> ml_collections.C
 
 
 def base_config() -> ml_collections.ConfigDict:
-  """The paper's settings; each config file changes what its scale needs."""
+  """The paper's settings; each config file changes what its scale needs. (One field
+  per line, with why: long because it is the one list of every setting.)"""
   c = ml_collections.ConfigDict()
   c.seed = 42
 

@@ -22,6 +22,9 @@ Keras' ResNet50 differs from ours only in ways that convert exactly:
     converted models take RGB (`bgr_to_rgb=False` keeps Keras' order).
 Its ZeroPadding2D(3) + 'valid' 7x7/2 stem and 'same' 3x3/1 convs are our
 symmetric paddings already.
+
+(Over 400 lines: two sources' name maps, their checks and the saved format are
+one job, read together when a source's layout changes.)
 """
 
 import functools

@@ -6,7 +6,9 @@ of `torchvision.utils.make_grid(batch, nrow=4, padding=2, normalize=True)`:
 in "grid units" (0 = the grid's minimum, 1 = its maximum) and every length is
 in percent of the tile's width. The same functions measure our simulated frames
 once they are drawn the same way (`sim_vs_real.py`), so the two are comparable
-however the figure's resampling blurs them.
+however the figure's resampling blurs them. (Over 400 lines: each measure of
+docs/simulator.md with its reason, kept in one place so real and simulated frames
+go through the very same code.)
 
 Each function's docstring states its method; `docs/simulator.md` repeats them
 beside the figures.
