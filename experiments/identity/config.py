@@ -53,6 +53,12 @@ def variants(batch: int) -> tuple:
                                                   ("loss.temperature", 0.1),
                                                   ("loss.pose_kernel_deg", 2.0),
                                                   ("loss.pose_kernel_mm", 1.5))),
+      # The Bubble branch is the weak one (B->B far below G->G): an encoder of its own
+      # per sensor (not the authors' shared ResNet) so depth need not share filters
+      # with the GelSlim's colour.
+      ("grouped_t0.1_own_encoders", batch, "examples", (("data.sampler", POSE_GROUPED),
+                                                        ("loss.temperature", 0.1),
+                                                        ("model.share_encoder", False))),
       ("views_t0.05", batch, "examples", (("data.view_augment", VIEWS), ("loss.temperature", 0.05))),
       ("views_grouped_t0.05", batch, "examples", (("data.view_augment", VIEWS),
                                                   ("data.sampler", POSE_GROUPED),
