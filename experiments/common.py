@@ -56,13 +56,14 @@ def load_preset(experiment: str, preset: str, prog: str) -> ml_collections.Confi
     raise SystemExit(f"{prog}: error: {e}") from None
 
 
-def training_config(spec: str, overrides: Sequence[str] = (), **args) -> ml_collections.ConfigDict:
+def training_config(spec: str, data_dir: str | None = None, **args) -> ml_collections.ConfigDict:
   """The training config `spec` ("demo" or "demo:arg", a cttp_jax/configs name) with
   more arguments (batch_size=256, ...: Python values, passed to its get_config as a
-  mapping) and field overrides."""
+  mapping), reading the dataset at `data_dir` when given."""
   name, _, arg = spec.partition(":")
-  return loader.load_config(f"{loader.config_path(name)}" + (f":{arg}" if arg else ""),
-                            overrides, args=args)
+  config = loader.load_config(f"{loader.config_path(name)}" + (f":{arg}" if arg else ""),
+                              args=args)
+  return set_fields(config, [("data.dir", data_dir)]) if data_dir else config
 
 
 def set_fields(config: ml_collections.ConfigDict, fields: Sequence[tuple[str, Any]]

@@ -157,7 +157,7 @@ def main(argv=None) -> None:
   seeds = preset.seeds[:1] if args.cttp_run else preset.seeds
   per_seed, panels = {}, []
   for seed in seeds:
-    config = common.training_config(preset.train_config, [f"data.dir={ds.directory}"], seed=seed)
+    config = common.training_config(preset.train_config, ds.directory, seed=seed)
     methods, skipped = seed_methods(preset, ds, config, workdir, seed, args.cttp_run,
                                     args.imagenet_weights)
     per_seed[seed], seed_panels = evaluate_methods(methods, ds, config, preset,

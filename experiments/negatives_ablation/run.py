@@ -49,7 +49,7 @@ def run_config(ablation, variant, seed: int, data_dir: str, num_train: int):
   """The training config of one variant's run."""
   _, batch_size, schedule, fields = variant
   config = common.training_config(
-      ablation.train_config, [f"data.dir={data_dir}"], batch_size=batch_size, seed=seed,
+      ablation.train_config, data_dir, batch_size=batch_size, seed=seed,
       num_examples=examples_per_run(ablation, batch_size, schedule, num_train))
   return common.set_fields(config, fields)
 

@@ -186,7 +186,7 @@ def main(argv=None) -> None:
     if spec.startswith(RAW_PIXELS):  # The floor: nothing to train.
       rows.append(raw_pixels_row(name, spec, ds, run_dir, study.evals))
       continue
-    config = common.training_config(spec, [f"data.dir={ds.directory}"])
+    config = common.training_config(spec, ds.directory)
     config.train_evals.names = tuple(study.curve_evals)
     common.train_run(config, run_dir, args.reuse_stale)
     results = next(iter(common.evaluate_run(run_dir, ds, config, evals=study.evals).values()))

@@ -52,7 +52,7 @@ def run_config(study, model: Sequence[Any], seed: int, data_dir: str, num_train:
   """The training config of one model's run at `seed`."""
   _, sensors, pairs = model
   examples = examples_per_run(study, len(sensors), num_train, budget)
-  config = common.training_config(study.train_config, [f"data.dir={data_dir}"], seed=seed,
+  config = common.training_config(study.train_config, data_dir, seed=seed,
                                   num_examples=examples)
   common.set_fields(config, [("model.sensors", tuple(sensors)), ("loss.pairs", pairs)])
   configs_common.add_sensor_pairs_eval(config)

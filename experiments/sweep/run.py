@@ -74,7 +74,7 @@ def run_config(sweep: ml_collections.ConfigDict, data_dir: str, batch_size: int,
   With sweep.lr_scaling 'linear' or 'sqrt' the config's learning rate is
   multiplied by (batch / reference_batch) or its square root; 'none' keeps it
   for every batch, as the authors did."""
-  config = common.training_config(sweep.train_config, [f"data.dir={data_dir}"],
+  config = common.training_config(sweep.train_config, data_dir,
                                   batch_size=batch_size, seed=seed,
                                   num_examples=examples_per_run(sweep, num_train, batch_size))
   scaling = sweep.get("lr_scaling", "none")
