@@ -15,8 +15,10 @@ accuracy on unseen grasps moves by more than twice its standard error from
 `baseline` is confirmed at `seeds`, and so is the baseline; `combined` (the
 fields of every confirmed lever that raised it, together) then runs at `seeds`; the
 data side runs `axis_variants` on each of `data_axes` (data_prep/simulator/presets.py).
-Expected (reference): 13 screen runs of about 6 min each on 2 cores, then 2 more
-seeds per confirmed lever; the report is docs/identity_report.md.
+Expected (reference, 2-core AMD EPYC, 2026-12-18): 16 screen runs of 4-8 min each
+alone on the cores (about twice that when two share them), then 2 more seeds per
+confirmed lever; the data side 2 runs per dataset (`xlarge` 4 times as long); the
+report is docs/identity_report.md.
 """
 
 from cttp_jax.configs import common as config_defaults
