@@ -48,6 +48,7 @@ def test_nt_xent_of_the_reference_matches_a_numpy_formula():
   assert float(got) == pytest.approx(expected, rel=1e-5)
 
 
+@pytest.mark.slow
 def test_train_step_benchmark_runs_both_frameworks():
   table = train_step.main(["--model", "demo", "--image", "16", "--batch", "4", "--steps", "1",
                            "--warmup", "0", "--repeats", "1", "--variants", "jax,torch-cl"])

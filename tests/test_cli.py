@@ -176,6 +176,7 @@ def test_retrieval_line_of_a_summary_without_pairs():
       "  cross-sensor retrieval on z (unseen grasps): B->G R@1 25.0%, G->B R@1 50.0%"]
 
 
+@pytest.mark.slow
 def test_extend_continues_a_finished_run_and_records_it(tiny_dataset_dir, tmp_path, capsys):
   """--extend: the same config with more examples resumes the finished run; without it the
   changed length is another config, so the run is set aside and trained afresh."""

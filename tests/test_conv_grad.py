@@ -39,6 +39,7 @@ def test_gradients_match_numpy_and_xla(k, stride):
   np.testing.assert_allclose(dx, dx_ref, rtol=1e-5, atol=1e-5)
 
 
+@pytest.mark.slow
 def test_resnet_with_dot_weight_grads_has_the_same_gradients():
   x = jax.random.normal(jax.random.key(0), (4, 16, 16, 3))
   kw = dict(width=4, small_input_stem=True, stage_sizes=(1, 1))

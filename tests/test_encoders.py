@@ -36,6 +36,7 @@ def test_clip_map_saturates_beyond_two_sd():
     encoders.imagenet_input(X, tv, 'minmax')
 
 
+@pytest.mark.slow
 def test_imagenet_encoder_from_converted_random_weights(tmp_path):
   model = resnet.make_resnet('resnet50', **convert.MODEL_KWARGS['torchvision'])
   x = np.random.default_rng(0).normal(scale=4.0, size=(3, 32, 32, 3)).astype(np.float32)

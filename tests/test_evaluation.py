@@ -32,6 +32,7 @@ def tiny_run(tiny_dataset_dir, tmp_path_factory):
   return workdir
 
 
+@pytest.mark.slow
 def test_cttp_eval_writes_results_tables_and_plots(tiny_run):
   out = os.path.join(tiny_run, "eval")
   for name in ("results.json", "classification.md", "classification.tex", "pose_unseen_grasps.md",
@@ -63,6 +64,7 @@ def test_cttp_eval_writes_results_tables_and_plots(tiny_run):
   assert set(results["knn"]["unseen_tools"]) >= {"B->B", "G->G", "B->G", "G->B", "within", "across"}
 
 
+@pytest.mark.slow
 def test_cttp_eval_runs_only_the_named_evaluators(tiny_run, tmp_path, capsys):
   out = str(tmp_path / "eval")
   cttp_eval.main(["--workdir", tiny_run, "--out", out, "--evals", "retrieval,alignment"])
@@ -83,6 +85,7 @@ def test_cttp_eval_runs_only_the_named_evaluators(tiny_run, tmp_path, capsys):
                                      "sensor_pairs, tsne\n")
 
 
+@pytest.mark.slow
 def test_run_evals_on_a_fixed_subset_from_the_train_state(tiny_run, tiny_dataset_dir):
   """What a training loop's eval hook does: an encoder of the current state, the first rows."""
   saved = inference.load_run(tiny_run)
@@ -102,6 +105,7 @@ def test_run_evals_on_a_fixed_subset_from_the_train_state(tiny_run, tiny_dataset
   np.testing.assert_array_equal(part["bubble"]["tool"], full["bubble"]["tool"][:40])
 
 
+@pytest.mark.slow
 def test_feature_cache_is_reused_only_by_the_same_encoder(tiny_run, tiny_dataset_dir, tmp_path):
   encoder = inference.load_run(tiny_run)
   ds = dataset_lib.open_dataset(tiny_dataset_dir)
@@ -129,6 +133,7 @@ def _eval_error(argv, capsys) -> str:
   return lines[0]
 
 
+@pytest.mark.slow
 def test_bad_input_gives_clear_errors(tiny_run, tiny_dataset_dir, tmp_path, capsys):
   assert "not a training run" in _eval_error(["--workdir", str(tmp_path)], capsys)
   no_ckpt = tmp_path / "no_ckpt"

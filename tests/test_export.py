@@ -99,7 +99,7 @@ def check_export(encoder, path, fmt) -> float:
 
 @pytest.mark.parametrize("fmt", FORMATS)
 @pytest.mark.parametrize("bn_running", ["shared", "per_sensor"])
-@pytest.mark.parametrize("arch", ["resnet18", "resnet50"])
+@pytest.mark.parametrize("arch", ["resnet18", pytest.param("resnet50", marks=pytest.mark.slow)])
 def test_export_matches_jax_and_round_trips(arch, bn_running, fmt, tmp_path):
   # torchvision's layout at a small width (8): the same keys, fewer channels.
   encoder = make_encoder({"name": arch, "width": 8}, bn_running)

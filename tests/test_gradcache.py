@@ -95,7 +95,8 @@ def test_one_chunk_of_the_whole_batch_is_the_plain_step():
 
 
 @pytest.mark.parametrize("loss_name,chunk_size,num_negatives,loop", [
-    ("nt_xent", 4, 0, "unroll"), ("nt_xent", 4, 0, "scan"), ("sigmoid", 8, 3, "auto")])
+    ("nt_xent", 4, 0, "unroll"), pytest.param("nt_xent", 4, 0, "scan", marks=pytest.mark.slow),
+    pytest.param("sigmoid", 8, 3, "auto", marks=pytest.mark.slow)])
 def test_chunks_are_a_plain_step_with_batchnorm_per_chunk(loss_name, chunk_size, num_negatives,
                                                           loop):
   """The sigmoid case learns its temperature and bias, whose gradient is the loss's own."""

@@ -231,6 +231,7 @@ def test_killed_three_sensor_bridge_run_resumes_identically(tiny3_dataset_dir, t
     np.testing.assert_array_equal(got[key], want[key], err_msg=key)
 
 
+@pytest.mark.slow
 def test_three_sensor_demo_trains_and_evaluates_every_pair(tiny3_dataset_dir, tmp_path):
   """The three-sensor chain at tiny size: train, then the K x K evaluation."""
   from cttp_jax import train  # pylint: disable=g-import-not-at-top

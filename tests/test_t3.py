@@ -313,6 +313,7 @@ def _fixed_batch_run(mode, num_steps=8):
 
 
 @pytest.mark.parametrize('mode', t3_pretrainer.MODES)
+@pytest.mark.slow
 def test_pretraining_lowers_the_loss(mode):
   pretrainer, params0, state, seen = _fixed_batch_run(mode)
   batch = {k: BATCH[k] for k in t3_pretrainer.batch_keys(pretrainer)}

@@ -31,6 +31,7 @@ def _config(data_dir, mode, **train_fields):
   return config
 
 
+@pytest.mark.slow
 def test_run_checkpoints_pose_statistics_and_backbone(tiny_dataset_dir, tmp_path):
   workdir = str(tmp_path / "pose")
   config = _config(tiny_dataset_dir, "pose", num_steps=4, checkpoint_every_steps=2,

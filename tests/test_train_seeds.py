@@ -22,6 +22,9 @@ from cttp_jax.configs import tiny
 from experiments import common
 from tests import kill_resume
 
+# Every test here trains seeds together (an option, off by default): the slow tier.
+pytestmark = pytest.mark.slow
+
 SEEDS = (42, 43)
 STEPS = 10
 REPO = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
