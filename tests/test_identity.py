@@ -35,6 +35,8 @@ def test_combined_variant_joins_the_confirmed_levers_fields():
   assert (name, batch, schedule) == ("combined", 128, "examples")
   assert dict(fields)["loss.ifm_epsilon"] == 0.1 and dict(fields)["data.sampler"]["name"] == \
       "pose_grouped"
+  # A lever that already holds the others' fields is the combination: nothing new to train.
+  assert identity.combined_variant(study, ["grouped_t0.1", "grouped_t0.1_own_encoders"]) is None
 
 
 def test_every_lever_is_off_in_the_paper_config():

@@ -110,13 +110,15 @@ def lever_effect(summaries, name: str, baseline: str, key: str = "unseen_grasps/
 def combined_variant(study, confirmed: Sequence[str]):
   """The variant with the fields of every confirmed lever together (a later one wins
   a shared field, such as two temperatures: main() lists them by rising effect), or
-  None with fewer than two."""
+  None with fewer than two, or when one of them already is that combination."""
   if len(confirmed) < 2:
     return None
   by_name = {v[0]: v for v in study.variants}
   fields = {}
   for name in confirmed:
     fields.update(dict(by_name[name][3]))
+  if any(dict(by_name[name][3]) == fields for name in confirmed):
+    return None
   return ("combined", study.batch, "examples", tuple(fields.items()))
 
 
