@@ -142,9 +142,16 @@ def main(argv=None) -> None:
   parser.add_argument("--only", help="comma-separated variants to screen (default: all)")
   parser.add_argument("--confirm", help="comma-separated levers to confirm (default: every lever "
                       "the screen found moving); the report lists the others as unconfirmed")
+  parser.add_argument("--data-axes", help="comma-separated sensitivity datasets for the data "
+                      "side (default: the preset's data_axes); the report covers these")
   args = parser.parse_args(argv)
   study = common.load_preset("identity", args.preset, "cttp-identity")
   study.reuse_stale = args.reuse_stale
+  if args.data_axes:
+    unknown = [a for a in args.data_axes.split(",") if a not in study.data_axes]
+    if unknown:
+      parser.error(f"--data-axes: {', '.join(unknown)} not among {', '.join(study.data_axes)}")
+    study.data_axes = tuple(args.data_axes.split(","))
   variants = [v for v in study.variants
               if v[0] == study.baseline or not args.only or v[0] in args.only.split(",")]
   start, started = time.perf_counter(), time.time()
