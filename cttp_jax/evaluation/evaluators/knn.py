@@ -13,8 +13,8 @@ from typing import Any, Mapping
 import numpy as np
 
 from cttp_jax.evaluation import metrics
-from data_prep import sensors as sensors_lib
 from cttp_jax.evaluation.evaluators import base
+from data_prep import sensors as sensors_lib
 
 RESULT_KEY = "knn"
 FIELDS = ("feature", "k")

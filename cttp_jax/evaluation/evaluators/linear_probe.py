@@ -13,8 +13,8 @@ import numpy as np
 
 from cttp_jax.evaluation import bootstrap
 from cttp_jax.evaluation import probes
-from data_prep import sensors as sensors_lib
 from cttp_jax.evaluation.evaluators import base
+from data_prep import sensors as sensors_lib
 
 RESULT_KEY = "classification"
 FIELDS = ("feature", "seed") + base.HEAD_FIELDS

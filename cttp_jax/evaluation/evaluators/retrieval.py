@@ -12,8 +12,8 @@ from typing import Any, Mapping, Sequence
 import numpy as np
 
 from cttp_jax.evaluation import metrics
-from data_prep import sensors as sensors_lib
 from cttp_jax.evaluation.evaluators import base
+from data_prep import sensors as sensors_lib
 
 RESULT_KEY = "retrieval"
 FIELDS = ("split", "gallery_size", "seed")
