@@ -216,8 +216,9 @@ def data_axes(study, by_name, reference, ds, workdir: str, run_dirs) -> dict[str
   "data"}}: the lever's effect on that data, and the data's effect on each variant
   (against the same variant on `ds`), both as lever_effect gives them."""
   baseline, lever = study.axis_variants
-  out = {ds.record()["config"] or "reference": {
-      "dataset": ds.record(), "train_pairs": ds.num_examples("train"), "per_run": reference,
+  record = ds.record()
+  out = {record["config"] or "reference": {
+      "dataset": record, "train_pairs": ds.num_examples("train"), "per_run": reference,
       "lever": lever_effect(reference, lever, baseline), "data": {}}}
   for preset in study.data_axes:
     axis_dir = os.path.join(workdir, "axes", preset)
@@ -257,7 +258,7 @@ def axes_report(axes, study, figure: str) -> str:
            "pose theta<=5 across | NT-Xent train | NT-Xent held-out | data effect (across) |",
            "|" + "---|" * 12]
   for preset, a in axes.items():
-    for n, runs in a["per_run"].items():
+    for n in a["per_run"]:
       effect = a["data"].get(n)
       cells = [_cell(a["per_run"], n, k, f) for k, f in (
           ("unseen_grasps/within", "{:.1f}"), ("unseen_grasps/across", "{:.1f}"),
