@@ -69,11 +69,12 @@ def test_tiny_identity_study_end_to_end(tiny_dataset_dir, tmp_path):
 
 @pytest.mark.slow
 def test_tiny_identity_data_side(tiny_dataset_dir, tmp_path):
-  """Stage 'axes': the baseline and the best lever on the reference data and on each
-  sensitivity dataset (tiny: twice the relief), built into WORKDIR/axes/<preset>."""
+  """Stage 'axes': the baseline and the best lever on the reference data (the screen's
+  seed) and on each sensitivity dataset (tiny: twice the relief) at --axis-seeds, built
+  into WORKDIR/axes/<preset>."""
   workdir = str(tmp_path / "identity")
   identity.main(["--preset", "tiny", "--workdir", workdir, "--data-dir", tiny_dataset_dir,
-                 "--only", "none"])
+                 "--only", "none", "--axis-seeds", "42,43"])
   with open(os.path.join(workdir, "identity_results.json")) as f:
     axes = json.load(f)["axes"]
   assert list(axes) == ["tiny", "tiny_relief2"]
@@ -82,12 +83,21 @@ def test_tiny_identity_data_side(tiny_dataset_dir, tmp_path):
   assert relief["dataset"]["dir"].startswith(os.path.join(workdir, "axes", "tiny_relief2"))
   assert set(relief["per_run"]) == {"authors", "grouped_t0.1"}
   assert set(relief["data"]) == {"authors", "grouped_t0.1"}
-  assert relief["lever"]["seeds"] == 1 and "verdict" in relief["lever"]
+  assert [r["seed"] for r in relief["per_run"]["grouped_t0.1"]] == [42, 43]
+  assert relief["lever"]["seeds"] == 2 and "verdict" in relief["lever"]
+  assert axes["tiny"]["lever"]["seeds"] == 1
   # Same grasps, other images: the relief changed the data, not the split.
   assert relief["train_pairs"] == axes["tiny"]["train_pairs"]
   text = open(os.path.join(workdir, "identity_report.md")).read()
   assert "## The data side" in text and "| tiny_relief2 | " in text
   assert os.path.getsize(os.path.join(workdir, "identity_axes.png")) > 1000
+
+
+@pytest.mark.parametrize("flag, value", [("--axis-seeds", "42,x"), ("--data-axes", "huge")])
+def test_bad_data_side_flags_are_named_before_any_work(flag, value, tmp_path, capsys):
+  with pytest.raises(SystemExit):
+    identity.main(["--preset", "tiny", "--workdir", str(tmp_path / "w"), flag, value])
+  assert flag in capsys.readouterr().err and not os.path.exists(tmp_path / "w")
 
 
 @pytest.mark.parametrize("name, variant", [("reference_low_temperature", "temperature_0.1"),

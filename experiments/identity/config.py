@@ -86,6 +86,9 @@ def get_config(arg=None):
   # The data side (stage 'axes'): the baseline and the best lever (docs/identity_report.md)
   # at screen_seeds on simulator sensitivity presets, cheapest first.
   c.axis_variants = ("authors", "grouped_t0.1")
+  # Seeds on the sensitivity datasets (the reference data's runs stay the screen's);
+  # --axis-seeds 42,43,44 confirms a data-side result.
+  c.axis_seeds = c.screen_seeds
   c.data_axes = (("tiny_relief2",) if c.preset == "tiny" else
                  ("large_relief0.5", "large_relief2", "large_pose0.5", "xlarge"))
   return c

@@ -15,7 +15,7 @@ in one resumable call:
            grasps moved by more than twice its standard error, at `seeds`;
   combine  the fields of every confirmed lever that raised it, together, at `seeds`;
   axes     the data side: `axis_variants` (the baseline and the best lever) at
-           `screen_seeds` on each simulator sensitivity preset of `data_axes`
+           `axis_seeds` (default: the screen's) on each simulator sensitivity preset of `data_axes`
            (data_prep/simulator/presets.py: more grasps, taller or lower relief,
            less diverse poses), each built into WORKDIR/axes/<preset>/data.
 
@@ -144,9 +144,16 @@ def main(argv=None) -> None:
                       "the screen found moving); the report lists the others as unconfirmed")
   parser.add_argument("--data-axes", help="comma-separated sensitivity datasets for the data "
                       "side (default: the preset's data_axes); the report covers these")
+  parser.add_argument("--axis-seeds", help="comma-separated seeds for the data side's "
+                      "sensitivity datasets (default: the preset's axis_seeds)")
   args = parser.parse_args(argv)
   study = common.load_preset("identity", args.preset, "cttp-identity")
   study.reuse_stale = args.reuse_stale
+  if args.axis_seeds:
+    try:
+      study.axis_seeds = tuple(int(s) for s in args.axis_seeds.split(","))
+    except ValueError:
+      parser.error(f"--axis-seeds: {args.axis_seeds!r} is not comma-separated integers")
   if args.data_axes:
     unknown = [a for a in args.data_axes.split(",") if a not in study.data_axes]
     if unknown:
@@ -210,7 +217,7 @@ def main(argv=None) -> None:
 
 
 def data_axes(study, by_name, reference, ds, workdir: str, run_dirs) -> dict[str, Any]:
-  """Stage 'axes': study.axis_variants at the screen's seeds on each sensitivity
+  """Stage 'axes': study.axis_variants at study.axis_seeds on each sensitivity
   dataset. `reference` holds those variants' screen runs on the study's own
   dataset `ds`. Returns {dataset: {"dataset", "train_pairs", "per_run", "lever",
   "data"}}: the lever's effect on that data, and the data's effect on each variant
@@ -225,11 +232,11 @@ def data_axes(study, by_name, reference, ds, workdir: str, run_dirs) -> dict[str
     axis_ds = common.ensure_dataset(None, axis_dir, preset)
     summaries, dirs = {}, {}
     for name in study.axis_variants:
-      _train(study, by_name[name], study.screen_seeds, axis_ds, axis_dir, summaries, dirs)
+      _train(study, by_name[name], study.axis_seeds, axis_ds, axis_dir, summaries, dirs)
       run_dirs[f"{preset}/{name}"] = dirs[name]
-      s = summaries[name][0]
-      print(f"[identity] axis {preset} {name}: across (unseen grasps) "
-            f"{s['unseen_grasps/across']:.1f}, within {s['unseen_grasps/within']:.1f}", flush=True)
+      for s in summaries[name]:
+        print(f"[identity] axis {preset} {name} seed {s['seed']}: across (unseen grasps) "
+              f"{s['unseen_grasps/across']:.1f}, within {s['unseen_grasps/within']:.1f}", flush=True)
     out[preset] = {
         "dataset": axis_ds.record(), "train_pairs": axis_ds.num_examples("train"),
         "per_run": summaries, "lever": lever_effect(summaries, lever, baseline),
@@ -249,11 +256,13 @@ def axes_report(axes, study, figure: str) -> str:
   """The data side's section of the report."""
   baseline, lever = study.axis_variants
   lines = ["## The data side: under which data conditions does CTTP carry the tool?", "",
-           f"`{baseline}` and `{lever}` at seed(s) {', '.join(map(str, study.screen_seeds))} on "
-           "simulator presets that each change one thing of the reference data "
-           "(data_prep/simulator/presets.py); the default simulator is not retuned. Unseen "
-           "grasps, linear probe on h, % [95% bootstrap interval over test grasps]. 'Data "
-           "effect': the variant on this data against itself on the reference data.", "",
+           f"`{baseline}` and `{lever}` at seed(s) {', '.join(map(str, study.axis_seeds))} on "
+           f"simulator presets (the reference data's runs: seed(s) "
+           f"{', '.join(map(str, study.screen_seeds))}) that each change one thing of the "
+           "reference data (data_prep/simulator/presets.py); the default simulator is not "
+           "retuned. Unseen grasps, linear probe on h, %: one seed, [its 95% bootstrap interval "
+           "over test grasps]; more, mean ± standard deviation [95% interval of the mean]. "
+           "'Data effect': the variant on this data against itself on the reference data.", "",
            "| data | train pairs | variant | within | across | B->B | G->G | R@1 | "
            "pose theta<=5 across | NT-Xent train | NT-Xent held-out | data effect (across) |",
            "|" + "---|" * 12]
