@@ -152,6 +152,23 @@ def add_seeds_together_flag(parser: argparse.ArgumentParser) -> None:
                            "(cttp_jax/train_seeds.py; default: the preset's seeds_together)")
 
 
+def add_train_config_flag(parser: argparse.ArgumentParser) -> None:
+  parser.add_argument("--train-config", help="the training config every run starts from: a "
+                      "name in cttp_jax/configs, optionally 'name:arg' (default: the preset's; "
+                      "e.g. reference_pose_grouped to test the paper's claims on the identity "
+                      "study's best label-free setting)")
+
+
+def apply_train_config_flag(parser: argparse.ArgumentParser, args, study) -> None:
+  """study.train_config = --train-config, checked before any work."""
+  if args.train_config:
+    try:
+      loader.config_path(args.train_config.partition(":")[0])
+    except loader.ConfigError as e:
+      parser.error(f"--train-config: {e}")
+    study.train_config = args.train_config
+
+
 def evaluate_run(run_dir: str, ds: dataset_lib.PairedDataset, config: ml_collections.ConfigDict,
                  name: str = "CTTP", bn_modes: Sequence[str] = (),
                  other_mode_evals: Sequence[str] | None = None,

@@ -3,6 +3,7 @@ maths."""
 
 from __future__ import annotations
 
+import argparse
 import json
 import os
 
@@ -79,6 +80,27 @@ def test_bad_sweep_arguments(tmp_path, capsys):
   assert "argument --preset: invalid choice: 'huge' (choose from" in capsys.readouterr().err
   with pytest.raises(SystemExit):
     batch_size_sweep.main(["--preset", "tiny", "--workdir", str(tmp_path), "--batch-sizes", "0,16"])
+  capsys.readouterr()
+  with pytest.raises(SystemExit):
+    batch_size_sweep.main(["--preset", "tiny", "--workdir", str(tmp_path / "w"),
+                           "--train-config", "nonesuch"])
+  err = capsys.readouterr().err
+  assert "--train-config: no config named 'nonesuch'" in err and "reference_pose_grouped" in err
+  assert not os.path.exists(tmp_path / "w")
+
+
+def test_train_config_flag_sweeps_another_setting():
+  """--train-config: every run of the sweep starts from that config (here the identity
+  study's pose-grouped batches), with the sweep's batch, seed and pairs on top."""
+  sweep = common.load_preset("sweep", "reference", "test")
+  parser = argparse.ArgumentParser()
+  common.add_train_config_flag(parser)
+  common.apply_train_config_flag(parser, parser.parse_args(["--train-config",
+                                                            "reference_pose_grouped"]), sweep)
+  config = batch_size_sweep.run_config(sweep, "/data", 32, 43, 4836)
+  assert (config.data.sampler.name, config.loss.temperature) == ("pose_grouped", 0.1)
+  assert (config.train.global_batch_size, config.seed, config.train.num_examples) == \
+      (32, 43, 48360)
 
 
 def _summaries(within, across, seeds=3, spread=1.0, halfwidth=2.0):

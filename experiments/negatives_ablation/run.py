@@ -135,8 +135,10 @@ def main(argv=None) -> None:
                       help="train nothing: report the runs trained to their end (the report "
                       "lists the others as not run)")
   common.add_seeds_together_flag(parser)
+  common.add_train_config_flag(parser)
   args = parser.parse_args(argv)
   ablation = common.load_preset("negatives_ablation", args.preset, "cttp-ablation")
+  common.apply_train_config_flag(parser, args, ablation)
   ablation.reuse_stale = args.reuse_stale
   if args.seeds_together is not None:
     ablation.seeds_together = args.seeds_together

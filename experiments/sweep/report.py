@@ -138,7 +138,8 @@ def markdown_report(summaries: Mapping[int, Sequence[Mapping[str, float]]], meta
               f"{meta['steps'][sizes[-1]]})")
   lines = [f"# CTTP batch-size sweep ({meta['preset']} preset)", "",
            *([common.provenance_markdown(meta["provenance"]), ""] if "provenance" in meta else []),
-           f"Dataset: `{meta['dataset']}` ({meta['source']} data). {length}; "
+           f"Dataset: `{meta['dataset']}` ({meta['source']} data); training config "
+           f"`{meta.get('train_config', meta['preset'])}`. {length}; "
            f"{seeds} seed(s) per batch size ({', '.join(str(s) for s in meta['seeds'])}); "
            f"linear probe on h with lr {meta['probe']['learning_rate']}, "
            f"{meta['probe']['epochs']} epochs, batch {meta['probe']['batch_size']}.", "",

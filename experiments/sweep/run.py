@@ -120,9 +120,11 @@ def main(argv=None) -> None:
                       help="scale the learning rate with batch / reference batch: none (the "
                            "authors', default), sqrt or linear")
   common.add_seeds_together_flag(parser)
+  common.add_train_config_flag(parser)
   common.add_jobs_flag(parser)
   args = parser.parse_args(argv)
   sweep = common.load_preset("sweep", args.preset, "cttp-sweep")
+  common.apply_train_config_flag(parser, args, sweep)
   if args.schedule:
     sweep.schedule = args.schedule
   if args.lr_scaling:
@@ -213,7 +215,7 @@ def _sweep(args, sweep, timer: timing.PhaseTimer) -> None:
   if curves:
     plots["Learning curves per batch size"] = curves
   probe = common.training_config(sweep.train_config).evals.linear_probe
-  meta = {"preset": sweep.preset, "dataset": ds.directory,
+  meta = {"preset": sweep.preset, "train_config": sweep.train_config, "dataset": ds.directory,
           "source": ds.metadata.get("source", "real"),
           "examples_per_run": examples_per_run(sweep, num_train), "steps": steps,
           "schedule": sweep.schedule, "reference_batch": sweep.reference_batch,
