@@ -91,6 +91,9 @@ def test_tiny_identity_data_side(tiny_dataset_dir, tmp_path):
   text = open(os.path.join(workdir, "identity_report.md")).read()
   assert "## The data side" in text and "| tiny_relief2 | " in text
   assert os.path.getsize(os.path.join(workdir, "identity_axes.png")) > 1000
+  # The tiny config logs no learning curves (no train_evals), so the report links none.
+  assert "learning curves of the data side" not in text
+  assert not os.path.exists(os.path.join(workdir, "identity_axes_curves.png"))
 
 
 @pytest.mark.parametrize("flag, value", [("--axis-seeds", "42,x"), ("--data-axes", "huge")])

@@ -211,7 +211,13 @@ def main(argv=None) -> None:
       "confirm": confirm, "axes": axes})
   report = markdown_report(summaries, screen, confirm, meta, head, figure)
   if axes:
-    report += axes_report(axes, study, plot_axes(axes, os.path.join(workdir, "identity_axes.png")))
+    curves = reports.plot_learning_curves(
+        {**{f"reference/{n}": run_dirs[n] for n in study.axis_variants},
+         **{key: dirs for key, dirs in run_dirs.items() if "/" in key}},
+        os.path.join(workdir, "identity_axes_curves.png"), batch_size=study.batch,
+        title="Identity, the data side: learning curves")
+    report += axes_report(axes, study, plot_axes(axes, os.path.join(workdir, "identity_axes.png")),
+                          curves)
   io_util.write_text_atomic(os.path.join(workdir, "identity_report.md"), report)
   print(f"[identity] wrote {workdir}/identity_report.md in {time.perf_counter() - start:.0f} s")
 
@@ -252,7 +258,7 @@ def plot_axes(axes, path: str) -> str:
                                      "Identity, the data side: linear probe on h")
 
 
-def axes_report(axes, study, figure: str) -> str:
+def axes_report(axes, study, figure: str, curves: str | None = None) -> str:
   """The data side's section of the report."""
   baseline, lever = study.axis_variants
   lines = ["## The data side: under which data conditions does CTTP carry the tool?", "",
@@ -278,8 +284,13 @@ def axes_report(axes, study, figure: str) -> str:
                      f"{effect['verdict']}" if effect else "reference")
       lines.append(f"| {preset} | {a['train_pairs']} | {n} | " + " | ".join(cells)
                    + f" | {effect_text} |")
-  lines += ["", f"![the data side]({os.path.basename(figure)})", "",
-            f"**`{lever}` against `{baseline}` (across, unseen grasps) on each dataset:**"]
+  lines += ["", f"![the data side]({os.path.basename(figure)})", ""]
+  if curves:  # Whether each run had converged: k-NN tool accuracy on validation grasps.
+    lines += ["Learning curves (k-NN tool accuracy within and across sensors, retrieval and "
+              "mixing on validation grasps while training; "
+              "per sensitivity dataset and variant):", "",
+              f"![learning curves of the data side]({os.path.basename(curves)})", ""]
+  lines += [f"**`{lever}` against `{baseline}` (across, unseen grasps) on each dataset:**"]
   for preset, a in axes.items():
     e = a["lever"]
     lines.append(f"- {preset}: {e['difference']:+.1f} points (standard error "
