@@ -23,6 +23,18 @@ standard error 4.4: raised); cross-sensor pose (theta within 5 degrees) 85.8 % a
 91.4 %, and retrieval R@1 33 % against 45 %: the price of ignoring the pose. The issue's
 targets (60 % across, 80 % within) are not reached: the training pairs are memorised
 (NT-Xent 1.0 on train against 2.9 held out).
+
+At the real data's number of grasps it works (docs/identity_scale_report.md, 3 seeds;
+about 16 min of training per run on 2 cores):
+
+  cttp-data build synthetic --config xlarge --data-dir data_xlarge
+  cttp-train --config cttp_jax/configs/reference_pose_grouped.py \
+      --data-dir data_xlarge/synthetic_touch/xlarge/2.0.0 --workdir runs/xlarge_grouped
+  cttp-eval --workdir runs/xlarge_grouped
+
+Expected on unseen grasps: 90.4 +- 3.4 % across sensors and 94.6 +- 2.2 % within
+(the authors' settings on the same data: 26.0 / 47.0), cross-sensor pose 97.1 %
+(authors 98.0), retrieval R@1 86 %, NT-Xent 0.43 on train against 0.59 held out.
 """
 
 import ml_collections
