@@ -24,6 +24,18 @@ standard error 4.4: raised); cross-sensor pose (theta within 5 degrees) 85.8 % a
 targets (60 % across, 80 % within) are not reached: the training pairs are memorised
 (NT-Xent 1.0 on train against 2.9 held out).
 
+At batch 32 it reaches the across target at this scale (docs/sweep_grouped_report.md,
+3 seeds; 10 epochs: 1,510 steps here, 1,511 in the sweep; 9.7 min of training per run
+on 2 cores shared with another run):
+
+  cttp-train --config cttp_jax/configs/reference_pose_grouped.py:batch_size=32 \
+      --data-dir data_large/synthetic_touch/large/2.0.0 --workdir runs/ref_grouped_bs32
+
+Expected on unseen grasps: 69.2 +- 12.1 % across and 77.1 +- 7.3 % within (mean +- std
+over seeds 42-44; 57.2, 81.4, 69.0 across), cross-sensor pose (theta within 5 degrees)
+81.9 %; the learning curves are still rising after the 10 epochs. It is the batch, not
+the steps: 40 epochs at batch 128 (1,511 steps) give 38.7 % across (seed 42).
+
 At the real data's number of grasps it works (docs/identity_scale_report.md, 3 seeds;
 about 16 min of training per run on 2 cores):
 
