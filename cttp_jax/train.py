@@ -69,13 +69,14 @@ def run_parts(config: ml_collections.ConfigDict, ds: dataset_lib.PairedDataset, 
 
 
 def start_run(config: ml_collections.ConfigDict, ds: dataset_lib.PairedDataset,
-              workdir: str) -> Any:
-  """Creates `workdir` with its preprocessing record; returns the run's data iterator."""
+              workdir: str, keys: tuple[str, ...] = ()) -> Any:
+  """Creates `workdir` with its preprocessing record; returns the run's data iterator,
+  whose batches hold the fields `keys` only (the step's; empty: all)."""
   os.makedirs(workdir, exist_ok=True)
   if jax.process_index() == 0:  # What raw frames need to be embedded (cttp_jax/inference.py).
     io_util.write_json_atomic(os.path.join(workdir, preprocess_lib.RUN_FILE),
                               pipeline.describe_preprocessing(ds, config.data.image_size))
-  inputs = train_config.input_config(config)
+  inputs = train_config.input_config(config, keys)
   return iter(pipeline.train_dataset(ds, config.data.train_split, inputs))
 
 
@@ -97,7 +98,7 @@ def _train_locked(config, ds, workdir, eval_hook) -> dict[str, Any]:
   steps, model, tx, step, keys = run_parts(config, ds, mesh)
   if eval_hook is None and periodic.enabled(config):
     eval_hook = periodic.periodic_evals(config, ds, model, steps)
-  data_iter = start_run(config, ds, workdir)
+  data_iter = start_run(config, ds, workdir, keys)
   result = training_loop.run(
       config, workdir, init_state=lambda: train_state.init_state(model, tx, config),
       step_fn=train_step.cached_step(config, step, mesh, training_loop.jit_step),

@@ -72,9 +72,12 @@ def supervised_sensors(config: ml_collections.ConfigDict, ds: dataset_lib.Paired
   return sensors
 
 
-def input_config(config: ml_collections.ConfigDict) -> pipeline.InputConfig:
+def input_config(config: ml_collections.ConfigDict, fields: Sequence[str] = ()
+                 ) -> pipeline.InputConfig:
+  """The input pipeline's settings; `fields`: the example fields the batches keep
+  (the step's batch_keys; empty: all)."""
   d = config.data
-  return pipeline.InputConfig(image_size=d.image_size,
+  return pipeline.InputConfig(image_size=d.image_size, fields=tuple(fields),
                               global_batch_size=config.train.global_batch_size,
                               seed=config.seed, augment=d.augment, cache=d.cache,
                               cache_dtype=d.get("cache_dtype", "float32"),

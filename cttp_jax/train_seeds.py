@@ -264,7 +264,7 @@ def _train_locked(configs, ds, workdirs) -> list[dict[str, Any]]:
   steps, model, tx, step, keys = train.run_parts(configs[0], ds, mesh)
   hooks = [periodic.periodic_evals(c, ds, model, steps) if periodic.enabled(c) else None
            for c in configs]
-  data_iters = [train.start_run(c, ds, w) for c, w in zip(configs, workdirs)]
+  data_iters = [train.start_run(c, ds, w, keys) for c, w in zip(configs, workdirs)]
   step_fn = train_step.cached_step(configs[0], step, mesh, jit_seeds_step)
   results = run_seeds(
       configs, workdirs, init_states=[lambda c=c: train_state.init_state(model, tx, c) for c in configs],

@@ -11,7 +11,7 @@ import argparse
 import os
 import sys
 import time
-from typing import Any, Sequence
+from typing import Any, Mapping, Sequence
 
 import ml_collections
 
@@ -24,6 +24,7 @@ from cttp_jax import train_seeds
 from cttp_jax.configs import loader
 from cttp_jax.data import dataset as dataset_lib
 from cttp_jax.evaluation import evaluate
+from cttp_jax.evaluation.bn_stats import available_modes, bn_stats_mode
 from cttp_jax.evaluation import features as features_lib
 from cttp_jax.evaluation import registry
 from cttp_jax.evaluation.evaluators import tsne as tsne_evaluator
@@ -169,31 +170,53 @@ def apply_train_config_flag(parser: argparse.ArgumentParser, args, study) -> Non
     study.train_config = args.train_config
 
 
+# Where a run's evaluation lives under its directory, per held-out set (base.HELDOUT).
+EVAL_DIRS = {"test": "eval", "val": "eval_val"}
+
+
 def evaluate_run(run_dir: str, ds: dataset_lib.PairedDataset, config: ml_collections.ConfigDict,
                  name: str = "CTTP", bn_modes: Sequence[str] = (),
                  other_mode_evals: Sequence[str] | None = None,
-                 evals: Sequence[str] | None = None) -> dict[str, dict[str, Any]]:
+                 evals: Sequence[str] | None = None,
+                 heldout: str = "test") -> dict[str, dict[str, Any]]:
   """{variant: results} of the run trained with `config`, computed once (features are
   cached too): its config.evals but the t-SNE (the experiments draw their own grid)
   under its own BatchNorm statistics, and under each other mode of `bn_modes` the
   evaluators `other_mode_evals` (evaluate.evaluate_bn_modes). The first entry is the
-  run's own mode. `evals` names a subset of config.evals to run instead."""
-  out = os.path.join(run_dir, "eval")
+  run's own mode. `evals` names a subset of config.evals to run instead. `heldout`
+  'val' evaluates on validation data only (base.VALIDATION_SPLITS), into run_dir/eval_val,
+  for choosing settings; 'test' (the final figures) into run_dir/eval."""
+  out = os.path.join(run_dir, EVAL_DIRS[heldout])
   with timing.phase("load run"):
     encoder = inference.load_run(run_dir)
   path = os.path.join(out, "results.json")
   selected = registry.select(config.evals, evals, exclude=("tsne",))
   wanted = {registry.get_evaluator(n).RESULT_KEY for n in selected}
-  if os.path.exists(path):  # Reused when of this step and holding every evaluator asked
-    cached = evaluate.load_results(out)  # for (in its own mode: others run a subset).
+  modes = {bn_stats_mode(encoder)} | {m for m in bn_modes if m in available_modes(encoder)}
+  if os.path.exists(path):  # Reused when of this step and holding every evaluator and
+    cached = evaluate.load_results(out)  # mode asked for (in its own mode: others run a subset).
     if (cached and all(r.get("encoder", {}).get("step") == encoder.step for r in cached.values())
-        and wanted <= set(next(iter(cached.values())))):
+        and wanted <= set(next(iter(cached.values())))
+        and modes <= {r.get("bn_stats") for r in cached.values()}):
       return cached
   results = evaluate.evaluate_bn_modes(encoder, ds, out, selected, bn_modes, name=name,
                                        batch_size=config.eval_batch_size,
-                                       other_mode_evals=other_mode_evals)
+                                       other_mode_evals=other_mode_evals, heldout=heldout)
   evaluate.write_report(results, out)
   return results
+
+
+def variants_summary(variants: Mapping[str, Mapping[str, Any]]) -> dict[str, float]:
+  """One run's flat figures (registry.summarise) from evaluate_run's {variant: results}:
+  its own BatchNorm statistics' unprefixed, every other mode's prefixed by the mode
+  (`shared/unseen_grasps/within`)."""
+  own = next(iter(variants.values()))
+  summary = registry.summarise(own)
+  for variant in variants.values():
+    if variant["bn_stats"] != own["bn_stats"]:
+      summary.update({f"{variant['bn_stats']}/{k}": v
+                      for k, v in registry.summarise(variant).items()})
+  return summary
 
 
 def report_provenance(run_dirs, started: float, ds: dataset_lib.PairedDataset | None = None

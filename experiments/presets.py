@@ -7,6 +7,9 @@ its training config.
          simulated dataset, cttp_jax/configs/reference.py; the sweep took 44 min (and
          29 min more for --schedule steps) on the 2-core Xeon on 2026-12-15
          (docs/sweep_reference_report.md).
+  xlarge: the reference scale with the real data's number of grasps (the `xlarge`
+         simulated dataset, 19,350 train pairs; cttp_jax/configs/reference.py):
+         about 16 minutes a run at batch 128 on 2 cores.
   paper: the authors' settings (cttp_jax/configs/paper.py) on the full simulated
          or the real dataset, for a GPU.
 """
@@ -18,7 +21,7 @@ from cttp_jax.configs import loader
 # preset -> (synthetic_touch config built when no --data-dir is given,
 #            training config: a name in cttp_jax/configs, optionally ":arg").
 PRESETS = {"demo": ("demo", "demo"), "tiny": ("tiny", "tiny"), "paper": ("full", "paper"),
-           "reference": ("large", "reference")}
+           "reference": ("large", "reference"), "xlarge": ("xlarge", "reference")}
 
 
 def preset_config(arg: str | None) -> ml_collections.ConfigDict:

@@ -47,23 +47,51 @@ def test_every_lever_is_off_in_the_paper_config():
       (0.0, 0.0, 0.0)
 
 
+def test_choices_are_made_on_other_seeds_than_the_figures():
+  """The screen, the confirmation and the final figures use three disjoint sets of
+  seeds, and only the final stage reads a test split."""
+  for preset in ("reference", "xlarge", "demo", "tiny"):
+    study = common.load_preset("identity", preset, "test")
+    screen, confirm, final = (set(study[k]) for k in ("screen_seeds", "seeds", "final_seeds"))
+    assert not (screen & confirm) and not (final & (screen | confirm)), preset
+    assert study.bn_modes == ("shared",)
+    assert dict(study.variants[0][3])["data.sampler"]["name"] == "authors"
+  assert {s: h for s, h in identity.STAGE_HELDOUT.items() if h == "test"} == {"final": "test"}
+
+
 @pytest.mark.slow
 def test_tiny_identity_study_end_to_end(tiny_dataset_dir, tmp_path):
+  """Screen on validation data, then the named variant's final figures on the test
+  splits at fresh seeds; both BatchNorm modes; the golden figures."""
   workdir = str(tmp_path / "identity")
   identity.main(["--preset", "tiny", "--workdir", workdir, "--data-dir", tiny_dataset_dir,
-                 "--only", "pose_grouped,hard_negatives", "--stage", "screen"])
+                 "--only", "pose_grouped,hard_negatives", "--stage", "final",
+                 "--final", "pose_grouped"])
   with open(os.path.join(workdir, "identity_results.json")) as f:
     found = json.load(f)
-  assert set(found["per_run"]) == {"authors", "pose_grouped", "hard_negatives"}
-  run = found["per_run"]["pose_grouped"][0]
+  per_run = found["per_run"]
+  assert set(per_run["screen"]) == {"authors", "pose_grouped", "hard_negatives"}
+  assert set(per_run["final"]) == {"authors", "pose_grouped"}
+  assert [r["seed"] for r in per_run["final"]["pose_grouped"]] == [44]
+  run = per_run["screen"]["pose_grouped"][0]
   for key in ("unseen_grasps/B->G", "unseen_grasps/pose_theta5_across", "heldout_loss",
-              "train_loss_eval", "final_train_loss", "partners/same_tool"):
+              "train_loss_eval", "final_train_loss", "partners/same_tool",
+              "shared/unseen_grasps/across"):
     assert key in run, key
   assert set(found["screen"]) == {"pose_grouped", "hard_negatives"}
+  assert set(found["final"]) == {"pose_grouped"}
+  runs = found["meta"]["runs"]
+  for screened in runs["screen"]["pose_grouped"]:  # Chosen on validation: no test split read.
+    assert os.path.exists(os.path.join(screened, "eval_val", "results.json"))
+    assert not os.path.exists(os.path.join(screened, "eval"))
+  for final in runs["final"]["pose_grouped"]:
+    results = json.load(open(os.path.join(final, "eval", "results.json")))
+    assert {r["inputs"]["heldout"] for r in results.values()} == {"test"}
   golden.check("tiny_identity", golden.figures(
-      found["per_run"], [d for dirs in found["meta"]["runs"].values() for d in dirs]))
+      per_run, [d for stage in runs.values() for dirs in stage.values() for d in dirs]))
   text = open(os.path.join(workdir, "identity_report.md")).read()
   assert "How this was made" in text and "## Verdicts" in text
+  assert "## Final figures (test splits" in text and "shared: grasps across" in text
   assert os.path.getsize(os.path.join(workdir, "identity_across.png")) > 1000
 
 

@@ -53,13 +53,99 @@ def test_pose_grouped_batches_hold_groups_of_different_tools_at_one_pose():
       2 * _beside_another_tool(labels, random_order, batch)
 
 
-def test_groups_never_repeat_a_tool_and_respect_the_size():
+def test_groups_hold_one_pose_bin_and_respect_the_size():
   labels = _labels()
   rng = np.random.default_rng(0)
-  members = np.arange(len(labels["tool"]))
-  for group in samplers._deal_groups(members, labels["tool"], 3, rng):  # pylint: disable=protected-access
-    tools = labels["tool"][group]
-    assert len(group) <= 3 and len(set(tools.tolist())) == len(group)
+  bins = samplers.pose_bins(labels, GROUPED)
+  members = np.flatnonzero(bins == bins[0])
+  groups = samplers._deal_groups(members, 3, rng)  # pylint: disable=protected-access
+  assert sorted(np.concatenate(groups).tolist()) == sorted(members.tolist())  # Each pair once.
+  assert all(len(g) <= 3 for g in groups) and sum(len(g) == 1 for g in groups) <= 1
+
+
+def _tool_reading_deal(members, tools, size, rng):
+  """The sampler's grouping before it was made tool-blind (it dealt each bin into
+  groups of distinct tools), kept here as the reference for grid-pose data."""
+  by_tool = {}
+  for i in rng.permutation(members):
+    by_tool.setdefault(int(tools[i]), []).append(int(i))
+  groups = []
+  while True:
+    alive = [t for t in by_tool if by_tool[t]]
+    if len(alive) < 2:
+      break
+    chosen = rng.permutation(np.asarray(alive))[:size]
+    groups.append(np.asarray([by_tool[int(t)].pop() for t in chosen]))
+  return groups + [np.asarray([i]) for t in by_tool for i in by_tool[t]]
+
+
+def _grid_labels(tools=9, positions=4, angles=7):
+  """The simulator's design: every tool at every commanded pose, both fingers."""
+  rows = [(t, f, g) for t in range(tools) for g in range(positions * angles) for f in (0, 1)]
+  tool, finger, grasp = (np.asarray(c) for c in zip(*rows))
+  pose = np.stack([(grasp // angles) * 2.5 - 5.0, np.zeros(len(grasp)),
+                   (grasp % angles) * 3.0 - 9.0], axis=1)
+  return {"tool": tool, "finger": finger, "grasp_id": grasp, "pose": pose}
+
+
+def test_tool_blind_grouping_equals_the_tool_reading_one_on_grid_poses(monkeypatch):
+  """On the simulator's grid a bin holds one pair per tool, so the tool-blind sampler
+  gives exactly the batches of the old, tool-reading one (the runs and goldens made
+  with it stand); it is handed the sampler's labels only, without the tool."""
+  labels = _grid_labels()
+  blind = {k: labels[k] for k in samplers.LABELS}
+  sampler = samplers.SamplerConfig(name="pose_grouped", group_size=8, mix=0.25)
+  new = [samplers.epoch_order(blind, 32, sampler, seed=s, epoch=e) for s, e in ((42, 0), (43, 3))]
+  monkeypatch.setattr(samplers, "_deal_groups",
+                      lambda members, size, rng: _tool_reading_deal(members, labels["tool"], size, rng))
+  old = [samplers.epoch_order(blind, 32, sampler, seed=s, epoch=e) for s, e in ((42, 0), (43, 3))]
+  for a, b in zip(new, old):
+    np.testing.assert_array_equal(a, b)
+
+
+def test_measured_poses_group_like_poses_or_fail_naming_the_split():
+  """Poses with noise (measured, not commanded) still bin with their neighbours; poses
+  that never repeat at this width fail before training, naming the split, the bins and
+  a width that would group them."""
+  labels = _grid_labels()
+  rng = np.random.default_rng(0)
+  noisy = dict(labels, pose=labels["pose"] + rng.normal(0, 0.1, labels["pose"].shape))
+  sampler = samplers.SamplerConfig(name="pose_grouped", group_size=8, mix=0.0)
+  samplers.check_groupable(noisy, sampler, 32, "DATA split 'train'")
+  order = samplers.epoch_order(noisy, 32, sampler, seed=0, epoch=0)
+  widths = np.asarray([sampler.bin_y_mm, sampler.bin_z_mm, sampler.bin_theta_deg])
+  bins = samplers.pose_bins(noisy, sampler)
+  # Whole groups share a bin: consecutive pairs of one bin sit in the same batch, and a
+  # bin spans less than one width on each axis.
+  for b in order.reshape(-1, 32):
+    for key in np.unique(bins[b]):
+      members = b[bins[b] == key]
+      assert np.all(np.ptp(noisy["pose"][members], axis=0) < widths)
+  scattered = dict(labels, pose=rng.uniform(-30, 30, labels["pose"].shape))
+  with pytest.raises(samplers.SamplerError,
+                     match=r"DATA split 'train'.*pose bins.*share a bin.*bins \d+x as wide"):
+    samplers.check_groupable(scattered, sampler, 32, "DATA split 'train'")
+
+
+def test_authors_sampler_runs_the_six_loaders_in_turn():
+  """Written out: the loaders are (finger, grasp index mod 3), right finger first; each
+  loader's batches come together, shuffled, its last partial batch dropped."""
+  labels = _grid_labels()
+  blind = {k: labels[k] for k in samplers.LABELS}
+  batch = 16
+  order = samplers.epoch_order(blind, batch, samplers.SamplerConfig(name="authors"), 0, 0)
+  loaders = [(f, t) for f in (0, 1) for t in range(3)]
+  sizes = {(f, t): int(np.sum((labels["finger"] == f) & (labels["grasp_id"] % 3 == t)))
+           for f, t in loaders}
+  want = [(f, t) for f, t in loaders for _ in range(sizes[f, t] // batch)]
+  got = [(int(labels["finger"][b[0]]), int(labels["grasp_id"][b[0]] % 3))
+         for b in order.reshape(-1, batch)]
+  assert got == want
+  for b, (f, t) in zip(order.reshape(-1, batch), got):
+    assert set(labels["finger"][b].tolist()) == {f} and set((labels["grasp_id"][b] % 3).tolist()) == {t}
+  assert len(set(order.tolist())) == len(order)
+  again = samplers.epoch_order(blind, batch, samplers.SamplerConfig(name="authors"), 0, 1)
+  assert not np.array_equal(order, again)  # Reshuffled every epoch.
 
 
 def test_orders_are_deterministic_per_seed_and_epoch():
@@ -97,13 +183,15 @@ def test_bad_sampler_settings_and_ungroupable_data_name_the_numbers():
     samplers.SamplerConfig.from_config({"name": "pose_grouped", "mix": 1.0})
   with pytest.raises(samplers.SamplerError, match="unknown keys"):
     samplers.SamplerConfig.from_config({"name": "pose_grouped", "group": 4})
-  one_tool = dict(_labels(n=50), tool=np.zeros(50, int))
+  unique = dict(_labels(n=50), pose=np.stack([np.arange(50.0) * 7] * 3, axis=1))
   with pytest.raises(samplers.SamplerError, match=r"DATA split 'train'.*0% of the 50 pairs"):
-    samplers.check_groupable(one_tool, GROUPED, 16, "DATA split 'train'")
+    samplers.check_groupable(unique, GROUPED, 16, "DATA split 'train'")
   with pytest.raises(samplers.SamplerError, match="needs a pose label"):
-    samplers.check_groupable({"tool": np.zeros(5)}, GROUPED, 4, "DATA")
+    samplers.check_groupable({"finger": np.zeros(5)}, GROUPED, 4, "DATA")
   with pytest.raises(samplers.SamplerError, match="one finger"):
     samplers.check_groupable(_labels(n=20), samplers.SamplerConfig(name="one_finger"), 64, "DATA")
+  with pytest.raises(samplers.SamplerError, match=r"one third of the grasps.*\[\d+, \d+"):
+    samplers.check_groupable(_labels(n=60), samplers.SamplerConfig(name="authors"), 16, "DATA")
 
 
 def test_view_transform_matches_a_rotation_written_out():
@@ -162,3 +250,40 @@ def test_grouped_pipeline_resumes_exactly(tiny_dataset_dir):
   for a, b in zip(want, [next(again) for _ in range(2)]):
     for key in ("bubble", "gelslim", "tool", "pose"):
       np.testing.assert_array_equal(a[key], b[key])
+
+
+@pytest.mark.parametrize("sampler", ["pose_grouped", "authors", "random"])
+def test_pretraining_runs_with_no_tool_label_anywhere(tiny_dataset_dir, tmp_path, monkeypatch,
+                                                      sampler):
+  """Label-free, shown: every preprocessed example loses its tool label, so any read of
+  it in the sampler, the pipeline or the step would fail; the run trains all the same,
+  and its batches hold only the step's fields."""
+  from cttp_jax import train  # pylint: disable=g-import-not-at-top
+  from cttp_jax.configs import tiny  # pylint: disable=g-import-not-at-top
+  pipeline._cached_split.cache_clear()  # pylint: disable=protected-access
+  real_map = preprocess.Preprocess.map
+
+  def without_tool(self, example):
+    out = real_map(self, example)
+    del out["tool"]
+    return out
+
+  monkeypatch.setattr(preprocess.Preprocess, "map", without_tool)
+  config = tiny.get_config("num_examples=48")
+  config.data.dir = tiny_dataset_dir
+  config.data.sampler = dict(config.data.sampler, name=sampler, bin_y_mm=20.0, bin_z_mm=20.0,
+                             bin_theta_deg=10.0)
+  try:
+    summary = train.train(config, str(tmp_path / "run"))
+    assert summary["steps"] == 3 and np.isfinite(summary["final_loss"])
+  finally:
+    pipeline._cached_split.cache_clear()  # pylint: disable=protected-access
+
+
+def test_training_batches_keep_only_the_steps_fields(tiny_dataset_dir):
+  from cttp_jax.data import dataset as dataset_lib  # pylint: disable=g-import-not-at-top
+  ds = dataset_lib.open_dataset(tiny_dataset_dir)
+  config = pipeline.InputConfig(image_size=16, global_batch_size=16, fields=("bubble", "gelslim"),
+                                sampler=samplers.SamplerConfig(name="authors"))
+  batch = next(iter(pipeline.train_dataset(ds, "train", config)))
+  assert set(batch) == {"bubble", "gelslim"} and batch["bubble"].shape[0] == 16

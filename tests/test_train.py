@@ -25,6 +25,7 @@ from cttp_jax import training_loop
 from cttp_jax.configs import demo
 from cttp_jax.configs import paper
 from cttp_jax.configs import tiny
+from cttp_jax.evaluation.evaluators import base
 from tests import kill_resume
 
 SCRIPTS = os.path.join(os.path.dirname(__file__), "scripts")
@@ -314,7 +315,7 @@ def test_train_evals_read_validation_grasps(tiny_dataset_dir):
   config = _tiny_config(tiny_dataset_dir)
   evals = registry.select(config.evals, ("retrieval",))  # Reads unseen_grasps_test only.
   split_map = dict(config.train_evals.split_map)
-  assert split_map == {"unseen_grasps_test": "unseen_grasps_val"}
+  assert split_map == base.VALIDATION_SPLITS  # No test split is read during training.
   registry.run_evals(Recorder(), ds, evals, batch_size=32, split_map=split_map)
   val = pipeline.preprocessed_split(ds, "unseen_grasps_val", 16)
   test = pipeline.preprocessed_split(ds, "unseen_grasps_test", 16)
@@ -322,7 +323,57 @@ def test_train_evals_read_validation_grasps(tiny_dataset_dir):
   np.testing.assert_array_equal(seen[0], np.stack([val[i]["bubble"] for i in range(len(val))]))
   assert not np.array_equal(seen[0][0], test[0]["bubble"])
   with pytest.raises(ValueError, match="never cached"):
-    registry.run_evals(Recorder(), ds, evals, cache_dir="/tmp/x", split_map=split_map)
+    registry.run_evals(Recorder(), ds, evals, cache_dir="/tmp/x", max_examples=8)
+
+
+def test_validation_view_splits_unseen_tools_val_by_grasp(tiny_dataset_dir, tmp_path):
+  """Under base.VALIDATION_SPLITS the unseen-tools heads train on one half of
+  unseen_tools_val's grasps and are tested on the other: the halves partition its
+  rows, share no grasp, keep both fingers of a grasp together, and no test split is
+  embedded (cached or not)."""
+  from cttp_jax.data import dataset as dataset_lib
+  from cttp_jax.evaluation import features as features_lib
+  from cttp_jax.evaluation import registry
+  ds = dataset_lib.open_dataset(tiny_dataset_dir)
+  got = {}
+
+  def record(features, config, context):
+    del config, context
+    got.update(features)
+    return {"classification": {}}
+
+  class Pixels:
+    image_size = 16
+
+    def identity(self):
+      return {"name": "pixels"}
+
+    def embed(self, images, sensor, batch_size):
+      del sensor, batch_size
+      flat = images.reshape(len(images), -1)[:, :8]
+      return flat, flat
+
+  config = _tiny_config(tiny_dataset_dir)
+  evals = registry.select(config.evals, ("linear_probe",))
+  embedded = []
+  real_compute = features_lib.compute_features
+  with pytest.MonkeyPatch.context() as mp:
+    mp.setattr(registry.linear_probe, "evaluate", record)
+    mp.setattr(features_lib, "compute_features",
+               lambda enc, ds_, split, *a, **k: embedded.append(split) or real_compute(enc, ds_, split, *a, **k))
+    registry.run_evals(Pixels(), ds, evals, batch_size=32, cache_dir=str(tmp_path / "cache"),
+                       split_map=base.VALIDATION_SPLITS)
+  assert sorted(set(embedded)) == ["train", "unseen_grasps_val", "unseen_tools_val"]
+  a, b = got["unseen_tools_val"]["bubble"], got["unseen_tools_test"]["bubble"]
+  grasps = lambda f: {(int(t), int(g)) for t, g in zip(f["tool"], f["grasp_id"])}
+  assert not grasps(a) & grasps(b)
+  assert len(a["tool"]) + len(b["tool"]) == ds.num_examples("unseen_tools_val")
+  assert abs(len(grasps(a)) - len(grasps(b))) <= 1
+  for half in (a, b):  # Both fingers of each grasp.
+    _, counts = np.unique(np.stack([half["tool"], half["grasp_id"]], 1), axis=0, return_counts=True)
+    assert set(counts.tolist()) == {2}
+  with pytest.raises(ValueError, match="a half is one of a, b"):
+    features_lib.parse_source("unseen_tools_val:c")
 
 
 def test_supervised_step_is_cross_entropy_of_the_named_sensor(tiny_dataset_dir):

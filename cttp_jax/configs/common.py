@@ -19,10 +19,13 @@ SAMPLER_DEFAULTS = {"name": "random", "group_size": 8, "mix": 0.0, "bin_y_mm": 1
                     "bin_z_mm": 1.0, "bin_theta_deg": 1.0}
 VIEW_AUGMENT_DEFAULTS = {"shift": 0.0, "rotate_deg": 0.0, "scale": 0.0}
 # Pose-conditioned negatives as the identity study runs them: groups of up to 8 pairs
-# of different tools at one pose (bins finer than the simulator's grid: theta in
-# 3-degree steps, y and z in 5 mm), a quarter of the pairs in ordinary random batches
-# so that pose is still learnt.
+# at one pose bin (1 degree, 1 mm: finer than the simulator's grid, whose theta steps
+# are 3 degrees and y, z steps 3.33 mm at `large`, 1.43 mm at `xlarge`; so on the
+# simulator a group holds different tools), a quarter of the pairs in ordinary random
+# batches so that pose is still learnt. Tool-blind: cttp_jax/data/samplers.py.
 POSE_GROUPED_SAMPLER = dict(SAMPLER_DEFAULTS, name="pose_grouped", group_size=8, mix=0.25)
+# The authors' batching: six loaders (finger x a third of the grasps) run in turn.
+AUTHORS_SAMPLER = dict(SAMPLER_DEFAULTS, name="authors")
 
 
 def parse_run_arg(arg: str | None, batch_size: int, **extra) -> ml_collections.ConfigDict:
@@ -48,9 +51,9 @@ def base_config() -> ml_collections.ConfigDict:
   c.data.cache_dtype = "float32"
   c.data.num_threads = 2
   c.data.prefetch = 4
-  # Which pairs share a batch (cttp_jax/data/samplers.py): "random" (the authors'),
-  # "pose_grouped" (groups of different tools at one pose bin: conditional negatives)
-  # or "one_finger" (the authors' loaders: batches of one finger).
+  # Which pairs share a batch (cttp_jax/data/samplers.py): "random" (a global shuffle),
+  # "pose_grouped" (groups of pairs at one pose bin: conditional negatives), "one_finger"
+  # (batches of one finger) or "authors" (the authors' six loaders run in turn).
   c.data.sampler = ml_collections.ConfigDict(dict(SAMPLER_DEFAULTS))
   # A random shift (share of the side), rotation (degrees) and scale (share) drawn
   # separately per sensor (preprocess.IndependentViewAugment); all 0: none, the authors'.
@@ -118,11 +121,14 @@ def base_config() -> ml_collections.ConfigDict:
   c.evals = evals_config()
   # Evaluators of c.evals run during training at every log step, on the first
   # max_examples rows of each split they read (learning curves); none by default.
-  # Their unseen-grasps figures are on validation grasps (split_map), so a preset
-  # chosen from the curves never looked at the test split.
+  # They read validation data only (split_map: unseen grasps from unseen_grasps_val,
+  # unseen tools from the two halves of unseen_tools_val's grasps), so a preset
+  # chosen from the curves never looked at a test split.
   c.train_evals = ml_collections.ConfigDict({
       "names": (), "max_examples": 256,
-      "split_map": {"unseen_grasps_test": "unseen_grasps_val"}})
+      "split_map": {"unseen_grasps_test": "unseen_grasps_val",
+                    "unseen_tools_val": "unseen_tools_val:a",
+                    "unseen_tools_test": "unseen_tools_val:b"}})
   return c
 
 

@@ -36,6 +36,9 @@ class InputConfig:
   view_augment: tuple[tuple[str, float], ...] = ()
   cache: bool = True  # Preprocess each example once and keep it in memory.
   cache_dtype: str = "float32"  # How the cache holds images (CACHE_DTYPES).
+  # The example fields the batches keep (empty: all); a contrastive run keeps its
+  # sensors' images (and pose and finger for pose-kernel negatives), never the tool.
+  fields: tuple[str, ...] = ()
   num_threads: int = 2
   prefetch: int = 4
 
@@ -160,16 +163,28 @@ LABEL_KEYS = ("tool", "finger", "grasp_id", "pose")
 
 
 def split_labels(ds: dataset_lib.PairedDataset, split: str, image_size: int, cache: bool = True,
-                 cache_dtype: str = "float32") -> dict[str, np.ndarray]:
-  """{label: [N] or [N, 3] array} of a split in dataset order (the samplers' input):
-  from the preprocessed cache when there is one, else from the decoded rows."""
+                 cache_dtype: str = "float32", keys: Sequence[str] = LABEL_KEYS
+                 ) -> dict[str, np.ndarray]:
+  """{label: [N] or [N, 3] array} of `keys` of a split in dataset order (the samplers
+  ask for samplers.LABELS only): from the preprocessed cache when there is one, else
+  from the decoded rows."""
   if cache:
     arrays = _cached_split(ds, split, image_size, cache_dtype)._arrays  # pylint: disable=protected-access
-    return {k: np.asarray(arrays[k]) for k in LABEL_KEYS}
+    return {k: np.asarray(arrays[k]) for k in keys}
   source = ds.source(split)
   fn = preprocessor(ds, image_size)
   rows = [fn.map(source[i]) for i in range(len(source))]
-  return {k: np.stack([r[k] for r in rows]) for k in LABEL_KEYS}
+  return {k: np.stack([r[k] for r in rows]) for k in keys}
+
+
+class _KeepFields:
+  """An example with only `fields` (what the training step reads)."""
+
+  def __init__(self, fields: Sequence[str]):
+    self.fields = tuple(fields)
+
+  def __call__(self, example: dict) -> dict:
+    return {k: example[k] for k in self.fields}
 
 
 def _local_batch_size(global_batch_size: int, process_count: int) -> int:
@@ -199,11 +214,15 @@ def train_dataset(ds: dataset_lib.PairedDataset, split: str, config: InputConfig
   else:
     if num_epochs is not None:
       raise ValueError(f"the {config.sampler.name} sampler repeats forever; num_epochs must be None")
-    labels = split_labels(ds, split, config.image_size, config.cache, config.cache_dtype)
+    # Tool-blind by construction: the sampler is handed its own labels only.
+    labels = split_labels(ds, split, config.image_size, config.cache, config.cache_dtype,
+                          samplers.LABELS)
     samplers.check_groupable(labels, config.sampler, config.global_batch_size,
                              f"{ds.directory} split {split!r}")
     mds = samplers.OrderedEpochs(mds.seed(config.seed), labels, config.global_batch_size,
                                  config.sampler, config.seed)
+  if config.fields:
+    mds = mds.map(_KeepFields(config.fields))
   if config.augment:
     mds = mds.random_map(preprocess_lib.PairedAugment())
   view = dict(config.view_augment)

@@ -6,18 +6,25 @@
   * "random": what the pipeline always did (grain's seeded shuffle); no order here.
   * "pose_grouped": conditional negatives (Tsai et al. 2021, arXiv 2106.02866).
     Pairs are binned by pose (finger, and theta / y / z in bins of
-    `bin_theta_deg`, `bin_y_mm`, `bin_z_mm`); each bin's pairs are dealt into
-    groups of up to `group_size` pairs of *different tools*, and batches are
-    filled with whole groups, so a pair's negatives include other tools touched
-    at the same pose: the edge's pose cannot tell them apart, the tool's
-    pattern must. A share `mix` of the pairs is left out of the grouping and
+    `bin_theta_deg`, `bin_y_mm`, `bin_z_mm`); each bin's pairs are dealt at
+    random into groups of up to `group_size`, and batches are filled with whole
+    groups, so a pair's negatives include other touches at the same pose: the
+    edge's pose cannot tell them apart, the tool's pattern must. The sampler is
+    tool-blind: it reads the pose, the finger and nothing else (`LABELS`), so
+    no tool label reaches pretraining. On the simulator's grid of commanded
+    poses a bin holds at most one pair per tool, so every group is of different
+    tools anyway. A share `mix` of the pairs is left out of the grouping and
     fills ordinary random batches, so pose is still learnt.
-  * "one_finger": the authors' loaders (one per finger, run in turn): every
-    batch holds pairs of one finger only.
+  * "one_finger": batches of one finger only, shuffled across fingers.
+  * "authors": the authors' six loaders run in turn (MMintLab/CTTP training.py):
+    one per finger and per interleaved third of the grasps (`num_angles_skip: 3`,
+    the grasp's index mod 3, docs/data.md), each shuffled with its last partial
+    batch dropped, the right finger's three first, then the left finger's.
 The order is a deterministic function of (labels, seed, epoch): a resumed run
 recomputes it, and grain's checkpointed position in the index stream restores
-exactly where it stood. Every pair appears at most once per epoch; an epoch
-holds whole global batches only.
+exactly where it stood. Within an epoch every pair appears at most once, except
+that OrderedEpochs completes a pose_grouped epoch that packs a batch short with
+its own first batches; an epoch holds whole global batches only.
 """
 
 from __future__ import annotations
@@ -30,7 +37,10 @@ from typing import Mapping
 import grain
 import numpy as np
 
-SAMPLERS = ("random", "pose_grouped", "one_finger")
+SAMPLERS = ("random", "pose_grouped", "one_finger", "authors")
+# The only labels a sampler may read: no sampler sees the tool (tests/test_samplers.py).
+LABELS = ("finger", "pose", "grasp_id")
+AUTHORS_SUBSETS = 3  # The authors' num_angles_skip (data_prep/splits.py NUM_SUBSETS).
 BIN_KEYS = ("bin_y_mm", "bin_z_mm", "bin_theta_deg")  # In the order of data_prep/pose.py POSE_FIELDS.
 
 
@@ -82,22 +92,18 @@ def pose_bins(labels: Mapping[str, np.ndarray], sampler: SamplerConfig) -> np.nd
   return np.unique(keys, axis=0, return_inverse=True)[1].reshape(-1)
 
 
-def _deal_groups(members: np.ndarray, tools: np.ndarray, size: int,
-                 rng: np.random.Generator) -> list[np.ndarray]:
-  """One bin's pairs dealt into groups of up to `size` distinct tools; pairs left over
-  once fewer than two tools remain come back as one-pair groups."""
-  by_tool = {}
-  for i in rng.permutation(members):
-    by_tool.setdefault(int(tools[i]), []).append(int(i))
+def _deal_groups(members: np.ndarray, size: int, rng: np.random.Generator
+                 ) -> list[np.ndarray]:
+  """One bin's pairs dealt at random into groups of up to `size`; a last pair left
+  alone comes back as a one-pair group. Tool-blind: only the pairs' indices."""
+  alive = [int(i) for i in rng.permutation(members)]
   groups = []
-  while True:
-    alive = [t for t in by_tool if by_tool[t]]
-    if len(alive) < 2:
-      break
-    chosen = rng.permutation(np.asarray(alive))[:size]
-    groups.append(np.asarray([by_tool[int(t)].pop() for t in chosen]))
-  groups += [np.asarray([i]) for t in by_tool for i in by_tool[t]]
-  return groups
+  while len(alive) >= 2:
+    chosen = [alive[i] for i in rng.permutation(len(alive))[:size]]
+    groups.append(np.asarray(chosen))
+    taken = set(chosen)
+    alive = [i for i in alive if i not in taken]
+  return groups + [np.asarray([i]) for i in alive]
 
 
 def _fill_batches(groups: list[np.ndarray], batch_size: int) -> list[np.ndarray]:
@@ -125,30 +131,48 @@ def _fill_batches(groups: list[np.ndarray], batch_size: int) -> list[np.ndarray]
   return [b for b in batches if len(b) == batch_size]
 
 
+def _authors_loaders(labels: Mapping[str, np.ndarray]) -> list[np.ndarray]:
+  """The pairs of each of the authors' loaders, in their order: (finger 0, third 0),
+  (finger 0, third 1), ..., (finger 1, third 2), a third being grasp index mod 3."""
+  fingers = np.asarray(labels["finger"])
+  thirds = np.asarray(labels["grasp_id"]) % AUTHORS_SUBSETS
+  return [np.flatnonzero((fingers == f) & (thirds == t))
+          for f in np.unique(fingers) for t in range(AUTHORS_SUBSETS)]
+
+
+def _whole_batches(members: np.ndarray, batch_size: int) -> list[np.ndarray]:
+  usable = len(members) - len(members) % batch_size
+  return list(members[:usable].reshape(-1, batch_size))
+
+
 def epoch_order(labels: Mapping[str, np.ndarray], batch_size: int, sampler: SamplerConfig,
                 seed: int, epoch: int) -> np.ndarray:
-  """The indices of one epoch, in batch order (a multiple of `batch_size` long)."""
-  n = len(labels["tool"])
+  """The indices of one epoch, in batch order (a multiple of `batch_size` long).
+  `labels` holds at least the fields the sampler reads (`LABELS`), never the tool."""
+  n = len(labels["finger"])
   rng = np.random.default_rng([seed, epoch, 0x5A3F])
+  if sampler.name == "authors":  # The loaders run in turn: no shuffle across them.
+    batches = [b for members in _authors_loaders(labels)
+               for b in _whole_batches(rng.permutation(members), batch_size)]
+    if not batches:
+      raise SamplerError(f"the authors sampler makes no whole batch of {batch_size} from {n} pairs")
+    return np.concatenate(batches)
   if sampler.name == "one_finger":
     fingers = np.asarray(labels["finger"])
     batches = []
     for finger in np.unique(fingers):
-      members = rng.permutation(np.flatnonzero(fingers == finger))
-      usable = len(members) - len(members) % batch_size
-      batches += list(members[:usable].reshape(-1, batch_size))
+      batches += _whole_batches(rng.permutation(np.flatnonzero(fingers == finger)), batch_size)
   elif sampler.name == "pose_grouped":
     order = rng.permutation(n)
     num_mixed = int(round(sampler.mix * n))
     mixed, grouped = order[:num_mixed], order[num_mixed:]
-    bins, tools = pose_bins(labels, sampler), np.asarray(labels["tool"])
+    bins = pose_bins(labels, sampler)
     groups = []
     for b in np.unique(bins[grouped]):
-      groups += _deal_groups(grouped[bins[grouped] == b], tools, sampler.group_size, rng)
+      groups += _deal_groups(grouped[bins[grouped] == b], sampler.group_size, rng)
     groups = [groups[i] for i in rng.permutation(len(groups))]
     batches = _fill_batches(groups, batch_size)
-    usable = len(mixed) - len(mixed) % batch_size
-    batches += list(mixed[:usable].reshape(-1, batch_size))
+    batches += _whole_batches(mixed, batch_size)
   else:
     raise SamplerError(f"epoch_order: sampler {sampler.name!r} has no order of its own")
   if not batches:
@@ -158,39 +182,59 @@ def epoch_order(labels: Mapping[str, np.ndarray], batch_size: int, sampler: Samp
 
 
 def group_stats(labels: Mapping[str, np.ndarray], sampler: SamplerConfig) -> dict[str, float]:
-  """How far a dataset can be grouped: pairs per pose bin, and the share of pairs
-  that fall in a bin with at least two tools (for the error before training)."""
-  bins, tools = pose_bins(labels, sampler), np.asarray(labels["tool"])
-  tools_per_bin = {b: len(np.unique(tools[bins == b])) for b in np.unique(bins)}
-  groupable = np.asarray([tools_per_bin[b] >= 2 for b in bins])
-  return {"bins": len(tools_per_bin), "pairs_per_bin": len(bins) / max(len(tools_per_bin), 1),
-          "groupable_share": float(groupable.mean()) if len(bins) else 0.0,
-          "max_tools_per_bin": max(tools_per_bin.values(), default=0)}
+  """How far a dataset can be grouped: pose bins, pairs per bin, and the share of
+  pairs whose bin holds another pair (for the error before training)."""
+  bins = pose_bins(labels, sampler)
+  counts = np.bincount(bins)
+  return {"bins": int(len(counts)), "pairs_per_bin": len(bins) / max(len(counts), 1),
+          "groupable_share": float((counts[bins] >= 2).mean()) if len(bins) else 0.0,
+          "max_pairs_per_bin": int(counts.max(initial=0))}
+
+
+MIN_GROUPABLE_SHARE = 0.5  # Below it, most "grouped" batches would be random ones.
+
+
+def _wider_bins(labels: Mapping[str, np.ndarray], sampler: SamplerConfig) -> str:
+  """The hint for ungroupable poses: the smallest of 2x-32x the bins that groups enough
+  pairs, or why no width helps (every pair alone in its finger)."""
+  for factor in (2, 4, 8, 16, 32):
+    wider = dataclasses.replace(sampler, **{k: getattr(sampler, k) * factor for k in BIN_KEYS})
+    if group_stats(labels, wider)["groupable_share"] >= MIN_GROUPABLE_SHARE:
+      return (f"bins {factor}x as wide would group {100 * group_stats(labels, wider)['groupable_share']:.0f}% "
+              f"(config.data.sampler.bin_theta_deg={wider.bin_theta_deg:g}, "
+              f"bin_y_mm={wider.bin_y_mm:g}, bin_z_mm={wider.bin_z_mm:g}); or use sampler 'random'")
+  return "no bin up to 32x as wide groups enough pairs; use sampler 'random'"
 
 
 def check_groupable(labels: Mapping[str, np.ndarray], sampler: SamplerConfig, batch_size: int,
                     where: str) -> None:
   """Raises SamplerError, naming the dataset `where` and the numbers, when the sampler
   cannot fill its batches from these labels."""
-  n = len(labels.get("tool", ()))
+  n = len(labels.get("finger", ()))
   if sampler.name == "pose_grouped":
     if "pose" not in labels or np.asarray(labels["pose"]).ndim != 2:
       raise SamplerError(f"{where}: the pose_grouped sampler needs a pose label per pair "
                          "(field 'pose': y_mm, z_mm, theta_deg); this split has none")
     stats = group_stats(labels, sampler)
-    if stats["groupable_share"] < 0.5:
+    if stats["groupable_share"] < MIN_GROUPABLE_SHARE:
+      spread = np.ptp(np.asarray(labels["pose"], np.float64), axis=0) if n else np.zeros(3)
       raise SamplerError(
           f"{where}: the pose_grouped sampler found {stats['bins']} pose bins "
-          f"(bins {sampler.bin_theta_deg} deg, {sampler.bin_y_mm} mm, {sampler.bin_z_mm} mm) "
+          f"(bins {sampler.bin_theta_deg:g} deg, {sampler.bin_y_mm:g} mm, {sampler.bin_z_mm:g} mm; "
+          f"the poses span {spread[2]:.1f} deg, {spread[0]:.1f} mm, {spread[1]:.1f} mm) "
           f"holding {stats['pairs_per_bin']:.1f} pairs each; only "
           f"{100 * stats['groupable_share']:.0f}% of the {n} pairs share a bin with another "
-          "tool (at least 50% needed). Widen config.data.sampler.bin_* or use sampler 'random'")
-  if sampler.name == "one_finger":
-    fingers, counts = np.unique(np.asarray(labels["finger"]), return_counts=True)
-    if counts.max() < batch_size:
-      raise SamplerError(f"{where}: the one_finger sampler needs a batch of {batch_size} "
-                         f"pairs of one finger; the fingers {fingers.tolist()} have "
-                         f"{counts.tolist()} pairs")
+          f"pair (at least {100 * MIN_GROUPABLE_SHARE:.0f}% needed): {_wider_bins(labels, sampler)}")
+  if sampler.name in ("one_finger", "authors"):
+    loaders = (_authors_loaders(labels) if sampler.name == "authors" else
+               [np.flatnonzero(np.asarray(labels["finger"]) == f)
+                for f in np.unique(np.asarray(labels["finger"]))])
+    sizes = [len(m) for m in loaders]
+    if max(sizes, default=0) < batch_size:
+      what = ("one finger and one third of the grasps (grasp index mod 3)"
+              if sampler.name == "authors" else "one finger")
+      raise SamplerError(f"{where}: the {sampler.name} sampler needs a batch of {batch_size} "
+                         f"pairs of {what}; its loaders have {sizes} pairs")
 
 
 class OrderedEpochs(grain.MapDataset):

@@ -29,21 +29,32 @@ from cttp_jax.evaluation import bn_stats as bn_stats_lib
 from cttp_jax.evaluation import features as features_lib
 from cttp_jax.evaluation import registry
 from cttp_jax.evaluation import tables
+from cttp_jax.evaluation.evaluators import base
 
 
 def evaluate_encoder(encoder: features_lib.Encoder, ds: dataset_lib.PairedDataset, out_dir: str,
                      evals: ml_collections.ConfigDict, *, batch_size: int = 128,
-                     name: str = "CTTP", refresh: bool = False) -> dict[str, Any]:
+                     name: str = "CTTP", refresh: bool = False,
+                     heldout: str = "test") -> dict[str, Any]:
   """The evaluators of `evals`, features cached in out_dir/features; returns results,
   with what they were computed from: results['encoder'] (the encoder's identity) and
-  results['inputs'] (the dataset's directory, name, version and fingerprint; the step)."""
+  results['inputs'] (the dataset's directory, name, version and fingerprint; the step;
+  the held-out data, `heldout`: 'test', or 'val' to choose settings on, base.HELDOUT)."""
   results = registry.run_evals(encoder, ds, evals, batch_size=batch_size,
                                cache_dir=os.path.join(out_dir, "features"), refresh=refresh,
-                               out_dir=out_dir, name=name)
+                               out_dir=out_dir, name=name, split_map=heldout_splits(heldout))
   results["encoder"] = encoder.identity()
   results["code"] = provenance.code_identity()  # The code that computed these figures.
-  results["inputs"] = {"dataset": ds.record(), "checkpoint_step": results["encoder"].get("step")}
+  results["inputs"] = {"dataset": ds.record(), "checkpoint_step": results["encoder"].get("step"),
+                       "heldout": heldout}
   return results
+
+
+def heldout_splits(heldout: str) -> dict[str, str]:
+  """registry.run_evals' split_map of a held-out set: 'test' (final figures) or 'val'."""
+  if heldout not in base.HELDOUT:
+    raise ValueError(f"held-out data must be one of {', '.join(base.HELDOUT)}, got {heldout!r}")
+  return dict(base.HELDOUT[heldout])
 
 
 def evaluate_checkpoint(workdir: str, config: ml_collections.ConfigDict, names: Iterable[str],
@@ -66,13 +77,13 @@ def variant_name(name: str, mode: str, native: str) -> str:
 def evaluate_bn_modes(encoder: features_lib.Encoder, ds: dataset_lib.PairedDataset, out_dir: str,
                       evals: ml_collections.ConfigDict, modes, *, batch_size: int = 128,
                       name: str = "CTTP", other_mode_evals: Iterable[str] | None = None,
-                      refresh: bool = False) -> dict[str, dict[str, Any]]:
+                      refresh: bool = False, heldout: str = "test") -> dict[str, dict[str, Any]]:
   """`encoder` under its own BatchNorm statistics and each other mode of `modes`
   (evaluation/bn_stats.py) that applies to it: {variant_name(...): results},
   each with 'method' and 'bn_stats', the encoder's own mode first. That one is
   evaluated as loaded, in out_dir (its features cache is the notebook's); every
   other mode in out_dir/bn_<mode>, with only the evaluators `other_mode_evals`
-  (default: all of `evals`).
+  (default: all of `evals`). `heldout`: as evaluate_encoder's.
   """
   native = bn_stats_lib.bn_stats_mode(encoder)
   applicable = bn_stats_lib.available_modes(encoder)
@@ -86,7 +97,7 @@ def evaluate_bn_modes(encoder: features_lib.Encoder, ds: dataset_lib.PairedDatas
       mode_evals = registry.select(evals, other_mode_evals) if other_mode_evals else evals
     key = variant_name(name, mode, native)
     results = evaluate_encoder(variant, ds, where, mode_evals, batch_size=batch_size, name=key,
-                               refresh=refresh)
+                               refresh=refresh, heldout=heldout)
     out[key] = dict(results, method=name, bn_stats=mode)
   return out
 

@@ -147,6 +147,40 @@ def all_features(encoder: Encoder, ds: dataset_lib.PairedDataset, splits: Sequen
                                 batch_size=batch_size) for split in splits}
 
 
+# A split name with a half, "unseen_tools_val:a": the rows of one half of its grasps
+# (grasp_half), so heads can be trained on one half and tested on the other.
+HALVES = ("a", "b")
+
+
+def parse_source(name: str) -> tuple[str, str | None]:
+  """"split" -> (split, None); "split:a" / "split:b" -> (split, half)."""
+  split, sep, half = name.partition(":")
+  if sep and half not in HALVES:
+    raise ValueError(f"split {name!r}: a half is one of {', '.join(HALVES)} (e.g. "
+                     f"{split}:a), got {half!r}")
+  return split, (half if sep else None)
+
+
+def grasp_half(feats: Mapping[str, Mapping[str, np.ndarray]], half: str) -> dict:
+  """The rows of {sensor: feats} whose grasp falls in `half` of the grasps: the grasps
+  (tool, grasp_id) in sorted order, permuted with seed 0, the first ceil(n / 2) in 'a'.
+  Both fingers of a grasp, and every sensor's row of it, land in the same half."""
+  first = next(iter(feats.values()))
+  keys = np.stack([np.asarray(first["tool"], np.int64), np.asarray(first["grasp_id"], np.int64)], 1)
+  grasps, row_grasp = np.unique(keys, axis=0, return_inverse=True)
+  order = np.random.default_rng(0).permutation(len(grasps))
+  in_a = np.zeros(len(grasps), bool)
+  in_a[order[:(len(grasps) + 1) // 2]] = True
+  rows = in_a[row_grasp.reshape(-1)] == (half == HALVES[0])
+  return {s: {k: np.asarray(v)[rows] for k, v in d.items()} for s, d in feats.items()}
+
+
+def view(found: Mapping[str, Mapping], source: str) -> dict:
+  """The features a split name of `split_map` reads: a computed split, or a half of one."""
+  split, half = parse_source(source)
+  return dict(found[split]) if half is None else grasp_half(found[split], half)
+
+
 def concat_features(parts: Sequence[Mapping[str, Mapping[str, np.ndarray]]]) -> dict:
   """Row-wise concatenation of several splits' {sensor: {key: array}} (the first's sensors)."""
   return {s: {k: np.concatenate([p[s][k] for p in parts]) for k in parts[0][s]} for s in parts[0]}

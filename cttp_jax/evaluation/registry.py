@@ -107,26 +107,33 @@ def run_evals(encoder: features_lib.Encoder, ds: dataset_lib.PairedDataset,
 
   Features are cached in `cache_dir` (see features.py) or, without one, kept in
   memory; `max_examples` keeps each split's first rows only, a fixed subset
-  cheap enough to evaluate during training (uncached). `out_dir` is where
-  evaluators that draw write their files; `name` titles them. `split_map`
-  ({read split: split read instead}, uncached only) feeds an evaluator another
-  split under the name it reads, e.g. validation rows for a test split during training.
+  cheap enough to evaluate during training (uncached; a split read in halves
+  gets twice that). `out_dir` is where evaluators that draw write their files;
+  `name` titles them. `split_map` ({read split: split read instead}) feeds an
+  evaluator another split, or a half of one's grasps ("unseen_tools_val:a",
+  features.grasp_half), under the name it reads: base.VALIDATION_SPLITS reads
+  validation data only, for learning curves and for choosing settings.
   """
   check(evals)  # Before any embedding work.
   splits = required_splits(evals)
+  if cache_dir is not None and max_examples is not None:
+    raise ValueError("run_evals: max_examples subsets are never cached; pass no cache_dir")
+  source = {s: (split_map or {}).get(s, s) for s in splits}
+  real = list(dict.fromkeys(features_lib.parse_source(v)[0] for v in source.values()))
+  halved = {features_lib.parse_source(v)[0] for v in source.values()
+            if features_lib.parse_source(v)[1]}
   if cache_dir is not None:
-    if max_examples is not None or split_map:
-      raise ValueError("run_evals: max_examples subsets and split_map are never cached; "
-                       "pass no cache_dir")
-    feats = features_lib.all_features(encoder, ds, splits, cache_dir, refresh=refresh,
+    found = features_lib.all_features(encoder, ds, real, cache_dir, refresh=refresh,
                                       batch_size=batch_size)
   else:
-    source = {s: (split_map or {}).get(s, s) for s in splits}
-    for split in source.values():  # Fail on a missing split before any embedding work.
+    for split in real:  # Fail on a missing split before any embedding work.
       ds.num_examples(split)
-    feats = {s: features_lib.compute_features(encoder, ds, source[s], batch_size, max_examples)
-             for s in splits}
-  context = base.Context(name=name, out_dir=out_dir, tool_names=ds.tool_names)
+    found = {r: features_lib.compute_features(
+        encoder, ds, r, batch_size,
+        max_examples and (2 * max_examples if r in halved else max_examples)) for r in real}
+  feats = {s: features_lib.view(found, source[s]) for s in splits}
+  context = base.Context(name=name, out_dir=out_dir, tool_names=ds.tool_names,
+                         dataset_metadata=ds.metadata)
   return evaluate_features(feats, evals, context)
 
 

@@ -142,7 +142,7 @@ def seed_mean_pose(runs: list[Mapping]) -> dict:
 
 
 def main(argv=None) -> None:
-  parser = common.make_parser("cttp-baselines", __doc__)
+  parser = common.make_parser("cttp-baselines", __doc__, ("demo", "tiny", "paper", "reference"))
   parser.add_argument("--cttp-run", help="an existing cttp-train run to evaluate as CTTP "
                       "(then one seed, the preset's first)")
   parser.add_argument("--imagenet-weights", help="a cttp-convert-weights output directory")

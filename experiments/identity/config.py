@@ -10,11 +10,16 @@ variant is (name, batch, schedule, fields) as in the negatives ablation: config
 fields set on `train_config` at that batch and seed; schedule 'examples' is
 `epochs` passes over train. Every lever is off in cttp_jax/configs/paper.py.
 
-The screen trains every variant at `screen_seeds`; a lever whose across-sensor
-accuracy on unseen grasps moves by more than twice its standard error from
-`baseline` is confirmed at `seeds`, and so is the baseline; `combined` (the
-fields of every confirmed lever that raised it, together) then runs at `seeds`; the
-data side runs `axis_variants` on each of `data_axes` (data_prep/simulator/presets.py).
+Settings are chosen on validation data only (evaluation/evaluators/base.py
+VALIDATION_SPLITS: unseen_grasps_val, and the two halves of unseen_tools_val's
+grasps for unseen tools): the screen trains every variant at `screen_seeds`; a
+lever whose across-sensor accuracy on unseen grasps moves by more than twice its
+standard error from `baseline` is confirmed at `seeds` (other seeds than the
+screen's), and so is the baseline; `combined` (the fields of every confirmed lever
+that raised it, together) then runs at `seeds`. Stage `final` reads the test splits,
+once: the baseline and the best confirmed variant at `final_seeds`, seeds no choice
+was made with. The data side runs `axis_variants` on each of `data_axes`
+(data_prep/simulator/presets.py), on validation data too.
 Expected (reference, 2-core AMD EPYC, 2026-12-18): 16 screen runs of 4-8 min each
 alone on the cores (about twice that when two share them), then 2 more seeds per
 confirmed lever; the data side 2 runs per dataset (`xlarge` 4 times as long); the
@@ -26,13 +31,16 @@ from experiments import presets
 
 # Pose-conditioned negatives (cttp_jax/configs/common.py says how they are grouped).
 POSE_GROUPED = config_defaults.POSE_GROUPED_SAMPLER
+AUTHORS_SAMPLER = config_defaults.AUTHORS_SAMPLER
 # InfoMin-style independent views: up to 10% of the side, 15 degrees, 10% of scale.
 VIEWS = {"shift": 0.1, "rotate_deg": 15.0, "scale": 0.1}
 
 
 def variants(batch: int) -> tuple:
   return (
-      ("authors", batch, "examples", ()),
+      # The authors' setting, their batching too: six loaders (finger x a third of the
+      # grasps) run in turn (cttp_jax/data/samplers.py).
+      ("authors", batch, "examples", (("data.sampler", AUTHORS_SAMPLER),)),
       ("pose_grouped", batch, "examples", (("data.sampler", POSE_GROUPED),)),
       ("view_augment", batch, "examples", (("data.view_augment", VIEWS),)),
       ("hard_negatives", batch, "examples", (("loss.hard_negative_beta", 1.0),
@@ -68,17 +76,31 @@ def variants(batch: int) -> tuple:
   )
 
 
+# The variants screened at the real data's number of grasps (`xlarge`, about 16 minutes a
+# run here): the authors' setting, the three best of the reference screen
+# (docs/identity_report.md) and the lower temperature alone.
+XLARGE_VARIANTS = ("authors", "grouped_t0.1", "grouped_t0.05", "temperature_0.1")
+
+
 def get_config(arg=None):
   c = presets.preset_config(arg)
   if c.preset == "paper":
-    raise presets.loader.ConfigError("the identity study has presets reference, demo and tiny")
-  c.batch = {"tiny": 16, "demo": 128, "reference": 128}[c.preset]
+    raise presets.loader.ConfigError("the identity study has presets reference, xlarge, demo "
+                                     "and tiny")
+  c.batch = 16 if c.preset == "tiny" else 128
   c.small = c.batch  # The 'steps' schedule's reference batch (unused by these variants).
-  c.epochs = {"tiny": 1.0, "demo": 10.0, "reference": 10.0}[c.preset]
+  c.epochs = 1.0 if c.preset == "tiny" else 10.0
+  # Seeds: the screen's, the confirmation's (others) and the final figures' (fresh).
   c.screen_seeds = (42,)
-  c.seeds = (42,) if c.preset == "tiny" else (42, 43, 44)
+  c.seeds = (43,) if c.preset == "tiny" else (43, 44, 48)
+  c.final_seeds = (44,) if c.preset == "tiny" else (45, 46, 47)
   c.baseline = "authors"
-  c.variants = variants(c.batch)
+  c.variants = tuple(v for v in variants(c.batch)
+                     if c.preset != "xlarge" or v[0] in XLARGE_VARIANTS)
+  # Beside the run's own BatchNorm statistics (per sensor), the probe under one shared
+  # set (evaluation/bn_stats.py), as the authors' single encoder has.
+  c.bn_modes = ("shared",)
+  c.other_mode_evals = ("linear_probe",)
   # Tool accuracy within / across with every direction, retrieval, alignment, what the
   # nearest other-sensor frame shares (partners), and in-hand pose within / across.
   c.evals = ("linear_probe", "retrieval", "alignment", "partners", "pose")
@@ -89,6 +111,6 @@ def get_config(arg=None):
   # Seeds on the sensitivity datasets (the reference data's runs stay the screen's);
   # --axis-seeds 42,43,44 confirms a data-side result.
   c.axis_seeds = c.screen_seeds
-  c.data_axes = (("tiny_relief2",) if c.preset == "tiny" else
-                 ("large_relief0.5", "large_relief2", "large_pose0.5", "xlarge"))
+  c.data_axes = {"tiny": ("tiny_relief2",), "xlarge": ()}.get(
+      c.preset, ("large_relief0.5", "large_relief2", "large_pose0.5", "xlarge"))
   return c

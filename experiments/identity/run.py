@@ -1,30 +1,38 @@
 r"""The identity study: which label-free lever makes CTTP carry the tool across sensors?
 
   cttp-identity --preset reference --data-dir DATA/synthetic_touch/large/2.0.0 --workdir runs/identity
+  cttp-identity --preset xlarge --data-dir DATA/synthetic_touch/xlarge/2.0.0 --workdir runs/id_xl
   cttp-identity --preset tiny --workdir /tmp/identity_tiny       # seconds per run (tests)
 
 Each variant of the preset (experiments/identity/config.py) switches on one lever:
 pose-conditioned negatives, independent views per sensor, hard-negative or IFM
-losses, a lower temperature, the authors' one-finger batches. Training and
-evaluation are the negatives ablation's (`negatives_ablation.run_variant`: resumable,
-stale runs retrained); this file adds the screen's logic and the report. Stages,
-in one resumable call:
+losses, a lower temperature, one-finger batches; the baseline is the authors'
+setting with their batching. Training and evaluation are the negatives ablation's
+(`negatives_ablation.run_variant`: resumable, stale runs retrained); this file adds
+the screen's logic and the report. Every choice is made on validation data
+(unseen_grasps_val; unseen_tools_val's two halves of grasps: base.VALIDATION_SPLITS);
+the test splits are read by stage `final` alone. Stages, in one resumable call:
 
-  screen   every variant at `screen_seeds`;
+  screen   every variant at `screen_seeds` (validation);
   confirm  the baseline and each variant whose across-sensor accuracy on unseen
-           grasps moved by more than twice its standard error, at `seeds`;
+           grasps moved by more than twice its standard error, at `seeds`, which
+           differ from the screen's (validation);
   combine  the fields of every confirmed lever that raised it, together, at `seeds`;
+  final    the baseline and the best variant of the last stage run (--final names
+           another) at `final_seeds`, fresh seeds, on the test splits: the figures to quote;
   axes     the data side: `axis_variants` (the baseline and the best lever) at
            `axis_seeds` (default: the screen's) on each simulator sensitivity preset of `data_axes`
            (data_prep/simulator/presets.py: more grasps, taller or lower relief,
-           less diverse poses), each built into WORKDIR/axes/<preset>/data.
+           less diverse poses), each built into WORKDIR/axes/<preset>/data (validation).
 
-WORKDIR then holds identity_results.json, identity_report.md (per variant: within /
-across on unseen grasps and tools with intervals, the four directions, retrieval,
-the nearest-neighbour shares, cross-sensor pose, the final training and held-out
-contrastive losses, training time; a verdict per lever; the data side's table)
-and identity_across.png (identity_axes.png for the data side). --stage screen
-stops after the screen.
+Every run is evaluated under its own (per-sensor) BatchNorm statistics and, for the
+probe, under one shared set (`shared/...` figures). WORKDIR then holds
+identity_results.json, identity_report.md (per stage and variant: within / across on
+unseen grasps and tools with intervals in both BatchNorm modes, the four directions,
+retrieval, the nearest-neighbour shares, cross-sensor pose, the final training and
+held-out contrastive losses; a verdict per lever; the data side's table) and
+identity_across.png (identity_axes.png for the data side). --stage names the last
+stage to run.
 """
 
 from __future__ import annotations
@@ -47,15 +55,20 @@ from experiments.negatives_ablation import run as negatives_ablation
 from experiments import reports
 
 DIRECTIONS = ("B->B", "G->G", "B->G", "G->B")
-STAGES = ("screen", "confirm", "combine", "axes")
+STAGES = ("screen", "confirm", "combine", "final", "axes")
+# Where each stage's figures come from (evaluation/evaluators/base.py HELDOUT).
+STAGE_HELDOUT = {"screen": "val", "confirm": "val", "combine": "val", "final": "test",
+                 "axes": "val"}
 RAISED, LOWERED, NOT_DETECTED = "raised", "lowered", claims.NOT_DETECTED
 
 
-def heldout_loss(run_dir: str, temperature: float, batch: int, split: str) -> float | None:
-  """Plain NT-Xent (losses.multi_sensor_nt_xent) of the run's cached z on `split`, at
-  the run's temperature, averaged over random batches of `batch` (seed 0): the same
-  measure on train and held-out grasps, whatever loss the run trained with."""
-  cache = os.path.join(run_dir, "eval", "features")
+def heldout_loss(run_dir: str, temperature: float, batch: int, split: str,
+                 heldout: str = "test") -> float | None:
+  """Plain NT-Xent (losses.multi_sensor_nt_xent) of the run's cached z on `split` (of
+  its `heldout` evaluation), at the run's temperature, averaged over random batches of
+  `batch` (seed 0): the same measure on train and held-out grasps, whatever loss the
+  run trained with."""
+  cache = os.path.join(run_dir, common.EVAL_DIRS[heldout], "features")
   try:
     feats, _ = features_lib.load_cached(cache, split)
   except (FileNotFoundError, OSError, ValueError):
@@ -69,9 +82,11 @@ def heldout_loss(run_dir: str, temperature: float, batch: int, split: str) -> fl
   return float(np.mean(values)) if values else None
 
 
-def run_figures(run_dir: str, results: Mapping[str, Any], config) -> dict[str, float]:
+def run_figures(run_dir: str, results: Mapping[str, Any], config, heldout: str = "test"
+                ) -> dict[str, float]:
   """The figures the report needs beyond registry.summarise: the probe's four
-  directions, cross-sensor pose (share of |theta error| <= 5 degrees), the losses."""
+  directions, cross-sensor pose (share of |theta error| <= 5 degrees), the losses
+  (held-out: the unseen-grasps split of `heldout`)."""
   out: dict[str, float] = {}
   probe = results.get("classification", {})
   for setting in ("unseen_grasps", "unseen_tools"):
@@ -87,8 +102,9 @@ def run_figures(run_dir: str, results: Mapping[str, Any], config) -> dict[str, f
   if metrics:
     out["final_train_loss"] = float(metrics[-1]["loss"])
   batch = config.train.global_batch_size
-  for name, split in (("train_loss_eval", "train"), ("heldout_loss", "unseen_grasps_test")):
-    value = heldout_loss(run_dir, config.loss.temperature, batch, split)
+  held = {"test": "unseen_grasps_test", "val": "unseen_grasps_val"}[heldout]
+  for name, split in (("train_loss_eval", "train"), ("heldout_loss", held)):
+    value = heldout_loss(run_dir, config.loss.temperature, batch, split, heldout)
     if value is not None:
       out[name] = value
   return out
@@ -122,26 +138,30 @@ def combined_variant(study, confirmed: Sequence[str]):
   return ("combined", study.batch, "examples", tuple(fields.items()))
 
 
-def _train(study, variant, seeds, ds, workdir, summaries, run_dirs):
-  """Trains and evaluates `variant` at `seeds` into workdir/runs; adds its figures
-  to `summaries` and its run dirs to `run_dirs`, under its name."""
-  found, dirs, _ = negatives_ablation.run_variant(study, variant, seeds, ds, workdir, None)
+def _train(study, variant, seeds, ds, workdir, summaries, run_dirs, heldout: str = "val"):
+  """Trains and evaluates `variant` at `seeds` into workdir/runs on `heldout` data; sets
+  its figures in `summaries` and its run dirs in `run_dirs` (one stage's), under its name."""
+  found, dirs, _ = negatives_ablation.run_variant(study, variant, seeds, ds, workdir, None,
+                                                  heldout=heldout)
   num_train = ds.num_examples("train")
   for summary, seed, run_dir in zip(found, seeds, dirs):
     config = negatives_ablation.run_config(study, variant, seed, ds.directory, num_train)
-    results = next(iter(evaluate.load_results(os.path.join(run_dir, "eval")).values()))
-    summary.update(run_figures(run_dir, results, config))
+    results = next(iter(evaluate.load_results(
+        os.path.join(run_dir, common.EVAL_DIRS[heldout])).values()))
+    summary.update(run_figures(run_dir, results, config, heldout))
   summaries[variant[0]], run_dirs[variant[0]] = found, dirs
 
 
-def main(argv=None) -> None:
-  parser = common.make_parser("cttp-identity", __doc__, ("reference", "demo", "tiny"))
+def _parse_args(argv):
+  parser = common.make_parser("cttp-identity", __doc__, ("reference", "xlarge", "demo", "tiny"))
   parser.set_defaults(preset="reference")
   parser.add_argument("--stage", choices=STAGES, default="axes",
-                      help="the last stage to run (default: all four)")
+                      help="the last stage to run (default: all five)")
   parser.add_argument("--only", help="comma-separated variants to screen (default: all)")
   parser.add_argument("--confirm", help="comma-separated levers to confirm (default: every lever "
                       "the screen found moving); the report lists the others as unconfirmed")
+  parser.add_argument("--final", help="the variant of stage final (default: the best of the "
+                      "last stage before it, on validation)")
   parser.add_argument("--data-axes", help="comma-separated sensitivity datasets for the data "
                       "side (default: the preset's data_axes); the report covers these")
   parser.add_argument("--axis-seeds", help="comma-separated seeds for the data side's "
@@ -159,61 +179,92 @@ def main(argv=None) -> None:
     if unknown:
       parser.error(f"--data-axes: {', '.join(unknown)} not among {', '.join(study.data_axes)}")
     study.data_axes = tuple(args.data_axes.split(","))
+  names = [v[0] for v in study.variants] + ["combined"]
+  if args.final and args.final not in names:
+    parser.error(f"--final: {args.final!r} is not a variant; they are {', '.join(names)}")
+  return args, study
+
+
+def best_variant(effects: Mapping[str, Mapping[str, Any]], summaries, baseline: str) -> str:
+  """The variant with the highest mean across-sensor accuracy on unseen grasps among
+  those raised by their stage's verdict (the baseline when none was)."""
+  raised = [n for n, e in effects.items() if e["verdict"] == RAISED]
+  mean = lambda n: float(np.mean([r["unseen_grasps/across"] for r in summaries[n]]))
+  return max(raised, key=mean) if raised else baseline
+
+
+def main(argv=None) -> None:
+  """The stages up to --stage (module docstring), then the report."""
+  args, study = _parse_args(argv)
+  reached = lambda stage: STAGES.index(args.stage) >= STAGES.index(stage)
   variants = [v for v in study.variants
               if v[0] == study.baseline or not args.only or v[0] in args.only.split(",")]
   start, started = time.perf_counter(), time.time()
   workdir = os.path.abspath(args.workdir)
   os.makedirs(workdir, exist_ok=True)
   ds = common.ensure_dataset(args.data_dir, workdir, study.dataset)
-  summaries, run_dirs = {}, {}
+  stages = {s: {} for s in STAGES}  # stage -> {variant: [figures per seed]}
+  run_dirs = {s: {} for s in STAGES}  # stage -> {variant: [run dir per seed]}
   for variant in variants:  # The screen.
-    _train(study, variant, study.screen_seeds, ds, workdir, summaries, run_dirs)
-    s = summaries[variant[0]][0]
-    print(f"[identity] screen {variant[0]}: across (unseen grasps) "
+    _train(study, variant, study.screen_seeds, ds, workdir, stages["screen"], run_dirs["screen"])
+    s = stages["screen"][variant[0]][0]
+    print(f"[identity] screen {variant[0]}: across (unseen grasps, validation) "
           f"{s['unseen_grasps/across']:.1f}, within {s['unseen_grasps/within']:.1f} "
           f"({time.perf_counter() - start:.0f} s)", flush=True)
-  screen = {n: lever_effect(summaries, n, study.baseline) for n in summaries
+  screen = {n: lever_effect(stages["screen"], n, study.baseline) for n in stages["screen"]
             if n != study.baseline}
   moved = [n for n, e in screen.items() if e["verdict"] != NOT_DETECTED]
   confirm, combined = {}, None
   chosen = [n for n in moved if not args.confirm or n in args.confirm.split(",")]
-  if STAGES.index(args.stage) >= 1 and chosen and tuple(study.seeds) != tuple(study.screen_seeds):
+  if reached("confirm") and chosen:
     for variant in [v for v in variants if v[0] in chosen or v[0] == study.baseline]:
-      _train(study, variant, study.seeds, ds, workdir, summaries, run_dirs)
-    confirm = {n: lever_effect(summaries, n, study.baseline) for n in chosen}
-  effects = confirm or screen  # The strongest lever last, so its value wins a shared field.
+      _train(study, variant, study.seeds, ds, workdir, stages["confirm"], run_dirs["confirm"])
+    confirm = {n: lever_effect(stages["confirm"], n, study.baseline) for n in chosen}
+  effects, chosen_from = (confirm, "confirm") if confirm else (screen, "screen")
+  # The strongest lever last, so its value wins a shared field.
   raised = sorted((n for n, e in effects.items() if e["verdict"] == RAISED),
                   key=lambda n: effects[n]["difference"])
-  if STAGES.index(args.stage) >= 2:
+  if reached("combine"):
     combined = combined_variant(study, raised)
     if combined:
-      _train(study, combined, study.seeds, ds, workdir, summaries, run_dirs)
-      confirm["combined"] = lever_effect(summaries, "combined", study.baseline)
+      _train(study, combined, study.seeds, ds, workdir, stages["confirm"], run_dirs["confirm"])
+      confirm["combined"] = lever_effect(stages["confirm"], "combined", study.baseline)
+      effects, chosen_from = confirm, "confirm"
+  final, best = {}, args.final or best_variant(effects, stages[chosen_from], study.baseline)
+  if reached("final"):
+    by_name = {v[0]: v for v in study.variants + ((combined,) if combined else ())}
+    for name in dict.fromkeys((study.baseline, best)):
+      _train(study, by_name[name], study.final_seeds, ds, workdir, stages["final"],
+             run_dirs["final"], heldout="test")
+    if best != study.baseline:
+      final = {best: lever_effect(stages["final"], best, study.baseline)}
   axes = {}
-  if STAGES.index(args.stage) >= 3:
+  if reached("axes"):
     by_name = {v[0]: v for v in study.variants}
-    for name in [n for n in study.axis_variants if n not in summaries]:  # Left out by --only.
-      _train(study, by_name[name], study.screen_seeds, ds, workdir, summaries, run_dirs)
-    screened = {n: [r for r in summaries[n] if r["seed"] in study.screen_seeds]
-                for n in study.axis_variants}
-    axes = data_axes(study, by_name, screened, ds, workdir, run_dirs)
-  figure = plot_across(summaries, os.path.join(workdir, "identity_across.png"))
+    for name in [n for n in study.axis_variants if n not in stages["screen"]]:  # Left out by --only.
+      _train(study, by_name[name], study.screen_seeds, ds, workdir, stages["screen"], run_dirs["screen"])
+    screened = {n: stages["screen"][n] for n in study.axis_variants}
+    axes = data_axes(study, by_name, screened, ds, workdir, run_dirs["axes"])
+  figure = plot_across({f"{stage}: {n}": runs for stage, found in stages.items()
+                        for n, runs in found.items()}, os.path.join(workdir, "identity_across.png"))
   head = common.report_provenance(run_dirs, started, ds)
   meta = {"preset": study.preset, "dataset": ds.record(), "train_config": study.train_config,
           "batch": study.batch, "epochs": study.epochs, "baseline": study.baseline,
-          "seeds": list(study.seeds),
+          "screen_seeds": list(study.screen_seeds), "seeds": list(study.seeds),
+          "final_seeds": list(study.final_seeds), "final_variant": best if final else None,
           "variants": {v[0]: [v[1], v[2], [list(f) for f in v[3]]] for v in
                        variants + ([combined] if combined else [])},
           "unconfirmed": [n for n in moved if n not in confirm] if confirm else [],
-          "runs": run_dirs}
+          "stages_run": [s for s in STAGES if reached(s)], "runs": run_dirs}
   io_util.write_json_atomic(os.path.join(workdir, "identity_results.json"), {
-      "provenance": head, "meta": meta, "per_run": summaries, "screen": screen,
-      "confirm": confirm, "axes": axes})
-  report = markdown_report(summaries, screen, confirm, meta, head, figure)
+      "provenance": head, "meta": meta, "per_run": stages, "screen": screen,
+      "confirm": confirm, "final": final, "axes": axes})
+  report = markdown_report(stages, {"screen": screen, "confirm": confirm, "final": final},
+                           meta, head, figure)
   if axes:
     curves = reports.plot_learning_curves(
-        {**{f"reference/{n}": run_dirs[n] for n in study.axis_variants},
-         **{key: dirs for key, dirs in run_dirs.items() if "/" in key}},
+        {**{f"reference/{n}": run_dirs["screen"][n] for n in study.axis_variants},
+         **run_dirs["axes"]},
         os.path.join(workdir, "identity_axes_curves.png"), batch_size=study.batch,
         title="Identity, the data side: learning curves")
     report += axes_report(axes, study, plot_axes(axes, os.path.join(workdir, "identity_axes.png")),
@@ -224,9 +275,9 @@ def main(argv=None) -> None:
 
 def data_axes(study, by_name, reference, ds, workdir: str, run_dirs) -> dict[str, Any]:
   """Stage 'axes': study.axis_variants at study.axis_seeds on each sensitivity
-  dataset. `reference` holds those variants' screen runs on the study's own
-  dataset `ds`. Returns {dataset: {"dataset", "train_pairs", "per_run", "lever",
-  "data"}}: the lever's effect on that data, and the data's effect on each variant
+  dataset (validation data), their run dirs set in `run_dirs` as '<preset>/<variant>'.
+  `reference` holds those variants' screen runs on the study's own dataset `ds`.
+  Returns {dataset: {"dataset", "train_pairs", "per_run", "lever", "data"}}: the lever's effect on that data, and the data's effect on each variant
   (against the same variant on `ds`), both as lever_effect gives them."""
   baseline, lever = study.axis_variants
   record = ds.record()
@@ -309,28 +360,39 @@ def _cell(summaries, name, key, fmt="{:.1f}"):
   return reports.cell_text(summaries, name, key, fmt) if key in summaries[name][0] else "-"
 
 
-def markdown_report(summaries, screen, confirm, meta, head, figure: str) -> str:
+STAGE_TITLES = {
+    "screen": "Screen (validation data, seeds {screen_seeds})",
+    "confirm": "Confirmation (validation data, seeds {seeds})",
+    "final": "Final figures (test splits, read once; fresh seeds {final_seeds})"}
+
+
+def _stage_tables(name: str, summaries, meta) -> list[str]:
+  """One stage's tables: accuracy in both BatchNorm modes, then mechanism and losses."""
   names = list(summaries)
-  lines = ["# Identity, not geometry: label-free levers for CTTP across sensors", "",
-           common.provenance_markdown(head), "",
-           f"Preset {meta['preset']}: training config `{meta['train_config']}`, batch "
-           f"{meta['batch']}, {meta['epochs']:g} epochs, baseline `{meta['baseline']}` (the "
-           "authors' settings). Each cell: mean ± standard deviation over seeds [95% interval "
-           "of the mean, seed spread and a bootstrap over test grasps]; one seed: the "
-           "bootstrap's interval alone.", "",
-           "## Tool accuracy (linear probe on h, %)", "",
+  shared = any("shared/unseen_grasps/across" in r for n in names for r in summaries[n])
+  seeds = {k: ", ".join(map(str, meta[k])) for k in ("screen_seeds", "seeds", "final_seeds")}
+  held = "unseen_grasps_test" if name == "final" else "unseen_grasps_val"
+  lines = [f"## {STAGE_TITLES[name].format(**seeds)}", "",
+           "Tool accuracy, linear probe on h, % (chance: 11.1 on unseen grasps, 33.3 on unseen "
+           "tools). `per-sensor`: the BatchNorm statistics kept per sensor in training; `shared`: "
+           "one set for both sensors (the authors' single encoder).", "",
            "| variant | seeds | grasps within | grasps across | tools within | tools across | "
-           "B->B | G->G | B->G | G->B |", "|" + "---|" * 10]
+           "B->B | G->G | B->G | G->B |" + (" shared: grasps within | shared: grasps across | "
+                                            "shared: tools across |" if shared else ""),
+           "|" + "---|" * (13 if shared else 10)]
+  keys = ["unseen_grasps/within", "unseen_grasps/across", "unseen_tools/within",
+          "unseen_tools/across", *(f"unseen_grasps/{d}" for d in DIRECTIONS)]
+  if shared:
+    keys += ["shared/unseen_grasps/within", "shared/unseen_grasps/across",
+             "shared/unseen_tools/across"]
   for n in names:
-    lines.append(f"| {n} | {len(summaries[n])} | " + " | ".join(
-        _cell(summaries, n, k) for k in ("unseen_grasps/within", "unseen_grasps/across",
-                                         "unseen_tools/within", "unseen_tools/across",
-                                         *(f"unseen_grasps/{d}" for d in DIRECTIONS))) + " |")
-  lines += ["", "## Mechanism, pose and losses (unseen grasps)", "",
-            "Nearest other-sensor neighbour: same tool, or another tool at a near pose (%). "
-            "Pose: share of cross-sensor theta errors within 5 degrees. Losses: the last "
-            "logged training loss (the variant's own loss), and plain NT-Xent of the "
-            "evaluated z on train and on held-out test grasps, at the run's temperature.", "",
+    lines.append(f"| {n} | {len(summaries[n])} | " + " | ".join(_cell(summaries, n, k) for k in keys)
+                 + " |")
+  lines += ["", f"Mechanism, pose and losses (unseen grasps, per-sensor statistics): nearest "
+            "other-sensor neighbour the same tool, or another tool at a near pose (%); pose: "
+            "share of cross-sensor theta errors within 5 degrees; losses: the last logged "
+            "training loss (the variant's own loss), and plain NT-Xent of the evaluated z on "
+            f"train and on held-out grasps ({held}), at the run's temperature.", "",
             "| variant | R@1 | NN same tool | NN other tool, near pose | pose theta<=5 across | "
             "final train loss | NT-Xent train | NT-Xent held-out |", "|" + "---|" * 8]
   for n in names:
@@ -339,17 +401,42 @@ def markdown_report(summaries, screen, confirm, meta, head, figure: str) -> str:
         ("partners/near_pose_other_tool", "{:.1f}"), ("unseen_grasps/pose_theta5_across", "{:.1f}"),
         ("final_train_loss", "{:.3f}"), ("train_loss_eval", "{:.3f}"),
         ("heldout_loss", "{:.3f}"))) + " |")
-  lines += ["", f"![across-sensor accuracy per lever]({os.path.basename(figure)})", "",
-            "## Verdicts (across-sensor accuracy, unseen grasps, against the baseline)", ""]
-  for stage, effects in (("Screen", screen), ("Confirmation", confirm)):
-    if not effects:
+  return lines + [""]
+
+
+def markdown_report(stages, verdicts, meta, head, figure: str) -> str:
+  """The report: per stage run, its tables; the verdicts; where the best stands."""
+  lines = ["# Identity, not geometry: label-free levers for CTTP across sensors", "",
+           common.provenance_markdown(head), "",
+           f"Preset {meta['preset']}: training config `{meta['train_config']}`, batch "
+           f"{meta['batch']}, {meta['epochs']:g} epochs, baseline `{meta['baseline']}` (the "
+           "authors' settings and batching). Settings are chosen on validation data "
+           "(unseen_grasps_val; for unseen tools, probes trained on one half of "
+           "unseen_tools_val's grasps and tested on the other); only the final stage reads the "
+           "test splits. Each cell: mean ± standard deviation over seeds [95% interval of the "
+           "mean, seed spread and a bootstrap over held-out grasps]; one seed: the bootstrap's "
+           "interval alone.", ""]
+  for name in ("screen", "confirm", "final"):
+    if stages.get(name):
+      lines += _stage_tables(name, stages[name], meta)
+  lines += [f"![across-sensor accuracy per lever]({os.path.basename(figure)})", "",
+            "## Verdicts (across-sensor accuracy, unseen grasps, per-sensor statistics, "
+            "against the baseline)", ""]
+  for stage, title in (("screen", "Screen (validation)"), ("confirm", "Confirmation (validation)"),
+                       ("final", "Final (test)")):
+    if not verdicts.get(stage):
       continue
-    lines.append(f"**{stage}:**")
-    for n, e in effects.items():
+    lines.append(f"**{title}:**")
+    for n, e in verdicts[stage].items():
       lines.append(f"- {n}: {e['difference']:+.1f} points (standard error "
                    f"{e['standard_error']:.1f}, {e['seeds']} seed(s)): **{e['verdict']}**.")
     lines.append("")
-  lines += standing(summaries, meta["baseline"])
+  not_run = [s for s in ("confirm", "combine", "final") if s not in meta["stages_run"]]
+  if not_run:
+    lines += [f"Stages not run in this invocation (--stage {meta['stages_run'][-1]}): "
+              f"{', '.join(not_run)}.", ""]
+  last = next(s for s in ("final", "confirm", "screen") if stages.get(s))
+  lines += standing(stages[last], meta["baseline"], last)
   if meta.get("unconfirmed"):
     lines += [f"Moved in the screen but not confirmed at {len(meta['seeds'])} seeds "
               f"(left out with --confirm): {', '.join(meta['unconfirmed'])}; their verdicts "
@@ -360,14 +447,17 @@ def markdown_report(summaries, screen, confirm, meta, head, figure: str) -> str:
 TARGET_ACROSS = 60.0  # The issue's target on unseen grasps; the supervised ceiling is 85.
 
 
-def standing(summaries, baseline: str) -> list[str]:
-  """Where the best variant stands against the target, and what the figures say holds
-  it back: memorised pairs (held-out NT-Xent far above train) and the weaker branch."""
+def standing(summaries, baseline: str, stage: str = "final") -> list[str]:
+  """Where the best variant of `stage` stands against the target, and what the figures
+  say holds it back: memorised pairs (held-out NT-Xent far above train) and the
+  weaker branch."""
   mean = lambda n, k: float(np.mean([r[k] for r in summaries[n]])) if k in summaries[n][0] else None
   best = max(summaries, key=lambda n: mean(n, "unseen_grasps/across"))
   across = mean(best, "unseen_grasps/across")
+  data = "test splits" if stage == "final" else "validation data"
   lines = ["## Where it stands", "",
-           f"Best across-sensor accuracy on unseen grasps: `{best}`, {across:.1f} % "
+           f"Best across-sensor accuracy on unseen grasps ({stage}, {data}, per-sensor "
+           f"statistics): `{best}`, {across:.1f} % "
            f"({len(summaries[best])} seed(s)), against the target of {TARGET_ACROSS:.0f} %: "
            + ("**reached**." if across >= TARGET_ACROSS else
               f"**not reached** ({TARGET_ACROSS - across:.1f} points short).")]

@@ -28,7 +28,6 @@ from cttp_jax import io_util
 from cttp_jax import metrics_writer
 from cttp_jax import train_config
 from cttp_jax.evaluation import plots
-from cttp_jax.evaluation import registry
 from experiments import common
 from experiments.negatives_ablation import report as negatives_report
 from experiments import reports
@@ -82,11 +81,13 @@ def is_trained(run_dir: str, config, num_train: int) -> bool:
 
 
 def run_variant(ablation, variant, seeds: Sequence[int], ds, workdir: str,
-                sweep_dir: str | None, report_only: bool = False
+                sweep_dir: str | None, report_only: bool = False, heldout: str = "test"
                 ) -> tuple[list[dict[str, float]], list[str], list[int]]:
   """Trains (or reuses) every seed's run of one variant (as one program with
-  ablation.seeds_together), then evaluates each: (their flat figures with their
-  compute, their dirs, their seeds). With `report_only` nothing is trained and a
+  ablation.seeds_together), then evaluates each on `heldout` data ('test', or 'val'
+  to choose on) under its own BatchNorm statistics and ablation.bn_modes (for
+  ablation.other_mode_evals; figures prefixed by the mode): (their flat figures with
+  their compute, their dirs, their seeds). With `report_only` nothing is trained and a
   seed whose run has not reached its end is left out."""
   num_train = ds.num_examples("train")
   configs = [run_config(ablation, variant, seed, ds.directory, num_train) for seed in seeds]
@@ -104,10 +105,12 @@ def run_variant(ablation, variant, seeds: Sequence[int], ds, workdir: str,
                       reuse_stale=ablation.get("reuse_stale", False))
   summaries = []
   for config, seed, run_dir in zip(configs, seeds, run_dirs):
-    results = next(iter(common.evaluate_run(run_dir, ds, config, evals=ablation.evals).values()))
+    variants = common.evaluate_run(run_dir, ds, config, evals=ablation.evals, heldout=heldout,
+                                   bn_modes=ablation.get("bn_modes", ()),
+                                   other_mode_evals=ablation.get("other_mode_evals", None))
     steps = train_config.total_steps(config, num_train)
     metrics = metrics_writer.read_metrics(run_dir)
-    summaries.append(dict(registry.summarise(results), steps=steps,
+    summaries.append(dict(common.variants_summary(variants), steps=steps,
                           pairs_seen=steps * config.train.global_batch_size,
                           train_s=float(sum(m.get("train_s", 0.0) for m in metrics)),
                           negatives=negatives_report.negatives_per_anchor(config),

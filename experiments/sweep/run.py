@@ -97,18 +97,6 @@ def run_name(sweep: ml_collections.ConfigDict, batch_size: int, seed: int) -> st
   return f"bs{batch_size}_seed{seed}{suffix}"
 
 
-def run_summary(variants: dict) -> dict[str, float]:
-  """One run's flat figures: its own BatchNorm statistics' unprefixed, every other
-  mode's prefixed by the mode (`shared/unseen_grasps/within`)."""
-  own = next(iter(variants.values()))
-  summary = registry.summarise(own)
-  for variant in variants.values():
-    if variant["bn_stats"] != own["bn_stats"]:
-      summary.update({f"{variant['bn_stats']}/{k}": v
-                      for k, v in registry.summarise(variant).items()})
-  return summary
-
-
 def main(argv=None) -> None:
   parser = common.make_parser("cttp-sweep", __doc__)
   parser.add_argument("--batch-sizes", type=_sizes, help="e.g. 16,32,64,128,256")
@@ -164,7 +152,7 @@ def _train_and_evaluate(sweep, ds, workdir: str, bs: int, seeds, start: float):
     variants = common.evaluate_run(run_dir, ds, config, bn_modes=sweep.bn_modes,
                                    other_mode_evals=sweep.other_mode_evals,
                                    evals=sweep_evals(sweep, config))
-    summaries.append(run_summary(variants))
+    summaries.append(common.variants_summary(variants))
     print(f"[sweep] batch {bs} seed {seed}: {evaluate.summary_line(next(iter(variants.values())))} "
           f"({time.perf_counter() - start:.0f} s)", flush=True)
   return summaries, run_dirs, train_config.total_steps(configs[0], num_train)

@@ -25,6 +25,15 @@ from data_prep import sensors as sensors_lib
 SETTINGS = {"unseen_grasps": ("train", "unseen_grasps_test"),
             "unseen_tools": ("unseen_tools_val", "unseen_tools_test")}
 SETTING_SPLITS = ("train", "unseen_grasps_test", "unseen_tools_val", "unseen_tools_test")
+# The held-out splits read from validation data only (registry.run_evals' split_map), for
+# learning curves and for choosing settings, so the test splits are read once, for the
+# final figures: unseen grasps from unseen_grasps_val; for unseen tools, heads trained
+# on one half of unseen_tools_val's grasps and tested on the other (features.grasp_half).
+VALIDATION_SPLITS = {"unseen_grasps_test": "unseen_grasps_val",
+                     "unseen_tools_val": "unseen_tools_val:a",
+                     "unseen_tools_test": "unseen_tools_val:b"}
+# Held-out data an evaluation reads: the test splits (final figures) or validation.
+HELDOUT = {"test": {}, "val": VALIDATION_SPLITS}
 HEAD_FIELDS = ("learning_rate", "epochs", "batch_size")
 # The paper's two sensors: what the two-sensor evaluators read (any K: sensor_pairs).
 PAPER_SENSORS = sensors_lib.TOUCH2TOUCH  # Adam on a head: probe or pose MLP.
@@ -36,6 +45,9 @@ class Context:
   name: str = "CTTP"  # The method, for titles and file names.
   out_dir: str | None = None  # Where evaluators that draw write their files.
   tool_names: Sequence[str] | None = None
+  # The dataset's metadata (tool lists, split seed and permutation: the paper protocol
+  # rebuilds the authors' row order from it).
+  dataset_metadata: Mapping[str, Any] | None = None
 
 
 def grasps_of(feats: Mapping, name: str) -> tuple[np.ndarray, np.ndarray]:
