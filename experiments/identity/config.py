@@ -69,6 +69,16 @@ def variants(batch: int) -> tuple:
       ("grouped_t0.1_own_encoders", batch, "examples", (("data.sampler", POSE_GROUPED),
                                                         ("loss.temperature", 0.1),
                                                         ("model.share_encoder", False))),
+      # One encoder whose transfer needs no per-sensor statistics: one set of BatchNorm
+      # statistics over both sensors' batch, in training and at evaluation (joint), or a
+      # normalisation with none (GroupNorm with weight-standardised convolutions).
+      ("grouped_t0.1_joint_bn", batch, "examples", (("data.sampler", POSE_GROUPED),
+                                                    ("loss.temperature", 0.1),
+                                                    ("model.bn_mode", "joint"),
+                                                    ("model.bn_running", "shared"))),
+      ("grouped_t0.1_groupnorm", batch, "examples", (("data.sampler", POSE_GROUPED),
+                                                     ("loss.temperature", 0.1),
+                                                     ("model.encoder.norm", "group"))),
       ("views_t0.05", batch, "examples", (("data.view_augment", VIEWS), ("loss.temperature", 0.05))),
       ("views_grouped_t0.05", batch, "examples", (("data.view_augment", VIEWS),
                                                   ("data.sampler", POSE_GROUPED),
@@ -76,10 +86,11 @@ def variants(batch: int) -> tuple:
   )
 
 
-# The variants screened at the real data's number of grasps (`xlarge`, about 16 minutes a
-# run here): the authors' setting, the three best of the reference screen
-# (docs/identity_report.md) and the lower temperature alone.
-XLARGE_VARIANTS = ("authors", "grouped_t0.1", "grouped_t0.05", "temperature_0.1")
+# The variants screened at the real data's number of grasps (`xlarge`, about 20 minutes a
+# run here): the authors' setting, the two best of the reference screen
+# (docs/identity_report.md), and the best with one set of BatchNorm statistics or none.
+XLARGE_VARIANTS = ("authors", "grouped_t0.1", "grouped_t0.05", "grouped_t0.1_joint_bn",
+                   "grouped_t0.1_groupnorm")
 
 
 def get_config(arg=None):

@@ -149,6 +149,10 @@ def _train(study, variant, seeds, ds, workdir, summaries, run_dirs, heldout: str
     results = next(iter(evaluate.load_results(
         os.path.join(run_dir, common.EVAL_DIRS[heldout])).values()))
     summary.update(run_figures(run_dir, results, config, heldout))
+    if results.get("bn_stats") in ("shared", "none"):  # Its own figures are one set's (or none's).
+      summary.update({f"shared/{k}": v for k, v in list(summary.items())
+                      if k.startswith(("unseen_grasps/", "unseen_tools/"))
+                      and f"shared/{k}" not in summary})
   summaries[variant[0]], run_dirs[variant[0]] = found, dirs
 
 
@@ -374,8 +378,10 @@ def _stage_tables(name: str, summaries, meta) -> list[str]:
   held = "unseen_grasps_test" if name == "final" else "unseen_grasps_val"
   lines = [f"## {STAGE_TITLES[name].format(**seeds)}", "",
            "Tool accuracy, linear probe on h, % (chance: 11.1 on unseen grasps, 33.3 on unseen "
-           "tools). `per-sensor`: the BatchNorm statistics kept per sensor in training; `shared`: "
-           "one set for both sensors (the authors' single encoder).", "",
+           "tools). Unprefixed columns: each run's own BatchNorm statistics (per sensor, as kept "
+           "in training, unless the variant keeps one set or has none); `shared`: one set for "
+           "both sensors (the authors' single encoder), or, for a normalisation without running "
+           "statistics (GroupNorm), its own figures.", "",
            "| variant | seeds | grasps within | grasps across | tools within | tools across | "
            "B->B | G->G | B->G | G->B |" + (" shared: grasps within | shared: grasps across | "
                                             "shared: tools across |" if shared else ""),
