@@ -108,6 +108,28 @@ def _split_unseen(grasps: Sequence[Grasp], seed: int, backend: str) -> dict[str,
   return out
 
 
+def _check_tools(grasps_by_tool, seen_tools, unseen_tools) -> None:
+  unknown = sorted(set(grasps_by_tool) - set(seen_tools) - set(unseen_tools))
+  if unknown:
+    raise ValueError(f"tool(s) {', '.join(unknown)} are neither seen nor unseen tools")
+  both = sorted(set(seen_tools) & set(unseen_tools))
+  if both:
+    raise ValueError(f"tool(s) {', '.join(both)} are listed as both seen and unseen")
+
+
+def authors_order(grasps_by_tool: Mapping[str, Sequence[int]], seen_tools: Sequence[str],
+                  unseen_tools: Sequence[str], seed: int = SEED, backend: str | None = None
+                  ) -> dict[str, list[Grasp]]:
+  """split -> its grasps in the order the authors' loaders read them: the three
+  interleaved subsets in turn, each in its random_split order. Their ConcatDataset
+  of a split is this list for the right finger, then again for the left
+  (evaluation/evaluators/paper_probe.py); assign_splits sorts the same grasps."""
+  _check_tools(grasps_by_tool, seen_tools, unseen_tools)
+  backend = backend or default_backend()
+  return {**_split_seen(ordered_grasps(grasps_by_tool, seen_tools), seed, backend),
+          **_split_unseen(ordered_grasps(grasps_by_tool, unseen_tools), seed, backend)}
+
+
 def assign_splits(grasps_by_tool: Mapping[str, Sequence[int]], seen_tools: Sequence[str],
                   unseen_tools: Sequence[str], seed: int = SEED, backend: str | None = None
                   ) -> dict[str, list[Grasp]]:
@@ -117,15 +139,7 @@ def assign_splits(grasps_by_tool: Mapping[str, Sequence[int]], seen_tools: Seque
   (the authors' config order); a tool with no grasps is simply absent.
   Each grasp stands for both its fingers.
   """
-  unknown = sorted(set(grasps_by_tool) - set(seen_tools) - set(unseen_tools))
-  if unknown:
-    raise ValueError(f"tool(s) {', '.join(unknown)} are neither seen nor unseen tools")
-  both = sorted(set(seen_tools) & set(unseen_tools))
-  if both:
-    raise ValueError(f"tool(s) {', '.join(both)} are listed as both seen and unseen")
-  backend = backend or default_backend()
-  out = {**_split_seen(ordered_grasps(grasps_by_tool, seen_tools), seed, backend),
-         **_split_unseen(ordered_grasps(grasps_by_tool, unseen_tools), seed, backend)}
+  out = authors_order(grasps_by_tool, seen_tools, unseen_tools, seed, backend)
   return {split: sorted(out[split]) for split in SPLITS}
 
 

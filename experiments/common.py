@@ -190,7 +190,10 @@ def evaluate_run(run_dir: str, ds: dataset_lib.PairedDataset, config: ml_collect
   with timing.phase("load run"):
     encoder = inference.load_run(run_dir)
   path = os.path.join(out, "results.json")
-  selected = registry.select(config.evals, evals, exclude=("tsne",))
+  # The paper's protocol is defined on the test splits as the authors cut them.
+  skip = ("tsne",) + (("paper_probe",) if heldout != "test" else ())
+  selected = registry.select(config.evals, [n for n in (evals or list(config.evals))
+                                            if n not in skip])
   wanted = {registry.get_evaluator(n).RESULT_KEY for n in selected}
   modes = {bn_stats_mode(encoder)} | {m for m in bn_modes if m in available_modes(encoder)}
   if os.path.exists(path):  # Reused when of this step and holding every evaluator and
@@ -199,6 +202,8 @@ def evaluate_run(run_dir: str, ds: dataset_lib.PairedDataset, config: ml_collect
         and wanted <= set(next(iter(cached.values())))
         and modes <= {r.get("bn_stats") for r in cached.values()}):
       return cached
+  if other_mode_evals is not None:
+    other_mode_evals = [n for n in other_mode_evals if n in selected]
   results = evaluate.evaluate_bn_modes(encoder, ds, out, selected, bn_modes, name=name,
                                        batch_size=config.eval_batch_size,
                                        other_mode_evals=other_mode_evals, heldout=heldout)

@@ -128,10 +128,14 @@ def check(name: str, got: Mapping[str, Any]) -> str:
   want = entries[isa]["figures"] if exact else next(iter(entries.values()))["figures"]
   diff = differences(want, json.loads(json.dumps(got)), exact)
   if diff:
+    # Figures that moved or went missing first; keys only added (a new evaluator) last.
+    added = [d for d in diff if d.endswith(": new (not in the golden)")]
+    diff = [d for d in diff if d not in added] + added
     shown = "\n  ".join(diff[:25]) + (f"\n  ... {len(diff) - 25} more" if len(diff) > 25 else "")
     raise AssertionError(
         f"golden {name} ({'exact, ' + isa if exact else 'coarse: no ' + isa + ' entry'}): "
-        f"{len(diff)} figure(s) moved:\n  {shown}\nIf the change is meant, rerun with "
+        f"{len(diff) - len(added)} figure(s) moved or missing, {len(added)} new:\n  {shown}\n"
+        "If the change is meant, rerun with "
         f"{UPDATE_ENV}=1, commit tests/golden/{name}.json with it, and name the committed "
         "reports it invalidates in the commit message (docs/results.md).")
   return "exact" if exact else "coarse"

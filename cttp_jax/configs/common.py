@@ -169,7 +169,8 @@ def three_sensors(c: ml_collections.ConfigDict) -> ml_collections.ConfigDict:
 
 
 def evals_config(*, probe_learning_rate: float = 3e-4, probe_epochs: int = 20, pose_epochs: int = 50, gallery_size: int = 128,
-                 tsne_max_points: int = 1000) -> ml_collections.ConfigDict:
+                 tsne_max_points: int = 1000, paper_batch_size: int = 256,
+                 paper_train_rows: int = 5000) -> ml_collections.ConfigDict:
   """config.evals: evaluator name -> its settings (cttp_jax/evaluation/evaluators/).
 
   The authors' probe settings (docs/paper_settings.md §2) and our documented
@@ -184,6 +185,10 @@ def evals_config(*, probe_learning_rate: float = 3e-4, probe_epochs: int = 20, p
   c.retrieval = {"split": "unseen_grasps_test", "gallery_size": gallery_size, "seed": 0}
   c.knn = {"feature": "h", "k": 10}
   c.linear_probe = dict(shared, **probe)
+  # The authors' probe protocol exactly (evaluators/paper_probe.py: their row order, 5,000
+  # train rows, unseen tools cut 80/10/10 in order), for figures beside the paper's chart.
+  c.paper_probe = dict(shared, learning_rate=3e-4, epochs=20, batch_size=paper_batch_size,
+                       train_rows=paper_train_rows)
   c.pose = dict(shared, **pose)
   c.alignment = {"gallery_size": gallery_size, "k": 10, "seed": 0}
   # What each frame's nearest other-sensor frame shares with it: grasp, tool or pose.

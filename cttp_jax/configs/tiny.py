@@ -30,5 +30,5 @@ def get_config(arg=None):
   c.train.checkpoint_every_steps = 5
   c.eval_batch_size = 32
   c.evals = common.evals_config(probe_epochs=5, pose_epochs=5, gallery_size=32,
-                                tsne_max_points=150)
+                                tsne_max_points=150, paper_batch_size=8, paper_train_rows=200)
   return common.train_on_examples(c, arg.num_examples)

@@ -25,6 +25,7 @@ from cttp_jax.evaluation.evaluators import base
 from cttp_jax.evaluation.evaluators import insertion
 from cttp_jax.evaluation.evaluators import knn
 from cttp_jax.evaluation.evaluators import linear_probe
+from cttp_jax.evaluation.evaluators import paper_probe
 from cttp_jax.evaluation.evaluators import partners
 from cttp_jax.evaluation.evaluators import pose
 from cttp_jax.evaluation.evaluators import retrieval
@@ -33,7 +34,7 @@ from cttp_jax.evaluation.evaluators import tsne
 
 EVALUATORS = {"retrieval": retrieval, "knn": knn, "linear_probe": linear_probe, "pose": pose,
               "alignment": alignment, "insertion": insertion, "tsne": tsne, "partners": partners,
-              "sensor_pairs": sensor_pairs}
+              "sensor_pairs": sensor_pairs, "paper_probe": paper_probe}
 
 
 class EvalConfigError(ValueError):

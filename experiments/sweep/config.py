@@ -20,13 +20,25 @@ def get_config(arg=None):
   c = presets.preset_config(arg)
   # The paper sweeps 16-256; the demo keeps 32, 128 and 256 (the range users ask for)
   # so that three seeds each fit the README's time (batch 16's 753 steps did not, with
-  # the bounded-memory allocator: docs/performance.md).
+  # the bounded-memory allocator: docs/performance.md). xlarge runs its headline batch
+  # first, then the paper's drop, then the small batches (the report sorts them).
   c.batch_sizes = {"demo": (32, 128, 256), "tiny": (16, 32), "reference": (16, 128, 256),
-                   "paper": (16, 32, 64, 128, 256)}[c.preset]
-  c.seeds = (42,) if c.preset == "tiny" else (42, 43, 44)
+                   "paper": (16, 32, 64, 128, 256), "xlarge": (128, 256, 32, 64)}[c.preset]
+  # xlarge: seeds no setting was chosen with (the identity study chose on 42-44 and 48).
+  c.seeds = {"tiny": (42,), "xlarge": (45, 46, 47)}.get(c.preset, (42, 43, 44))
+  # Further arms of the same sweep, each (name, training config, schedule, batch sizes),
+  # run after the main one into WORKDIR/arms/<name> and reported beside it: for xlarge,
+  # the best label-free setting (tool-blind, chosen on validation) under the steps of
+  # batch 128 too, and the authors' setting with their batching for contrast.
+  c.arms = ()
+  if c.preset == "xlarge":
+    c.train_config = "reference_pose_grouped"
+    c.arms = (("steps", "reference_pose_grouped", "steps", (32, 256)),
+              ("authors", "reference_authors", "examples", (128, 256)))
   # Passes over the train split per run: the authors' 100 epochs for the paper.
   # Reference: 10 epochs of the large dataset, where CTTP's curves flatten (docs/scaling.md).
-  c.epochs = {"demo": 10.0, "tiny": 1.0, "reference": 10.0, "paper": 100.0}[c.preset]
+  c.epochs = {"demo": 10.0, "tiny": 1.0, "reference": 10.0, "paper": 100.0,
+              "xlarge": 10.0}[c.preset]
   # examples: every run sees epochs x the train split (the paper's fixed epochs); steps:
   # every run takes the steps of `reference_batch` under 'examples' (cttp-sweep --schedule).
   c.schedule = "examples"
@@ -39,7 +51,7 @@ def get_config(arg=None):
   # pose heads (300 epochs each) were 10% of the demo sweep's time (docs/performance.md).
   c.skip_evals = ("pose",)
   c.bn_modes = ("shared",)
-  c.other_mode_evals = ("linear_probe",)
+  c.other_mode_evals = ("linear_probe", "paper_probe")
   # Train each batch size's seeds as one program (cttp_jax/train_seeds.py; cttp-sweep
   # --seeds-together): the same runs; off, as on this CPU it is 0.31-0.80x (docs/performance.md).
   c.seeds_together = False

@@ -26,6 +26,8 @@ from experiments import reports
 # The paper's batch-size figure as docs/paper_settings.md §3 reports it (top-1 %).
 PAPER_ACROSS_AT = {"unseen_grasps": {256: 57.0}, "unseen_tools": {256: 73.0}}
 PAPER_ACROSS_BAND = (80.0, 85.0)  # Up to batch 128.
+# The paper's headline chart (batch 128, its own protocol): within / across, top-1 %.
+PAPER_CHART = {"unseen_grasps": (93.0, 85.0), "unseen_tools": (99.5, 94.0)}
 
 
 def _mean(agg, bs, key):
@@ -122,8 +124,82 @@ def verdict(summaries: Mapping[int, Sequence[Mapping[str, float]]]) -> list[str]
   return lines
 
 
+def accuracy_table(summaries: Mapping[int, Sequence[Mapping[str, float]]], prefix: str = "",
+                   paper_column: bool = True) -> list[str]:
+  """Markdown rows: per batch size and BatchNorm mode, within / across on unseen grasps
+  and tools (`prefix` 'paper/' for the paper's protocol), beside the paper's figure."""
+  agg = reports.aggregate(summaries)
+  cell = lambda bs, k: reports.cell_text(summaries, bs, k)
+  head = ("| batch | BN | unseen grasps within | unseen grasps across | unseen tools within | "
+          "unseen tools across |" + (" paper across (grasps / tools) |" if paper_column else ""))
+  lines = [head, "|" + "---|" * (7 if paper_column else 6)]
+  for bs in sorted(agg):
+    paper = (f"{PAPER_ACROSS_AT['unseen_grasps'][256]:.0f} / {PAPER_ACROSS_AT['unseen_tools'][256]:.0f}"
+             if bs == 256 else f"{PAPER_ACROSS_BAND[0]:.0f}-{PAPER_ACROSS_BAND[1]:.0f}"
+             if bs <= 128 else "-")
+    for mode, bn in (("", "per-sensor"), ("shared/", "shared")):
+      keys = [f"{mode}{prefix}{setting}/{kind}" for setting in SETTINGS
+              for kind in ("within", "across")]
+      if keys[0] not in agg[bs]:
+        continue
+      lines.append(f"| {bs} | {bn} | " + " | ".join(cell(bs, k) if k in agg[bs] else "-"
+                                                    for k in keys)
+                   + (f" | {paper} |" if paper_column else " |"))
+  return lines
+
+
+def paper_protocol_section(summaries: Mapping[int, Sequence[Mapping[str, float]]]) -> list[str]:
+  """The figures of the authors' own probe protocol (evaluators/paper_probe.py) beside
+  their chart, and what leaks in it; empty when the runs were not evaluated with it."""
+  agg = reports.aggregate(summaries)
+  sizes = sorted(agg)
+  if "paper/unseen_grasps/within" not in agg[sizes[0]]:
+    return []
+  leak = agg[sizes[0]].get("paper/unseen_tools/leaked_test_share", (float("nan"),))[0]
+  lines = ["## Under the paper's probe protocol", "",
+           "The authors' probe, step by step (cttp_jax/evaluation/evaluators/paper_probe.py): "
+           "5,000 random train rows per sensor (config.evals.paper_probe.train_rows; fewer in "
+           "the tiny preset), their row order and dropped partial batches, "
+           "20 epochs in order at 3e-4, torch's init; for unseen tools, unseen_tools_test cut "
+           "80 / 10 / 10 in their order, so that "
+           f"{leak:.0f} % of the tested rows are grasps whose other finger is among the probe's "
+           "training rows. Their chart (batch 128): unseen grasps "
+           f"{PAPER_CHART['unseen_grasps'][0]:g} within / {PAPER_CHART['unseen_grasps'][1]:g} "
+           f"across, unseen tools {PAPER_CHART['unseen_tools'][0]:g} / "
+           f"{PAPER_CHART['unseen_tools'][1]:g} (real data; ours are simulated).", ""]
+  lines += accuracy_table(summaries, "paper/", paper_column=False)
+  if "paper/unseen_tools_grasp_clean/across" in agg[sizes[0]]:
+    cell = lambda bs, k: reports.cell_text(summaries, bs, k)
+    lines += ["", "The same protocol on unseen tools with its 80 / 10 / 10 cut made between "
+              "grasps (no tested grasp seen through its other finger), per-sensor statistics:", "",
+              "| batch | tools within (grasp-clean) | tools across (grasp-clean) | tools within "
+              "(leaky, theirs) | tools across (leaky, theirs) |", "|---|---|---|---|---|"]
+    for bs in sizes:
+      lines.append(f"| {bs} | " + " | ".join(cell(bs, f"paper/{k}") for k in (
+          "unseen_tools_grasp_clean/within", "unseen_tools_grasp_clean/across",
+          "unseen_tools/within", "unseen_tools/across")) + " |")
+  return lines + [""]
+
+
+def arm_section(name: str, summaries: Mapping[int, Sequence[Mapping[str, float]]],
+                meta: Mapping[str, Any]) -> list[str]:
+  """A further arm of the sweep (another setting or schedule) beside the main one."""
+  info = meta["arms"][name]
+  length = ", ".join(f"batch {bs}: {info['steps'][bs]} steps, {info['examples_per_run'][bs]:,} "
+                     "pairs" for bs in sorted(info["steps"]))
+  lines = [f"## Arm `{name}`: `{info['train_config']}`, schedule '{info['schedule']}'", "",
+           f"{length}; the same seeds and evaluation as the main arm.", ""]
+  lines += accuracy_table(summaries)
+  lines += [""] + [f"- {line}" for line in verdict(summaries)]
+  return lines + [""]
+
+
 def markdown_report(summaries: Mapping[int, Sequence[Mapping[str, float]]], meta: Mapping[str, Any],
-                    plots: Mapping[str, str]) -> str:
+                    plots: Mapping[str, str],
+                    arms: Mapping[str, Mapping[int, Sequence[Mapping[str, float]]]] | None = None
+                    ) -> str:
+  """The sweep's report: the main arm's tables and verdicts, the paper protocol's
+  figures, each further arm's section, the figures."""
   agg = reports.aggregate(summaries)
   sizes = sorted(agg)
   seeds = agg[sizes[0]]["unseen_grasps/within"][2]
@@ -146,20 +222,8 @@ def markdown_report(summaries: Mapping[int, Sequence[Mapping[str, float]]], meta
            "## Tool classification (top-1 %) beside the paper", "",
            "Each cell: mean ± standard deviation over seeds [95% interval of the mean, from the "
            "seed spread and a bootstrap over test grasps (both fingers of a grasp together)]. "
-           "BN: the BatchNorm running statistics the encoder is evaluated with.", "",
-           "| batch | BN | unseen grasps within | unseen grasps across | unseen tools within | "
-           "unseen tools across | paper across (grasps / tools) |",
-           "|---|---|---|---|---|---|---|"]
-  for bs in sizes:
-    paper = (f"{PAPER_ACROSS_AT['unseen_grasps'][256]:.0f} / {PAPER_ACROSS_AT['unseen_tools'][256]:.0f}"
-             if bs == 256 else f"{PAPER_ACROSS_BAND[0]:.0f}-{PAPER_ACROSS_BAND[1]:.0f}"
-             if bs <= 128 else "-")
-    for prefix, bn in (("", "per-sensor"), ("shared/", "shared")):
-      if f"{prefix}unseen_grasps/within" not in agg[bs]:
-        continue
-      lines.append(f"| {bs} | {bn} | " + " | ".join(
-          cell(bs, f"{prefix}{setting}/{kind}") for setting in SETTINGS
-          for kind in ("within", "across")) + f" | {paper} |")
+           "BN: the BatchNorm running statistics the encoder is evaluated with.", ""]
+  lines += accuracy_table(summaries)
   chance = agg[sizes[0]]
   lines += ["", f"Chance: {chance['unseen_grasps/chance'][0]:.1f}% (9 tools), "
             f"{chance['unseen_tools/chance'][0]:.1f}% (3 tools). The paper reports within-sensor "
@@ -196,6 +260,9 @@ def markdown_report(summaries: Mapping[int, Sequence[Mapping[str, float]]], meta
             "bootstrap variance over test grasps). Per-sensor BN statistics renormalise each "
             "sensor with statistics of its own frames (test-time adaptation); shared statistics "
             "are one set for both sensors, as the authors' single torch encoder has."]
+  lines += [""] + paper_protocol_section(summaries)
+  for name, arm in (arms or {}).items():
+    lines += arm_section(name, arm, meta)
   lines += ["", "Caveats, in plain words:",
             f"- This is {meta['source']} data at {meta['preset']} scale: {meta['examples_per_run']:,} "
             "pairs per run, a small ResNet at low resolution (see the config), not the authors' "

@@ -137,7 +137,7 @@ def _train_and_evaluate_one(sweep, data_dir: str, workdir: str, bs: int, seed: i
                       other_mode_evals=sweep.other_mode_evals, evals=sweep_evals(sweep, config))
 
 
-def _train_and_evaluate(sweep, ds, workdir: str, bs: int, seeds, start: float):
+def _train_and_evaluate(sweep, ds, workdir: str, bs: int, seeds, start: float, label: str = ""):
   """Trains every seed's run at batch `bs` (together with sweep.seeds_together),
   then evaluates each: (summaries, run dirs, steps)."""
   num_train = ds.num_examples("train")
@@ -153,9 +153,28 @@ def _train_and_evaluate(sweep, ds, workdir: str, bs: int, seeds, start: float):
                                    other_mode_evals=sweep.other_mode_evals,
                                    evals=sweep_evals(sweep, config))
     summaries.append(common.variants_summary(variants))
-    print(f"[sweep] batch {bs} seed {seed}: {evaluate.summary_line(next(iter(variants.values())))} "
+    print(f"[sweep]{' ' + label if label else ''} batch {bs} seed {seed}: {evaluate.summary_line(next(iter(variants.values())))} "
           f"({time.perf_counter() - start:.0f} s)", flush=True)
   return summaries, run_dirs, train_config.total_steps(configs[0], num_train)
+
+
+def arm_sweep(sweep: ml_collections.ConfigDict, train_config_name: str, schedule: str
+              ) -> ml_collections.ConfigDict:
+  """The sweep settings of a further arm: `sweep`'s, with its training config and schedule."""
+  arm = ml_collections.ConfigDict(sweep.to_dict())
+  arm.train_config, arm.schedule, arm.arms = train_config_name, schedule, ()
+  return arm
+
+
+def _run_arm(sweep, ds, workdir: str, batch_sizes, seeds, start: float, label: str = ""):
+  """Every batch size's runs of one arm, trained and evaluated in workdir/runs:
+  ({bs: summaries}, {bs: run dirs}, {bs: steps}, t-SNE panels)."""
+  summaries, run_dirs, steps, panels = {}, {}, {}, []
+  for bs in batch_sizes:
+    summaries[bs], run_dirs[bs], steps[bs] = _train_and_evaluate(sweep, ds, workdir, bs, seeds,
+                                                                 start, label)
+    panels.append(common.tsne_panel(f"batch {bs}", os.path.join(run_dirs[bs][0], "eval")))
+  return summaries, run_dirs, steps, panels
 
 
 def _sweep(args, sweep, timer: timing.PhaseTimer) -> None:
@@ -181,11 +200,15 @@ def _sweep(args, sweep, timer: timing.PhaseTimer) -> None:
       common.in_workers(_train_and_evaluate_one, [(sweep, ds.directory, workdir, bs, seed)
                                                   for bs in sorted(batch_sizes) for seed in seeds],
                         args.jobs)
-  summaries, steps, tsne_panels, run_dirs = {}, {}, [], {}
-  for bs in batch_sizes:
-    summaries[bs], run_dirs[bs], steps[bs] = _train_and_evaluate(sweep, ds, workdir, bs, seeds,
-                                                                 start)
-    tsne_panels.append(common.tsne_panel(f"batch {bs}", os.path.join(run_dirs[bs][0], "eval")))
+  summaries, run_dirs, steps, tsne_panels = _run_arm(sweep, ds, workdir, batch_sizes, seeds, start)
+  arms = {}
+  for name, arm_config, schedule, arm_sizes in sweep.get("arms", ()):
+    arm = arm_sweep(sweep, arm_config, schedule)
+    arm_summaries, arm_dirs, arm_steps, _ = _run_arm(
+        arm, ds, os.path.join(workdir, "arms", name), arm_sizes, seeds, start, label=name)
+    arms[name] = {"train_config": arm_config, "schedule": schedule, "steps": arm_steps,
+                  "examples_per_run": {bs: arm_steps[bs] * bs for bs in arm_sizes},
+                  "summaries": arm_summaries, "runs": arm_dirs}
 
   agg = reports.aggregate(summaries)
   with timing.phase("plots"):
@@ -211,10 +234,13 @@ def _sweep(args, sweep, timer: timing.PhaseTimer) -> None:
           "seeds": list(seeds), "batch_sizes": list(batch_sizes),
           "seeds_together": bool(sweep.get("seeds_together", False)),
           "probe": {k: probe[k] for k in ("learning_rate", "epochs", "batch_size")},
-          "runs": run_dirs}
-  meta["provenance"] = common.report_provenance(run_dirs, started, ds)
+          "runs": run_dirs, "arms": {n: {k: v for k, v in a.items() if k != "summaries"}
+                                     for n, a in arms.items()}}
+  meta["provenance"] = common.report_provenance(
+      [run_dirs] + [a["runs"] for a in arms.values()], started, ds)
   report = sweep_report.markdown_report(summaries, meta,
-                                        {t: os.path.basename(p) for t, p in plots.items()})
+                                        {t: os.path.basename(p) for t, p in plots.items()},
+                                        {n: a["summaries"] for n, a in arms.items()})
   io_util.write_text_atomic(os.path.join(workdir, "sweep_report.md"), report)
   # The breakdown of this invocation (a resumed sweep's covers only what it redid).
   meta["time_breakdown_s"] = timer.breakdown()
@@ -224,7 +250,10 @@ def _sweep(args, sweep, timer: timing.PhaseTimer) -> None:
       "meta": {k: v for k, v in meta.items() if k != "provenance"}, "per_run": {str(bs): s for bs, s in summaries.items()},
       "aggregate": {str(bs): {k: list(v) for k, v in m.items()} for bs, m in agg.items()},
       "claims": sweep_report.claim_results(summaries),
-      "verdict": sweep_report.verdict(summaries)})
+      "verdict": sweep_report.verdict(summaries),
+      "arms": {n: {"per_run": {str(bs): r for bs, r in a["summaries"].items()},
+                   "claims": sweep_report.claim_results(a["summaries"]),
+                   "verdict": sweep_report.verdict(a["summaries"])} for n, a in arms.items()}})
   print("\n".join(sweep_report.verdict(summaries)))
   print("[sweep] where the time went:\n" + timing.table(meta["time_breakdown_s"], timer.counts))
   print(f"[sweep] wrote {workdir}/sweep_report.md, sweep_results.json and "
