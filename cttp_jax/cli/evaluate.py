@@ -30,7 +30,12 @@ def main(argv=None) -> dict:
   parser = common.ArgumentParser(PROG, __doc__)
   parser.add_argument("--workdir", required=True, help="a cttp-train run directory")
   parser.add_argument("--data-dir", help="dataset directory (default: the run's)")
-  parser.add_argument("--out", help="output directory (default: WORKDIR/eval)")
+  parser.add_argument("--out", help="output directory (default: WORKDIR/eval, or "
+                      "WORKDIR/eval_val with --heldout val)")
+  parser.add_argument("--heldout", choices=("test", "val"), default="test",
+                      help="held-out data: the test splits (final figures, default) or "
+                           "validation data only, to choose settings on (unseen_grasps_val; "
+                           "unseen tools: the two halves of unseen_tools_val's grasps)")
   parser.add_argument("--step", type=int, help="checkpoint step (default: the latest)")
   parser.add_argument("--evals", help="comma-separated evaluators of the run's config.evals "
                       "(default: all of them)")
@@ -51,11 +56,14 @@ def main(argv=None) -> dict:
     if "evals" not in encoder.config:
       raise ValueError(f"{args.workdir} was trained before config.evals existed; retrain it "
                        "with a current config")
-    evals = registry.select(encoder.config.evals, args.evals.split(",") if args.evals else None)
+    names = args.evals.split(",") if args.evals else list(encoder.config.evals)
+    if args.heldout != "test":  # The paper's protocol is defined on the test splits only.
+      names = [n for n in names if n != "paper_probe"]
+    evals = registry.select(encoder.config.evals, names)
     registry.check(evals)
     ds = dataset_lib.open_dataset(args.data_dir or encoder.config.data.dir)
     _warn_if_other_dataset(ds, encoder.config.data.dir)
-    out = args.out or os.path.join(args.workdir, "eval")
+    out = args.out or os.path.join(args.workdir, "eval" if args.heldout == "test" else "eval_val")
     modes = [m for m in args.bn_stats.split(",") if m]
     unknown = sorted(set(modes) - set(bn_stats.MODES))
     if unknown:
@@ -63,7 +71,7 @@ def main(argv=None) -> dict:
                        f"{', '.join(bn_stats.MODES)}")
     variants = evaluate.evaluate_bn_modes(encoder, ds, out, evals, modes,
                                           batch_size=encoder.config.eval_batch_size,
-                                          refresh=args.refresh_features)
+                                          refresh=args.refresh_features, heldout=args.heldout)
     paths = evaluate.write_report(variants, out)
   for key, results in variants.items():
     print(f"{key}: {evaluate.summary_line(results)}")
