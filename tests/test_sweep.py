@@ -87,6 +87,9 @@ def test_bad_sweep_arguments(tmp_path, capsys):
   err = capsys.readouterr().err
   assert "--train-config: no config named 'nonesuch'" in err and "reference_pose_grouped" in err
   assert not os.path.exists(tmp_path / "w")
+  with pytest.raises(SystemExit):
+    batch_size_sweep.main(["--preset", "xlarge", "--workdir", str(tmp_path / "w"), "--arms", "nope"])
+  assert "--arms: nope not among the preset's arms (steps, authors)" in capsys.readouterr().err
 
 
 def test_train_config_flag_sweeps_another_setting():

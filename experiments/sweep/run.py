@@ -107,11 +107,21 @@ def main(argv=None) -> None:
   parser.add_argument("--lr-scaling", choices=tuple(LR_SCALINGS),
                       help="scale the learning rate with batch / reference batch: none (the "
                            "authors', default), sqrt or linear")
+  parser.add_argument("--arms", help="comma-separated further arms of the preset to run after "
+                      "the main one (default: all; 'none' for none)")
   common.add_seeds_together_flag(parser)
   common.add_train_config_flag(parser)
   common.add_jobs_flag(parser)
   args = parser.parse_args(argv)
   sweep = common.load_preset("sweep", args.preset, "cttp-sweep")
+  if args.arms is not None:
+    names = [a[0] for a in sweep.arms]
+    wanted = [] if args.arms == "none" else args.arms.split(",")
+    unknown = [a for a in wanted if a not in names]
+    if unknown:
+      parser.error(f"--arms: {', '.join(unknown)} not among the preset's arms "
+                   f"({', '.join(names) or 'none'})")
+    sweep.arms = tuple(a for a in sweep.arms if a[0] in wanted)
   common.apply_train_config_flag(parser, args, sweep)
   if args.schedule:
     sweep.schedule = args.schedule
