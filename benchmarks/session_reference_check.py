@@ -5,7 +5,7 @@ r"""Does a raw-pixel GelSlim probe read the tool from its session's reference?
 Each tool is recorded in its own session with one unpressed reference per
 finger (as on the real rig), so a difference image carries that reference's
 fixed noise: a linear probe on pixels could name the tool from it instead of
-from the contact. This trains the probe of docs/scaling.md's raw-pixel row
+from the contact. This trains the probe of docs/reports/scaling/report.md's raw-pixel row
 (32 px, lr 3e-3, 100 epochs) on differences with each frame's own reference,
 then with another tool's reference of the same finger; if the session were
 what the probe reads, the second would collapse. Prints both G->G accuracies

@@ -3,10 +3,10 @@ its training config.
 
   demo:  simulate and build the demo dataset, CPU-sized CTTP, minutes per run.
   tiny:  the same chain on the tiny dataset and model, seconds per run (tests).
-  reference: the CPU scale at which CTTP is studied (docs/scaling.md): the large
+  reference: the CPU scale at which CTTP is studied (docs/reports/scaling/report.md): the large
          simulated dataset, cttp_jax/configs/reference.py; the sweep took 44 min (and
          29 min more for --schedule steps) on the 2-core Xeon on 2026-12-15
-         (docs/sweep_reference_report.md).
+         (docs/reports/sweep_reference/report.md).
   xlarge: the reference scale with the real data's number of grasps (the `xlarge`
          simulated dataset, 19,350 train pairs; cttp_jax/configs/reference.py):
          about 16 minutes a run at batch 128 on 2 cores.

@@ -1,4 +1,5 @@
-"""docs/results.md lists every committed report, and no report claims a golden that moved."""
+"""docs/results.md indexes every committed report (docs/reports/<study>/), and no report
+claims a golden that moved."""
 
 from __future__ import annotations
 
@@ -9,7 +10,10 @@ import re
 from tests import golden
 
 REPO = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
-INDEX = os.path.join(REPO, "docs", "results.md")
+DOCS = os.path.join(REPO, "docs")
+REPORTS = os.path.join(DOCS, "reports")
+INDEX = os.path.join(DOCS, "results.md")
+COLUMNS = ("study", "report", "command", "data", "code", "machine", "golden")
 
 
 def _rows():
@@ -18,17 +22,41 @@ def _rows():
   rows = []
   for line in body.splitlines()[1:]:
     cells = [c.strip() for c in line.strip().strip("|").split("|")]
-    if len(cells) == 6:
-      rows.append(dict(zip(("report", "command", "code", "machine", "wall", "golden"), cells)))
+    if len(cells) == len(COLUMNS):
+      rows.append(dict(zip(COLUMNS, cells)))
   return text, rows
 
 
-def test_every_report_is_listed():
+def _report_path(row) -> str:
+  return os.path.normpath(os.path.join(DOCS, re.search(r"\(([^)]+)\)", row["report"]).group(1)))
+
+
+def test_every_report_is_listed_once_and_lives_in_its_folder():
   _, rows = _rows()
-  listed = {re.search(r"\(([^)]+)\)", r["report"]).group(1) for r in rows}
-  reports = {os.path.basename(p) for p in glob.glob(os.path.join(REPO, "docs", "*report*.md"))}
-  reports |= {"scaling.md", "baselines.md"}
-  assert reports <= listed, f"docs/results.md lacks {sorted(reports - listed)}"
+  listed = [_report_path(r) for r in rows]
+  assert len(listed) == len(set(listed)), "docs/results.md lists a report twice"
+  reports = {os.path.normpath(p) for p in glob.glob(os.path.join(REPORTS, "*", "report.md"))}
+  assert reports == set(listed), (
+      f"docs/results.md lacks {sorted(os.path.relpath(p, REPO) for p in reports - set(listed))}; "
+      f"lists missing {sorted(os.path.relpath(p, REPO) for p in set(listed) - reports)}")
+  for folder in glob.glob(os.path.join(REPORTS, "*")):
+    assert os.path.isfile(os.path.join(folder, "report.md")), f"{folder} has no report.md"
+  # Reports live in docs/reports/ only: none left beside the guides.
+  stray = [os.path.basename(p) for p in glob.glob(os.path.join(DOCS, "*report*.md"))
+           + glob.glob(os.path.join(DOCS, "*results*.json"))]
+  assert not stray, f"move these into docs/reports/<study>/: {stray}"
+
+
+def test_every_file_of_a_report_folder_is_used():
+  """A report folder holds its report, its results JSONs and the images it shows."""
+  for report in glob.glob(os.path.join(REPORTS, "*", "report.md")):
+    folder = os.path.dirname(report)
+    text = open(report).read()
+    for name in os.listdir(folder):
+      if name == "report.md" or re.fullmatch(r"results(_\w+)?\.json", name):
+        continue
+      assert name.endswith(".png") and f"]({name})" in text, (
+          f"{os.path.relpath(os.path.join(folder, name), REPO)}: not shown by its report")
 
 
 def test_rows_are_current_or_marked_stale_and_name_their_code():
@@ -39,12 +67,11 @@ def test_rows_are_current_or_marked_stale_and_name_their_code():
       "and mark the reports the change invalidates as stale")
   for row in rows:
     if not row["golden"].startswith("stale"):
-      assert row["golden"] == current, (
-          f"{row['report']}: made at golden {row['golden']}, now {current}: regenerate it "
-          "or mark it stale")
+      assert row["golden"].split()[0] == current, (
+          f"{row['report']}: stands on golden {row['golden']}, now {current}: regenerate it, "
+          "carry it forward if the change moved none of its figures, or mark it stale")
     hashes = re.findall(r"source ([0-9a-f]{16})", row["code"])
     if hashes:  # A generated report carries the same identity in its own header.
-      path = os.path.join(REPO, "docs", re.search(r"\(([^)]+)\)", row["report"]).group(1))
-      assert f"source {hashes[0]}" in open(path).read(), row["report"]
+      assert f"source {hashes[0]}" in open(_report_path(row)).read(), row["report"]
     else:
       assert "commit" in row["code"], row

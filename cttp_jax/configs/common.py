@@ -193,7 +193,7 @@ def evals_config(*, probe_learning_rate: float = 3e-4, probe_epochs: int = 20, p
   c.alignment = {"gallery_size": gallery_size, "k": 10, "seed": 0}
   # What each frame's nearest other-sensor frame shares with it: grasp, tool or pose.
   # Near pose: within 3.5 mm in y and z and 3 degrees in theta (about one step of the
-  # simulated grasp grid, docs/scaling.md).
+  # simulated grasp grid, docs/reports/scaling/report.md).
   c.partners = {"split": "unseen_grasps_test", "key": "z", "pose_tolerance_mm": 3.5,
                 "pose_tolerance_deg": 3.0}
   c.insertion = dict(shared, num_trials=30, theta_tol_deg=5.0, yz_tol_mm=2.0, probe=probe,

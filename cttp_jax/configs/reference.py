@@ -1,4 +1,4 @@
-r"""Reference: the CPU scale at which CTTP is studied (docs/scaling.md).
+r"""Reference: the CPU scale at which CTTP is studied (docs/reports/scaling/report.md).
 
   cttp-data build synthetic --config large --data-dir data_large
   cttp-train --config cttp_jax/configs/reference.py --data-dir data_large --workdir runs/ref
@@ -10,7 +10,7 @@ study's axes: image_size (32), width (16: the ResNet-18's first stage),
 epochs (10) and learning_rate (3e-4, the authors').
 Expected: on the `large` simulated dataset (4,836 train pairs) a run of
 10 epochs at batch 128 (370 steps) takes about 4 minutes on 2 cores;
-docs/scaling.md has the measured figures and learning curves of every axis.
+docs/reports/scaling/report.md has the measured figures and learning curves of every axis.
 """
 
 from cttp_jax.configs import common
@@ -33,6 +33,6 @@ def get_config(arg=None):
   c.evals = common.evals_config(probe_learning_rate=3e-3, probe_epochs=100, pose_epochs=100)
   # Learning curves on validation grasps: kNN within/across, retrieval, sensor mixing.
   c.train_evals.names = ("knn", "retrieval", "alignment")
-  # Evenly spaced; 12 points cost 14% of the training time at batch 128, so 8 (docs/scaling.md).
+  # Evenly spaced; 12 points cost 14% of the training time at batch 128, so 8 (docs/reports/scaling/report.md).
   c.train_evals.num_points = 8
   return common.train_on_examples(c, arg.num_examples)

@@ -12,7 +12,7 @@ authors' 0.5. Why: at 0.5 the loss saturates once the two sensors agree on the e
 pose (positive cosine 0.98, negatives near 0: little gradient is left for the tool's
 pattern); a lower temperature weighs the hard negatives, other tools at a near pose.
 No tool label is used at any point.
-Expected (docs/identity_report.md, `large`, batch 128, 10 epochs: 370 steps here, 377
+Expected (docs/reports/identity/report.md, `large`, batch 128, 10 epochs: 370 steps here, 377
 in the study, which counts 10 x 4,836 pairs; about 6 minutes on 2 cores): a linear probe on h classifies the tool on unseen grasps at
 about 38 % within a sensor and 28 % across (authors' settings: 35 / 20), with the
 cross-sensor pose (theta within 5 degrees) 91 % against 93 %. Far from the paper's

@@ -15,7 +15,7 @@ Everything is `reference.py`'s (its arguments too) but two fields:
     negatives carry little gradient (the screen: pose-grouped at 0.5 did nothing).
 It reads the pose labels (theta, y, z) that the real Touch2Touch data carries too;
 no tool label is used at any point.
-Expected (docs/identity_report.md, `large`, batch 128, 10 epochs; 370 steps here, 377 in
+Expected (docs/reports/identity/report.md, `large`, batch 128, 10 epochs; 370 steps here, 377 in
 the study, which counts 10 x 4,836 pairs; 4-8 minutes on 2 cores), 3 seeds: a linear
 probe on h classifies the tool on unseen grasps at 47.9 +- 7.1 % within a sensor and
 38.4 +- 6.8 % across (the authors' settings: 33.6 / 18.9; +19.5 points across,
@@ -24,7 +24,7 @@ standard error 4.4: raised); cross-sensor pose (theta within 5 degrees) 85.8 % a
 targets (60 % across, 80 % within) are not reached: the training pairs are memorised
 (NT-Xent 1.0 on train against 2.9 held out).
 
-At batch 32 it reaches the across target at this scale (docs/sweep_grouped_report.md,
+At batch 32 it reaches the across target at this scale (docs/reports/sweep_grouped/report.md,
 3 seeds; 10 epochs: 1,510 steps here, 1,511 in the sweep; 9.7 min of training per run
 on 2 cores shared with another run):
 
@@ -36,7 +36,7 @@ over seeds 42-44; 57.2, 81.4, 69.0 across), cross-sensor pose (theta within 5 de
 81.9 %; the learning curves are still rising after the 10 epochs. It is the batch, not
 the steps: 40 epochs at batch 128 (1,511 steps) give 38.7 % across (seed 42).
 
-At the real data's number of grasps it works (docs/identity_scale_report.md, 3 seeds;
+At the real data's number of grasps it works (docs/reports/identity_scale/report.md, 3 seeds;
 about 16 min of training per run on 2 cores):
 
   cttp-data build synthetic --config xlarge --data-dir data_xlarge

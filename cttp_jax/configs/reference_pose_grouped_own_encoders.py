@@ -13,7 +13,7 @@ its arguments too) but one field:
     its filters with the GelSlim's colour (the Bubble branch was the weak one).
 It reads the pose labels (theta, y, z) that the real Touch2Touch data carries too;
 no tool label is used at any point.
-Expected (docs/identity_report.md, `large`, batch 128, 10 epochs; 370 steps here, 377 in
+Expected (docs/reports/identity/report.md, `large`, batch 128, 10 epochs; 370 steps here, 377 in
 the study, which counts 10 x 4,836 pairs; 4-8 minutes alone on 2 cores), 3 seeds: a
 linear probe on h classifies the tool on unseen grasps at 53.4 +- 4.0 % within a sensor
 and 41.7 +- 6.5 % across (the authors' settings: 33.6 / 18.9; +22.9 points across,

@@ -13,7 +13,7 @@ projection head's outputs are tool logits trained with cross-entropy
       named one gets a gradient);
   both (default): one classifier for both sensors' frames, a ceiling for
       across-sensor transfer.
-Expected: docs/scaling.md "Upper bounds" (the linear probe on h of cttp-eval).
+Expected: docs/reports/scaling/report.md "Upper bounds" (the linear probe on h of cttp-eval).
 """
 
 from typing import Mapping

@@ -3,7 +3,7 @@
   full: the real sizes (12 tools x 1344 grasps x 2 fingers, full resolution).
   demo: CPU-friendly (12 x 84 grasps, half-resolution Bubble, GelSlim at 3/8).
   large: the demo's resolution with 4x its grasps (12 x 336): the scaling
-    study's and the reference sweep's data (docs/scaling.md).
+    study's and the reference sweep's data (docs/reports/scaling/report.md).
   tiny: for tests (12 x 42 grasps, small images).
   full3, demo3, large3, tiny3: the same plus a third sensor, a simulated DIGIT
     (digit.py) at the same relative resolution: 320x240 (full), 120x90 (demo,
@@ -11,7 +11,7 @@
     the two-sensor preset, bit for bit.
 Lower resolutions keep the same physical fields of view (larger pixels).
 
-Sensitivity axes (the identity study's data side, docs/identity_report.md): each
+Sensitivity axes (the identity study's data side, docs/reports/identity/report.md): each
 is `large` with one thing changed, never the default simulator, which stays
 matched to the real frames (docs/simulator.md).
   xlarge: the real data's number of grasps (12 x 1344, 4x large) at large's

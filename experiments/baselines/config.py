@@ -7,7 +7,7 @@ r"""CTTP against the paper's baselines (experiments/baselines/run.py), one prese
 CTTP trains `train_config` at its own length with each of `seeds`; the T3 baselines are
 the T3 config `t3` (an argument of cttp_jax/configs/t3.py, which holds the
 steps and batch of each size), pretrained in each mode.
-Expected (demo): the figures of docs/baselines.md (three seeds per method, each method
+Expected (demo): the figures of docs/reports/baselines/report.md (three seeds per method, each method
 under its own and one other BatchNorm-statistics mode); see that page for the measured
 time on a 2-core CPU.
 """

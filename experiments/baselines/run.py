@@ -74,7 +74,7 @@ def seed_methods(preset, ds, config, workdir: str, seed: int, cttp_run: str | No
     methods["ImageNet PT"] = encoders.imagenet(imagenet_weights, config.data.image_size)
   else:
     skipped["ImageNet PT"] = ("not run: no converted ImageNet weights were given "
-                              "(--imagenet-weights; see docs/baselines.md)")
+                              "(--imagenet-weights; see docs/reports/baselines/report.md)")
   for label, mode in MODES.items():
     methods[label] = pretrained_t3(preset, ds, mode, seed_dir, seed)
   return methods, skipped

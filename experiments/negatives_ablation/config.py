@@ -22,7 +22,7 @@ batch S under 'examples'. fields: config fields set on the training config
 (`train_config` at that batch and seed). Variants of the first two questions run
 every seed of `seeds`, the others `few_seeds`.
 Expected (reference): 23 runs besides the 6 reused from the reference sweep, about
-2 hours on 2 cores; the report is docs/negatives_ablation_report.md.
+2 hours on 2 cores; the report is docs/reports/negatives_ablation/report.md.
 """
 
 from experiments import presets

@@ -1,6 +1,6 @@
 r"""The scaling study (experiments/scaling/run.py), one preset per argument.
 
-  cttp-scaling --preset cpu --workdir runs/scaling     # docs/scaling.md, about 1 h on 2 cores
+  cttp-scaling --preset cpu --workdir runs/scaling     # docs/reports/scaling/report.md, about 1 h on 2 cores
   cttp-scaling --preset tiny --workdir /tmp/scaling    # seconds per run (tests)
 
 `variants`: (name, synthetic_touch dataset config, training config with its
@@ -10,7 +10,7 @@ at batch 128: the `large` dataset, 32 px, width 16, 10 epochs, lr 3e-4); the
 same data and model, and `raw_pixels` a linear probe on the flattened frames (the
 floor; "raw_pixels:<config>" takes that config's image size and evaluator settings). Every run logs learning curves on validation grasps
 (config.train_evals) and is then evaluated with `evals`.
-Expected (cpu): the table and curves of docs/scaling.md.
+Expected (cpu): the table and curves of docs/reports/scaling/report.md.
 """
 
 from cttp_jax.configs import loader

@@ -1,6 +1,6 @@
 r"""The scaling study: where CTTP converges on a CPU, with its upper bounds.
 
-  cttp-scaling --preset cpu --workdir runs/scaling     # docs/scaling.md
+  cttp-scaling --preset cpu --workdir runs/scaling     # docs/reports/scaling/report.md
   cttp-scaling --preset tiny --workdir /tmp/scaling    # the same code in seconds
 
 Each variant of the preset (experiments/scaling/config.py) trains one run with

@@ -21,7 +21,7 @@ batch. Each model runs every seed of `seeds` and is evaluated on Bubble <-> GelS
 (linear probe, retrieval, alignment) and on every ordered pair of its sensors
 (the sensor_pairs evaluator's K x K matrices).
 Expected (reference): 9 runs of about 6-8 minutes on 2 cores, about 1.2 hours in all
-with the build of large3; the report is docs/sensor_count_report.md.
+with the build of large3; the report is docs/reports/sensor_count/report.md.
 """
 
 import ml_collections
