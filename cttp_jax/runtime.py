@@ -6,7 +6,7 @@ first, and tests/conftest.py calls `set_xla_defaults()` for the test process.
 
 XLA CPU flags (read when the JAX backend starts): convolutions through XLA's
 Eigen runtime instead of YNNPACK, whose weight-gradient convs are slow; the
-train step runs 1.15-1.5x faster (docs/performance.md). A flag the user set
+train step runs 1.15-1.5x faster (docs/reports/cpu_benchmarks/report.md). A flag the user set
 is never overridden.
 
 The allocator (read when the process starts, hence a one-time re-execution).
@@ -14,7 +14,7 @@ XLA CPU mallocs its per-step temporary buffer (hundreds of MB) and Eigen its
 conv packing buffers afresh on every step. glibc hands such sizes straight
 back to the kernel on free, so the next step maps them again and faults every
 page in: ~65,000 page faults per demo step, and ~0.3-1 s of system time per
-ResNet-50 step, on a 2-core VM (docs/performance.md). Two fixes:
+ResNet-50 step, on a 2-core VM (docs/reports/cpu_benchmarks/report.md). Two fixes:
 
 - mimalloc (the cmeel-mimalloc wheel, a dependency on Linux) preloaded. With
   MIMALLOC_PURGE_DELAY=-1 it keeps all freed memory: at 128x128 the ResNet-50

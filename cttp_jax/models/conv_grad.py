@@ -3,8 +3,8 @@
 XLA CPU computes a conv's weight gradient as another convolution with the
 batch and feature dimensions swapped, and copies (transposes) activations and
 output gradients into that layout first; on the demo model those transposes
-take about a fifth of the step (docs/performance.md, "Where the remaining gap
-is"). Written out, the weight gradient of a k x k conv with stride s is
+take about a fifth of the step (docs/reports/cpu_benchmarks/report.md, "Where the
+remaining gap is"). Written out, the weight gradient of a k x k conv with stride s is
 
   dW[i, j] = sum over n, h, w of  x_pad[n, s*h + i, s*w + j, :]^T  g[n, h, w, :]
 

@@ -102,7 +102,7 @@ def materialize(x, kernel):
   order. A float divide counts as expensive, so XLA will not duplicate it;
   dividing by a runtime 1 (derived from the finite kernel, so not
   constant-folded away) stores x once. This made the CPU train step 1.1-1.25x
-  faster on the demo model and 1.3x on ResNet-50 (docs/performance.md).
+  faster on the demo model and 1.3x on ResNet-50 (docs/reports/cpu_benchmarks/report.md).
   """
   one = jnp.sign(jnp.abs(jax.lax.stop_gradient(kernel).ravel()[0]) + 1).astype(x.dtype)
   return x / one
@@ -219,7 +219,7 @@ class ResNet(nn.Module):
       None turns it on where the default backend is the CPU. The values are
       the same either way.
     conv_weight_grad: 'xla' (autodiff) or 'dots' (conv_grad.py's sum of
-      matrix products; an experiment, see docs/performance.md).
+      matrix products; an experiment, see docs/reports/cpu_benchmarks/report.md).
   """
   stage_sizes: Sequence[int]
   block: str = 'bottleneck'
