@@ -27,8 +27,10 @@ def get_config(arg=None):
   c.train.num_epochs = 20
   c.train.log_every_steps = 20
   c.train.checkpoint_every_steps = 100
-  # The authors' probe (Adam 3e-4, 20 epochs of batch 256) takes ~1,500 steps on
-  # their train split; the demo split is 16x smaller, so the demo keeps the
-  # number of steps (300 epochs) and raises the rate to converge in them.
+  # The authors' probe (Adam 3e-4, 20 epochs of batch 256 over the first 5,000 train
+  # rows, the last partial batch dropped) takes 380 steps (evaluators/paper_probe.py).
+  # On the 1,206 demo train rows the demo's probe takes 300 epochs of 5 batches, 1,500
+  # steps at 3e-3: set when the authors' probe was read as 20 epochs of their whole
+  # split (~1,500 steps), and kept because it converges on the small split.
   c.evals = common.evals_config(probe_learning_rate=3e-3, probe_epochs=300, pose_epochs=300)
   return common.train_on_examples(c, arg.num_examples)

@@ -10,7 +10,7 @@ study and of the batch-size sweep's contrast arm.
 
 Everything is `reference.py`'s (its arguments too: batch_size, seed, num_examples,
 image_size, width, epochs, learning_rate) but config.data.sampler. Tool-blind, as every
-sampler. Expected (docs/reports/sweep_xlarge/sweep_report.md, `xlarge`, batch 128,
+sampler. Expected (docs/reports/sweep_xlarge/report.md, `xlarge`, batch 128,
 10 epochs: 1,510 steps, about 16 minutes of training on 2 cores): a linear probe on h
 far below the paper's chart, and below the pose-grouped setting
 (reference_pose_grouped.py); the figures are in that report.

@@ -7,14 +7,20 @@ label-free setting across sensors.
   cttp-eval --workdir runs/ref_grouped
 
 Everything is `reference.py`'s (its arguments too) but two fields:
-  * config.data.sampler: batches filled with groups of up to 8 pairs of *different
-    tools touched at the same pose* (configs/common.POSE_GROUPED_SAMPLER, a quarter of
-    the pairs in random batches), so the edge's pose cannot tell a group apart and
-    the tool's pattern must (conditional negatives, Tsai et al. 2021);
+  * config.data.sampler: batches filled with groups of up to 8 pairs *touched at the
+    same pose* (configs/common.POSE_GROUPED_SAMPLER; a quarter of the dataset's pairs
+    left out of the grouping, in separate random batches), so the edge's pose cannot
+    tell a group apart and the tool's pattern must (conditional negatives, Tsai et al.
+    2021); on the simulator's grid a pose bin holds at most one pair per tool, so a
+    group is of different tools;
   * config.loss.temperature 0.1 instead of the authors' 0.5: at 0.5 the grouped
     negatives carry little gradient (the screen: pose-grouped at 0.5 did nothing).
-It reads the pose labels (theta, y, z) that the real Touch2Touch data carries too;
-no tool label is used at any point.
+Tool-blind: the sampler reads the pairs' finger, pose (theta, y, z: the real Touch2Touch
+data carries them too) and grasp id, never the tool (cttp_jax/data/samplers.py LABELS;
+tests/test_samplers.py pretrains with every tool label removed). The figures below were
+made with the earlier sampler, which also read the tool label; on the simulator's grid
+of poses its batches are bit-identical to this one's (tests/test_samplers.py
+test_tool_blind_grouping_equals_the_tool_reading_one_on_grid_poses).
 Expected (docs/reports/identity/report.md, `large`, batch 128, 10 epochs; 370 steps here, 377 in
 the study, which counts 10 x 4,836 pairs; 4-8 minutes on 2 cores), 3 seeds: a linear
 probe on h classifies the tool on unseen grasps at 47.9 +- 7.1 % within a sensor and
@@ -24,17 +30,22 @@ standard error 4.4: raised); cross-sensor pose (theta within 5 degrees) 85.8 % a
 targets (60 % across, 80 % within) are not reached: the training pairs are memorised
 (NT-Xent 1.0 on train against 2.9 held out).
 
-At batch 32 it reaches the across target at this scale (docs/reports/sweep_grouped/report.md,
-3 seeds; 10 epochs: 1,510 steps here, 1,511 in the sweep; 9.7 min of training per run
-on 2 cores shared with another run):
+At batch 32 its mean across-sensor figure passes the 60 % target at this scale, though
+not beyond doubt (docs/reports/sweep_grouped/report.md, 3 seeds; 10 epochs: 1,510 steps
+here, 1,511 in the sweep; 9.7 min of training per run on 2 cores shared with another
+run):
 
   cttp-train --config cttp_jax/configs/reference_pose_grouped.py:batch_size=32 \
       --data-dir data_large/synthetic_touch/large/2.0.0 --workdir runs/ref_grouped_bs32
 
-Expected on unseen grasps: 69.2 +- 12.1 % across and 77.1 +- 7.3 % within (mean +- std
-over seeds 42-44; 57.2, 81.4, 69.0 across), cross-sensor pose (theta within 5 degrees)
-81.9 %; the learning curves are still rising after the 10 epochs. It is the batch, not
-the steps: 40 epochs at batch 128 (1,511 steps) give 38.7 % across (seed 42).
+Expected on unseen grasps, with each sensor's own BatchNorm statistics: 69.2 +- 12.1 %
+across (95 % interval of the mean 55.3-83.1; seeds 42-44: 57.2, 81.4, 69.0, one below
+60) and 77.1 +- 7.3 % within; with shared statistics only 21.4 % across. Cross-sensor
+pose (theta within 5 degrees) 81.9 % (the batch-32 runs' pose evaluation, whose command
+the report gives; not in its results JSON); the learning curves are still rising after
+the 10 epochs. It is the batch, not the steps: one 40-epoch run at batch 128 (1,511
+steps, seed 42) gives 38.7 % across (the report's command; not in a committed results
+file).
 
 At the real data's number of grasps it works (docs/reports/identity_scale/report.md, 3 seeds;
 about 16 min of training per run on 2 cores):

@@ -11,8 +11,12 @@ its arguments too) but one field:
   * config.model.share_encoder False: the Bubble and the GelSlim each get their own
     ResNet instead of the authors' shared one, so the depth imprint need not share
     its filters with the GelSlim's colour (the Bubble branch was the weak one).
-It reads the pose labels (theta, y, z) that the real Touch2Touch data carries too;
-no tool label is used at any point.
+Tool-blind: the sampler reads the pairs' finger, pose (theta, y, z: the real Touch2Touch
+data carries them too) and grasp id, never the tool (cttp_jax/data/samplers.py LABELS;
+tests/test_samplers.py pretrains with every tool label removed). The figures below were
+made with the earlier sampler, which also read the tool label; on the simulator's grid
+of poses its batches are bit-identical to this one's (tests/test_samplers.py
+test_tool_blind_grouping_equals_the_tool_reading_one_on_grid_poses).
 Expected (docs/reports/identity/report.md, `large`, batch 128, 10 epochs; 370 steps here, 377 in
 the study, which counts 10 x 4,836 pairs; 4-8 minutes alone on 2 cores), 3 seeds: a
 linear probe on h classifies the tool on unseen grasps at 53.4 +- 4.0 % within a sensor
