@@ -1,4 +1,5 @@
-"""Charts of evaluation results that several reports share (grouped accuracy bars)."""
+"""Charts of evaluation results that several reports share (grouped accuracy bars, a run's
+learning curves, curve panels)."""
 
 from __future__ import annotations
 
@@ -48,26 +49,61 @@ def grouped_accuracy_bars(series: Mapping[str, Mapping[str, tuple]], path: str, 
   return io_util.save_figure(fig, path, dpi=120, tight=False)
 
 
+# The learning curves a reader looks at first, one question a panel: (panel title,
+# [(line label, figure logged as <prefix><figure>)]); the first figure of a line's
+# alternatives that was logged is drawn. Every other logged figure (gallery sizes,
+# alignment, purity, ...) stays in RUN/metrics.jsonl only.
+CURVE_PANELS = (
+    ("training loss (mean over each log window)", (("loss", ("loss",)),)),
+    ("kNN tool accuracy (%), unseen grasps",
+     (("within", ("unseen_grasps/knn_within",)), ("across", ("unseen_grasps/knn_across",)))),
+    ("kNN tool accuracy (%), unseen tools",
+     (("within", ("unseen_tools/knn_within",)), ("across", ("unseen_tools/knn_across",)))),
+    ("cross-sensor retrieval R@1 (%), unseen grasps",
+     (("z", ("unseen_grasps/retrieval_R@1", "retrieval/z_R@1")),)),
+    ("sensor mixing (z; 1 = mixed), unseen grasps", (("z", ("unseen_grasps/mixing_z",)),)),
+)
+
+
+def learning_curve_panels(metrics, prefix: str = "eval/") -> list[tuple[str, list[tuple[str, str]]]]:
+  """The panels of `learning_curves` that `metrics` has: [(title, [(label, key)])], a
+  panel kept when any of its lines was logged; the loss is logged as `loss`, every
+  other figure as `<prefix><figure>`."""
+  logged = {k for m in metrics for k in m}
+  panels = []
+  for title, lines in CURVE_PANELS:
+    found = []
+    for label, figures in lines:
+      keys = [f if f == "loss" else prefix + f for f in figures]
+      key = next((k for k in keys if k in logged), None)
+      if key is not None:
+        found.append((label, key))
+    if found:
+      panels.append((title, found))
+  return panels
+
+
 def learning_curves(metrics, path: str, prefix: str = "eval/", title: str = "") -> str | None:
-  """One panel per figure logged as `<prefix><figure>` (config.train_evals), against the
-  training step, beside the training loss (alone, when nothing else was logged); None
-  when no loss was logged."""
-  keys = sorted({k for m in metrics for k in m if k.startswith(prefix)})
+  """The training loss and, where config.train_evals logged them, kNN tool accuracy
+  within and across sensors on unseen grasps and on unseen tools, cross-sensor
+  retrieval R@1 and sensor mixing, one panel each (CURVE_PANELS), against the training
+  step; the other logged figures are in RUN/metrics.jsonl. None when no loss was logged."""
   if not any("loss" in m for m in metrics):
     return None
-  panels = ["loss"] + keys
-  cols = min(4, len(panels))
-  rows = -(-len(panels) // cols)
-  fig, axes = plt.subplots(rows, cols, figsize=(3.2 * cols, 2.6 * rows), squeeze=False)
-  for ax, key in zip(axes.flat, panels):
-    points = [(m["step"], m[key]) for m in metrics if key in m]
-    ax.plot(*zip(*points), "-o", markersize=2.5)
-    ax.set_title(key[len(prefix):] if key.startswith(prefix) else key, fontsize=8)
+  panels = learning_curve_panels(metrics, prefix)
+  fig, axes = plt.subplots(1, len(panels), figsize=(3.3 * len(panels), 2.9), squeeze=False)
+  for ax, (panel, lines) in zip(axes[0], panels):
+    for label, key in lines:
+      points = [(m["step"], m[key]) for m in metrics if key in m]
+      ax.plot(*zip(*points), "-o", markersize=2.5, label=label)
+    if len(lines) > 1:
+      ax.legend(fontsize=7, frameon=False)
+    ax.set_title(panel, fontsize=8)
     ax.set_xlabel("step", fontsize=8)
     ax.tick_params(labelsize=7)
-  for ax in list(axes.flat)[len(panels):]:
-    ax.axis("off")
-  fig.suptitle(title or ("Learning curves (evaluators on a fixed subset)" if keys else
+  curves = len(panels) > 1
+  fig.suptitle(title or ("Learning curves (config.train_evals on a fixed subset; every "
+                         "figure in metrics.jsonl)" if curves else
                          "Training loss (mean over each log window)"), fontsize=10)
   fig.tight_layout()
   return io_util.save_figure(fig, path, dpi=110, tight=False)
