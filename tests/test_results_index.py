@@ -75,3 +75,24 @@ def test_rows_are_current_or_marked_stale_and_name_their_code():
       assert f"source {hashes[0]}" in open(_report_path(row)).read(), row["report"]
     else:
       assert "commit" in row["code"], row
+
+
+def test_findings_has_one_section_per_report_marked_as_the_index_marks_it():
+  """docs/findings.md: every indexed report is linked from one section, which says
+  "Current." or "Stale" as its row in docs/results.md does."""
+  _, rows = _rows()
+  stale = {_report_path(r): r["golden"].startswith("stale") for r in rows}
+  text = open(os.path.join(DOCS, "findings.md")).read()
+  assert "## This round (being written)" in text
+  seen = {}
+  for section in re.split(r"^## ", text, flags=re.M)[1:]:
+    for target in re.findall(r"\]\((reports/[^)#]+/report\.md)\)", section):
+      path = os.path.normpath(os.path.join(DOCS, target))
+      marked = "**Stale**" in section
+      assert marked != ("**Current.**" in section), (
+          f"docs/findings.md: the section of {target} says neither or both of Current / Stale")
+      seen[path] = marked
+  missing = sorted(os.path.relpath(p, REPO) for p in set(stale) - set(seen))
+  assert not missing, f"docs/findings.md has no section for {missing}"
+  wrong = sorted(os.path.relpath(p, REPO) for p in stale if seen[p] != stale[p])
+  assert not wrong, f"docs/findings.md marks these otherwise than docs/results.md: {wrong}"
