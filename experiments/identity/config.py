@@ -5,7 +5,7 @@ r"""The identity study (experiments/identity/run.py, `cttp-identity`), one prese
   cttp-identity --preset tiny --workdir /tmp/identity_tiny          # seconds per run (tests)
 
 Label-free levers against CTTP's shortcut (the contact geometry both sensors show
-solves its loss; the tool's pattern is suppressed: docs/identity_report.md). Each
+solves its loss; the tool's pattern is suppressed: docs/reports/identity/report.md). Each
 variant is (name, batch, schedule, fields) as in the negatives ablation: config
 fields set on `train_config` at that batch and seed; schedule 'examples' is
 `epochs` passes over train. Every lever is off in cttp_jax/configs/paper.py.
@@ -23,7 +23,7 @@ was made with. The data side runs `axis_variants` on each of `data_axes`
 Expected (reference, 2-core AMD EPYC, 2026-12-18): 16 screen runs of 4-8 min each
 alone on the cores (about twice that when two share them), then 2 more seeds per
 confirmed lever; the data side 2 runs per dataset (`xlarge` 4 times as long); the
-report is docs/identity_report.md.
+report is docs/reports/identity/report.md.
 """
 
 from cttp_jax.configs import common as config_defaults
@@ -88,7 +88,7 @@ def variants(batch: int) -> tuple:
 
 # The variants screened at the real data's number of grasps (`xlarge`, about 20 minutes a
 # run here): the authors' setting, the two best of the reference screen
-# (docs/identity_report.md), and the best with one set of BatchNorm statistics or none.
+# (docs/reports/identity/report.md), and the best with one set of BatchNorm statistics or none.
 XLARGE_VARIANTS = ("authors", "grouped_t0.1", "grouped_t0.05", "grouped_t0.1_joint_bn",
                    "grouped_t0.1_groupnorm")
 
@@ -116,7 +116,7 @@ def get_config(arg=None):
   # nearest other-sensor frame shares (partners), and in-hand pose within / across.
   c.evals = ("linear_probe", "retrieval", "alignment", "partners", "pose")
   c.seeds_together = False
-  # The data side (stage 'axes'): the baseline and the best lever (docs/identity_report.md)
+  # The data side (stage 'axes'): the baseline and the best lever (docs/reports/identity/report.md)
   # at screen_seeds on simulator sensitivity presets, cheapest first.
   c.axis_variants = ("authors", "grouped_t0.1")
   # Seeds on the sensitivity datasets (the reference data's runs stay the screen's);

@@ -6,11 +6,12 @@ r"""The batch-size sweep (experiments/sweep/run.py), one preset per argument.
 
 Each run trains `train_config` with arguments
 batch_size=<each of batch_sizes>,seed=<each of seeds>,num_examples=<epochs x the
-train split>, so every run sees the same pairs whatever its batch size. Each
+train split>: every run is given the same pairs whatever its batch size (it sees
+whole batches only, steps x batch, the remainder of the last dropped). Each
 run is evaluated with its own BatchNorm statistics (per sensor) and, for the
 evaluators `other_mode_evals`, under each mode of `bn_modes` too.
 Expected (demo): nine runs (batches 32, 128 and 256, three seeds each), the whole
-command in the time the README states, a report matching docs/sweep_demo_report.md.
+command in the time the README states, a report matching docs/reports/sweep_demo/report.md.
 """
 
 from experiments import presets
@@ -36,10 +37,10 @@ def get_config(arg=None):
     c.arms = (("steps", "reference_pose_grouped", "steps", (32, 256)),
               ("authors", "reference_authors", "examples", (128, 256)))
   # Passes over the train split per run: the authors' 100 epochs for the paper.
-  # Reference: 10 epochs of the large dataset, where CTTP's curves flatten (docs/scaling.md).
+  # Reference: 10 epochs of the large dataset, where CTTP's curves flatten (docs/reports/scaling/report.md).
   c.epochs = {"demo": 10.0, "tiny": 1.0, "reference": 10.0, "paper": 100.0,
               "xlarge": 10.0}[c.preset]
-  # examples: every run sees epochs x the train split (the paper's fixed epochs); steps:
+  # examples: every run is given epochs x the train split (the paper's fixed epochs); steps:
   # every run takes the steps of `reference_batch` under 'examples' (cttp-sweep --schedule).
   c.schedule = "examples"
   c.reference_batch = 128  # The authors' batch.

@@ -209,9 +209,10 @@ def markdown_report(summaries: Mapping[int, Sequence[Mapping[str, float]]], meta
               f"of batch {meta['reference_batch']} over {meta['examples_per_run']:,} pairs), so "
               f"larger batches saw more pairs")
   else:
-    length = (f"Every run saw {meta['examples_per_run']:,} training pairs (so batch {sizes[0]} "
-              f"took {meta['steps'][sizes[0]]} steps and batch {sizes[-1]} took "
-              f"{meta['steps'][sizes[-1]]})")
+    length = (f"Every run was given {meta['examples_per_run']:,} training pairs and saw whole "
+              f"batches of them: batch {sizes[0]} took {meta['steps'][sizes[0]]} steps "
+              f"({meta['steps'][sizes[0]] * sizes[0]:,} pairs), batch {sizes[-1]} "
+              f"{meta['steps'][sizes[-1]]} ({meta['steps'][sizes[-1]] * sizes[-1]:,} pairs)")
   lines = [f"# CTTP batch-size sweep ({meta['preset']} preset)", "",
            *([common.provenance_markdown(meta["provenance"]), ""] if "provenance" in meta else []),
            f"Dataset: `{meta['dataset']}` ({meta['source']} data); training config "

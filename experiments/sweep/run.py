@@ -11,7 +11,7 @@ accuracy bars, the alignment-vs-discrimination chart and a t-SNE grid.
 Resumable: finished runs are not retrained; an interrupted one resumes from
 its checkpoint. Without --data-dir the preset's simulated dataset is built
 into WORKDIR/data first. The demo preset took 15 min 18 s on a quiet 2-core AMD
-EPYC (2026-12-18, peak 2.6 GB) and reproduces docs/sweep_demo_report.md exactly on
+EPYC (2026-12-18, peak 2.6 GB) and reproduces docs/reports/sweep_demo/report.md exactly on
 the same kind of CPU and code (docs/results.md). --jobs N trains N runs side by
 side (measured no faster on 2 cores: docs/performance.md). The presets
 (dataset, training config, batch sizes, seeds, epochs) are experiments/sweep/config.py.
