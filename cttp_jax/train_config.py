@@ -35,7 +35,9 @@ def total_steps(config: ml_collections.ConfigDict, num_train_examples: int | Non
     raise ValueError(f"config.train.global_batch_size must be positive, got {bs}")
   if bool(t.num_epochs) == bool(t.num_examples):
     raise ValueError("Set exactly one of config.train.num_epochs and config.train.num_examples "
-                     f"(got num_epochs={t.num_epochs}, num_examples={t.num_examples})")
+                     f"(got num_epochs={t.num_epochs}, num_examples={t.num_examples}); on the "
+                     "command line --config.train.num_examples=N (or num_epochs=N) alone does "
+                     "it: it sets the other to 0")
   if t.num_epochs:
     if t.num_epochs < 0:
       raise ValueError(f"config.train.num_epochs must be positive, got {t.num_epochs}")
@@ -53,6 +55,23 @@ def total_steps(config: ml_collections.ConfigDict, num_train_examples: int | Non
     raise ValueError(f"Training would run 0 steps ({length}, batch {bs}); lengthen it or "
                      "lower the batch size")
   return steps
+
+
+def check_batch_fits(config: ml_collections.ConfigDict, ds: dataset_lib.PairedDataset) -> None:
+  """Raises ValueError, with the largest batch that fits, when one global batch is more
+  than the train split holds (checked before the split is read)."""
+  split, batch = config.data.train_split, config.train.global_batch_size
+  size = ds.num_examples(split)
+  if batch > size:
+    raise ValueError(f"config.train.global_batch_size is {batch}, more than the {size} pairs "
+                     f"of split {split!r} of {ds.directory}: lower it to {size} or less "
+                     f"(e.g. --config.train.global_batch_size={_fitting_batch(size)}) or train "
+                     "on a larger dataset")
+
+
+def _fitting_batch(size: int) -> int:
+  """The largest power of two up to `size` (a batch that fits the split)."""
+  return 1 << (size.bit_length() - 1) if size > 0 else 1
 
 
 def supervised_sensors(config: ml_collections.ConfigDict, ds: dataset_lib.PairedDataset
@@ -136,6 +155,11 @@ def check_config(config: ml_collections.ConfigDict) -> None:
   losses.check_hard_negatives(loss.name, **hard_negative_options(config))
   options = step_options(config)
   if loss.name != losses.SUPERVISED:
+    batch = config.train.global_batch_size
+    if not losses.available_negatives(loss.name, batch, len(model.sensors)):
+      raise ValueError(f"config.train.global_batch_size is {batch}, but {loss.name} contrasts "
+                       "each pair with the other pairs of its batch: it needs at least 2 (with "
+                       "none, its loss is 0 whatever the encoder)")
     losses.check_num_negatives(loss.name, options["num_negatives"],
                                config.train.global_batch_size, len(model.sensors))
     if losses.pair_mask(tuple(model.sensors), options["pairs"]) is not None and \

@@ -81,6 +81,46 @@ def test_config_argument_goes_to_the_config_file(tiny_dataset_dir, tmp_path, cap
   assert "batch 998" in message
 
 
+def test_config_file_mistakes_are_one_line_errors(tmp_path, capsys):
+  """A syntax error and a misspelt field (which ml_collections would add silently, so the
+  run would train at the default) end in one line, before anything is written."""
+  workdir = str(tmp_path / "run")
+  broken = tmp_path / "broken.py"
+  broken.write_text("from cttp_jax.configs import tiny\ndef get_config(:\n  return tiny.get_config()\n")
+  assert _error(["--config", str(broken), "--workdir", workdir], capsys).startswith(
+      f"config file {str(broken)!r} is not valid Python: {broken}, line 2: ")
+  typo = tmp_path / "typo.py"
+  typo.write_text("from cttp_jax.configs import tiny\n\n\ndef get_config():\n"
+                  "  c = tiny.get_config()\n  c.loss.temprature = 0.1\n  return c\n")
+  assert _error(["--config", str(typo), "--workdir", workdir], capsys) == (
+      f"config file {str(typo)!r} sets config.loss.temprature, which is not a known field; "
+      "did you mean config.loss.temperature?")
+  assert not os.path.exists(workdir)
+
+
+def test_a_config_of_the_other_trainer_names_it(tmp_path, capsys):
+  """cttp-train's --help lists CTTP presets only, and a T3 config given to it (or a CTTP
+  one to cttp-t3-train) is one line naming the command that trains it."""
+  from cttp_jax.cli import t3_train as t3_cli  # pylint: disable=g-import-not-at-top
+  workdir = str(tmp_path / "run")
+  assert _error(["--config", "t3", "--workdir", workdir], capsys) == (
+      "config file 't3' is a T3 config (it has config.pretraining); train it with cttp-t3-train")
+  with pytest.raises(SystemExit):
+    t3_cli.main(["--config", "tiny", "--workdir", workdir])
+  assert capsys.readouterr().err == ("cttp-t3-train: error: config file 'tiny' is a CTTP "
+                                     "config (it lacks config.pretraining); train it with "
+                                     "cttp-train\n")
+  helps = {}
+  for module in ("train", "t3_train"):
+    helps[module] = subprocess.run([sys.executable, "-m", f"cttp_jax.cli.{module}", "--help"],
+                                   cwd=REPO, capture_output=True, text=True, check=True).stdout
+  presets = lambda text: [line.split()[0] for line in text.split("--config NAME):\n")[1].splitlines()
+                          if line.startswith("  ") and not line.startswith("   ")]
+  assert "t3" not in presets(helps["train"]) and "tiny" in presets(helps["train"])
+  assert presets(helps["t3_train"]) == ["t3"]
+  assert not os.path.exists(workdir)
+
+
 def test_missing_dataset_is_a_one_line_error(tmp_path, capsys):
   missing = str(tmp_path / "no_data")
   assert _error(["--config", TINY, "--data-dir", missing, "--workdir", str(tmp_path / "r")],

@@ -11,6 +11,7 @@ import contextlib
 import sys
 
 from cttp_jax import workdir_lock
+from data_prep import data_warnings
 
 # Input a user can fix. loader.ConfigError, dataset.DatasetError,
 # checkpointing.ConfigMismatch and the trainers' config checks are ValueErrors;
@@ -45,6 +46,17 @@ def fail(prog: str, message) -> None:
 def warn(prog: str, message) -> None:
   """Prints `prog: warning: message` on stderr."""
   sys.stderr.write(f"{prog}: warning: {message}\n")
+
+
+def show_warnings_as(prog: str) -> None:
+  """Every warning of this process printed as `prog: warning: message`, one line
+  (data_prep/data_warnings.py). For console entry points only."""
+  data_warnings.show_as(prog)
+
+
+def plural(count: int, word: str) -> str:
+  """'1 step', '3 steps'."""
+  return f"{count} {word}{'' if count == 1 else 's'}"
 
 
 def is_user_error(error: BaseException) -> bool:

@@ -5,7 +5,8 @@ r"""cttp-t3-train: T3 baseline pretraining from a config file (cttp_jax/t3_train
 
 --config SPEC and --config.a.b=value work as for cttp-train. Rerunning the
 same command on the same workdir resumes from its last checkpoint; a finished
-run trains nothing more.
+run trains nothing more. `cttp-eval --workdir RUN` then evaluates its backbone
+(config.evals: those of the CTTP config of its size).
 """
 
 from __future__ import annotations
@@ -13,6 +14,7 @@ from __future__ import annotations
 import sys
 
 from cttp_jax import runtime
+from cttp_jax.cli import common
 from cttp_jax.cli import train as train_cli
 
 PROG = "cttp-t3-train"
@@ -25,11 +27,12 @@ def _train(config, workdir: str) -> dict:
 
 def main(argv=None) -> dict:
   """Trains (or resumes) the T3 run; prints and returns its summary."""
-  return train_cli.train_command(argv, PROG, __doc__, _train)
+  return train_cli.train_command(argv, PROG, __doc__, _train, kind="t3")
 
 
 def run() -> None:
   runtime.setup()
+  common.show_warnings_as(PROG)  # `cttp-t3-train: warning: ...`, one line each.
   main(sys.argv[1:])
 
 

@@ -23,6 +23,7 @@ from __future__ import annotations
 import contextlib
 import os
 import sys
+import textwrap
 import time
 from typing import Callable
 
@@ -34,10 +35,11 @@ PROG = "cttp-train"
 _OVERRIDE = "--config."
 
 
-def parse_args(argv, prog: str = PROG, doc: str = __doc__):
+def parse_args(argv, prog: str = PROG, doc: str = __doc__, kind: str = "cttp"):
   """argv -> (the parsed arguments, the `a.b=value` config overrides in order).
 
-  The arguments of every command that trains from a config file (cttp-train, cttp-t3-train).
+  The arguments of every command that trains from a config file (cttp-train, cttp-t3-train);
+  `kind` ('cttp' or 't3': loader.presets) picks the presets its --help lists.
   """
   parser = common.ArgumentParser(prog, doc)
   parser.add_argument("--config", required=True, metavar="SPEC",
@@ -57,9 +59,11 @@ def parse_args(argv, prog: str = PROG, doc: str = __doc__):
   parser.add_argument("--multihost", action="store_true",
                       help="call jax.distributed.initialize() first")
   parser.epilog = ("--config.a.b=value (any number, applied in order after SPEC): sets one\n"
-                   "  config field, typed like its default, e.g. --config.train.num_epochs=50\n\n"
+                   "  config field, typed like its default, e.g. --config.train.num_epochs=50\n"
+                   "  (a run's length is train.num_epochs or train.num_examples: setting one\n"
+                   "  sets the other to 0)\n\n"
                    "presets (cttp_jax/configs/NAME.py; --config NAME):\n"
-                   + "\n".join(f"  {name:<12} {line}" for name, line in loader.presets().items()))
+                   + "\n".join(_preset_lines(kind)))
   args, rest = parser.parse_known_args(argv)
   overrides = []
   for item in rest:
@@ -71,14 +75,54 @@ def parse_args(argv, prog: str = PROG, doc: str = __doc__):
   return args, overrides
 
 
-def train_command(argv, prog: str, doc: str, train_fn: Callable, after: Callable | None = None
-                  ) -> dict:
-  """What every training command does: parse, load the config, train in --workdir with
-  `train_fn(config, workdir)`, then (on the lead process) `after(config, workdir, summary)`;
-  prints and returns the summary. Bad input ends in one line (cli/common.py)."""
-  args, overrides = parse_args(argv, prog, doc)
+def _preset_lines(kind: str) -> list[str]:
+  """One entry per preset of `kind`: its name, then its description wrapped beside it
+  (below it, for a name too long for the column)."""
+  lines = []
+  for name, text in loader.presets(kind).items():
+    wrapped = textwrap.wrap(text, 76) or [""]
+    if len(name) > 12:
+      lines.append(f"  {name}")
+    else:
+      lines.append(f"  {name:<12} {wrapped.pop(0)}")
+    lines += [f"  {'':<12} {line}" for line in wrapped]
+  return lines
+
+
+# What each kind of training command trains, and the command that trains the other kind.
+_KINDS = {"cttp": ("a CTTP config", "cttp-train"), "t3": ("a T3 config", "cttp-t3-train")}
+
+
+def config_check(kind: str) -> Callable:
+  """load_config's check for a command training configs of `kind` ('cttp' or 't3'): a
+  config of the other kind names the command that trains it; every field must be known
+  (loader.check_known_fields: a misspelt one names the nearest)."""
+  def check(config, source: str) -> None:
+    found = "t3" if "pretraining" in config else "cttp"
+    if found != kind:
+      what, command = _KINDS[found]
+      raise loader.ConfigError(f"config file {source!r} is {what} (it "
+                               f"{'has' if found == 't3' else 'lacks'} config.pretraining); "
+                               f"train it with {command}")
+    if kind == "t3":
+      from cttp_jax.configs import t3 as t3_config  # pylint: disable=g-import-not-at-top
+      known = t3_config.known_fields()
+    else:
+      from cttp_jax.configs import common as config_common  # pylint: disable=g-import-not-at-top
+      known = config_common.known_fields()
+    loader.check_known_fields(config, known, source)
+  return check
+
+
+def train_command(argv, prog: str, doc: str, train_fn: Callable, after: Callable | None = None,
+                  kind: str = "cttp") -> dict:
+  """What every training command does: parse, load the config (of `kind`: config_check),
+  train in --workdir with `train_fn(config, workdir)`, then (on the lead process)
+  `after(config, workdir, summary)`; prints and returns the summary. Bad input ends in one
+  line (cli/common.py)."""
+  args, overrides = parse_args(argv, prog, doc, kind)
   with common.exit_on_user_error(prog, args.debug):
-    config = loader.load_config(args.config, overrides)
+    config = loader.load_config(args.config, overrides, check=config_check(kind))
     import jax  # pylint: disable=g-import-not-at-top
     if args.multihost:
       jax.distributed.initialize()
@@ -116,9 +160,10 @@ def summary_text(prog: str, summary: dict) -> str:
   from cttp_jax import provenance  # pylint: disable=g-import-not-at-top
   workdir = summary["workdir"]
   start = summary.get("start_step", 0)
-  ran = (f"{summary['steps']} steps" if not start else
+  steps = common.plural(summary["steps"], "step")
+  ran = (steps if not start else
          f"steps {start}-{summary['steps']} (resumed at {start})" if start < summary["steps"]
-         else f"nothing to do: finished at {summary['steps']} steps")
+         else f"nothing to do: finished at {steps}")
   loss = summary.get("final_loss")
   lines = [f"{prog}: {ran}; final loss {loss:.4f}" if loss is not None else f"{prog}: {ran}",
            f"  time {provenance.format_duration(summary['wall_s'])}; checkpoints in "
@@ -195,6 +240,7 @@ def main(argv=None) -> dict:
 
 def run() -> None:
   runtime.setup()
+  common.show_warnings_as(PROG)  # `cttp-...: warning: ...`, one line each.
   main(sys.argv[1:])
 
 

@@ -132,6 +132,31 @@ def base_config() -> ml_collections.ConfigDict:
   return c
 
 
+# The encoder's settings: models/resnet.py's ResNet fields and its `name` (tests/test_cli.py
+# keeps them equal). Its dtype is config.model.dtype's.
+ENCODER_FIELDS = ("name", "stage_sizes", "block", "width", "norm", "groups", "variant",
+                  "small_input_stem", "zero_init_residual", "bn_momentum", "norm_epsilon",
+                  "materialize_conv_inputs", "conv_weight_grad")
+# Fields the code reads where a config has them (with their defaults there) and
+# base_config() does not set.
+OPTIONAL_FIELDS = {"model.dtype": "float32", "loss.sensors": (), "optim.b2": 0.999,
+                   "optim.decay_kernels_only": False, "train_evals.num_points": 0}
+
+
+def known_fields() -> dict:
+  """Every field a CTTP config may have, as a nested dict (cttp-train checks config files
+  against it, loader.check_known_fields): base_config()'s, the encoder's, the
+  sensor_pairs evaluator's and OPTIONAL_FIELDS."""
+  known = base_config().to_dict()
+  known["model"]["encoder"] = dict.fromkeys(ENCODER_FIELDS)
+  known["evals"]["sensor_pairs"] = sensor_pairs_config()
+  known["train_evals"]["split_map"] = loader.OPEN  # Any split can be mapped.
+  for key, value in OPTIONAL_FIELDS.items():
+    section, field = key.split(".")
+    known[section][field] = value
+  return known
+
+
 def train_on_examples(c: ml_collections.ConfigDict, num_examples: int) -> ml_collections.ConfigDict:
   """Sets the run's length to `num_examples` pairs (none when 0); returns `c`.
 

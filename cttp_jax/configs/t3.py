@@ -16,7 +16,9 @@ Produces, in the workdir: checkpoints/ (orbax: train state, grain iterator
 state, config; rerunning resumes, a different config is refused),
 metrics.jsonl and tensorboard/ (loss, loss_<sensor>, grad_norm, acc_<sensor>
 for class, pairs_per_s), config.json. The backbone (state.params['backbone'])
-is what the baselines evaluate (`t3_train.load_backbone`). The class loss
+is what the baselines evaluate (`t3_train.load_backbone`), and what
+`cttp-eval --workdir RUN` evaluates with config.evals (the evaluators of the CTTP
+config of the same size: tiny, demo or paper). The class loss
 starts at log 12 (zero-initialised head); every mode's loss falls during
 training (tests/test_t3.py). size=tiny,image_size=16 (the tiny baselines
 preset) runs its 10 steps in about 20 s on 2 CPU cores, most of it start-up and compiling.
@@ -27,6 +29,8 @@ import ml_collections
 from data_prep import sensors as sensors_lib
 from cttp_jax.configs import demo as demo_config
 from cttp_jax.configs import loader
+from cttp_jax.configs import paper as paper_config
+from cttp_jax.configs import tiny as tiny_config
 
 SIZES = ("demo", "tiny", "paper")
 MODES = ("mae", "class", "pose")
@@ -56,6 +60,9 @@ _SIZES = {
                   train=dict(num_steps=30_000, global_batch_size=128, log_every_steps=100,
                              checkpoint_every_steps=2000)),
 }
+
+
+_CTTP_CONFIGS = {"demo": demo_config, "tiny": tiny_config, "paper": paper_config}
 
 
 def get_config(arg=None):
@@ -100,4 +107,13 @@ def get_config(arg=None):
   c.data.cache = True
   c.data.num_threads = 1 if arg.size == "tiny" else 2
   c.data.prefetch = 4
+  # What cttp-eval runs on the backbone: the evaluators of the CTTP config of this size.
+  cttp = _CTTP_CONFIGS[arg.size].get_config()
+  c.eval_batch_size = cttp.eval_batch_size
+  c.evals = cttp.evals
   return c
+
+
+def known_fields() -> dict:
+  """Every field a T3 config may have (cttp-t3-train checks config files against it)."""
+  return get_config().to_dict()
