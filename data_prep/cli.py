@@ -17,6 +17,7 @@ from __future__ import annotations
 
 import argparse
 import os
+import shutil
 import sys
 import time
 
@@ -28,6 +29,11 @@ class CliError(SystemExit):
 
   def __init__(self, message: str):
     super().__init__(f"cttp-data: error: {message}")
+
+
+def _count(count: int, word: str) -> str:
+  """'1 tool', '3 tools'."""
+  return f"{count} {word}{'' if count == 1 else 's'}"
 
 
 def positive_int(text: str) -> int:
@@ -98,19 +104,51 @@ def _print_summary(builder) -> None:
 
 
 def _channels(values) -> str:
+  """One statistic: a depth sensor's value, or an RGB sensor's per channel."""
+  if isinstance(values, (int, float)):
+    return f"{values:.5f}"
   return "[" + ", ".join(f"{v:.5f}" for v in values) + "]"
 
 
-def _prepare(builder, **kwargs) -> None:
-  """builder.download_and_prepare(**kwargs). A build prints its own first and last lines
-  (data_prep/builders: 'Built NAME (simulated; ...) at PATH'); a dataset already there is
-  reused, and said so."""
+def _prepare(make_builder, **kwargs):
+  """make_builder().download_and_prepare(**kwargs); returns the builder. A build prints its
+  own first and last lines (data_prep/builders: 'Built NAME (simulated; ...) at PATH'). A
+  dataset already there is checked, every record read (data_prep/verify.py): a sound one
+  is reused, and said so; a damaged one is built again, and is kept until the new one is
+  complete (so a failed rebuild leaves it as it was)."""
   from data_prep import builders  # pylint: disable=g-import-not-at-top
-  existed = os.path.isdir(os.fspath(builder.data_path))
-  builder.download_and_prepare(**kwargs)
-  if existed:
-    print(f"Already built: {builders.dataset_name(builder)} at {builder.data_path}; reused "
-          "as it is (remove that folder to build it again)")
+  from data_prep import verify  # pylint: disable=g-import-not-at-top
+  builder = make_builder()
+  path = os.fspath(builder.data_path)
+  if not os.path.isdir(path):
+    builder.download_and_prepare(**kwargs)
+    return builder
+  try:
+    problems = verify.check_dataset(path, full=True)
+  except ValueError as e:  # Its dataset_info.json is unreadable.
+    problems = [str(e)]
+  if not problems:
+    builder.download_and_prepare(**kwargs)
+    print(f"Already built: {builders.dataset_name(builder)} at {path}; reused as it is "
+          "(remove that folder to build it again)")
+    return builder
+  # Beside it, under a name dataset readers skip (incomplete.*), until the new one is done.
+  aside = os.path.join(os.path.dirname(path), f"incomplete.damaged.{os.path.basename(path)}")
+  if os.path.exists(aside):
+    shutil.rmtree(aside)
+  print(f"{builders.dataset_name(builder)} at {path} is damaged ({problems[0]}"
+        f"{f'; and {len(problems) - 1} more' if len(problems) > 1 else ''}); building it again",
+        flush=True)
+  os.replace(path, aside)
+  try:
+    builder = make_builder()  # Afresh: the first one read the damaged dataset's info.
+    builder.download_and_prepare(**kwargs)
+  except BaseException:
+    if not os.path.exists(path):
+      os.replace(aside, path)
+    raise
+  shutil.rmtree(aside)
+  return builder
 
 
 def _finish_build(builder) -> None:
@@ -119,9 +157,11 @@ def _finish_build(builder) -> None:
   _print_summary(builder)
   stats, _ = norm_stats.ensure_stats(builder.data_path)
   if stats:
-    print(f"normalisation (train): bubble mean {stats['bubble_mean']:.5f} std "
-          f"{stats['bubble_std']:.5f}; gelslim mean {_channels(stats['gelslim_mean'])} std "
-          f"{_channels(stats['gelslim_std'])}")
+    sensors = [e["name"] for e in (builder.info.metadata or {}).get("sensors", [])] or [
+        "bubble", "gelslim"]
+    parts = [f"{name} mean {_channels(stats[f'{name}_mean'])} std "
+             f"{_channels(stats[f'{name}_std'])}" for name in sensors if f"{name}_mean" in stats]
+    print(f"normalisation (train): {'; '.join(parts)}")
 
 
 def _prepare_data_dir(path: str) -> str:
@@ -141,10 +181,10 @@ def cmd_build_synthetic(args) -> None:
   _sim_config(args.config)  # Validates the name before anything is written.
   from data_prep.builders.synthetic_touch import synthetic_touch_dataset_builder as b  # pylint: disable=g-import-not-at-top
   data_dir = _prepare_data_dir(args.data_dir)
-  builder = b.Builder(config=args.config, data_dir=data_dir, num_workers=args.workers)
   # TFDS writes into an `incomplete.*` folder and renames it only on success,
   # so an interrupted build leaves no half-written dataset.
-  _prepare(builder)
+  builder = _prepare(lambda: b.Builder(config=args.config, data_dir=data_dir,
+                                       num_workers=args.workers))
   _finish_build(builder)
 
 
@@ -170,12 +210,13 @@ def _require_torch() -> None:
 def _print_raw_summary(tree) -> None:
   from data_prep import touch2touch_layout as layout  # pylint: disable=g-import-not-at-top
   unseen = [t for t in tree.tools if t in layout.UNSEEN_TOOLS]
-  print(f"Found {len(tree.tools)} tools in {tree.root} ({len(unseen)} unseen: "
+  print(f"Found {_count(len(tree.tools), 'tool')} in {tree.root} ({len(unseen)} unseen: "
         f"{', '.join(unseen) or 'none'})")
   for group in layout.GROUPS:
     pairs = tree.pairs_in(group)
     if pairs:
-      print(f"  {group:<11}{len(pairs):>7} grasps in {len({p.tool for p in pairs})} tools")
+      print(f"  {group:<11}{len(pairs):>7} grasp{'s' * (len(pairs) != 1)} in "
+            f"{_count(len({p.tool for p in pairs}), 'tool')}")
   if tree.skipped:
     print(f"  {len(tree.skipped)} file(s) cannot be paired and will be skipped")
 
@@ -193,11 +234,14 @@ def cmd_build_touch2touch(args) -> None:
   import tensorflow_datasets as tfds  # pylint: disable=g-import-not-at-top
   from data_prep.builders.touch2touch import touch2touch_dataset_builder as b  # pylint: disable=g-import-not-at-top
   data_dir = _prepare_data_dir(args.data_dir)
-  builder = b.Builder(data_dir=data_dir, tool_names=layout.tool_names(tree.tools),
-                      skip_bad=args.skip_bad, num_workers=args.workers, spec=spec)
+  # Simulated files (simulate-raw's trees) are not the lab's: their statistics differ from
+  # the published ones by design, so they are not compared.
+  make = lambda: b.Builder(data_dir=data_dir, tool_names=layout.tool_names(tree.tools),
+                           skip_bad=args.skip_bad, num_workers=args.workers, spec=spec,
+                           compare_published=not layout.is_simulated(tree.root))
   try:
     # As for `build synthetic`, a failed build leaves no dataset behind.
-    _prepare(builder, download_config=tfds.download.DownloadConfig(manual_dir=tree.root))
+    builder = _prepare(make, download_config=tfds.download.DownloadConfig(manual_dir=tree.root))
   except (records.RecordError, layout.LayoutError) as e:
     raise CliError(f"{e}\nNothing was written; fix the file or pass --skip-bad to leave "
                    "unusable files out") from None
@@ -222,7 +266,11 @@ def cmd_simulate_raw(args) -> None:
   layout.write_raw_tree(
       (layout.RawGrasp(t, *simulate.simulate_grasp(config, t, g), index=g)
        for t, g in tqdm(items, desc="simulate-raw", unit=" grasps")), out)
-  print(f"Wrote {len(items)} grasps of {len(tools)} tools ({2 * len(items)} .pt files) to {out}")
+  from data_prep import files  # pylint: disable=g-import-not-at-top
+  files.write_json_atomic(os.path.join(out, layout.SIMULATED_MARKER),
+                          {"simulator_config": args.config, "tools": tools, "grasps": grasps})
+  print(f"Wrote {_count(len(items), 'grasp')} of {_count(len(tools), 'tool')} "
+        f"({2 * len(items)} .pt files) to {out}")
   flag = "" if args.config == "full" else f" --resolution {args.config}"
   print(f"Build it: cttp-data build touch2touch --manual-dir {out} --data-dir DIR{flag}")
 
@@ -364,6 +412,11 @@ def build_parser() -> argparse.ArgumentParser:
 
 
 def main(argv=None) -> None:
+  """cttp-data (the console entry, argv None: sys.argv, and warnings printed as
+  `cttp-data: warning: ...`), or its subcommand for `argv`."""
+  if argv is None:  # The console command: a process setting.
+    from data_prep import data_warnings  # pylint: disable=g-import-not-at-top
+    data_warnings.show_as("cttp-data")
   args = build_parser().parse_args(argv)
   try:
     args.fn(args)
@@ -374,4 +427,4 @@ def main(argv=None) -> None:
 
 
 if __name__ == "__main__":
-  main(sys.argv[1:])
+  main()

@@ -12,13 +12,13 @@ precision.
 from __future__ import annotations
 
 import json
-import logging
 import os
 from typing import Iterable, Mapping, Sequence
 
 import numpy as np
 import tensorflow_datasets as tfds
 
+from data_prep import data_warnings
 from data_prep import files
 from data_prep import sensors as sensors_lib
 
@@ -121,7 +121,7 @@ def ensure_stats(data_path: str) -> tuple[dict | None, bool]:
     return stats, False
   builder = tfds.builder_from_directory(data_path)
   if SPLIT not in builder.info.splits:
-    logging.warning("%s has no %s split; no normalisation statistics written", data_path, SPLIT)
+    data_warnings.warn(f"{data_path} has no {SPLIT} split; no normalisation statistics written")
     return None, False
   if builder.info.file_format != tfds.core.FileFormat.ARRAY_RECORD:
     return None, False  # The statistics need random access; cttp_jax reads array_record only.
@@ -148,9 +148,11 @@ def differences_from_published(stats: Mapping, tolerance: float = PUBLISHED_TOLE
 
 
 def warn_if_unlike_published(stats: Mapping, where: str) -> list[str]:
-  """Logs a warning naming each statistic that differs from the published one."""
+  """One warning naming each statistic that differs from the published one (the lab's
+  files; simulated ones differ by design and are not compared: touch2touch builder)."""
   lines = differences_from_published(stats)
-  for line in lines:
-    logging.warning("%s: normalisation statistic %s (docs/paper_settings.md §1); check the "
-                    "files' units and format", where, line)
+  if lines:
+    data_warnings.warn(f"{where}: normalisation statistics unlike the published ones "
+                       f"(docs/paper_settings.md §1): {'; '.join(lines)}; check the files' "
+                       "units and format")
   return lines

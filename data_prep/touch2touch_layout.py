@@ -15,13 +15,13 @@ when a file is read or written.
 from __future__ import annotations
 
 import dataclasses
-import logging
 import os
 import re
 from typing import Any, Iterable, Mapping, Sequence
 
 import numpy as np
 
+from data_prep import data_warnings
 from data_prep import records
 # The real tool list and its seen/unseen split (docs/paper_settings.md §1); the simulator
 # (data_prep/simulator/tools.py) models these tools under the same names, so both
@@ -152,7 +152,7 @@ def _train_files(root: str, sensor: str) -> dict[str, list[str]]:
     if not os.path.isdir(path):
       continue
     if not name.startswith(prefix) or name == prefix:
-      logging.warning("Ignoring %s: not a %s<tool> folder", path, prefix)
+      data_warnings.warn(f"Ignoring {path}: not a {prefix}<tool> folder")
       continue
     out[name[len(prefix):]] = _pt_files(path)
   return out
@@ -182,7 +182,7 @@ class _Problems:
   def report(self, message: str, files: Sequence[str]) -> None:
     if not self.skip_bad:
       raise LayoutError(message)
-    logging.warning("Skipping %d file(s): %s", len(files), message)
+    data_warnings.warn(f"Skipping {len(files)} file(s): {message}")
     self.skipped += [Skipped(f, message) for f in files]
 
 
@@ -202,10 +202,10 @@ def _pair_tool(root: str, group: str, tool: str, bubble_files: list[str],
         "counts must match", bubble_files + gelslim_files)
     return []
   if not bubble_files:
-    logging.warning("Tool %r (%s) has no .pt files; leaving it out", tool, group)
+    data_warnings.warn(f"Tool {tool!r} ({group}) has no .pt files; leaving it out")
   if [file_index(p) for p in bubble_files] != [file_index(p) for p in gelslim_files]:
-    logging.warning("Tool %r (%s): Bubble and GelSlim file numbers differ; pairing by "
-                    "position as the authors do (the pose check still applies)", tool, group)
+    data_warnings.warn(f"Tool {tool!r} ({group}): Bubble and GelSlim file numbers differ; "
+                       "pairing by position as the authors do (the pose check still applies)")
   return [Pair(group, tool, i, b, g)
           for i, (b, g) in enumerate(zip(bubble_files, gelslim_files))]
 
@@ -253,8 +253,8 @@ def discover(root: str, skip_bad: bool = False) -> RawTree:
     raise LayoutError(f"{root}: no usable Bubble/GelSlim file pairs")
   unknown = sorted({p.tool for p in pairs} - set(KNOWN_TOOLS))
   if unknown:
-    logging.warning("Tool(s) %s are not among the 12 real tools (docs/paper_settings.md §1); treating them as seen tools",
-                    ", ".join(unknown))
+    data_warnings.warn(f"Tool(s) {', '.join(unknown)} are not among the 12 real tools "
+                       "(docs/paper_settings.md §1); treating them as seen tools")
   return RawTree(root, pairs, problems.skipped)
 
 
@@ -353,6 +353,16 @@ def write_record(path: str, record: Mapping[str, Any], gelslim_dtype: str = "flo
     tensors[key] = torch.from_numpy(np.ascontiguousarray(value))
   os.makedirs(os.path.dirname(path), exist_ok=True)
   torch.save(tensors, path)
+
+
+# Written by `cttp-data simulate-raw` at a tree's root: its files are simulated, so their
+# statistics are not compared with the lab's published ones when it is built.
+SIMULATED_MARKER = "simulated.json"
+
+
+def is_simulated(root: str) -> bool:
+  """Whether the raw tree at `root` was written by the simulator (SIMULATED_MARKER)."""
+  return os.path.isfile(os.path.join(root, SIMULATED_MARKER))
 
 
 def write_raw_tree(grasps: Iterable[RawGrasp], root: str, gelslim_dtype: str = "float32"

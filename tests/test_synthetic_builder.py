@@ -210,6 +210,21 @@ def test_cli_build_says_simulated_not_downloaded(tmp_path, monkeypatch, capsys):
   assert "Built " not in again
 
 
+def test_build_summary_gives_every_sensors_normalisation(tiny3_dataset_dir, tmp_path, capsys):
+  """tiny3's summary names the DIGIT's statistics too (it once gave the Bubble's and the
+  GelSlim's only); a dataset already built is checked and reused."""
+  import shutil  # pylint: disable=g-import-not-at-top
+  version = os.path.join(str(tmp_path), *tiny3_dataset_dir.split(os.sep)[-3:])
+  shutil.copytree(tiny3_dataset_dir, version)
+  cli.main(["build", "synthetic", "--config", "tiny3", "--data-dir", str(tmp_path)])
+  line, = [l for l in capsys.readouterr().out.splitlines() if l.startswith("normalisation")]
+  with open(os.path.join(version, stats_lib.STATS_FILE)) as f:
+    stats = json.load(f)
+  digit = f"digit mean [{', '.join(f'{v:.5f}' for v in stats['digit_mean'])}]"
+  assert line.startswith(f"normalisation (train): bubble mean {stats['bubble_mean']:.5f} std ")
+  assert "; gelslim mean [" in line and f"; {digit} std [" in line, line
+
+
 def test_cli_rejects_bad_input(tmp_path, capsys):
   with pytest.raises(SystemExit, match="Unknown simulator config 'huge'"):
     cli.main(["build", "synthetic", "--config", "huge", "--data-dir", str(tmp_path)])

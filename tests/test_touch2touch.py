@@ -13,12 +13,12 @@ from __future__ import annotations
 
 import dataclasses
 import json
-import logging
 import os
 import random
 import shutil
 import sys
 import time
+import warnings
 
 import numpy as np
 import pytest
@@ -27,6 +27,7 @@ from cttp_jax.data import dataset as dataset_lib
 from cttp_jax.data import pipeline
 from cttp_jax.data import stats as stats_lib
 from data_prep import cli
+from data_prep import data_warnings
 from data_prep import norm_stats
 from data_prep import records
 from data_prep import splits as splits_lib
@@ -444,9 +445,11 @@ def test_published_statistics_comparison_names_each_one_off_by_more_than_10_perc
   assert "20% off" in lines[0] and "published 0.0047" in lines[0]
 
 
-def test_build_warns_where_statistics_differ_from_published(tmp_path, caplog):
+def test_build_warns_where_statistics_differ_from_published(tmp_path):
+  """One warning (a DataWarning, `cttp-data: warning: ...` from the command) naming each
+  statistic more than 10 % off; none where the comparison is off (simulated files)."""
   raw, _ = small_tree(tmp_path)
-  with caplog.at_level(logging.WARNING):
+  with pytest.warns(data_warnings.DataWarning, match="normalisation statistics unlike") as record:
     builder = build(raw, str(tmp_path / "tfds"), spec=TINY_SPEC)
   with open(os.path.join(builder.data_path, stats_lib.STATS_FILE)) as f:
     stats = json.load(f)
@@ -456,10 +459,14 @@ def test_build_warns_where_statistics_differ_from_published(tmp_path, caplog):
     for name, value, reference in zip(_names(key), ours, published):
       if abs(value - reference) > 0.1 * abs(reference):
         expected.add(name)
-  warned = {name for key in PUBLISHED for name in _names(key)
-            if f"normalisation statistic {name} " in caplog.text}
-  assert expected and warned == expected, caplog.text
-  assert os.fspath(builder.data_path) in caplog.text
+  [text] = [str(w.message) for w in record if "normalisation" in str(w.message)]
+  warned = {name for key in PUBLISHED for name in _names(key) if f"{name} " in text}
+  assert expected and warned == expected, text
+  assert text.startswith(f"{builder.data_path}: ")
+  with warnings.catch_warnings(record=True) as quiet:
+    warnings.simplefilter("always")
+    build(raw, str(tmp_path / "simulated"), spec=TINY_SPEC, compare_published=False)
+  assert not [w for w in quiet if "normalisation" in str(w.message)]
 
 
 @pytest.mark.slow

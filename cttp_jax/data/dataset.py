@@ -22,10 +22,6 @@ REQUIRED_FEATURES = ("tool", "finger", "grasp_id", "pose")
 # 2.0.0 made the splits grasp-level: in older builds a grasp's two fingers could
 # be in train and test.
 CURRENT_VERSIONS = {"synthetic_touch": "2.0.0", "touch2touch": "2.0.0"}
-REBUILD = {
-    "synthetic_touch": "cttp-data build synthetic --config {config} --data-dir {data_dir}",
-    "touch2touch": "cttp-data build touch2touch --manual-dir RAW --data-dir {data_dir}",
-}
 
 
 class DatasetError(ValueError):
@@ -169,11 +165,14 @@ class PairedDataset:
             "version": str(self.info.version), "fingerprint": digest.hexdigest()}
 
 
-def _data_dir(ds: PairedDataset) -> str:
-  """The --data-dir a dataset was built into: <data_dir>/<name>[/<config>]/<version>."""
-  levels = 3 if ds.info.config_name else 2
+def _data_dir(ds: PairedDataset) -> str | None:
+  """The --data-dir a dataset was built into: <data_dir>/<name>[/<config>]/<version>; None
+  for one moved out of that layout (a rebuild could not write in its place)."""
+  expected = [str(ds.info.version)] + ([ds.info.config_name] if ds.info.config_name else [])
   path = ds.directory
-  for _ in range(levels):
+  for name in expected + [ds.info.name]:
+    if os.path.basename(path) != name:
+      return None
     path = os.path.dirname(path)
   return path
 
@@ -184,7 +183,7 @@ def warn_if_outdated(ds: PairedDataset) -> bool:
   current = CURRENT_VERSIONS.get(name)
   if current is None or tfds.core.Version(found) >= tfds.core.Version(current):
     return False
-  command = REBUILD[name].format(config=ds.info.config_name, data_dir=_data_dir(ds))
+  command = rebuild_command(ds) or "cttp-data build ... --data-dir DIR"
   warnings.warn(
       f"{ds.directory}: {name} version {found} is older than the current version {current}, "
       f"whose splits are grasp-level (in {found} a grasp's two fingers could be in train and "
@@ -194,11 +193,18 @@ def warn_if_outdated(ds: PairedDataset) -> bool:
   return True
 
 
+def rebuild_command(ds: PairedDataset) -> str | None:
+  """The command that builds `ds` again in its place (data_prep/builders), or None."""
+  from data_prep import builders  # pylint: disable=g-import-not-at-top
+  data_dir = _data_dir(ds)
+  if data_dir is None:
+    return None
+  return builders.rebuild_command(ds.info.name, ds.info.config_name, ds.metadata, data_dir)
+
+
 def _rebuild_command(ds: PairedDataset) -> str:
-  template = REBUILD.get(ds.info.name)
-  if template is None:
-    return "rebuild it"
-  return "rebuild it: " + template.format(config=ds.info.config_name, data_dir=_data_dir(ds))
+  command = rebuild_command(ds)
+  return f"rebuild it: {command}" if command else "rebuild it (cttp-data build)"
 
 
 def check_shards(ds: PairedDataset) -> None:

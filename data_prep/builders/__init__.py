@@ -3,6 +3,8 @@
 from __future__ import annotations
 
 import os
+import shlex
+from typing import Any, Mapping
 
 
 def dataset_name(builder) -> str:
@@ -28,3 +30,30 @@ class Announced:
   def _log_download_done(self) -> None:
     print(f"Built {dataset_name(self)} ({self.SOURCE}) at {os.fspath(self.data_dir)}",
           flush=True)
+
+
+# The --resolution of `cttp-data build touch2touch` whose image sizes are not the real ones.
+_PRESET_RESOLUTIONS = ("tiny", "demo")
+
+
+def rebuild_command(name: str, config: str | None, metadata: Mapping[str, Any],
+                    data_dir: str) -> str | None:
+  """The `cttp-data build ...` command that builds a dataset again into `data_dir` (a
+  damaged one is replaced: cttp-data build checks what it finds), from its TFDS name,
+  config and metadata; None for a dataset these builders did not make."""
+  if name == "synthetic_touch":
+    return f"cttp-data build synthetic --config {config} --data-dir {shlex.quote(data_dir)}"
+  if name != "touch2touch":
+    return None
+  manual = metadata.get("manual_dir")
+  command = (f"cttp-data build touch2touch --manual-dir "
+             f"{shlex.quote(manual) if manual else 'RAW'} --data-dir {shlex.quote(data_dir)}")
+  shapes = (list(metadata.get("bubble_shape", ())), list(metadata.get("gelslim_shape", ())))
+  from data_prep.simulator import presets  # pylint: disable=g-import-not-at-top
+  for resolution in _PRESET_RESOLUTIONS:
+    preset = presets.get_preset(resolution)
+    if shapes == (list(preset.bubble.grid.shape), list(preset.gelslim.grid.shape)):
+      command += f" --resolution {resolution}"
+  if metadata.get("skip_bad"):
+    command += " --skip-bad"
+  return command if manual else command + " (RAW: the folder of .pt files it was built from)"

@@ -11,7 +11,6 @@ import collections
 import concurrent.futures
 import contextlib
 import functools
-import logging
 import multiprocessing
 import os
 from typing import Callable, Iterable, Iterator, Sequence
@@ -20,6 +19,7 @@ import tensorflow_datasets as tfds
 from tqdm import tqdm
 
 from data_prep import builders
+from data_prep import data_warnings
 from data_prep import files
 from data_prep import norm_stats
 from data_prep import records
@@ -66,16 +66,18 @@ class Builder(builders.Announced, tfds.core.GeneratorBasedBuilder):
 
   def __init__(self, *, tool_names: Sequence[str] | None = None, skip_bad: bool = False,
                num_workers: int | None = None, spec: records.RecordSpec | None = None,
-               file_format=None, **kwargs):
+               file_format=None, compare_published: bool = True, **kwargs):
     """`tool_names`: label names (default: the 12 of docs/paper_settings.md §1; the CLI adds any other
     tool folders it finds). `skip_bad`: leave out unusable files and list them
     in skipped_files.json instead of failing. `num_workers`: conversion
     processes (default: up to 4). `spec`: expected image sizes (default: the
-    real sensors')."""
+    real sensors'). `compare_published`: warn where the normalisation statistics
+    differ from the published ones (the CLI turns it off for simulated files)."""
     self._tool_names = list(tool_names or layout.tool_names(()))
     self._skip_bad = skip_bad
     self._num_workers = num_workers if num_workers is not None else default_workers()
     self._spec = spec or records.RecordSpec()
+    self._compare_published = compare_published
     self._skipped: dict[str, layout.Skipped] = {}
     self._convert: Callable | None = None
     # array_record by default: the input pipeline needs random access.
@@ -116,6 +118,7 @@ class Builder(builders.Announced, tfds.core.GeneratorBasedBuilder):
     backend = splits_lib.default_backend()
     assignment = self._assign_splits(tree, backend)
     self.info.metadata.update(
+        manual_dir=os.path.abspath(tree.root),  # What a rebuild reads (builders.rebuild_command).
         tools_found=tree.tools,
         grasps_per_tool={g: dict(collections.Counter(p.tool for p in tree.pairs_in(g)))
                          for g in layout.GROUPS},
@@ -126,7 +129,7 @@ class Builder(builders.Announced, tfds.core.GeneratorBasedBuilder):
       if items:
         generators[split] = self._generate_examples(split, items, pairs)
       elif split not in EXTRA_SPLITS.values():
-        logging.warning("Split %s has no grasps (too few tools or grasps); leaving it out", split)
+        data_warnings.warn(f"Split {split} has no grasps (too few tools or grasps); leaving it out")
     return generators
 
   def _assign_splits(self, tree: layout.RawTree, backend: str
@@ -163,7 +166,7 @@ class Builder(builders.Announced, tfds.core.GeneratorBasedBuilder):
       yield from examples
 
   def _skip(self, pair: layout.Pair, error: layout.PairError) -> None:
-    logging.warning("Skipping grasp %s/%d: %s", pair.tool, pair.grasp_id, error)
+    data_warnings.warn(f"Skipping grasp {pair.tool}/{pair.grasp_id}: {error}")
     for path in (pair.bubble_path, pair.gelslim_path):
       reason = str(error) if path in error.bad_files else (
           f"its partner {', '.join(error.bad_files)} is unusable")
@@ -187,7 +190,7 @@ class Builder(builders.Announced, tfds.core.GeneratorBasedBuilder):
   def download_and_prepare(self, **kwargs):
     super().download_and_prepare(**kwargs)
     stats, computed = norm_stats.ensure_stats(self.data_path)
-    if computed:
+    if computed and self._compare_published:
       norm_stats.warn_if_unlike_published(stats, os.fspath(self.data_path))
 
 
