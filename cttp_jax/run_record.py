@@ -143,15 +143,57 @@ def prepare(workdir: str, config: ml_collections.ConfigDict, reuse_stale: bool =
     return _prepare_unlocked(workdir, config, reuse_stale, prog)
 
 
+def _length_keys(differences: list[str]) -> list[str] | None:
+  """The differing keys when all are a run's length (checkpointing.LENGTH_KEYS), else None."""
+  from cttp_jax import checkpointing  # pylint: disable=g-import-not-at-top  (orbax)
+  keys = [d.split(":", 1)[0] for d in differences]
+  return keys if keys and all(k in checkpointing.LENGTH_KEYS for k in keys) else None
+
+
+def _saved_overrides(workdir: str, keys: list[str]) -> str:
+  """`--config.k=v ...` giving `keys` the values of the run's saved config.json."""
+  from cttp_jax import metrics_writer  # pylint: disable=g-import-not-at-top
+  saved = metrics_writer.read_config(workdir)
+  out = []
+  for key in keys:
+    value = saved
+    for part in key.split("."):
+      value = value[part]
+    out.append(f"--config.{key}={value}")
+  return " ".join(out)
+
+
+def _is_longer(workdir: str, config: ml_collections.ConfigDict) -> bool:
+  """Whether `config` trains longer than the run's saved config, in the unit both use."""
+  from cttp_jax import metrics_writer  # pylint: disable=g-import-not-at-top
+  saved, now = metrics_writer.read_config(workdir).train, config.train
+  for key in ("num_examples", "num_epochs"):
+    if saved.get(key) and now.get(key):
+      return now[key] > saved[key]
+  return True  # Epochs against examples: --extend tells (a shorter length trains nothing).
+
+
 def _prepare_unlocked(workdir, config, reuse_stale, prog) -> Staleness:
   found = staleness(workdir, config)
   if not found.stale:
     return found
+  length = _length_keys(found.config)
+  if length and (read(workdir) or {}).get("extended"):
+    # A run continued with --extend is this command's run, longer: never set aside for that.
+    extend = ("to continue it to this length, add --extend; "
+              if _is_longer(workdir, config) else "")
+    raise ValueError(
+        f"{workdir} was extended with --extend ({RECORD_FILE}), so its length is not this "
+        f"command's ({'; '.join(found.config)}); to use it, rerun with its length: "
+        f"{_saved_overrides(workdir, length)}; {extend}to train this length afresh, use "
+        "another --workdir. The run is left as it is")
   if reuse_stale and not found.config:
     sys.stderr.write(f"{prog}: warning: reusing the stale run {workdir} (--reuse-stale): "
                      f"{found.describe()}\n")
     return found
   moved = set_aside(workdir)
+  hint = ("pass --extend to continue a run for a new length (constant learning rate only), "
+          "--reuse-stale" if length else "pass --reuse-stale")
   sys.stderr.write(f"{prog}: retraining {workdir}: {found.describe()}. The old run is kept in "
-                   f"{moved}; pass --reuse-stale to keep using runs of other code.\n")
+                   f"{moved}; {hint} to keep using runs of other code.\n")
   return Staleness()

@@ -119,6 +119,7 @@ def check_config(config: ml_collections.ConfigDict) -> None:
 
 
 def _check_dataset(config: ml_collections.ConfigDict, ds: dataset_lib.PairedDataset) -> None:
+  train_config.check_batch_fits(config, ds)
   if len(ds.tool_names) != config.pretraining.num_classes:
     raise ValueError(f"{ds.directory} has {len(ds.tool_names)} tools but "
                      f"config.pretraining.num_classes is {config.pretraining.num_classes}; "
@@ -146,9 +147,10 @@ def _train_locked(config, ds, workdir, eval_hook) -> dict[str, Any]:
   keys = pretrainer_lib.batch_keys(pretrainer)
   steps = config.train.num_steps
   tx = train_state.make_optimizer(config, steps)
-  os.makedirs(workdir, exist_ok=True)
+  # The pipeline first (it reads the split): a damaged shard leaves nothing in `workdir`.
   data_iter = iter(pipeline.train_dataset(ds, config.data.train_split,
                                           train_config.input_config(config)))
+  os.makedirs(workdir, exist_ok=True)
   pose_stats = split_pose_statistics(ds, config)
   result = training_loop.run(
       config, workdir, init_state=state_initializer(pretrainer, tx, config, pose_stats),

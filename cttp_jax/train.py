@@ -51,6 +51,7 @@ def train(config: ml_collections.ConfigDict, workdir: str,
 def run_parts(config: ml_collections.ConfigDict, ds: dataset_lib.PairedDataset, mesh: Mesh):
   """(steps, model, optimiser, step function (make_step), batch keys) of a CTTP run,
   after the checks that need the dataset and the mesh."""
+  train_config.check_batch_fits(config, ds)
   steps = train_config.total_steps(config, ds.num_examples(config.data.train_split))
   training_loop.check_batch_divides(config.train.global_batch_size, mesh)
   options = train_config.step_options(config)
@@ -70,14 +71,17 @@ def run_parts(config: ml_collections.ConfigDict, ds: dataset_lib.PairedDataset, 
 
 def start_run(config: ml_collections.ConfigDict, ds: dataset_lib.PairedDataset,
               workdir: str, keys: tuple[str, ...] = ()) -> Any:
-  """Creates `workdir` with its preprocessing record; returns the run's data iterator,
-  whose batches hold the fields `keys` only (the step's; empty: all)."""
+  """The run's data iterator, whose batches hold the fields `keys` only (the step's; empty:
+  all); then `workdir` with its preprocessing record. The pipeline comes first: it reads
+  (and with the cache, preprocesses) the split and checks the sampler can fill its
+  batches, so a damaged shard or an impossible batch leaves nothing in `workdir`."""
+  inputs = train_config.input_config(config, keys)
+  data_iter = iter(pipeline.train_dataset(ds, config.data.train_split, inputs))
   os.makedirs(workdir, exist_ok=True)
   if jax.process_index() == 0:  # What raw frames need to be embedded (cttp_jax/inference.py).
     io_util.write_json_atomic(os.path.join(workdir, preprocess_lib.RUN_FILE),
                               pipeline.describe_preprocessing(ds, config.data.image_size))
-  inputs = train_config.input_config(config, keys)
-  return iter(pipeline.train_dataset(ds, config.data.train_split, inputs))
+  return data_iter
 
 
 def run_summary(config: ml_collections.ConfigDict, workdir: str, steps: int,

@@ -170,7 +170,8 @@ def announce(desc: str, workdir: str, start: int, num_steps: int) -> None:
   if start < num_steps:
     run_record.write(workdir)
   if start:
-    print(f"{desc}: {workdir} has finished its {num_steps} steps; nothing to train"
+    steps = f"{num_steps} step{'s' * (num_steps != 1)}"
+    print(f"{desc}: {workdir} has finished its {steps}; nothing to train"
           if start >= num_steps else f"{desc}: resuming {workdir} from step {start} of {num_steps}",
           file=sys.stderr, flush=True)
 

@@ -8,7 +8,9 @@ holder's host, PID, start time and command line. The kernel releases a flock
 when its process dies, however it dies, so a run killed with SIGKILL never
 blocks the next; the next one finds the dead holder's record still in the file
 and says it takes over. Leaving through Python (even by an error) empties it. The file is never
-deleted (deleting a lock file lets two processes lock two different files).
+deleted (deleting a lock file lets two processes lock two different files), except with
+the directory itself, when hold() created it and nothing else was written to it: a run
+stopped by a check of its inputs leaves no workdir behind.
 
 Multi-host runs: only process 0 takes the lock (the others write nothing to
 the workdir but checkpoints, which orbax coordinates). flock works across
@@ -78,6 +80,7 @@ def hold(workdir: str, enabled: bool = True) -> Iterator[None]:
   if not enabled:
     yield
     return
+  created = not os.path.exists(workdir)
   os.makedirs(workdir, exist_ok=True)
   path = os.path.join(os.path.abspath(workdir), LOCK_FILE)
   # "a+": creates the file without emptying a holder's record before the lock is ours.
@@ -104,4 +107,18 @@ def hold(workdir: str, enabled: bool = True) -> Iterator[None]:
   finally:
     if locked:  # An exit through Python (even an error) leaves no holder behind.
       f.truncate(0)
+      if created and os.listdir(workdir) == [LOCK_FILE]:
+        _remove_unused(workdir, path)
     f.close()  # Releases the flock.
+
+
+def _remove_unused(workdir: str, path: str) -> None:
+  """Removes a run directory that hold() created and nothing but the lock was written to
+  (the run stopped at a check of its inputs), while the lock is still held: a second
+  process that opened the file in the meantime was refused at once (LOCK_NB), so none
+  waits on it."""
+  try:
+    os.remove(path)
+    os.rmdir(workdir)
+  except OSError:
+    pass  # Something else appeared in it: it stays.

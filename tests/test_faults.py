@@ -9,6 +9,7 @@ import json
 import os
 import shutil
 import signal
+import socket
 import subprocess
 import sys
 import time
@@ -183,6 +184,63 @@ def test_a_lock_left_by_a_dead_process_is_taken_over(tmp_path):
     assert not f.read()  # Released cleanly: no holder left behind.
 
 
+def test_console_warnings_are_one_line_in_the_commands_name(tiny_dataset_dir, tmp_path):
+  """A console command prints a warning as `prog: warning: message` (once Python's
+  `file.py:line: StaleLockWarning:` and the source line); here the stale-lock one of
+  cttp-train (then its error) and a DataWarning of cttp-data."""
+  workdir = tmp_path / "run"
+  workdir.mkdir()
+  dead = subprocess.run([sys.executable, "-c", "import os; print(os.getpid())"],
+                        capture_output=True, text=True, check=True)
+  record = {"host": socket.gethostname(), "pid": int(dead.stdout), "started": "then",
+            "command": "cttp-train ..."}
+  (workdir / workdir_lock.LOCK_FILE).write_text(json.dumps(record))
+  result = subprocess.run(_train_cmd(str(workdir), tiny_dataset_dir) + [
+      "--config.train.global_batch_size=1024", "--config.train.num_examples=2048"],
+                          cwd=REPO, capture_output=True, text=True, timeout=300)
+  assert result.returncode == 2
+  warning, error = result.stderr.strip().splitlines()
+  assert warning == (f"cttp-train: warning: {workdir / workdir_lock.LOCK_FILE}: taking over the "
+                     f"lock left by PID {record['pid']} on {record['host']}, started then "
+                     "(cttp-train ...), which is no longer running"), result.stderr
+  assert error.startswith("cttp-train: error: config.train.global_batch_size is 1024")
+  pytest.importorskip("torch")  # build touch2touch reads .pt files.
+  raw = tmp_path / "raw"
+  (raw / "train" / "bubbles" / "data" / "not_a_tool").mkdir(parents=True)
+  result = subprocess.run([sys.executable, "-m", "data_prep.cli", "build", "touch2touch",
+                           "--manual-dir", str(raw), "--data-dir", str(tmp_path / "tfds")],
+                          cwd=REPO, capture_output=True, text=True, timeout=300)
+  lines = result.stderr.strip().splitlines()
+  assert lines[0] == (f"cttp-data: warning: Ignoring {raw}/train/bubbles/data/not_a_tool: not a "
+                      "bubble_style_transfer_dataset_bubbles_<tool> folder"), result.stderr
+  assert lines[-1].startswith("cttp-data: error: ") and len(lines) == 2, result.stderr
+
+
+def test_importing_the_packages_leaves_warnings_alone():
+  """The warning format is a console entry's process setting, not an import's."""
+  code = ("import warnings; before = warnings.showwarning; import cttp_jax, data_prep, "
+          "experiments; from cttp_jax.cli import train, evaluate, t3_train; "
+          "from data_prep import cli; import experiments.common; "
+          "print(warnings.showwarning is before)")
+  out = subprocess.run([sys.executable, "-c", code], cwd=REPO, capture_output=True, text=True,
+                       check=True).stdout
+  assert out.strip() == "True"
+
+
+def test_a_foreign_warning_keeps_its_category_and_place(capsys):
+  import warnings  # pylint: disable=g-import-not-at-top
+  from data_prep import data_warnings  # pylint: disable=g-import-not-at-top
+  before = warnings.showwarning
+  try:
+    data_warnings.show_as("prog")
+    warnings.showwarning("odd", RuntimeWarning, "/x/lib.py", 7)
+    warnings.showwarning("ours", checkpointing.DamagedCheckpointWarning, "/x/c.py", 9)
+  finally:
+    warnings.showwarning = before
+  assert capsys.readouterr().err == ("prog: warning: odd [RuntimeWarning, lib.py:7]\n"
+                                     "prog: warning: ours\n")
+
+
 def _train_cmd(workdir, data_dir, config=TINY):
   return [sys.executable, "-m", "cttp_jax.cli.train", f"--config={config}",
           f"--data-dir={data_dir}", f"--workdir={workdir}"]
@@ -219,12 +277,19 @@ def test_two_trainings_on_one_workdir(tiny_dataset_dir, tmp_path):
 
 # ---- damaged datasets ----
 
+def copy_dataset(tiny_dataset_dir: str, target: str) -> str:
+  """A copy of the tiny dataset in data dir `target`, in TFDS's <name>/<config>/<version>
+  layout (where a rebuild writes); returns its version directory."""
+  version = os.path.join(target, *tiny_dataset_dir.split(os.sep)[-3:])
+  shutil.copytree(tiny_dataset_dir, version)
+  return version
+
+
 @pytest.fixture
 def damaged_dataset(tiny_dataset_dir, tmp_path):
-  """A copy of the tiny dataset whose train shard is cut to half."""
+  """A copy of the tiny dataset whose train shard is cut to half: (its data dir, shard)."""
   copy = str(tmp_path / "data")
-  shutil.copytree(tiny_dataset_dir, copy)
-  shard, = glob.glob(os.path.join(copy, "*-train.array_record-*"))
+  shard, = glob.glob(os.path.join(copy_dataset(tiny_dataset_dir, copy), "*-train.array_record-*"))
   _halve(shard)
   return copy, shard
 
@@ -235,7 +300,8 @@ def test_a_halved_shard_is_named_before_training(damaged_dataset, tmp_path, caps
   line = _one_line_error(capsys, "cttp-train", train_cli.main,
                          [f"--config={TINY}", f"--data-dir={data_dir}", f"--workdir={workdir}"])
   assert f"damaged dataset: split 'train' shard {shard}: unreadable array_record file" in line
-  assert "cttp-data build synthetic --config tiny" in line  # How to rebuild it.
+  assert line.endswith(f"rebuild it: cttp-data build synthetic --config tiny --data-dir "
+                       f"{data_dir}")  # How to rebuild it (tests/test_hints.py runs it).
   assert not os.path.exists(workdir)  # Nothing written.
 
 
@@ -305,6 +371,10 @@ def test_eval_on_another_dataset_warns_and_records_it(finished_run, tiny_dataset
     ("train.log_every_steps=0", "config.train.log_every_steps must be positive, got 0"),
     ("model.bn_mode=mixed", "config.model.bn_mode must be one of per_sensor, joint"),
     ("optim.schedule=linear", "config.optim.schedule must be 'constant' or 'cosine'"),
+    # NT-Xent on one pair has no negatives: its loss is 0 (a run once trained 320 steps so).
+    ("train.global_batch_size=1", "config.train.global_batch_size is 1, but nt_xent contrasts "
+                                  "each pair with the other pairs of its batch: it needs at "
+                                  "least 2"),
 ])
 def test_a_bad_config_value_is_one_line_naming_the_key(tiny_dataset_dir, tmp_path, capsys,
                                                        override, message):
@@ -314,6 +384,45 @@ def test_a_bad_config_value_is_one_line_naming_the_key(tiny_dataset_dir, tmp_pat
                           f"--workdir={workdir}", f"--config.{override}"])
   assert message in line
   assert not os.path.exists(workdir)  # Refused before any file is written.
+
+
+@pytest.mark.parametrize("overrides,message", [
+    # One batch more than the train split (600 pairs) holds: the fix is named.
+    (["train.global_batch_size=1024", "train.num_examples=2048"],
+     "config.train.global_batch_size is 1024, more than the 600 pairs of split 'train' of "),
+    # A sampler that cannot fill its batches (found from the split's labels): the
+    # authors' six loaders hold 100 pairs each here.
+    (["data.sampler.name=authors", "train.global_batch_size=128", "train.num_examples=256"],
+     "the authors sampler needs a batch of 128 pairs of one finger and one third of the "
+     "grasps"),
+])
+def test_inputs_that_cannot_train_leave_no_workdir(tiny_dataset_dir, tmp_path, capsys,
+                                                   overrides, message):
+  """Errors found with the data (not the config alone) end in one line too, and leave no
+  half-written workdir (once, preprocessing.json and the lock file were left)."""
+  workdir = tmp_path / "run"
+  argv = [f"--config={TINY}", f"--data-dir={tiny_dataset_dir}", f"--workdir={workdir}"] + [
+      f"--config.{o}" for o in overrides]
+
+  def error_line() -> str:  # The last line: the sampler's check comes after preprocessing.
+    with pytest.raises(SystemExit) as exit_info:
+      train_cli.main(argv)
+    assert exit_info.value.code == 2
+    err = capsys.readouterr().err
+    assert "Traceback" not in err
+    return err.strip().splitlines()[-1]
+
+  line = error_line()
+  assert line.startswith("cttp-train: error: ") and message in line, line
+  assert not workdir.exists()
+  if "1024" in message:
+    assert line.endswith("lower it to 600 or less (e.g. --config.train.global_batch_size=512) "
+                         "or train on a larger dataset")
+  # A workdir that was there before keeps what it held (its lock file emptied).
+  workdir.mkdir()
+  (workdir / "notes.txt").write_text("mine")
+  assert message in error_line()
+  assert sorted(os.listdir(workdir)) == [workdir_lock.LOCK_FILE, "notes.txt"]
 
 
 def test_data_errors_are_one_line_and_debug_shows_the_traceback(tiny_dataset_dir, tmp_path,
@@ -391,16 +500,18 @@ def test_a_corrupted_chunk_is_one_line_naming_the_shard(tiny_dataset_dir, tmp_pa
   opens and holds its records) but fail Riegeli's chunk hash when read: cttp-train
   then ends in one line naming the shard and the rebuild command, not a traceback."""
   copy = str(tmp_path / "data")
-  shutil.copytree(tiny_dataset_dir, copy)
-  shard, = glob.glob(os.path.join(copy, "*-train.array_record-*"))
+  shard, = glob.glob(os.path.join(copy_dataset(tiny_dataset_dir, copy), "*-train.array_record-*"))
   with open(shard, "r+b") as f:
     f.seek(os.path.getsize(shard) // 3)
     f.write(bytes(range(256)) * 4)
+  workdir = tmp_path / "run"
   with pytest.raises(SystemExit) as exit_info:
-    train_cli.main([f"--config={TINY}", f"--data-dir={copy}", f"--workdir={tmp_path / 'run'}"])
+    train_cli.main([f"--config={TINY}", f"--data-dir={copy}", f"--workdir={workdir}"])
   assert exit_info.value.code == 2
   err = capsys.readouterr().err
   assert "Traceback" not in err
   line = err.strip().splitlines()[-1]  # After the preprocessing progress bar.
   assert line.startswith("cttp-train: error: ") and "damaged dataset" in line, line
-  assert shard in line and "rebuild it: cttp-data build synthetic --config tiny" in line, line
+  assert shard in line and line.endswith(
+      f"rebuild it: cttp-data build synthetic --config tiny --data-dir {copy}"), line
+  assert not workdir.exists()  # Found while preprocessing: nothing was written.
