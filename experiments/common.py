@@ -297,9 +297,11 @@ def in_workers(fn, tasks: Sequence[tuple], jobs: int) -> list:
 
 def console_entry(prog: str, main) -> None:
   """What every study's console command does: the runtime first (cttp_jax/runtime.py,
-  before JAX starts), then main(argv); an interrupted training ends in one line."""
+  before JAX starts), warnings as `prog: warning: ...`, then main(argv); an interrupted
+  training ends in one line."""
   from cttp_jax import runtime  # pylint: disable=g-import-not-at-top
   from cttp_jax.cli import common as cli_common  # pylint: disable=g-import-not-at-top
   runtime.setup()
+  cli_common.show_warnings_as(prog)  # `prog: warning: ...`, one line each.
   with cli_common.on_interrupt(prog):  # Ctrl-C: one line, the run resumable.
     main(sys.argv[1:])

@@ -209,6 +209,14 @@ def test_retrieval_line_names_every_pair_of_three_sensors():
           f"{f['gelslim->bubble']}") in cttp_train.summary_text("cttp-train", two).splitlines()
 
 
+def test_summary_counts_in_the_singular_too():
+  summary = {"workdir": "/runs/x", "steps": 1, "start_step": 0, "final_loss": 2.0, "wall_s": 1.0}
+  assert cttp_train.summary_text("cttp-train", summary).startswith(
+      "cttp-train: 1 step; final loss 2.0000")
+  finished = dict(summary, start_step=1)
+  assert "nothing to do: finished at 1 step;" in cttp_train.summary_text("cttp-train", finished)
+
+
 def test_retrieval_line_of_a_summary_without_pairs():
   """A summary written before the pairs were kept still shows its two directions."""
   old = {"z": {"B->G": {"R@1": 0.25}, "G->B": {"R@1": 0.5}, "gallery_size": 32}}
@@ -218,8 +226,10 @@ def test_retrieval_line_of_a_summary_without_pairs():
 
 @pytest.mark.slow
 def test_extend_continues_a_finished_run_and_records_it(tiny_dataset_dir, tmp_path, capsys):
-  """--extend: the same config with more examples resumes the finished run; without it the
-  changed length is another config, so the run is set aside and trained afresh."""
+  """--extend: the same config with more examples resumes the finished run; without it a
+  changed length is refused in one line and the run kept (an extended run is never set
+  aside for its length: tests/test_hints.py runs the line's command); another run whose
+  length alone changed is set aside and trained afresh, the message naming --extend."""
   workdir = str(tmp_path / "run")
   base = [f"--config={TINY}", f"--data-dir={tiny_dataset_dir}", f"--workdir={workdir}"]
   first = cttp_train.main(base + ["--config.train.num_examples=32"])
@@ -230,9 +240,15 @@ def test_extend_continues_a_finished_run_and_records_it(tiny_dataset_dir, tmp_pa
   with open(os.path.join(workdir, "provenance.json")) as f:
     extended = json.load(f)["extended"]
   assert [(e["from_step"], e["to_step"]) for e in extended] == [(2, 4)]
-  again = cttp_train.main(base + ["--config.train.num_examples=96"])  # No --extend.
-  assert again["start_step"] == 0 and os.path.isdir(workdir + ".stale")
-  assert "retraining" in capsys.readouterr().err
+  with pytest.raises(SystemExit):
+    cttp_train.main(base + ["--config.train.num_examples=96"])  # No --extend.
+  assert "add --extend" in capsys.readouterr().err and not os.path.exists(workdir + ".stale")
+  other = str(tmp_path / "other")
+  cttp_train.main([*base[:2], f"--workdir={other}", "--config.train.num_examples=32"])
+  capsys.readouterr()
+  again = cttp_train.main([*base[:2], f"--workdir={other}", "--config.train.num_examples=96"])
+  assert again["start_step"] == 0 and os.path.isdir(other + ".stale")
+  assert "pass --extend to continue a run for a new length" in capsys.readouterr().err
 
 
 def test_a_preset_name_is_a_config(tmp_path):

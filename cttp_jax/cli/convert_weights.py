@@ -43,6 +43,7 @@ def main(argv=None) -> dict:
 
 def run() -> None:
   runtime.setup()
+  common.show_warnings_as(PROG)  # `cttp-...: warning: ...`, one line each.
   main(sys.argv[1:])
 
 

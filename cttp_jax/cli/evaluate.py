@@ -1,4 +1,4 @@
-r"""cttp-eval: the paper's evaluation of a trained CTTP run.
+r"""cttp-eval: the paper's evaluation of a trained CTTP run (or of a T3 run's backbone).
 
   cttp-eval --workdir RUN [--data-dir DIR] [--out RUN/eval] [--refresh-features]
       [--evals linear_probe,alignment]
@@ -28,7 +28,8 @@ PROG = "cttp-eval"
 def main(argv=None) -> dict:
   """Evaluates the run; prints a summary line and returns the results."""
   parser = common.ArgumentParser(PROG, __doc__)
-  parser.add_argument("--workdir", required=True, help="a cttp-train run directory")
+  parser.add_argument("--workdir", required=True,
+                      help="a cttp-train (or cttp-t3-train) run directory")
   parser.add_argument("--data-dir", help="dataset directory (default: the run's)")
   parser.add_argument("--out", help="output directory (default: WORKDIR/eval)")
   parser.add_argument("--step", type=int, help="checkpoint step (default: the latest)")
@@ -41,28 +42,27 @@ def main(argv=None) -> dict:
   parser.add_argument("--refresh-features", action="store_true",
                       help="recompute cached features even if present")
   args = parser.parse_args(argv)
-  from cttp_jax import inference  # pylint: disable=g-import-not-at-top
   from cttp_jax.data import dataset as dataset_lib  # pylint: disable=g-import-not-at-top
   from cttp_jax.evaluation import evaluate  # pylint: disable=g-import-not-at-top
   from cttp_jax.evaluation import bn_stats  # pylint: disable=g-import-not-at-top
   from cttp_jax.evaluation import registry  # pylint: disable=g-import-not-at-top
   with common.exit_on_user_error(PROG, args.debug):
-    encoder = inference.load_run(args.workdir, args.step)
-    if "evals" not in encoder.config:
+    encoder, config, name = load_encoder(args.workdir, args.step)
+    if "evals" not in config:
       raise ValueError(f"{args.workdir} was trained before config.evals existed; retrain it "
                        "with a current config")
-    evals = registry.select(encoder.config.evals, args.evals.split(",") if args.evals else None)
+    evals = registry.select(config.evals, args.evals.split(",") if args.evals else None)
     registry.check(evals)
-    ds = dataset_lib.open_dataset(args.data_dir or encoder.config.data.dir)
-    _warn_if_other_dataset(ds, encoder.config.data.dir)
+    ds = dataset_lib.open_dataset(args.data_dir or config.data.dir)
+    _warn_if_other_dataset(ds, config.data.dir)
     out = args.out or os.path.join(args.workdir, "eval")
     modes = [m for m in args.bn_stats.split(",") if m]
     unknown = sorted(set(modes) - set(bn_stats.MODES))
     if unknown:
       raise ValueError(f"--bn-stats: unknown mode(s) {', '.join(unknown)}; expected "
                        f"{', '.join(bn_stats.MODES)}")
-    variants = evaluate.evaluate_bn_modes(encoder, ds, out, evals, modes,
-                                          batch_size=encoder.config.eval_batch_size,
+    variants = evaluate.evaluate_bn_modes(encoder, ds, out, evals, modes, name=name,
+                                          batch_size=config.get("eval_batch_size", 128),
                                           refresh=args.refresh_features)
     paths = evaluate.write_report(variants, out)
   for key, results in variants.items():
@@ -74,6 +74,28 @@ def main(argv=None) -> dict:
                     glob.glob(os.path.join(out, "bn_*", "sensor_pairs_*")))
   print(f"Wrote {', '.join(written)}")
   return variants
+
+
+# The baselines' names of the T3 modes (experiments/baselines/run.py).
+T3_NAMES = {"mae": "T3 PT", "class": "T3 Class PT", "pose": "T3 Pose PT"}
+
+
+def load_encoder(workdir: str, step: int | None = None):
+  """(encoder, its run's config, method name) of a cttp-train run (inference.load_run) or
+  of a cttp-t3-train run (its backbone: h = z = the cls feature, no BatchNorm)."""
+  from cttp_jax import inference  # pylint: disable=g-import-not-at-top
+  from cttp_jax import metrics_writer  # pylint: disable=g-import-not-at-top
+  if "pretraining" not in metrics_writer.read_config(workdir):
+    encoder = inference.load_run(workdir, step)
+    return encoder, encoder.config, "CTTP"
+  from cttp_jax import t3_train  # pylint: disable=g-import-not-at-top
+  from cttp_jax.evaluation import encoders  # pylint: disable=g-import-not-at-top
+  params, config, step = t3_train.load_backbone(workdir, step)
+  mode = config.pretraining.mode
+  model = dict(config.model.to_dict(), image_size=config.data.image_size)
+  ident = {"steps": step, "seed": config.seed, "batch_size": config.train.global_batch_size,
+           "workdir": os.path.abspath(workdir)}
+  return encoders.t3(params, model, mode, ident), config, T3_NAMES.get(mode, f"T3 {mode}")
 
 
 def _warn_if_other_dataset(ds, trained_on: str) -> None:
@@ -90,6 +112,7 @@ def _warn_if_other_dataset(ds, trained_on: str) -> None:
 
 def run() -> None:
   runtime.setup()
+  common.show_warnings_as(PROG)  # `cttp-...: warning: ...`, one line each.
   main(sys.argv[1:])
 
 

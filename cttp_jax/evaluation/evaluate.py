@@ -145,7 +145,24 @@ def summary_line(results: Mapping[str, Any]) -> str:
     r = results["alignment"]["unseen_grasps"]["z"]["retrieval"]
     parts.append(f"retrieval z B->G R@1 {100 * r['B->G']['R@1']:.1f}% (gallery "
                  f"{r['gallery_size']}, chance {100 / r['gallery_size']:.1f}%)")
-  return "; ".join(parts) or f"results: {', '.join(sorted(results))}"
+  elif isinstance((results.get("retrieval") or {}).get("z"), Mapping):
+    r = results["retrieval"]["z"]
+    directions = ", ".join(f"{d} R@1 {100 * v['R@1']:.1f}%" for d, v in r.items()
+                           if isinstance(v, Mapping) and "R@1" in v)
+    parts.append(f"retrieval z {directions} (gallery {r['gallery_size']}, chance "
+                 f"{100 / r['gallery_size']:.1f}%)")
+  if "knn" in results and "classification" not in results:
+    k = results["knn"]
+    parts.append("k-NN tool accuracy " + ", ".join(
+        f"{split.replace('_', ' ')} within {100 * k[split]['within']:.1f}% / across "
+        f"{100 * k[split]['across']:.1f}%" for split in ("unseen_grasps", "unseen_tools")
+        if isinstance(k.get(split), Mapping)))
+  # The evaluators without a headline here: named, their figures are in results.json.
+  computed = {e.RESULT_KEY for e in registry.EVALUATORS.values()} & set(results)
+  others = sorted(computed - {"classification", "alignment", "retrieval", "knn", "tsne_png"})
+  if others and parts:
+    parts.append(f"also {', '.join(others)} (results.json)")
+  return "; ".join(parts) or f"computed {', '.join(others) or 'nothing'} (results.json)"
 
 
 def load_results(out_dir: str) -> dict:

@@ -1,0 +1,173 @@
+"""Every command a tool prints for the user to run next is one that works: each test
+takes the printed line (a `next:` hint, a rebuild command, `Build it:`, the length an
+extended run needs) and runs it as printed, in-process, on a tiny case."""
+
+from __future__ import annotations
+
+import glob
+import json
+import os
+import shlex
+
+import pytest
+
+from cttp_jax.cli import evaluate as evaluate_cli
+from cttp_jax.cli import t3_train as t3_cli
+from cttp_jax.cli import train as train_cli
+from cttp_jax.configs import loader
+from cttp_jax.data import dataset as dataset_lib
+from data_prep import cli as data_cli
+from tests.test_faults import copy_dataset
+
+TINY = loader.config_path("tiny")
+COMMANDS = {"cttp-train": train_cli.main, "cttp-t3-train": t3_cli.main,
+            "cttp-eval": evaluate_cli.main, "cttp-data": data_cli.main}
+
+
+def run_hint(command: str, **replace):
+  """Runs a printed command line (its program's main, in-process); `replace` fills its
+  placeholders (DIR=...). Returns what main returns."""
+  argv = shlex.split(command)
+  argv = [replace.get(a, a) for a in argv]
+  return COMMANDS[argv[0]](argv[1:])
+
+
+def hint_after(text: str, marker: str) -> str:
+  """The command on the line of `text` that holds `marker`, after it."""
+  line, = [l for l in text.splitlines() if marker in l]
+  return line.split(marker, 1)[1].strip()
+
+
+def test_the_rebuild_hint_of_a_damaged_dataset_rebuilds_it(tiny_dataset_dir, tmp_path, capsys):
+  """A chunk overwritten inside the train shard: training names the rebuild command;
+  running it replaces the damaged dataset (it once said 'Already built ... reused as it
+  is', then ended in a Riegeli traceback), and the training then runs."""
+  data_dir = str(tmp_path / "data")
+  version = copy_dataset(tiny_dataset_dir, data_dir)
+  shard, = glob.glob(os.path.join(version, "*-train.array_record-*"))
+  with open(shard, "r+b") as f:
+    f.seek(os.path.getsize(shard) // 3)
+    f.write(bytes(range(256)) * 4)
+  argv = [f"--config={TINY}", f"--data-dir={data_dir}", f"--workdir={tmp_path / 'run'}",
+          "--config.train.num_examples=32"]
+  with pytest.raises(SystemExit):
+    train_cli.main(argv)
+  command = hint_after(capsys.readouterr().err, "rebuild it: ")
+  assert command == f"cttp-data build synthetic --config tiny --data-dir {data_dir}"
+  run_hint(command + " --workers 1")  # One process: the test machine's cores are shared.
+  out = capsys.readouterr().out
+  assert f"synthetic_touch/tiny 2.0.0 at {version} is damaged (split 'train' shard {shard}: " \
+         "damaged (Corrupted" in out and "building it again" in out
+  assert "Already built" not in out and "normalisation (train)" in out
+  assert os.listdir(os.path.dirname(version)) == ["2.0.0"]  # The damaged copy is gone.
+  dataset_lib.open_dataset(data_dir)
+  summary = train_cli.main(argv)
+  assert summary["steps"] == 2
+  # A sound dataset is reused as it is.
+  run_hint(command + " --workers 1")
+  assert "Already built" in capsys.readouterr().out
+
+
+@pytest.mark.slow
+def test_the_next_hint_of_cttp_train_evaluates_the_run(tiny_dataset_dir, tmp_path, capsys):
+  workdir = str(tmp_path / "run")
+  train_cli.main([f"--config={TINY}", f"--data-dir={tiny_dataset_dir}", f"--workdir={workdir}",
+                  "--config.train.num_examples=32"])
+  command = hint_after(capsys.readouterr().out, "next: ")
+  assert command == f"cttp-eval --workdir {workdir}"
+  variants = run_hint(command)
+  assert "CTTP" in variants and "classification" in variants["CTTP"]
+
+
+@pytest.mark.slow
+def test_the_next_hint_of_cttp_t3_train_evaluates_the_backbone(tiny_dataset_dir, tmp_path,
+                                                               capsys):
+  """cttp-eval on a T3 run evaluates its backbone with config.evals (those of the CTTP
+  config of its size); it once ended in KeyError: 'encoder'."""
+  workdir = str(tmp_path / "t3")
+  t3_cli.main(["--config=t3:size=tiny,image_size=16,mode=mae", f"--data-dir={tiny_dataset_dir}",
+               f"--workdir={workdir}", "--config.pretraining.num_classes=12"])
+  command = hint_after(capsys.readouterr().out, "next: ")
+  assert command == f"cttp-eval --workdir {workdir}"
+  variants = run_hint(command)
+  assert list(variants) == ["T3 PT"] and variants["T3 PT"]["bn_stats"] == "none"
+  assert "classification" in variants["T3 PT"] and "retrieval" in variants["T3 PT"]
+  out = capsys.readouterr().out
+  assert out.startswith("T3 PT: classification unseen grasps within ")
+  with open(os.path.join(workdir, "eval", "results.json")) as f:
+    assert json.load(f)["T3 PT"]["method"] == "T3 PT"
+
+
+@pytest.mark.slow
+def test_the_original_command_after_extend_keeps_the_run_and_names_its_length(
+    tiny_dataset_dir, tmp_path, capsys):
+  """After --extend, rerunning the original command (a shorter length) ends in one line
+  naming the length the run was extended to, and leaves the run as it is (it once set
+  it aside, suggesting --reuse-stale, and trained afresh); that length's command then
+  finds the run finished."""
+  workdir = str(tmp_path / "run")
+  base = [f"--config={TINY}", f"--data-dir={tiny_dataset_dir}", f"--workdir={workdir}"]
+  train_cli.main(base + ["--config.train.num_examples=32"])
+  train_cli.main(base + ["--config.train.num_examples=64", "--extend"])
+  capsys.readouterr()
+  with pytest.raises(SystemExit) as exit_info:
+    train_cli.main(base + ["--config.train.num_examples=32"])
+  assert exit_info.value.code == 2
+  line, = capsys.readouterr().err.splitlines()
+  assert line.startswith(f"cttp-train: error: {workdir} was extended with --extend "
+                         "(provenance.json), so its length is not this command's "
+                         "(train.num_examples: 64 -> 32); to use it, rerun with its length: "
+                         "--config.train.num_examples=64; to train this length afresh, use "
+                         "another --workdir"), line  # No --extend: 32 is shorter.
+  assert not os.path.exists(workdir + ".stale")
+  overrides = hint_after(line, "rerun with its length: ").split(";")[0]
+  again = run_hint(shlex.join(["cttp-train", *base]) + " " + overrides)
+  assert (again["start_step"], again["steps"]) == (4, 4)
+  assert "nothing to do: finished at 4 steps" in capsys.readouterr().out
+
+
+def test_simulate_raw_then_its_build_hint_and_the_touch2touch_rebuild_hint(tmp_path, capsys):
+  """simulate-raw's `Build it:` line (its DIR filled in) builds the tree, without the
+  warnings comparing simulated files with the lab's published statistics (it printed
+  six `WARNING:root:` lines); a damaged touch2touch build names a rebuild command with
+  the manual dir and resolution, which rebuilds it."""
+  pytest.importorskip("torch")
+  raw, data_dir = str(tmp_path / "raw"), str(tmp_path / "tfds")
+  data_cli.main(["simulate-raw", "--config", "tiny", "--out", raw, "--tools",
+                 "pattern_01_2_lines_angle_1,pattern_37,pattern_35", "--grasps", "12"])
+  command = hint_after(capsys.readouterr().out, "Build it: ")
+  assert command == (f"cttp-data build touch2touch --manual-dir {raw} --data-dir DIR "
+                     "--resolution tiny")
+  with _no_warnings():
+    run_hint(command + " --workers 1", DIR=data_dir)
+  out = capsys.readouterr().out
+  assert "Found 3 tools" in out and "normalisation (train)" in out
+  ds = dataset_lib.open_dataset(data_dir)
+  shard, = glob.glob(os.path.join(ds.directory, "*-train.array_record-*"))
+  os.truncate(shard, os.path.getsize(shard) // 2)
+  with pytest.raises(dataset_lib.DatasetError) as error:
+    dataset_lib.open_dataset(data_dir)
+  rebuild = str(error.value).split("rebuild it: ", 1)[1]
+  assert rebuild == (f"cttp-data build touch2touch --manual-dir {raw} --data-dir {data_dir} "
+                     "--resolution tiny")
+  run_hint(rebuild + " --workers 1")
+  assert "is damaged" in capsys.readouterr().out
+  assert dataset_lib.open_dataset(data_dir).num_examples("train") == ds.num_examples("train")
+
+
+class _no_warnings:
+  """Fails on any DataWarning (the data side's warnings) raised inside."""
+
+  def __enter__(self):
+    import warnings  # pylint: disable=g-import-not-at-top
+    self._catch = warnings.catch_warnings(record=True)
+    self._log = self._catch.__enter__()
+    warnings.simplefilter("always")
+    return self
+
+  def __exit__(self, *exc):
+    from data_prep import data_warnings  # pylint: disable=g-import-not-at-top
+    self._catch.__exit__(*exc)
+    found = [str(w.message) for w in self._log if issubclass(w.category, data_warnings.DataWarning)]
+    assert not found, found
+    return False
