@@ -27,10 +27,20 @@ def _variance_of_mean(values: Sequence[float], halfwidths: Sequence[float]) -> f
   return (seed_var + boot_var) / n
 
 
-def mean_interval(values: Sequence[float], halfwidths: Sequence[float]) -> tuple[float, float]:
-  """95% interval of the mean over runs (normal approximation, both noise sources)."""
+# The range of an accuracy in percent, where every interval of one is shown.
+PERCENT = (0.0, 100.0)
+
+
+def mean_interval(values: Sequence[float], halfwidths: Sequence[float],
+                  bounds: tuple[float, float] | None = None) -> tuple[float, float]:
+  """95% interval of the mean over runs (normal approximation, both noise sources),
+  clipped to `bounds` (PERCENT for an accuracy in %: the normal approximation around
+  a mean near 0 or 100 would reach past them; docs/decisions.md, session 8)."""
   half = Z_95 * math.sqrt(_variance_of_mean(values, halfwidths))
-  return float(np.mean(values)) - half, float(np.mean(values)) + half
+  low, high = float(np.mean(values)) - half, float(np.mean(values)) + half
+  if bounds is not None:
+    low, high = max(low, bounds[0]), min(high, bounds[1])
+  return low, high
 
 
 def compare_largest(values: Mapping[int, Sequence[float]], halfwidths: Mapping[int, Sequence[float]],

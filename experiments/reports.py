@@ -73,13 +73,14 @@ def halfwidths_of(summaries, key):
 
 def cell_text(summaries, bs: int, key: str, fmt: str = "{:.1f}") -> str:
   """`mean ± std` over seeds, then the 95% interval of the mean where the runs have
-  bootstrap intervals (claims.mean_interval: seed spread plus test-grasp noise)."""
+  bootstrap intervals (claims.mean_interval: seed spread plus test-grasp noise), within
+  [0, 100]: every figure with a bootstrap interval is an accuracy in %."""
   values = [r[key] for r in summaries[bs]]
   text = fmt.format(np.mean(values))
   if len(values) > 1:
     text += f" ± {fmt.format(np.std(values, ddof=1))}"
   halfwidths = halfwidths_of({bs: summaries[bs]}, key).get(bs)
   if halfwidths:
-    low, high = claims.mean_interval(values, halfwidths)
+    low, high = claims.mean_interval(values, halfwidths, claims.PERCENT)
     text += f" [{fmt.format(low)}, {fmt.format(high)}]"
   return text

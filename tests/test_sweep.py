@@ -144,6 +144,27 @@ def test_compare_largest_against_hand_computed_noise():
     claims.compare_largest({16: [1.0]}, {}, +1)
 
 
+def test_intervals_of_accuracies_stay_within_0_and_100():
+  """The interval of the mean over seeds is a normal approximation: near 0 % it reached
+  below 0 (`1.3 [-0.3, 2.9]`); as every interval of an accuracy it is clipped to
+  [0, 100], the rest of it unchanged."""
+  runs = [{"acc": v, "acc_ci_low": max(0.0, v - 1.5), "acc_ci_high": v + 1.5}
+          for v in (0.0, 1.3, 2.6)]
+  halfwidths = reports.halfwidths_of({8: runs}, "acc")[8]
+  low, high = claims.mean_interval([0.0, 1.3, 2.6], halfwidths)
+  assert low < 0  # The unclipped form, as before.
+  assert claims.mean_interval([0.0, 1.3, 2.6], halfwidths, claims.PERCENT) == (0.0, high)
+  assert reports.cell_text({8: runs}, 8, "acc") == f"1.3 ± 1.3 [0.0, {high:.1f}]"
+  near_100 = [{"acc": v, "acc_ci_low": v - 1.0, "acc_ci_high": min(100.0, v + 1.0)}
+              for v in (98.0, 99.5, 100.0)]
+  assert reports.cell_text({8: near_100}, 8, "acc").endswith(", 100.0]")
+  from experiments.sensor_count import report as sensor_count  # pylint: disable=g-import-not-at-top
+  summaries = {"bridge": [{"unseen_grasps/across": r["acc"], "unseen_grasps/across_ci_low":
+                           r["acc_ci_low"], "unseen_grasps/across_ci_high": r["acc_ci_high"],
+                           "unseen_grasps/chance": 1.0} for r in runs]}
+  assert sensor_count.above_chance(summaries, "bridge", "unseen_grasps")["interval"][0] == 0.0
+
+
 def test_verdict_uses_the_three_words():
   paper_like = sweep.verdict(_summaries([60, 70, 75, 80, 85], [80, 82, 84, 83, 57]))
   assert "rises with batch size. Measured" in paper_like[0]

@@ -52,7 +52,7 @@ def compare(summaries, plus: str, minus: str, key: str) -> dict[str, Any]:
 def above_chance(summaries, name: str, setting: str) -> dict[str, Any]:
   key = f"{setting}/across"
   values, halfwidths = _group(summaries, name, key)
-  low, high = claims.mean_interval(values, halfwidths)
+  low, high = claims.mean_interval(values, halfwidths, claims.PERCENT)
   chance = float(summaries[name][0][f"{setting}/chance"])
   return {"mean": float(np.mean(values)), "interval": [low, high], "chance": chance,
           "verdict": TRANSFER if low > chance else NO_TRANSFER}
@@ -108,7 +108,7 @@ def mean_matrix(summaries, name: str, sensors: Sequence[str], setting: str,
       if key not in summaries[name][0]:
         continue
       values, halfwidths = _group(summaries, name, key)
-      interval = (np.clip(claims.mean_interval(values, halfwidths), 0.0, 100.0).tolist()
+      interval = (list(claims.mean_interval(values, halfwidths, claims.PERCENT))
                   if halfwidths else None)  # Normal approximation, shown within 0-100%.
       cells[src, dst] = (float(np.mean(values)), interval)
   label = {"acc": "tool accuracy (%)", "R@1": "retrieval R@1 on z (%)"}[metric]
