@@ -169,6 +169,9 @@ def batched_embed(fn, variables, images: np.ndarray, sensor: str, batch_size: in
 def load_run(workdir: str, step: int | None = None) -> TrainedEncoder:
   """The encoder of run `workdir` at `step` (default: its latest checkpoint)."""
   config = metrics_writer.read_config(workdir)
+  if "pretraining" in config:  # Its parameters have no CTTP encoder to load.
+    raise ValueError(f"{workdir} is a T3 run (cttp-t3-train), not a CTTP one; evaluate its "
+                     f"backbone with cttp-eval --workdir {workdir}")
   model = train_state.create_model(config)
   tx = train_state.make_optimizer(config, total_steps=1)  # Only its state's structure matters.
   abstract = jax.eval_shape(lambda: train_state.init_state(model, tx, config))

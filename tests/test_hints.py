@@ -171,3 +171,16 @@ class _no_warnings:
     found = [str(w.message) for w in self._log if issubclass(w.category, data_warnings.DataWarning)]
     assert not found, found
     return False
+
+
+def test_a_t3_run_given_to_a_cttp_command_names_cttp_eval(tmp_path):
+  """cttp-embed / cttp-export read CTTP runs; a T3 run's error names the command that
+  evaluates it (tested above) instead of ending in KeyError: 'encoder'."""
+  from cttp_jax import inference  # pylint: disable=g-import-not-at-top
+  config = loader.load_config("t3:size=tiny")
+  workdir = tmp_path / "t3"
+  workdir.mkdir()
+  (workdir / "config.json").write_text(json.dumps(config.to_dict()))
+  with pytest.raises(ValueError, match=rf"{workdir} is a T3 run \(cttp-t3-train\), not a CTTP "
+                     rf"one; evaluate its backbone with cttp-eval --workdir {workdir}$"):
+    inference.load_run(str(workdir))
