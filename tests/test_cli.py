@@ -81,6 +81,46 @@ def test_config_argument_goes_to_the_config_file(tiny_dataset_dir, tmp_path, cap
   assert "batch 998" in message
 
 
+def test_config_file_mistakes_are_one_line_errors(tmp_path, capsys):
+  """A syntax error and a misspelt field (which ml_collections would add silently, so the
+  run would train at the default) end in one line, before anything is written."""
+  workdir = str(tmp_path / "run")
+  broken = tmp_path / "broken.py"
+  broken.write_text("from cttp_jax.configs import tiny\ndef get_config(:\n  return tiny.get_config()\n")
+  assert _error(["--config", str(broken), "--workdir", workdir], capsys).startswith(
+      f"config file {str(broken)!r} is not valid Python: {broken}, line 2: ")
+  typo = tmp_path / "typo.py"
+  typo.write_text("from cttp_jax.configs import tiny\n\n\ndef get_config():\n"
+                  "  c = tiny.get_config()\n  c.loss.temprature = 0.1\n  return c\n")
+  assert _error(["--config", str(typo), "--workdir", workdir], capsys) == (
+      f"config file {str(typo)!r} sets config.loss.temprature, which is not a known field; "
+      "did you mean config.loss.temperature?")
+  assert not os.path.exists(workdir)
+
+
+def test_a_config_of_the_other_trainer_names_it(tmp_path, capsys):
+  """cttp-train's --help lists CTTP presets only, and a T3 config given to it (or a CTTP
+  one to cttp-t3-train) is one line naming the command that trains it."""
+  from cttp_jax.cli import t3_train as t3_cli  # pylint: disable=g-import-not-at-top
+  workdir = str(tmp_path / "run")
+  assert _error(["--config", "t3", "--workdir", workdir], capsys) == (
+      "config file 't3' is a T3 config (it has config.pretraining); train it with cttp-t3-train")
+  with pytest.raises(SystemExit):
+    t3_cli.main(["--config", "tiny", "--workdir", workdir])
+  assert capsys.readouterr().err == ("cttp-t3-train: error: config file 'tiny' is a CTTP "
+                                     "config (it lacks config.pretraining); train it with "
+                                     "cttp-train\n")
+  helps = {}
+  for module in ("train", "t3_train"):
+    helps[module] = subprocess.run([sys.executable, "-m", f"cttp_jax.cli.{module}", "--help"],
+                                   cwd=REPO, capture_output=True, text=True, check=True).stdout
+  presets = lambda text: [line.split()[0] for line in text.split("--config NAME):\n")[1].splitlines()
+                          if line.startswith("  ") and not line.startswith("   ")]
+  assert "t3" not in presets(helps["train"]) and "tiny" in presets(helps["train"])
+  assert presets(helps["t3_train"]) == ["t3"]
+  assert not os.path.exists(workdir)
+
+
 def test_missing_dataset_is_a_one_line_error(tmp_path, capsys):
   missing = str(tmp_path / "no_data")
   assert _error(["--config", TINY, "--data-dir", missing, "--workdir", str(tmp_path / "r")],
@@ -169,6 +209,14 @@ def test_retrieval_line_names_every_pair_of_three_sensors():
           f"{f['gelslim->bubble']}") in cttp_train.summary_text("cttp-train", two).splitlines()
 
 
+def test_summary_counts_in_the_singular_too():
+  summary = {"workdir": "/runs/x", "steps": 1, "start_step": 0, "final_loss": 2.0, "wall_s": 1.0}
+  assert cttp_train.summary_text("cttp-train", summary).startswith(
+      "cttp-train: 1 step; final loss 2.0000")
+  finished = dict(summary, start_step=1)
+  assert "nothing to do: finished at 1 step;" in cttp_train.summary_text("cttp-train", finished)
+
+
 def test_retrieval_line_of_a_summary_without_pairs():
   """A summary written before the pairs were kept still shows its two directions."""
   old = {"z": {"B->G": {"R@1": 0.25}, "G->B": {"R@1": 0.5}, "gallery_size": 32}}
@@ -178,8 +226,10 @@ def test_retrieval_line_of_a_summary_without_pairs():
 
 @pytest.mark.slow
 def test_extend_continues_a_finished_run_and_records_it(tiny_dataset_dir, tmp_path, capsys):
-  """--extend: the same config with more examples resumes the finished run; without it the
-  changed length is another config, so the run is set aside and trained afresh."""
+  """--extend: the same config with more examples resumes the finished run; without it a
+  changed length is refused in one line and the run kept (an extended run is never set
+  aside for its length: tests/test_hints.py runs the line's command); another run whose
+  length alone changed is set aside and trained afresh, the message naming --extend."""
   workdir = str(tmp_path / "run")
   base = [f"--config={TINY}", f"--data-dir={tiny_dataset_dir}", f"--workdir={workdir}"]
   first = cttp_train.main(base + ["--config.train.num_examples=32"])
@@ -190,9 +240,15 @@ def test_extend_continues_a_finished_run_and_records_it(tiny_dataset_dir, tmp_pa
   with open(os.path.join(workdir, "provenance.json")) as f:
     extended = json.load(f)["extended"]
   assert [(e["from_step"], e["to_step"]) for e in extended] == [(2, 4)]
-  again = cttp_train.main(base + ["--config.train.num_examples=96"])  # No --extend.
-  assert again["start_step"] == 0 and os.path.isdir(workdir + ".stale")
-  assert "retraining" in capsys.readouterr().err
+  with pytest.raises(SystemExit):
+    cttp_train.main(base + ["--config.train.num_examples=96"])  # No --extend.
+  assert "add --extend" in capsys.readouterr().err and not os.path.exists(workdir + ".stale")
+  other = str(tmp_path / "other")
+  cttp_train.main([*base[:2], f"--workdir={other}", "--config.train.num_examples=32"])
+  capsys.readouterr()
+  again = cttp_train.main([*base[:2], f"--workdir={other}", "--config.train.num_examples=96"])
+  assert again["start_step"] == 0 and os.path.isdir(other + ".stale")
+  assert "pass --extend to continue a run for a new length" in capsys.readouterr().err
 
 
 def test_a_preset_name_is_a_config(tmp_path):
