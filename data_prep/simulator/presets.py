@@ -72,10 +72,6 @@ _SENSITIVITY = {
     "large_pose0.5": dataclasses.replace(_LARGE, theta_range_deg=15.0, y_range_mm=2.5,
                                          z_range_mm=2.5),
     "tiny_relief2": dataclasses.replace(_TWO_SENSORS["tiny"], relief_scale=2.0),
-    # The real data's grasps (xlarge's) rendered at the tiny frames' resolution: the same
-    # physics and poses sampled on a coarser pixel grid (the models see 32 px anyway),
-    # so the README's main job builds and preprocesses it in a fraction of the time.
-    "xlarge_lowres": _preset(64, (35, 44), (60, 80)),
 }
 
 PRESETS = {

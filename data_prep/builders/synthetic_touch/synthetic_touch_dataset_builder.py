@@ -63,8 +63,6 @@ class Builder(builders.Announced, tfds.core.GeneratorBasedBuilder):
       SyntheticTouchConfig(name="large_relief2", description="large with ridges and grooves twice as tall / deep."),
       SyntheticTouchConfig(name="large_pose0.5", description="large with grasp poses half as spread (theta, y, z)."),
       SyntheticTouchConfig(name="tiny_relief2", description="tiny with twice the relief (tests)."),
-      # The README's main job: xlarge's grasps, physics and poses at tiny's resolution.
-      SyntheticTouchConfig(name="xlarge_lowres", description="12 tools x 1344 grasps (the real count) at tiny's resolution (the README's main job)."),
   ]
   DEFAULT_CONFIG_NAME = "demo"
 
