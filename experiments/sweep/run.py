@@ -52,11 +52,12 @@ SCHEDULES = ("examples", "steps")
 
 def examples_per_run(sweep: ml_collections.ConfigDict, num_train: int,
                      batch_size: int | None = None) -> int:
-  """Pairs a run sees. Schedule 'examples' (the paper's): `sweep.epochs` passes over
-  train whatever the batch size, so larger batches take fewer steps. Schedule 'steps':
-  every batch size takes the steps that batch `sweep.reference_batch` takes under
-  'examples', so larger batches see more pairs and the number of updates is held."""
-  examples = int(round(sweep.epochs * num_train))
+  """Pairs a run is given. Schedule 'examples' (the paper's): `sweep.epochs` passes over
+  train (or `sweep.num_examples` pairs, where a preset sets it) whatever the batch size,
+  so larger batches take fewer steps. Schedule 'steps': every batch size takes the steps
+  that batch `sweep.reference_batch` takes under 'examples', so larger batches see more
+  pairs and the number of updates is held."""
+  examples = sweep.get("num_examples") or int(round(sweep.epochs * num_train))
   if sweep.schedule == "examples" or batch_size is None:
     return examples
   if sweep.schedule != "steps":
