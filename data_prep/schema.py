@@ -24,7 +24,9 @@ def _sensor_features(name: str, shape: tuple[int, int]) -> dict[str, tfds.featur
   """A sensor's frame and reference, stored as its kind needs (data_prep/sensors.py)."""
   spec = sensors_lib.get(name)
   if spec.kind == "depth":
-    make = lambda doc: tfds.features.Tensor(shape=tuple(shape), dtype=np.float32, doc=doc)
+    # Raw bytes, not a list of floats: the same values, serialised and read far faster.
+    make = lambda doc: tfds.features.Tensor(shape=tuple(shape), dtype=np.float32, doc=doc,
+                                            encoding=tfds.features.Encoding.BYTES)
     return {name: make(spec.description),
             spec.reference_key: make(f"{spec.title} unpressed reference depth (m).")}
   make = lambda doc: tfds.features.Image(shape=tuple(shape) + (3,), encoding_format="png", doc=doc)
