@@ -7,6 +7,9 @@ its training config.
          simulated dataset, cttp_jax/configs/reference.py; the sweep took 44 min (and
          29 min more for --schedule steps) on the 2-core Xeon on 2026-12-15
          (docs/reports/sweep_reference/report.md).
+  main:  the README's main job: the `xlarge` simulated data built from nothing, the best
+         label-free setting (cttp_jax/configs/reference_pose_grouped.py) at batches 128
+         and 256 and the authors' setting at 128, one seed, 64,000 pairs a run.
   xlarge: the reference scale with the real data's number of grasps (the `xlarge`
          simulated dataset, 19,350 train pairs; cttp_jax/configs/reference.py):
          about 16 minutes a run at batch 128 on 2 cores.
@@ -21,7 +24,8 @@ from cttp_jax.configs import loader
 # preset -> (synthetic_touch config built when no --data-dir is given,
 #            training config: a name in cttp_jax/configs, optionally ":arg").
 PRESETS = {"demo": ("demo", "demo"), "tiny": ("tiny", "tiny"), "paper": ("full", "paper"),
-           "reference": ("large", "reference"), "xlarge": ("xlarge", "reference")}
+           "reference": ("large", "reference"), "xlarge": ("xlarge", "reference"),
+           "main": ("xlarge", "reference_pose_grouped")}
 
 
 def preset_config(arg: str | None) -> ml_collections.ConfigDict:

@@ -24,9 +24,10 @@ def get_config(arg=None):
   # the bounded-memory allocator: docs/performance.md). xlarge runs its headline batch
   # first, then the paper's drop, then the small batches (the report sorts them).
   c.batch_sizes = {"demo": (32, 128, 256), "tiny": (16, 32), "reference": (16, 128, 256),
-                   "paper": (16, 32, 64, 128, 256), "xlarge": (128, 256, 32, 64)}[c.preset]
+                   "paper": (16, 32, 64, 128, 256), "xlarge": (128, 256, 32, 64),
+                   "main": (128, 256)}[c.preset]
   # xlarge: seeds no setting was chosen with (the identity study chose on 42-44 and 48).
-  c.seeds = {"tiny": (42,), "xlarge": (45, 46, 47)}.get(c.preset, (42, 43, 44))
+  c.seeds = {"tiny": (42,), "xlarge": (45, 46, 47), "main": (42,)}.get(c.preset, (42, 43, 44))
   # Further arms of the same sweep, each (name, training config, schedule, batch sizes),
   # run after the main one into WORKDIR/arms/<name> and reported beside it: for xlarge,
   # the best label-free setting (tool-blind, chosen on validation) under the steps of
@@ -36,10 +37,15 @@ def get_config(arg=None):
     c.train_config = "reference_pose_grouped"
     c.arms = (("steps", "reference_pose_grouped", "steps", (32, 256)),
               ("authors", "reference_authors", "examples", (128, 256)))
+  if c.preset == "main":  # The README's main job: the transfer and the paper's drop, quickly.
+    c.arms = (("authors", "reference_authors", "examples", (128,)),)
+    # 500 steps at batch 128: where the validation curves of a full xlarge run pass 70 %
+    # across (docs/decisions.md, session 8); a third of the paper's 10 epochs.
+    c.num_examples = 64000
   # Passes over the train split per run: the authors' 100 epochs for the paper.
   # Reference: 10 epochs of the large dataset, where CTTP's curves flatten (docs/reports/scaling/report.md).
   c.epochs = {"demo": 10.0, "tiny": 1.0, "reference": 10.0, "paper": 100.0,
-              "xlarge": 10.0}[c.preset]
+              "xlarge": 10.0, "main": 10.0}[c.preset]
   # examples: every run is given epochs x the train split (the paper's fixed epochs); steps:
   # every run takes the steps of `reference_batch` under 'examples' (cttp-sweep --schedule).
   c.schedule = "examples"
