@@ -56,9 +56,9 @@ def peak_rss_mb() -> float:
 
 
 def machine_info() -> dict:
-  """CPU model, its vector / matrix extensions (cttp_jax/provenance.py), core count and
+  """CPU model, its vector / matrix extensions (cttp_jax/rundir/provenance.py), core count and
   library versions, printed beside every figure (numbers differ between CPU kinds)."""
-  from cttp_jax import provenance  # pylint: disable=g-import-not-at-top
+  from cttp_jax.rundir import provenance  # pylint: disable=g-import-not-at-top
   versions = {}
   for mod in ("jax", "jaxlib", "flax", "torch", "numpy"):
     try:

@@ -25,12 +25,12 @@ import jax.numpy as jnp
 import ml_collections
 import numpy as np
 
-from cttp_jax import checkpointing
-from cttp_jax import metrics_writer
 from cttp_jax import train_state
 from cttp_jax.data import frames as frames_lib
 from cttp_jax.data import preprocess as preprocess_lib
 from cttp_jax.models import cttp as cttp_lib
+from cttp_jax.rundir import checkpointing
+from cttp_jax.rundir import config_io
 
 
 @dataclasses.dataclass(frozen=True)
@@ -95,7 +95,7 @@ class TrainedEncoder:
   def identity(self) -> dict[str, Any]:
     """Names this encoder exactly: its training config and checkpoint step
     (and the BatchNorm statistics mode, when one was chosen)."""
-    config = metrics_writer.config_to_dict(self.config)
+    config = config_io.config_to_dict(self.config)
     for key in checkpointing.EVAL_KEYS:  # Evaluation settings do not change the features.
       config.pop(key, None)
     out = {"name": "cttp", "workdir": os.path.abspath(self.workdir), "step": self.step,
@@ -168,7 +168,7 @@ def batched_embed(fn, variables, images: np.ndarray, sensor: str, batch_size: in
 
 def load_run(workdir: str, step: int | None = None) -> TrainedEncoder:
   """The encoder of run `workdir` at `step` (default: its latest checkpoint)."""
-  config = metrics_writer.read_config(workdir)
+  config = config_io.read_config(workdir)
   if "pretraining" in config:  # Its parameters have no CTTP encoder to load.
     raise ValueError(f"{workdir} is a T3 run (cttp-t3-train), not a CTTP one; evaluate its "
                      f"backbone with cttp-eval --workdir {workdir}")

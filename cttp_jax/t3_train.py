@@ -26,15 +26,15 @@ import ml_collections
 import numpy as np
 import optax
 
-from cttp_jax import checkpointing
-from cttp_jax import metrics_writer
 from cttp_jax import train_config
 from cttp_jax import train_state
 from cttp_jax import training_loop
-from cttp_jax import workdir_lock
 from cttp_jax.data import dataset as dataset_lib
 from cttp_jax.data import pipeline
 from cttp_jax.models import t3_pretrainer as pretrainer_lib
+from cttp_jax.rundir import checkpointing
+from cttp_jax.rundir import config_io
+from cttp_jax.rundir import workdir_lock
 
 
 @flax.struct.dataclass
@@ -165,7 +165,7 @@ def _train_locked(config, ds, workdir, eval_hook) -> dict[str, Any]:
 def load_backbone(workdir: str, step: int | None = None) -> tuple[Any, ml_collections.ConfigDict, int]:
   """(T3Model params, the run's config, step) from run `workdir`'s checkpoint
   (default: the latest)."""
-  config = metrics_writer.read_config(workdir)
+  config = config_io.read_config(workdir)
   pretrainer = pretrainer_lib.make_pretrainer(config)
   tx = train_state.make_optimizer(config, total_steps=1)  # Only its state's structure matters.
   abstract = jax.eval_shape(state_initializer(pretrainer, tx, config, (np.zeros(3), np.ones(3))))

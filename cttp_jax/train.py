@@ -17,17 +17,17 @@ import ml_collections
 from jax.sharding import Mesh
 
 from cttp_jax import gradcache
-from cttp_jax import io_util
-from cttp_jax import metrics_writer
 from cttp_jax import train_config
 from cttp_jax import train_state
 from cttp_jax import train_step
 from cttp_jax import training_loop
-from cttp_jax import workdir_lock
 from cttp_jax.data import dataset as dataset_lib
 from cttp_jax.data import pipeline
 from cttp_jax.data import preprocess as preprocess_lib
 from cttp_jax.evaluation import periodic
+from cttp_jax.rundir import io_util
+from cttp_jax.rundir import metrics_writer
+from cttp_jax.rundir import workdir_lock
 
 
 def train(config: ml_collections.ConfigDict, workdir: str,
@@ -39,7 +39,7 @@ def train(config: ml_collections.ConfigDict, workdir: str,
   config, and the step is deterministic. `eval_hook(step, state)` runs at
   every logged step and its dict is logged with the training metrics. The
   config is checked whole first, then the dataset's shards; the run then
-  holds `workdir`'s lock (cttp_jax/workdir_lock.py), so a second run on it
+  holds `workdir`'s lock (cttp_jax/rundir/workdir_lock.py), so a second run on it
   fails at once.
   """
   train_config.check_config(config)

@@ -34,17 +34,17 @@ import numpy as np
 from jax.sharding import Mesh, NamedSharding, PartitionSpec as P
 from tqdm import tqdm
 
-from cttp_jax import checkpointing
-from cttp_jax import metrics_writer
 from cttp_jax import timing
 from cttp_jax import train
 from cttp_jax import train_config
 from cttp_jax import train_state
 from cttp_jax import train_step
 from cttp_jax import training_loop
-from cttp_jax import workdir_lock
 from cttp_jax.data import dataset as dataset_lib
 from cttp_jax.evaluation import periodic
+from cttp_jax.rundir import checkpointing
+from cttp_jax.rundir import config_io
+from cttp_jax.rundir import workdir_lock
 
 
 def jit_seeds_step(step: Callable, mesh: Mesh):
@@ -229,9 +229,9 @@ def check_same_but_seed(configs: Sequence[ml_collections.ConfigDict]) -> None:
   seeds = [c.seed for c in configs]
   if len(set(seeds)) != len(seeds):
     raise ValueError(f"train_seeds: the configs' seeds must differ, got {seeds}")
-  first = metrics_writer.config_to_dict(configs[0])
+  first = config_io.config_to_dict(configs[0])
   for config in configs[1:]:
-    other = metrics_writer.config_to_dict(config)
+    other = config_io.config_to_dict(config)
     differences = checkpointing.diff_keys({k: v for k, v in first.items() if k != "seed"},
                                           {k: v for k, v in other.items() if k != "seed"})
     if differences:

@@ -16,8 +16,8 @@ import jax.numpy as jnp
 import ml_collections
 import optax
 
-from cttp_jax import metrics_writer
 from cttp_jax.models import cttp as cttp_lib
+from cttp_jax.rundir import config_io
 
 
 @flax.struct.dataclass
@@ -90,7 +90,7 @@ _INITS: dict[str, Any] = {}
 def init_state(model: cttp_lib.CTTPModel, tx: optax.GradientTransformation,
                config: ml_collections.ConfigDict) -> TrainState:
   """Initialises parameters from config.seed (same values on every host)."""
-  key = json.dumps([metrics_writer.config_to_dict(config[k]) for k in ("model", "loss", "optim")]
+  key = json.dumps([config_io.config_to_dict(config[k]) for k in ("model", "loss", "optim")]
                    + [config.data.image_size], sort_keys=True)
   if key not in _INITS:
     size, impl = config.data.image_size, config.model.init_rng_impl

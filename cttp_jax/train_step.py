@@ -18,9 +18,9 @@ from jax.sharding import Mesh
 
 from cttp_jax import gradcache
 from cttp_jax import losses
-from cttp_jax import metrics_writer
 from cttp_jax import training_loop
 from cttp_jax.models import cttp as cttp_lib
+from cttp_jax.rundir import config_io
 from cttp_jax.train_state import TrainState
 
 
@@ -131,7 +131,7 @@ _STEPS_KEPT = 4
 
 def step_key(config: ml_collections.ConfigDict, mesh: Mesh) -> str:
   """What a run's compiled step depends on: its config but the seed, and the mesh."""
-  c = metrics_writer.config_to_dict(config)
+  c = config_io.config_to_dict(config)
   c.pop("seed")
   return json.dumps([c, [d.id for d in mesh.devices.flat]], sort_keys=True)
 

@@ -36,10 +36,11 @@ import numpy as np
 from jax.sharding import Mesh, NamedSharding, PartitionSpec as P
 from tqdm import tqdm
 
-from cttp_jax import checkpointing
-from cttp_jax import metrics_writer
-from cttp_jax import run_record
 from cttp_jax import timing
+from cttp_jax.rundir import checkpointing
+from cttp_jax.rundir import config_io
+from cttp_jax.rundir import metrics_writer
+from cttp_jax.rundir import run_record
 
 DATA_AXIS = "data"
 
@@ -158,7 +159,7 @@ def open_run(config: ml_collections.ConfigDict, workdir: str, init_state: Callab
   manager = checkpointing.make_manager(workdir, config)
   state, start = restore_or_init(manager, init_state, data_iter, mesh, config)
   if lead:
-    metrics_writer.write_config(workdir, config)
+    config_io.write_config(workdir, config)
   writer = metrics_writer.MetricsWriter(workdir, enabled=lead, resume_step=start)
   return manager, writer, state, start
 

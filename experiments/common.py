@@ -16,14 +16,14 @@ from typing import Any, Mapping, Sequence
 import ml_collections
 
 from cttp_jax import inference
-from cttp_jax import provenance
-from cttp_jax import run_record
 from cttp_jax import timing
 from cttp_jax import train
 from cttp_jax import train_seeds
 from cttp_jax.configs import loader
 from cttp_jax.data import dataset as dataset_lib
 from cttp_jax.evaluation import evaluate
+from cttp_jax.rundir import provenance
+from cttp_jax.rundir import run_record
 from cttp_jax.evaluation.bn_stats import available_modes, bn_stats_mode
 from cttp_jax.evaluation import features as features_lib
 from cttp_jax.evaluation import registry
@@ -44,7 +44,7 @@ def make_parser(prog: str, doc: str, presets: Sequence[str] = tuple(presets_lib.
   parser.add_argument("--data-dir", help="a built dataset (default: build the preset's)")
   parser.add_argument("--reuse-stale", action="store_true",
                       help="keep runs trained by other code (their code identity differs: "
-                           "cttp_jax/run_record.py) instead of retraining them; the report "
+                           "cttp_jax/rundir/run_record.py) instead of retraining them; the report "
                            "lists them as stale")
   return parser
 
@@ -114,7 +114,7 @@ def ensure_dataset(data_dir: str | None, workdir: str, dataset_config: str,
 def train_run(config: ml_collections.ConfigDict, run_dir: str, reuse_stale: bool = False,
               trainer=None) -> None:
   """Trains (or resumes, or skips a finished) run; the checkpoints tell which. A stale
-  run (trained by other code or another config: cttp_jax/run_record.py) is set aside
+  run (trained by other code or another config: cttp_jax/rundir/run_record.py) is set aside
   and retrained, unless `reuse_stale` keeps one stale by its code only. `trainer`
   (default train.train) is called as trainer(config, run_dir)."""
   run_record.prepare(run_dir, config, reuse_stale, prog="cttp-experiment")
@@ -226,7 +226,7 @@ def variants_summary(variants: Mapping[str, Mapping[str, Any]]) -> dict[str, flo
 
 def report_provenance(run_dirs, started: float, ds: dataset_lib.PairedDataset | None = None
                       ) -> dict[str, Any]:
-  """What a study's results JSON and report carry at the top (cttp_jax/provenance.py):
+  """What a study's results JSON and report carry at the top (cttp_jax/rundir/provenance.py):
   the code, machine and command, this invocation's wall time, the data, and the runs
   kept though stale (--reuse-stale). `run_dirs`: any nesting of lists / dicts of paths;
   `started`: time.time() at the command's start."""

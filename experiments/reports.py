@@ -11,8 +11,8 @@ matplotlib.use("Agg")
 import matplotlib.pyplot as plt  # pylint: disable=g-import-not-at-top
 import numpy as np
 
-from cttp_jax import metrics_writer
 from cttp_jax.evaluation import plots
+from cttp_jax.rundir import metrics_writer
 from experiments import claims
 
 

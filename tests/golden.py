@@ -22,8 +22,8 @@ import math
 import os
 from typing import Any, Mapping
 
-from cttp_jax import metrics_writer
-from cttp_jax import provenance
+from cttp_jax.rundir import metrics_writer
+from cttp_jax.rundir import provenance
 
 GOLDEN_DIR = os.path.join(os.path.dirname(os.path.abspath(__file__)), "golden")
 UPDATE_ENV = "CTTP_UPDATE_GOLDEN"

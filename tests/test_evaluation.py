@@ -11,13 +11,13 @@ import numpy as np
 import pytest
 
 from cttp_jax import inference
-from cttp_jax import provenance
 from cttp_jax import train
 from cttp_jax.cli import evaluate as cttp_eval
 from cttp_jax.configs import tiny
 from cttp_jax.data import dataset as dataset_lib
 from cttp_jax.evaluation import features as features_lib
 from cttp_jax.evaluation import registry
+from cttp_jax.rundir import provenance
 
 REPO = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
 

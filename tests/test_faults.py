@@ -18,15 +18,15 @@ import jax
 import numpy as np
 import pytest
 
-from cttp_jax import checkpointing
 from cttp_jax import inference
-from cttp_jax import metrics_writer
 from cttp_jax import train
-from cttp_jax import workdir_lock
 from cttp_jax.cli import evaluate as evaluate_cli
 from cttp_jax.cli import train as train_cli
 from cttp_jax.configs import tiny
 from cttp_jax.data import dataset as dataset_lib
+from cttp_jax.rundir import checkpointing
+from cttp_jax.rundir import metrics_writer
+from cttp_jax.rundir import workdir_lock
 from data_prep import cli as data_cli
 
 REPO = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))

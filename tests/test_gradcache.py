@@ -14,15 +14,15 @@ import jax.numpy as jnp
 import numpy as np
 import pytest
 
-from cttp_jax import checkpointing
 from cttp_jax import gradcache
 from cttp_jax import losses
-from cttp_jax import metrics_writer
 from cttp_jax import train_config
 from cttp_jax import train_state
 from cttp_jax import train_step
 from cttp_jax.configs import tiny
 from cttp_jax.models import cttp as cttp_lib
+from cttp_jax.rundir import checkpointing
+from cttp_jax.rundir import config_io
 
 SCRIPTS = os.path.join(os.path.dirname(__file__), "scripts")
 REPO = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
@@ -174,7 +174,7 @@ def test_chunk_layout_and_config_checks(tiny_dataset_dir):
 
 
 def test_runs_saved_before_the_new_fields_still_resume():
-  saved = metrics_writer.config_to_dict(tiny.get_config())
+  saved = config_io.config_to_dict(tiny.get_config())
   for section, field in (("loss", "num_negatives"), ("loss", "init_bias"), ("train", "chunk_size"),
                          ("train", "chunk_loop"), ("data", "cache_dtype")):
     del saved[section][field]

@@ -138,14 +138,14 @@ def test_bad_data_side_flags_are_named_before_any_work(flag, value, tmp_path, ca
 def test_the_named_configs_are_the_screened_variants(name, variant):
   """cttp_jax/configs/<name>.py trains what the study measured as `variant` (10 epochs
   of the large train split, 4,836 pairs)."""
-  from cttp_jax import metrics_writer  # pylint: disable=g-import-not-at-top
   from cttp_jax.configs import loader  # pylint: disable=g-import-not-at-top
+  from cttp_jax.rundir import config_io  # pylint: disable=g-import-not-at-top
   from experiments.negatives_ablation import run as ablation  # pylint: disable=g-import-not-at-top
   study = common.load_preset("identity", "reference", "test")
   variant = next(v for v in study.variants if v[0] == variant)
   measured = ablation.run_config(study, variant, 42, "/data", 4836)
   named = loader.load_config(loader.config_path(name), ["data.dir=/data"])
-  strip = lambda c: {k: v for k, v in metrics_writer.config_to_dict(c).items() if k != "train"}
+  strip = lambda c: {k: v for k, v in config_io.config_to_dict(c).items() if k != "train"}
   assert strip(named) == strip(measured)
   # 10 epochs of whole batches (370 steps) against 10 x 4,836 pairs (377): within 2 %.
   named_steps, measured_steps = named.train.num_epochs * (4836 // 128), measured.train.num_examples // 128

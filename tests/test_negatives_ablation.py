@@ -11,8 +11,8 @@ import pytest
 
 from tests import golden
 from cttp_jax import losses
-from cttp_jax import metrics_writer
 from cttp_jax import train_config
+from cttp_jax.rundir import config_io
 from experiments import common
 from experiments.negatives_ablation import run as ablation_lib
 from experiments.negatives_ablation import report
@@ -94,7 +94,7 @@ def test_verdicts_follow_the_rule():
 def test_a_sweep_run_is_reused_only_with_the_same_config(tmp_path):
   ablation = _preset()
   plain = ablation_lib.run_config(ablation, ablation.variants[0], 42, "/data", 594)
-  metrics_writer.write_config(str(tmp_path / "runs" / "bs16_seed42"), plain)
+  config_io.write_config(str(tmp_path / "runs" / "bs16_seed42"), plain)
   assert ablation_lib.reusable_sweep_run(str(tmp_path), plain, 42) == str(
       tmp_path / "runs" / "bs16_seed42")
   other = common.set_fields(plain.copy_and_resolve_references(), [("optim.learning_rate", 1e-3)])

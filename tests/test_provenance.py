@@ -10,10 +10,10 @@ import subprocess
 
 import pytest
 
-from cttp_jax import io_util
-from cttp_jax import provenance
-from cttp_jax import run_record
 from cttp_jax.configs import tiny
+from cttp_jax.rundir import io_util
+from cttp_jax.rundir import provenance
+from cttp_jax.rundir import run_record
 from tests import golden
 
 
@@ -38,11 +38,18 @@ def test_source_hash_against_hashlib_written_out(tmp_path):
   assert provenance.source_hash(dirs) != want.hexdigest()[:16]  # One byte of source does.
 
 
+def test_the_source_hash_covers_the_three_packages_of_this_checkout():
+  root = os.path.abspath(os.path.join(os.path.dirname(__file__), os.pardir))
+  assert provenance.repo_root() == root
+  assert provenance.package_dirs() == {name: os.path.join(root, name)
+                                       for name in ("cttp_jax", "data_prep", "experiments")}
+
+
 def test_code_identity_names_this_checkout():
   code = provenance.code_identity()
   assert set(code) == {"version", "source_hash", "git_commit", "git_dirty"}
   assert len(code["source_hash"]) == 16
-  root = os.path.dirname(os.path.dirname(os.path.abspath(provenance.__file__)))
+  root = provenance.repo_root()
   if os.path.exists(os.path.join(root, ".git")):
     head = subprocess.run(["git", "-C", root, "rev-parse", "HEAD"], capture_output=True,
                           text=True, check=True).stdout.strip()

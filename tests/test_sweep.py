@@ -9,8 +9,8 @@ import os
 
 import pytest
 
-from cttp_jax import provenance
 from cttp_jax.configs import loader
+from cttp_jax.rundir import provenance
 from experiments.sweep import run as batch_size_sweep
 from experiments import claims
 from experiments import common

@@ -10,8 +10,8 @@ import jax
 import numpy as np
 import pytest
 
-from cttp_jax import checkpointing
-from cttp_jax import metrics_writer
+from cttp_jax.rundir import checkpointing
+from cttp_jax.rundir import metrics_writer
 from data_prep import pose as pose_lib
 from cttp_jax import t3_train
 from cttp_jax import train_state

@@ -14,9 +14,7 @@ import jax.numpy as jnp
 import numpy as np
 import pytest
 
-from cttp_jax import checkpointing
 from cttp_jax import inference
-from cttp_jax import metrics_writer
 from cttp_jax import train
 from cttp_jax import train_config
 from cttp_jax import train_state
@@ -26,6 +24,8 @@ from cttp_jax.configs import demo
 from cttp_jax.configs import paper
 from cttp_jax.configs import tiny
 from cttp_jax.evaluation.evaluators import base
+from cttp_jax.rundir import checkpointing
+from cttp_jax.rundir import metrics_writer
 from tests import kill_resume
 
 SCRIPTS = os.path.join(os.path.dirname(__file__), "scripts")

@@ -12,13 +12,14 @@ import jax
 import numpy as np
 import pytest
 
-from cttp_jax import checkpointing
-from cttp_jax import metrics_writer
 from cttp_jax import train
 from cttp_jax import train_seeds
 from cttp_jax import train_state
 from cttp_jax import training_loop
 from cttp_jax.configs import tiny
+from cttp_jax.rundir import checkpointing
+from cttp_jax.rundir import config_io
+from cttp_jax.rundir import metrics_writer
 from experiments import common
 from tests import kill_resume
 
@@ -45,7 +46,7 @@ def _config(data_dir, seed, steps=STEPS):
 def _variables(workdir, step=None):
   """{'params/...' or 'batch_stats/...': array} of a run's checkpoint, read back
   through the path evaluation uses (checkpointing.restore_state)."""
-  config = metrics_writer.read_config(workdir)
+  config = config_io.read_config(workdir)
   model = train_state.create_model(config)
   tx = train_state.make_optimizer(config, total_steps=1)
   abstract = jax.eval_shape(lambda: train_state.init_state(model, tx, config))
@@ -114,8 +115,8 @@ def test_run_directory_is_a_lone_runs_and_evaluates(alone, together, tiny_datase
     assert [m["step"] for m in got] == [m["step"] for m in want] == [5, 10]
     assert set(got[-1]) == set(want[-1])
     np.testing.assert_allclose(got[-1]["loss"], want[-1]["loss"], rtol=1e-4)
-    assert (metrics_writer.config_to_dict(metrics_writer.read_config(together[seed]))
-            == metrics_writer.config_to_dict(metrics_writer.read_config(alone[seed])))
+    assert (config_io.config_to_dict(config_io.read_config(together[seed]))
+            == config_io.config_to_dict(config_io.read_config(alone[seed])))
   config = _config(tiny_dataset_dir, 43)
   variants = common.evaluate_run(together[43], common.dataset_lib.open_dataset(tiny_dataset_dir),
                                  config, evals=["knn"])

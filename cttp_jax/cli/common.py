@@ -10,7 +10,7 @@ import argparse
 import contextlib
 import sys
 
-from cttp_jax import workdir_lock
+from cttp_jax.rundir import workdir_lock
 from data_prep import data_warnings
 
 # Input a user can fix. loader.ConfigError, dataset.DatasetError,

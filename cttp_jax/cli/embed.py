@@ -20,9 +20,9 @@ import sys
 
 import numpy as np
 
-from cttp_jax import io_util
 from cttp_jax import runtime
 from cttp_jax.cli import common
+from cttp_jax.rundir import io_util
 from data_prep import sensors as sensors_lib
 
 PROG = "cttp-embed"

@@ -48,8 +48,8 @@ def main(argv=None) -> dict:
                       help="recompute cached features even if present")
   args = parser.parse_args(argv)
   from cttp_jax.data import dataset as dataset_lib  # pylint: disable=g-import-not-at-top
-  from cttp_jax.evaluation import evaluate  # pylint: disable=g-import-not-at-top
   from cttp_jax.evaluation import bn_stats  # pylint: disable=g-import-not-at-top
+  from cttp_jax.evaluation import evaluate  # pylint: disable=g-import-not-at-top
   from cttp_jax.evaluation import registry  # pylint: disable=g-import-not-at-top
   with common.exit_on_user_error(PROG, args.debug):
     encoder, config, name = load_encoder(args.workdir, args.step)
@@ -92,8 +92,8 @@ def load_encoder(workdir: str, step: int | None = None):
   """(encoder, its run's config, method name) of a cttp-train run (inference.load_run) or
   of a cttp-t3-train run (its backbone: h = z = the cls feature, no BatchNorm)."""
   from cttp_jax import inference  # pylint: disable=g-import-not-at-top
-  from cttp_jax import metrics_writer  # pylint: disable=g-import-not-at-top
-  if "pretraining" not in metrics_writer.read_config(workdir):
+  from cttp_jax.rundir import config_io  # pylint: disable=g-import-not-at-top
+  if "pretraining" not in config_io.read_config(workdir):
     encoder = inference.load_run(workdir, step)
     return encoder, encoder.config, "CTTP"
   from cttp_jax import t3_train  # pylint: disable=g-import-not-at-top

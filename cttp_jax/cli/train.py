@@ -50,7 +50,7 @@ def parse_args(argv, prog: str = PROG, doc: str = __doc__, kind: str = "cttp"):
   parser.add_argument("--workdir", required=True, help="run directory: checkpoints, logs, config")
   parser.add_argument("--reuse-stale", action="store_true",
                       help="resume a run trained by other code (another code identity, "
-                           "cttp_jax/run_record.py) instead of setting it aside and "
+                           "cttp_jax/rundir/run_record.py) instead of setting it aside and "
                            "training afresh")
   parser.add_argument("--extend", action="store_true",
                       help="continue a run (finished or not) for the length now given, e.g. "
@@ -129,8 +129,8 @@ def train_command(argv, prog: str, doc: str, train_fn: Callable, after: Callable
     if args.data_dir:
       config.data.dir = os.path.abspath(args.data_dir)
     workdir = os.path.abspath(args.workdir)
-    from cttp_jax import checkpointing  # pylint: disable=g-import-not-at-top
-    from cttp_jax import run_record  # pylint: disable=g-import-not-at-top
+    from cttp_jax.rundir import checkpointing  # pylint: disable=g-import-not-at-top
+    from cttp_jax.rundir import run_record  # pylint: disable=g-import-not-at-top
     if args.extend and config.optim.schedule != "constant":
       raise ValueError(f"--extend needs config.optim.schedule 'constant'; a "
                        f"{config.optim.schedule!r} schedule's past steps depended on the old length")
@@ -146,7 +146,7 @@ def train_command(argv, prog: str, doc: str, train_fn: Callable, after: Callable
     if jax.process_index() == 0:
       if after is not None:
         after(config, workdir, summary)
-      from cttp_jax import io_util  # pylint: disable=g-import-not-at-top
+      from cttp_jax.rundir import io_util  # pylint: disable=g-import-not-at-top
       io_util.write_json_atomic(os.path.join(workdir, SUMMARY_FILE), summary)
       print(summary_text(prog, summary))
   return summary
@@ -157,7 +157,7 @@ SUMMARY_FILE = "train_summary.json"
 
 def summary_text(prog: str, summary: dict) -> str:
   """The few lines a person reads at the end: what ran, the loss, where it is, what next."""
-  from cttp_jax import provenance  # pylint: disable=g-import-not-at-top
+  from cttp_jax.rundir import provenance  # pylint: disable=g-import-not-at-top
   workdir = summary["workdir"]
   start = summary.get("start_step", 0)
   steps = common.plural(summary["steps"], "step")

@@ -16,8 +16,8 @@ import os
 
 import numpy as np
 
-from cttp_jax import io_util
 from cttp_jax.data import dataset as dataset_lib
+from cttp_jax.rundir import io_util
 from data_prep import norm_stats
 
 STATS_FILE = "cttp_stats.json"

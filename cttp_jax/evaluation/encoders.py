@@ -23,12 +23,12 @@ import ml_collections
 import numpy as np
 
 from cttp_jax import inference
-from cttp_jax import metrics_writer
 from cttp_jax import train_state
 from cttp_jax.models import convert
 from cttp_jax.models import cttp as cttp_lib
 from cttp_jax.models import resnet
 from cttp_jax.models import t3 as t3_lib
+from cttp_jax.rundir import config_io
 
 # How normalised sensor tensors become ImageNet-model inputs (see imagenet_input).
 INPUT_MAPS = ("standardised", "clip")
@@ -96,7 +96,7 @@ def random_init(config: ml_collections.ConfigDict, seed: int | None = None) -> J
   # Initial statistics are the same for every sensor: one set, shared.
   stats = cttp_lib.sensor_variables(model, state.params, state.batch_stats,
                                     model.sensors[0])["batch_stats"]
-  model_config = metrics_writer.config_to_dict(config)["model"]
+  model_config = config_io.config_to_dict(config)["model"]
   return _batch_norm_encoder("resnet_ri", config.data.image_size, inference.CTTPForward(model),
                              state.params, {s: stats for s in model.sensors},
                              {"model": model_config, "seed": config.seed})

@@ -22,14 +22,14 @@ from typing import Any, Iterable, Mapping
 import ml_collections
 
 from cttp_jax import inference
-from cttp_jax import io_util
-from cttp_jax import provenance
 from cttp_jax.data import dataset as dataset_lib
 from cttp_jax.evaluation import bn_stats as bn_stats_lib
 from cttp_jax.evaluation import features as features_lib
 from cttp_jax.evaluation import registry
 from cttp_jax.evaluation import tables
 from cttp_jax.evaluation.evaluators import base
+from cttp_jax.rundir import io_util
+from cttp_jax.rundir import provenance
 
 
 def evaluate_encoder(encoder: features_lib.Encoder, ds: dataset_lib.PairedDataset, out_dir: str,

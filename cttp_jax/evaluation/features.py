@@ -20,10 +20,10 @@ from typing import Any, Mapping, Protocol, Sequence
 
 import numpy as np
 
+from cttp_jax import timing
 from cttp_jax.data import dataset as dataset_lib
 from cttp_jax.data import pipeline
-from cttp_jax import io_util
-from cttp_jax import timing
+from cttp_jax.rundir import io_util
 
 LABELS = ("tool", "finger", "pose", "grasp_id")
 

@@ -25,7 +25,7 @@ matplotlib.use("Agg")
 import matplotlib.pyplot as plt  # pylint: disable=g-import-not-at-top
 import numpy as np
 
-from cttp_jax import io_util
+from cttp_jax.rundir import io_util
 from data_prep import pose as pose_lib
 from data_prep import sensors as sensors_lib
 

@@ -11,7 +11,7 @@ matplotlib.use("Agg")
 import matplotlib.pyplot as plt  # pylint: disable=g-import-not-at-top
 import numpy as np
 
-from cttp_jax import io_util
+from cttp_jax.rundir import io_util
 
 # The paper's four groups of tool classification: (label, figure, chance figure).
 ACCURACY_GROUPS = (

@@ -27,9 +27,9 @@ from typing import Any, Mapping
 
 import numpy as np
 
-from cttp_jax import io_util
 from cttp_jax.models import convert
 from cttp_jax.models import resnet as resnet_lib
+from cttp_jax.rundir import io_util
 
 FORMATS = ("torch", "safetensors")
 SUFFIX = {"torch": ".pt", "safetensors": ".safetensors"}

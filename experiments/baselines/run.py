@@ -27,7 +27,6 @@ import numpy as np
 
 from cttp_jax import inference
 from cttp_jax import t3_train
-from cttp_jax import io_util
 from cttp_jax.configs import loader
 from cttp_jax.evaluation import encoders
 from cttp_jax.evaluation import evaluate
@@ -35,6 +34,7 @@ from cttp_jax.evaluation import plots
 from cttp_jax.evaluation import registry
 from cttp_jax.evaluation import tables
 from cttp_jax.evaluation import tsne
+from cttp_jax.rundir import io_util
 from experiments import claims
 from experiments import common
 

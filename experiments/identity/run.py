@@ -43,9 +43,9 @@ from typing import Any, Mapping, Sequence
 
 import numpy as np
 
-from cttp_jax import io_util
+from cttp_jax.rundir import io_util
 from cttp_jax import losses
-from cttp_jax import metrics_writer
+from cttp_jax.rundir import metrics_writer
 from cttp_jax.evaluation import evaluate
 from cttp_jax.evaluation import features as features_lib
 from cttp_jax.evaluation import plots

@@ -23,11 +23,12 @@ import sys
 import time
 from typing import Mapping, Sequence
 
-from cttp_jax import checkpointing
-from cttp_jax import io_util
-from cttp_jax import metrics_writer
 from cttp_jax import train_config
 from cttp_jax.evaluation import plots
+from cttp_jax.rundir import checkpointing
+from cttp_jax.rundir import config_io
+from cttp_jax.rundir import io_util
+from cttp_jax.rundir import metrics_writer
 from experiments import common
 from experiments.negatives_ablation import report as negatives_report
 from experiments import reports
@@ -66,7 +67,7 @@ def reusable_sweep_run(sweep_dir: str | None, config, seed: int) -> str | None:
   run_dir = os.path.join(os.path.abspath(sweep_dir), "runs",
                          f"bs{config.train.global_batch_size}_seed{seed}")
   try:
-    saved = metrics_writer.config_to_dict(metrics_writer.read_config(run_dir))
+    saved = config_io.config_to_dict(config_io.read_config(run_dir))
     checkpointing.check_same_config(run_dir, saved, config)
   except (OSError, ValueError):
     return None

@@ -22,14 +22,14 @@ from typing import Any, Mapping, Sequence
 
 import numpy as np
 
-from cttp_jax import io_util
 from cttp_jax import losses
-from cttp_jax import metrics_writer
 from cttp_jax import train_config
 from cttp_jax.evaluation import encoders
 from cttp_jax.evaluation import evaluate
 from cttp_jax.evaluation import plots
 from cttp_jax.evaluation import registry
+from cttp_jax.rundir import io_util
+from cttp_jax.rundir import metrics_writer
 from experiments import common
 
 DIRECTIONS = ("B->B", "G->G", "B->G", "G->B")

@@ -24,11 +24,11 @@ import sys
 import time
 from typing import Any, Sequence
 
-from cttp_jax import io_util
-from cttp_jax import metrics_writer
 from cttp_jax import train_config
 from cttp_jax.configs import common as configs_common
 from cttp_jax.evaluation import registry
+from cttp_jax.rundir import io_util
+from cttp_jax.rundir import metrics_writer
 from experiments import common
 from experiments.sensor_count import report as report_lib
 

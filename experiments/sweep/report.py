@@ -17,7 +17,7 @@ matplotlib.use("Agg")
 import matplotlib.pyplot as plt  # pylint: disable=g-import-not-at-top
 import numpy as np
 
-from cttp_jax import io_util
+from cttp_jax.rundir import io_util
 from cttp_jax.evaluation import plots
 from experiments import claims
 from experiments import common

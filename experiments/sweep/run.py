@@ -25,7 +25,7 @@ import time
 
 import ml_collections
 
-from cttp_jax import io_util
+from cttp_jax.rundir import io_util
 from cttp_jax import timing
 from cttp_jax import train_config
 from cttp_jax.data import dataset as dataset_lib

@@ -37,7 +37,7 @@ import ml_collections
 import numpy as np
 
 from cttp_jax import inference
-from cttp_jax import io_util
+from cttp_jax.rundir import io_util
 from cttp_jax.data import dataset as dataset_lib
 from cttp_jax.evaluation import bn_stats as bn_stats_lib
 from cttp_jax.evaluation import features as features_lib

@@ -1,7 +1,7 @@
 """A run's record of the code that trained it, and what to do with a stale run.
 
 Every run directory gets `provenance.json` when its training starts: the code
-identity (cttp_jax/provenance.py) and the machine, and, on each later resume by
+identity (cttp_jax/rundir/provenance.py) and the machine, and, on each later resume by
 other code that trains steps, one entry under "resumed_by". A run is **stale**
 when it holds checkpoints and either some of its steps were trained by other code
 than this process's (or it has no record: it was made before identities were
@@ -27,8 +27,8 @@ from typing import Any
 
 import ml_collections
 
-from cttp_jax import io_util
-from cttp_jax import provenance
+from cttp_jax.rundir import io_util
+from cttp_jax.rundir import provenance
 
 RECORD_FILE = "provenance.json"
 STALE_SUFFIX = ".stale"
@@ -73,9 +73,9 @@ def has_checkpoints(workdir: str) -> bool:
 
 def config_differences(workdir: str, config: ml_collections.ConfigDict) -> list[str]:
   """The training-relevant keys where the run's saved config.json and `config` differ."""
-  from cttp_jax import checkpointing  # pylint: disable=g-import-not-at-top  (orbax)
-  from cttp_jax import metrics_writer  # pylint: disable=g-import-not-at-top
-  path = os.path.join(workdir, metrics_writer.CONFIG_FILE)
+  from cttp_jax.rundir import checkpointing  # pylint: disable=g-import-not-at-top  (orbax)
+  from cttp_jax.rundir import config_io  # pylint: disable=g-import-not-at-top
+  path = os.path.join(workdir, config_io.CONFIG_FILE)
   if not os.path.exists(path):
     return []
   with open(path) as f:
@@ -138,22 +138,22 @@ def prepare(workdir: str, config: ml_collections.ConfigDict, reuse_stale: bool =
   Returns the run's staleness as found (a reused stale run's, for the report)."""
   if not has_checkpoints(workdir):
     return Staleness()
-  from cttp_jax import workdir_lock  # pylint: disable=g-import-not-at-top
+  from cttp_jax.rundir import workdir_lock  # pylint: disable=g-import-not-at-top
   with workdir_lock.hold(workdir):  # Never set aside a run another process is training.
     return _prepare_unlocked(workdir, config, reuse_stale, prog)
 
 
 def _length_keys(differences: list[str]) -> list[str] | None:
   """The differing keys when all are a run's length (checkpointing.LENGTH_KEYS), else None."""
-  from cttp_jax import checkpointing  # pylint: disable=g-import-not-at-top  (orbax)
+  from cttp_jax.rundir import checkpointing  # pylint: disable=g-import-not-at-top  (orbax)
   keys = [d.split(":", 1)[0] for d in differences]
   return keys if keys and all(k in checkpointing.LENGTH_KEYS for k in keys) else None
 
 
 def _saved_overrides(workdir: str, keys: list[str]) -> str:
   """`--config.k=v ...` giving `keys` the values of the run's saved config.json."""
-  from cttp_jax import metrics_writer  # pylint: disable=g-import-not-at-top
-  saved = metrics_writer.read_config(workdir)
+  from cttp_jax.rundir import config_io  # pylint: disable=g-import-not-at-top
+  saved = config_io.read_config(workdir)
   out = []
   for key in keys:
     value = saved
@@ -165,8 +165,8 @@ def _saved_overrides(workdir: str, keys: list[str]) -> str:
 
 def _is_longer(workdir: str, config: ml_collections.ConfigDict) -> bool:
   """Whether `config` trains longer than the run's saved config, in the unit both use."""
-  from cttp_jax import metrics_writer  # pylint: disable=g-import-not-at-top
-  saved, now = metrics_writer.read_config(workdir).train, config.train
+  from cttp_jax.rundir import config_io  # pylint: disable=g-import-not-at-top
+  saved, now = config_io.read_config(workdir).train, config.train
   for key in ("num_examples", "num_epochs"):
     if saved.get(key) and now.get(key):
       return now[key] > saved[key]

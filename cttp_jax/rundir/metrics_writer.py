@@ -1,4 +1,7 @@
-"""Run-directory logging: the config, metrics as JSONL and TensorBoard events."""
+"""A run's training metrics: `metrics.jsonl` (one JSON line per logged step) and TensorBoard.
+
+The run's config.json is cttp_jax/rundir/config_io.py's.
+"""
 
 from __future__ import annotations
 
@@ -6,33 +9,11 @@ import json
 import os
 from typing import Any, Mapping
 
-import ml_collections
-
-from cttp_jax import io_util
-
 METRICS_FILE = "metrics.jsonl"
-CONFIG_FILE = "config.json"
-
-
-def config_to_dict(config: ml_collections.ConfigDict) -> dict[str, Any]:
-  """A JSON-normalised plain dict (tuples become lists), for saving and comparing."""
-  return json.loads(config.to_json_best_effort(sort_keys=True))
-
-
-def write_config(workdir: str, config: ml_collections.ConfigDict) -> None:
-  io_util.write_json_atomic(os.path.join(workdir, CONFIG_FILE), config_to_dict(config))
-
-
-def read_config(workdir: str) -> ml_collections.ConfigDict:
-  """The config a run in `workdir` was started with (its config.json)."""
-  path = os.path.join(workdir, CONFIG_FILE)
-  if not os.path.exists(path):
-    raise FileNotFoundError(f"{workdir}: not a training run (no {CONFIG_FILE})")
-  with open(path) as f:
-    return ml_collections.ConfigDict(json.load(f))
 
 
 def read_metrics(workdir: str) -> list[dict[str, Any]]:
+  """The run's logged records, in order ([] before its first log)."""
   path = os.path.join(workdir, METRICS_FILE)
   if not os.path.exists(path):
     return []

@@ -20,8 +20,8 @@ import grain
 import ml_collections
 import orbax.checkpoint as ocp
 
-from cttp_jax import metrics_writer
 from cttp_jax.configs import common as config_defaults
+from cttp_jax.rundir import config_io
 
 ITEMS = ("state", "data", "config")
 # Config sections of evaluation only: they change neither training nor features,
@@ -73,7 +73,7 @@ def save(manager: ocp.CheckpointManager, step: int, state: Any, data_iter,
   manager.save(step, args=ocp.args.Composite(
       state=ocp.args.StandardSave(state),
       data=grain.checkpoint.CheckpointSave(data_iter),
-      config=ocp.args.JsonSave(metrics_writer.config_to_dict(config))))
+      config=ocp.args.JsonSave(config_io.config_to_dict(config))))
 
 
 def damage(step_dir: str) -> str | None:
@@ -165,7 +165,7 @@ def extending():
 def check_same_config(directory: str, saved: dict, config: ml_collections.ConfigDict) -> None:
   """Raises ConfigMismatch, listing the differing keys, unless `saved` is `config`
   up to its evaluation-only sections (EVAL_KEYS), and, while `extending()`, its length."""
-  current = metrics_writer.config_to_dict(config)
+  current = config_io.config_to_dict(config)
   saved = _with_added_fields(saved, current)
   differences = diff_keys(*({k: v for k, v in c.items() if k not in EVAL_KEYS}
                              for c in (saved, current)))

@@ -42,7 +42,7 @@ def follow_umask(path: str) -> None:
 
 def write_json_atomic(path: str, payload: Any) -> None:
   """Keys sorted at every level, but a top-level "provenance" (what made the file:
-  cttp_jax/provenance.py) comes first, where a reader looks."""
+  cttp_jax/rundir/provenance.py) comes first, where a reader looks."""
   if isinstance(payload, dict) and "provenance" in payload:
     ordered = json.loads(json.dumps(payload, sort_keys=True))  # Sorted at every level.
     payload = {"provenance": ordered.pop("provenance"), **ordered}

@@ -34,10 +34,15 @@ VECTOR_FLAGS = ("sse4_2", "avx", "avx2", "fma", "avx512f", "avx512bw", "avx512_v
                 "avx512_bf16", "amx_tile", "amx_bf16", "amx_int8", "avx_vnni")
 
 
+def repo_root() -> str:
+  """The folder holding the packages: three levels above this file
+  (<root>/cttp_jax/rundir/provenance.py)."""
+  return os.path.dirname(os.path.dirname(os.path.dirname(os.path.abspath(__file__))))
+
+
 def package_dirs() -> dict[str, str]:
   """{package: its directory}, found without importing experiments or data_prep."""
-  here = os.path.dirname(os.path.abspath(__file__))
-  root = os.path.dirname(here)
+  root = repo_root()
   dirs = {}
   for name in PACKAGES:
     path = os.path.join(root, name)
@@ -79,7 +84,7 @@ def git_state(root: str | None = None) -> tuple[str | None, bool | None]:
   Dirty: a tracked file of the packages differs from the commit, or an untracked,
   not ignored one sits among them (what the source hash would see).
   """
-  root = root or os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
+  root = root or repo_root()
   if not os.path.exists(os.path.join(root, ".git")):
     return None, None
   commit = _git(root, "rev-parse", "HEAD")
