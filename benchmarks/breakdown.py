@@ -79,19 +79,19 @@ def profile_jax_step(spec: dict) -> dict:
   import jax  # pylint: disable=g-import-not-at-top
   import numpy as np  # pylint: disable=g-import-not-at-top
   import xla_profile  # pylint: disable=g-import-not-at-top
-  from cttp_jax import train_state  # pylint: disable=g-import-not-at-top
-  from cttp_jax import train_step  # pylint: disable=g-import-not-at-top
-  from cttp_jax import training_loop  # pylint: disable=g-import-not-at-top
+  from cttp_jax.training import sharding as sharding_lib  # pylint: disable=g-import-not-at-top
+  from cttp_jax.training import state as state_lib  # pylint: disable=g-import-not-at-top
+  from cttp_jax.training import step as step_lib  # pylint: disable=g-import-not-at-top
   config = train_step.jax_config(spec, {})
-  model = train_state.create_model(config)
-  tx = train_state.make_optimizer(config, total_steps=1000)
-  mesh = training_loop.make_mesh()
-  state = train_state.init_state(model, tx, config)
+  model = state_lib.create_model(config)
+  tx = state_lib.make_optimizer(config, total_steps=1000)
+  mesh = sharding_lib.make_mesh()
+  state = state_lib.init_state(model, tx, config)
   shape = (spec["batch"], spec["image"], spec["image"], 3)
-  batch = training_loop.shard_batch({s: np.random.default_rng(0).normal(size=shape).astype(np.float32)
+  batch = sharding_lib.shard_batch({s: np.random.default_rng(0).normal(size=shape).astype(np.float32)
                              for s in model.sensors}, mesh, model.sensors)
   # Not donated here, so the same state can be stepped again and again.
-  step = jax.jit(lambda st, b: train_step.train_step(st, b, None, model=model, tx=tx,
+  step = jax.jit(lambda st, b: step_lib.train_step(st, b, None, model=model, tx=tx,
                                                 loss_name=config.loss.name))
   compiled = step.lower(state, batch).compile()
   jax.block_until_ready(compiled(state, batch))

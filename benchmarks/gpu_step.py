@@ -5,7 +5,7 @@ r"""One-GPU benchmark of the paper's train step: images/s and model-FLOPs utilis
   python benchmarks/gpu_step.py --image 64 --batch 4 --steps 2   # smoke test (runs on CPU)
   python benchmarks/gpu_step.py --flops-only             # FLOPs and planned memory, compiled not run
 
-The step is cttp_jax.train's (both sensors through one shared ResNet-50,
+The step is cttp_jax.training.step's (both sensors through one shared ResNet-50,
 projection head, NT-Xent, Adam), jitted with the state donated and the batch
 already on the device. --batch counts pairs, as config.train.global_batch_size
 does: batch 128 is 256 images per step.
@@ -92,10 +92,10 @@ def main(argv=None) -> dict:
   import jax  # pylint: disable=g-import-not-at-top
   import numpy as np  # pylint: disable=g-import-not-at-top
   from jax.sharding import NamedSharding, PartitionSpec as P  # pylint: disable=g-import-not-at-top
-  from cttp_jax import train_state  # pylint: disable=g-import-not-at-top
-  from cttp_jax import train_step  # pylint: disable=g-import-not-at-top
-  from cttp_jax import training_loop  # pylint: disable=g-import-not-at-top
   from cttp_jax.configs import paper  # pylint: disable=g-import-not-at-top
+  from cttp_jax.training import sharding as sharding_lib  # pylint: disable=g-import-not-at-top
+  from cttp_jax.training import state as state_lib  # pylint: disable=g-import-not-at-top
+  from cttp_jax.training import step as step_lib  # pylint: disable=g-import-not-at-top
   if args.precision == "highest":
     jax.config.update("jax_default_matmul_precision", "highest")
 
@@ -104,15 +104,15 @@ def main(argv=None) -> dict:
   config.train.global_batch_size = args.batch
   config.model.dtype = args.dtype
   device = jax.devices()[0]
-  mesh = training_loop.make_mesh(jax.devices()[:1])  # One GPU: the figure is per device.
-  model = train_state.create_model(config)
-  tx = train_state.make_optimizer(config, total_steps=1000)
-  state = jax.device_put(train_state.init_state(model, tx, config), NamedSharding(mesh, P()))
+  mesh = sharding_lib.make_mesh(jax.devices()[:1])  # One GPU: the figure is per device.
+  model = state_lib.create_model(config)
+  tx = state_lib.make_optimizer(config, total_steps=1000)
+  state = jax.device_put(state_lib.init_state(model, tx, config), NamedSharding(mesh, P()))
   shape = (args.batch, args.image, args.image, 3)
   rng = np.random.default_rng(0)
-  batch = training_loop.shard_batch({s: rng.normal(size=shape).astype(np.float32)
+  batch = sharding_lib.shard_batch({s: rng.normal(size=shape).astype(np.float32)
                              for s in model.sensors}, mesh, model.sensors)
-  step = train_step.compile_step(model, tx, config.loss.name, mesh)
+  step = step_lib.compile_step(model, tx, config.loss.name, mesh)
 
   t0 = time.perf_counter()
   compiled = step.lower(state, batch).compile()

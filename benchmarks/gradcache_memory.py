@@ -1,4 +1,4 @@
-r"""Peak memory of a train step with GradCache (cttp_jax/gradcache.py) against the plain step.
+r"""Peak memory of a train step with GradCache (cttp_jax/training/gradcache.py) against the plain step.
 
   nice -n 15 python benchmarks/gradcache_memory.py              # M = 256, 512, 1024; c = 128 (scan, unroll) and plain
   python benchmarks/gradcache_memory.py --batches 256,512 --chunks 64 --steps 2
@@ -34,21 +34,21 @@ def current_rss_mb() -> float:
 def worker(batch: int, chunk: int, steps: int, loop: str) -> dict:
   import jax  # pylint: disable=g-import-not-at-top
   import numpy as np  # pylint: disable=g-import-not-at-top
-  from cttp_jax import train_state  # pylint: disable=g-import-not-at-top
-  from cttp_jax import train_step  # pylint: disable=g-import-not-at-top
-  from cttp_jax import training_loop  # pylint: disable=g-import-not-at-top
+  from cttp_jax.training import sharding as sharding_lib  # pylint: disable=g-import-not-at-top
+  from cttp_jax.training import state as state_lib  # pylint: disable=g-import-not-at-top
+  from cttp_jax.training import step as step_lib  # pylint: disable=g-import-not-at-top
   spec = train_step_bench.model_spec("demo", None, batch)
   config = train_step_bench.jax_config(spec, {})
-  model = train_state.create_model(config)
-  tx = train_state.make_optimizer(config, total_steps=1000)
-  mesh = training_loop.make_mesh()
-  state = jax.device_put(train_state.init_state(model, tx, config),
+  model = state_lib.create_model(config)
+  tx = state_lib.make_optimizer(config, total_steps=1000)
+  mesh = sharding_lib.make_mesh()
+  state = jax.device_put(state_lib.init_state(model, tx, config),
                          jax.sharding.NamedSharding(mesh, jax.sharding.PartitionSpec()))
   shape = (batch, spec["image"], spec["image"], 3)
   rng = np.random.default_rng(0)
-  inputs = training_loop.shard_batch({s: rng.normal(size=shape).astype(np.float32)
+  inputs = sharding_lib.shard_batch({s: rng.normal(size=shape).astype(np.float32)
                               for s in model.sensors}, mesh, model.sensors)
-  step = train_step.compile_step(model, tx, config.loss.name, mesh, chunk_size=chunk, chunk_loop=loop)
+  step = step_lib.compile_step(model, tx, config.loss.name, mesh, chunk_size=chunk, chunk_loop=loop)
   planned = step.lower(state, inputs).compile().memory_analysis()
   before = current_rss_mb()
   holder = {"state": state}

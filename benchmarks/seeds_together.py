@@ -6,8 +6,8 @@ r"""Seeds trained together against the same seeds trained one after the other.
 
 For each preset's model (cttp_jax/configs/<preset>.py: its encoder, image
 size and batch) and each S, times the CTTP step of S seeds as one program
-(train_seeds.jit_seeds_step: jax.vmap over the stacked train states, one
-batch per seed) and the lone step (train_step.compile_step) that S sequential
+(seeds_lib.jit_seeds_step: jax.vmap over the stacked train states, one
+batch per seed) and the lone step (step_lib.compile_step) that S sequential
 runs take S times, in the same process, alternating over --repeats rounds so
 load hits both alike. Inputs are synthetic normal images at the model's
 size (the step's cost does not depend on their values). Prints a table:
@@ -34,18 +34,18 @@ def _program(preset: str, num_seeds: int):
   preset's model; num_seeds 0 is the lone step."""
   import jax  # pylint: disable=g-import-not-at-top
   import numpy as np  # pylint: disable=g-import-not-at-top
-  from cttp_jax import train_config  # pylint: disable=g-import-not-at-top
-  from cttp_jax import train_seeds  # pylint: disable=g-import-not-at-top
-  from cttp_jax import train_state  # pylint: disable=g-import-not-at-top
-  from cttp_jax import train_step  # pylint: disable=g-import-not-at-top
-  from cttp_jax import training_loop  # pylint: disable=g-import-not-at-top
   from cttp_jax.configs import loader  # pylint: disable=g-import-not-at-top
+  from cttp_jax.training import config_checks  # pylint: disable=g-import-not-at-top
+  from cttp_jax.training import seeds as seeds_lib  # pylint: disable=g-import-not-at-top
+  from cttp_jax.training import sharding as sharding_lib  # pylint: disable=g-import-not-at-top
+  from cttp_jax.training import state as state_lib  # pylint: disable=g-import-not-at-top
+  from cttp_jax.training import step as step_lib  # pylint: disable=g-import-not-at-top
 
   config = loader.load_config(loader.config_path(preset))
-  model = train_state.create_model(config)
-  tx = train_state.make_optimizer(config, total_steps=1000)
-  step = train_step.make_step(model, tx, config.loss.name, **train_config.step_options(config))
-  mesh = training_loop.make_mesh()
+  model = state_lib.create_model(config)
+  tx = state_lib.make_optimizer(config, total_steps=1000)
+  step = step_lib.make_step(model, tx, config.loss.name, **config_checks.step_options(config))
+  mesh = sharding_lib.make_mesh()
   size, batch = config.data.image_size, config.train.global_batch_size
   rng = np.random.default_rng(0)
   images = lambda: rng.normal(size=(batch, size, size, 3)).astype(np.float32)
@@ -53,17 +53,17 @@ def _program(preset: str, num_seeds: int):
   states = []
   for seed in seeds:
     config.seed = seed
-    states.append(train_state.init_state(model, tx, config))
+    states.append(state_lib.init_state(model, tx, config))
   if num_seeds == 0:
     holder = [jax.device_put(states[0], jax.sharding.NamedSharding(mesh, jax.sharding.PartitionSpec()))]
-    fn = training_loop.jit_step(step, mesh)
-    data = training_loop.shard_batch({s: images() for s in model.sensors}, mesh, model.sensors)
+    fn = sharding_lib.jit_step(step, mesh)
+    data = sharding_lib.shard_batch({s: images() for s in model.sensors}, mesh, model.sensors)
     call = lambda: fn(holder[0], data)
     pairs = batch
   else:
-    holder = [train_seeds.stack_states(states, mesh)]
-    fn = train_seeds.jit_seeds_step(step, mesh)
-    data = train_seeds.shard_seed_batches(
+    holder = [seeds_lib.stack_states(states, mesh)]
+    fn = seeds_lib.jit_seeds_step(step, mesh)
+    data = seeds_lib.shard_seed_batches(
         [{s: images() for s in model.sensors} for _ in seeds], mesh, model.sensors)
     active = np.ones(num_seeds, bool)
     call = lambda: fn(holder[0], data, active)

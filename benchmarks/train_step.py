@@ -100,21 +100,21 @@ def jax_config(spec: dict, settings: dict):
 def run_jax(spec: dict, steps: int, warmup: int, settings: dict) -> dict:
   import jax  # pylint: disable=g-import-not-at-top
   import numpy as np  # pylint: disable=g-import-not-at-top
-  from cttp_jax import train_state  # pylint: disable=g-import-not-at-top
-  from cttp_jax import train_step  # pylint: disable=g-import-not-at-top
-  from cttp_jax import training_loop  # pylint: disable=g-import-not-at-top
+  from cttp_jax.training import sharding as sharding_lib  # pylint: disable=g-import-not-at-top
+  from cttp_jax.training import state as state_lib  # pylint: disable=g-import-not-at-top
+  from cttp_jax.training import step as step_lib  # pylint: disable=g-import-not-at-top
   config = jax_config(spec, settings)
-  model = train_state.create_model(config)
-  tx = train_state.make_optimizer(config, total_steps=1000)
-  mesh = training_loop.make_mesh()
-  state = jax.device_put(train_state.init_state(model, tx, config),
+  model = state_lib.create_model(config)
+  tx = state_lib.make_optimizer(config, total_steps=1000)
+  mesh = sharding_lib.make_mesh()
+  state = jax.device_put(state_lib.init_state(model, tx, config),
                          jax.sharding.NamedSharding(mesh, jax.sharding.PartitionSpec()))
   rng = np.random.default_rng(0)
   shape = (spec["batch"], spec["image"], spec["image"], 3)
   # The batch is put on the device once: this times the step, not the copy.
-  batch = training_loop.shard_batch({s: rng.normal(size=shape).astype(np.float32)
+  batch = sharding_lib.shard_batch({s: rng.normal(size=shape).astype(np.float32)
                              for s in model.sensors}, mesh, model.sensors)
-  step = train_step.compile_step(model, tx, config.loss.name, mesh)
+  step = step_lib.compile_step(model, tx, config.loss.name, mesh)
   holder = {"state": state}
 
   def one_step():

@@ -25,12 +25,12 @@ import jax.numpy as jnp
 import ml_collections
 import numpy as np
 
-from cttp_jax import train_state
 from cttp_jax.data import frames as frames_lib
 from cttp_jax.data import preprocess as preprocess_lib
 from cttp_jax.models import cttp as cttp_lib
 from cttp_jax.rundir import checkpointing
 from cttp_jax.rundir import config_io
+from cttp_jax.training import state as state_lib
 
 
 @dataclasses.dataclass(frozen=True)
@@ -172,9 +172,9 @@ def load_run(workdir: str, step: int | None = None) -> TrainedEncoder:
   if "pretraining" in config:  # Its parameters have no CTTP encoder to load.
     raise ValueError(f"{workdir} is a T3 run (cttp-t3-train), not a CTTP one; evaluate its "
                      f"backbone with cttp-eval --workdir {workdir}")
-  model = train_state.create_model(config)
-  tx = train_state.make_optimizer(config, total_steps=1)  # Only its state's structure matters.
-  abstract = jax.eval_shape(lambda: train_state.init_state(model, tx, config))
+  model = state_lib.create_model(config)
+  tx = state_lib.make_optimizer(config, total_steps=1)  # Only its state's structure matters.
+  abstract = jax.eval_shape(lambda: state_lib.init_state(model, tx, config))
   state, saved_config, step = checkpointing.restore_state(workdir, abstract, step)
   config = ml_collections.ConfigDict(saved_config)
   variables = {"params": state.params, "batch_stats": state.batch_stats}

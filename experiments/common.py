@@ -17,13 +17,13 @@ import ml_collections
 
 from cttp_jax import inference
 from cttp_jax import timing
-from cttp_jax import train
-from cttp_jax import train_seeds
 from cttp_jax.configs import loader
 from cttp_jax.data import dataset as dataset_lib
 from cttp_jax.evaluation import evaluate
 from cttp_jax.rundir import provenance
 from cttp_jax.rundir import run_record
+from cttp_jax.training import cttp
+from cttp_jax.training import seeds as seeds_lib
 from cttp_jax.evaluation.bn_stats import available_modes, bn_stats_mode
 from cttp_jax.evaluation import features as features_lib
 from cttp_jax.evaluation import registry
@@ -116,16 +116,16 @@ def train_run(config: ml_collections.ConfigDict, run_dir: str, reuse_stale: bool
   """Trains (or resumes, or skips a finished) run; the checkpoints tell which. A stale
   run (trained by other code or another config: cttp_jax/rundir/run_record.py) is set aside
   and retrained, unless `reuse_stale` keeps one stale by its code only. `trainer`
-  (default train.train) is called as trainer(config, run_dir)."""
+  (default cttp.train) is called as trainer(config, run_dir)."""
   run_record.prepare(run_dir, config, reuse_stale, prog="cttp-experiment")
   with timing.phase("train (setup)"):
-    (trainer or train.train)(config, run_dir)
+    (trainer or cttp.train)(config, run_dir)
 
 
 def train_runs(configs: Sequence[ml_collections.ConfigDict], run_dirs: Sequence[str],
                together: bool = False, reuse_stale: bool = False) -> None:
   """`train_run` of each (config, run_dir), one after the other, or with `together`
-  (configs differing in their seed only) as one program (cttp_jax/train_seeds.py):
+  (configs differing in their seed only) as one program (cttp_jax/training/seeds.py):
   the run directories end up the same either way."""
   if not together:
     for config, run_dir in zip(configs, run_dirs):
@@ -134,7 +134,7 @@ def train_runs(configs: Sequence[ml_collections.ConfigDict], run_dirs: Sequence[
   for config, run_dir in zip(configs, run_dirs):
     run_record.prepare(run_dir, config, reuse_stale, prog="cttp-experiment")
   with timing.phase("train (setup)"):
-    train_seeds.train_seeds(configs, run_dirs)
+    seeds_lib.train_seeds(configs, run_dirs)
 
 
 def stale_runs(run_dirs: Sequence[str]) -> dict[str, str]:
@@ -150,7 +150,7 @@ def stale_runs(run_dirs: Sequence[str]) -> dict[str, str]:
 def add_seeds_together_flag(parser: argparse.ArgumentParser) -> None:
   parser.add_argument("--seeds-together", action=argparse.BooleanOptionalAction, default=None,
                       help="train the seeds of each configuration as one program "
-                           "(cttp_jax/train_seeds.py; default: the preset's seeds_together)")
+                           "(cttp_jax/training/seeds.py; default: the preset's seeds_together)")
 
 
 def add_train_config_flag(parser: argparse.ArgumentParser) -> None:

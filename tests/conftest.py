@@ -18,8 +18,8 @@ runtime.set_xla_defaults()
 
 def _build(config: str, tmp_path_factory) -> str:
   from data_prep.builders.synthetic_touch import synthetic_touch_dataset_builder as b
-  from cttp_jax.data import stats as stats_lib
   from cttp_jax.data import dataset as dataset_lib
+  from cttp_jax.data import stats as stats_lib
   data_dir = str(tmp_path_factory.mktemp("tfds"))
   builder = b.Builder(config=config, data_dir=data_dir, num_workers=min(2, os.cpu_count() or 1))
   builder.download_and_prepare()
@@ -43,10 +43,10 @@ def tiny3_dataset_dir(tmp_path_factory) -> str:
 @pytest.fixture(scope="session")
 def tiny_trained_run(tiny_dataset_dir, tmp_path_factory) -> str:
   """A 2-step `tiny` run on the tiny dataset (for the export and embedding tests)."""
-  from cttp_jax import train
   from cttp_jax.configs import tiny
+  from cttp_jax.training import cttp
   workdir = str(tmp_path_factory.mktemp("tiny_run"))
   config = tiny.get_config("num_examples=32")
   config.data.dir = tiny_dataset_dir
-  train.train(config, workdir)
+  cttp.train(config, workdir)
   return workdir

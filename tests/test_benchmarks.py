@@ -12,14 +12,14 @@ sys.path.insert(0, os.path.join(os.path.dirname(os.path.dirname(__file__)), "ben
 import torch_reference  # pylint: disable=g-import-not-at-top,wrong-import-position
 import train_step  # pylint: disable=g-import-not-at-top,wrong-import-position
 
-from cttp_jax import train_state
+from cttp_jax.training import state as state_lib
 
 
 def _jax_parameter_count(spec):
   config = train_step.jax_config(spec, {})
-  model = train_state.create_model(config)
-  tx = train_state.make_optimizer(config, total_steps=10)
-  state = jax.eval_shape(lambda: train_state.init_state(model, tx, config))
+  model = state_lib.create_model(config)
+  tx = state_lib.make_optimizer(config, total_steps=10)
+  state = jax.eval_shape(lambda: state_lib.init_state(model, tx, config))
   return sum(int(np.prod(p.shape)) for p in jax.tree.leaves(state.params))
 
 

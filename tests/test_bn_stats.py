@@ -9,10 +9,10 @@ import numpy as np
 import pytest
 
 from cttp_jax import inference
-from cttp_jax import train_state
 from cttp_jax.configs import loader
 from cttp_jax.configs import tiny
 from cttp_jax.data import dataset as dataset_lib
+from cttp_jax.training import state as state_lib
 from cttp_jax.evaluation import bn_stats, encoders, features
 from cttp_jax.models import convert, resnet
 from cttp_jax.models import cttp as cttp_lib
@@ -58,8 +58,8 @@ def _per_sensor_run(bn_running='per_sensor', share_encoder=True):
   config = tiny.get_config()
   config.model.bn_running = bn_running
   config.model.share_encoder = share_encoder
-  model = train_state.create_model(config)
-  state = train_state.init_state(model, train_state.make_optimizer(config, total_steps=1), config)
+  model = state_lib.create_model(config)
+  state = state_lib.init_state(model, state_lib.make_optimizer(config, total_steps=1), config)
   rng = np.random.default_rng(3)
   perturb = lambda tree: jax.tree_util.tree_map_with_path(
       lambda p, a: (rng.uniform(0.2, 3.0, a.shape) if p[-1].key == 'var'

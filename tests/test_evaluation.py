@@ -11,13 +11,13 @@ import numpy as np
 import pytest
 
 from cttp_jax import inference
-from cttp_jax import train
 from cttp_jax.cli import evaluate as cttp_eval
 from cttp_jax.configs import tiny
 from cttp_jax.data import dataset as dataset_lib
 from cttp_jax.evaluation import features as features_lib
 from cttp_jax.evaluation import registry
 from cttp_jax.rundir import provenance
+from cttp_jax.training import cttp
 
 REPO = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
 
@@ -27,7 +27,7 @@ def tiny_run(tiny_dataset_dir, tmp_path_factory):
   workdir = str(tmp_path_factory.mktemp("run"))
   config = tiny.get_config()
   config.data.dir = tiny_dataset_dir
-  train.train(config, workdir)
+  cttp.train(config, workdir)
   cttp_eval.main(["--workdir", workdir])
   return workdir
 
@@ -102,7 +102,7 @@ def test_cttp_eval_runs_only_the_named_evaluators(tiny_run, tmp_path, capsys):
 def test_run_evals_on_a_fixed_subset_from_the_train_state(tiny_run, tiny_dataset_dir):
   """What a training loop's eval hook does: an encoder of the current state, the first rows."""
   saved = inference.load_run(tiny_run)
-  state = train.train(saved.config, tiny_run)["state"]  # Finished: restored, not trained.
+  state = cttp.train(saved.config, tiny_run)["state"]  # Finished: restored, not trained.
   encoder = inference.from_state(saved.model, state, saved.config)
   assert encoder.step == saved.step
   ds = dataset_lib.open_dataset(tiny_dataset_dir)

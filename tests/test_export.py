@@ -14,11 +14,11 @@ import pytest
 torch = pytest.importorskip("torch")
 
 from cttp_jax import inference  # pylint: disable=g-import-not-at-top
-from cttp_jax import train_state
 from cttp_jax.cli import export as export_cli
 from cttp_jax.configs import tiny
 from cttp_jax.models import export as export_lib
 from cttp_jax.models import torch_resnet
+from cttp_jax.training import state as state_lib
 
 TOL = 1e-4
 SIZE = 64
@@ -49,7 +49,7 @@ def make_encoder(encoder_kwargs, bn_running, seed=0) -> inference.TrainedEncoder
   config.data.image_size = SIZE
   config.model.encoder = dict(encoder_kwargs)
   config.model.bn_running = bn_running
-  model = train_state.create_model(config)
+  model = state_lib.create_model(config)
   x = np.zeros((1, SIZE, SIZE, 3), np.float32)
   variables = jax.jit(lambda: model.init(jax.random.key(seed, impl="rbg"),
                                          {"bubble": x, "gelslim": x}, train=False))()

@@ -19,7 +19,6 @@ import numpy as np
 import pytest
 
 from cttp_jax import inference
-from cttp_jax import train
 from cttp_jax.cli import evaluate as evaluate_cli
 from cttp_jax.cli import train as train_cli
 from cttp_jax.configs import tiny
@@ -27,6 +26,7 @@ from cttp_jax.data import dataset as dataset_lib
 from cttp_jax.rundir import checkpointing
 from cttp_jax.rundir import metrics_writer
 from cttp_jax.rundir import workdir_lock
+from cttp_jax.training import cttp
 from data_prep import cli as data_cli
 
 REPO = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
@@ -44,7 +44,7 @@ def finished_run(tiny_dataset_dir, tmp_path_factory):
   """An uninterrupted tiny run (checkpoints 15 and 20): the reference and the source
   of every damaged copy."""
   workdir = str(tmp_path_factory.mktemp("finished") / "run")
-  train.train(_config(tiny_dataset_dir), workdir)
+  cttp.train(_config(tiny_dataset_dir), workdir)
   return workdir
 
 
@@ -90,7 +90,7 @@ def test_deleted_metadata_falls_back_to_the_previous_checkpoint(finished_run, ti
   with pytest.warns(checkpointing.DamagedCheckpointWarning,
                     match=r"step 20: .*20/state/_METADATA: missing; moved to .*20\.corrupt\. "
                           r"Using step 15"):
-    summary = train.train(_config(tiny_dataset_dir), workdir)
+    summary = cttp.train(_config(tiny_dataset_dir), workdir)
   assert summary["start_step"] == 15 and summary["steps"] == 20
   assert sorted(os.listdir(os.path.join(workdir, "checkpoints"))) == ["15", "20", "20.corrupt"]
   _assert_same_params(workdir, finished_run)  # Bit-identical to the uninterrupted run.
@@ -104,7 +104,7 @@ def test_halved_data_files_fall_back_naming_the_file(finished_run, tiny_dataset_
     _halve(path)
   with pytest.warns(checkpointing.DamagedCheckpointWarning,
                     match=r"step 20: restore failed: .*20/state/.*Using step 15.*moved aside"):
-    summary = train.train(_config(tiny_dataset_dir), workdir)
+    summary = cttp.train(_config(tiny_dataset_dir), workdir)
   assert summary["start_step"] == 15
   assert os.path.isdir(step_dir + ".corrupt")
   _assert_same_params(workdir, finished_run)
@@ -139,7 +139,7 @@ def test_a_changed_config_is_still_refused_not_taken_for_damage(finished_run, ti
   config = _config(tiny_dataset_dir)
   config.optim.learning_rate = 1e-3
   with pytest.raises(checkpointing.ConfigMismatch, match="optim.learning_rate: 0.0003 -> 0.001"):
-    train.train(config, workdir)
+    cttp.train(config, workdir)
   assert sorted(os.listdir(os.path.join(workdir, "checkpoints"))) == ["15", "20"]
 
 
@@ -442,21 +442,21 @@ def test_data_errors_are_one_line_and_debug_shows_the_traceback(tiny_dataset_dir
 @pytest.mark.slow
 def test_t3_falls_back_to_the_previous_checkpoint(tiny_dataset_dir, tmp_path):
   """T3 runs share the loop, so the same fallback; the same parameters as uninterrupted."""
-  from cttp_jax import t3_train  # pylint: disable=g-import-not-at-top
   from cttp_jax.configs import loader  # pylint: disable=g-import-not-at-top
+  from cttp_jax.training import t3  # pylint: disable=g-import-not-at-top
   config = loader.load_config(loader.config_path("t3") + ":size=tiny,mode=mae",
                               ["train.num_steps=10", "train.checkpoint_every_steps=5",
                                "train.log_every_steps=5"])
   config.data.dir = tiny_dataset_dir
   config.pretraining.num_classes = len(dataset_lib.open_dataset(tiny_dataset_dir).tool_names)
   reference, damaged = str(tmp_path / "reference"), str(tmp_path / "damaged")
-  t3_train.train(config, reference)
+  t3.train(config, reference)
   shutil.copytree(reference, damaged)
   os.remove(os.path.join(damaged, "checkpoints", "10", "state", "_METADATA"))
   with pytest.warns(checkpointing.DamagedCheckpointWarning, match="Using step 5"):
-    summary = t3_train.train(config, damaged)
+    summary = t3.train(config, damaged)
   assert summary["start_step"] == 5
-  want, got = (t3_train.load_backbone(d)[0] for d in (reference, damaged))
+  want, got = (t3.load_backbone(d)[0] for d in (reference, damaged))
   for a, b in zip(jax.tree.leaves(want), jax.tree.leaves(got)):
     np.testing.assert_array_equal(a, b)
 

@@ -1,4 +1,4 @@
-"""GradCache (cttp_jax/gradcache.py) against plain steps written out here: the whole
+"""GradCache (cttp_jax/training/gradcache.py) against plain steps written out here: the whole
 batch as one chunk is the plain step; smaller chunks are a plain step whose
 BatchNorm runs chunk by chunk; sharded over 8 devices it is the 1-device result."""
 
@@ -14,15 +14,15 @@ import jax.numpy as jnp
 import numpy as np
 import pytest
 
-from cttp_jax import gradcache
 from cttp_jax import losses
-from cttp_jax import train_config
-from cttp_jax import train_state
-from cttp_jax import train_step
 from cttp_jax.configs import tiny
 from cttp_jax.models import cttp as cttp_lib
 from cttp_jax.rundir import checkpointing
 from cttp_jax.rundir import config_io
+from cttp_jax.training import config_checks
+from cttp_jax.training import gradcache
+from cttp_jax.training import state as state_lib
+from cttp_jax.training import step as step_lib
 
 SCRIPTS = os.path.join(os.path.dirname(__file__), "scripts")
 REPO = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
@@ -36,9 +36,9 @@ def _setup(loss_name="nt_xent", learnable_temperature=False):
   config = tiny.get_config()
   config.loss.name = loss_name
   config.model.learnable_temperature = learnable_temperature
-  model = train_state.create_model(config)
-  tx = train_state.make_optimizer(config, total_steps=10)
-  state = train_state.init_state(model, tx, config)
+  model = state_lib.create_model(config)
+  tx = state_lib.make_optimizer(config, total_steps=10)
+  state = state_lib.init_state(model, tx, config)
   rng = np.random.default_rng(0)
   size = config.data.image_size
   batch = {s: jnp.asarray(rng.normal(size=(M, size, size, 3)), jnp.float32) for s in model.sensors}
@@ -47,7 +47,7 @@ def _setup(loss_name="nt_xent", learnable_temperature=False):
 
 def _gradcache(model, state, batch, loss_name, chunk_size, num_negatives=0, rng=None,
                chunk_loop="auto"):
-  fn = jax.jit(lambda st, b, key: train_step.loss_and_grads(
+  fn = jax.jit(lambda st, b, key: step_lib.loss_and_grads(
       st, b, key, model=model, loss_name=loss_name, num_negatives=num_negatives,
       chunk_size=chunk_size, chunk_loop=chunk_loop))
   (loss, _, _, stats), grads = fn(state, batch, rng if rng is not None else jax.random.key(0))
@@ -120,7 +120,7 @@ def test_scanned_chunks_plan_memory_for_one_chunk():
   _, model, _, state, batch = _setup()
 
   def temporaries(chunk_size, loop):
-    fn = jax.jit(lambda st, b: train_step.loss_and_grads(st, b, jax.random.key(0), model=model,
+    fn = jax.jit(lambda st, b: step_lib.loss_and_grads(st, b, jax.random.key(0), model=model,
                                                     loss_name="nt_xent", chunk_size=chunk_size,
                                                     chunk_loop=loop)[1])
     return fn.lower(state, batch).compile().memory_analysis().temp_size_in_bytes
@@ -134,7 +134,7 @@ def test_scanned_chunks_plan_memory_for_one_chunk():
 def test_nonfinite_chunk_leaves_the_state_unchanged():
   _, model, tx, state, batch = _setup()
   batch = dict(batch, gelslim=batch["gelslim"].at[5, 0, 0, 0].set(jnp.nan))
-  step = jax.jit(lambda st, b: train_step.train_step(st, b, jax.random.key(0), model=model, tx=tx,
+  step = jax.jit(lambda st, b: step_lib.train_step(st, b, jax.random.key(0), model=model, tx=tx,
                                                 loss_name="nt_xent", chunk_size=8))
   new_state, metrics = step(state, batch)
   assert bool(metrics["nonfinite"])
@@ -155,22 +155,22 @@ def test_chunk_layout_and_config_checks(tiny_dataset_dir):
   config.data.dir = tiny_dataset_dir
   config.train.chunk_size = 6
   with pytest.raises(ValueError, match="config.train.chunk_size 6 does not divide"):
-    train_config.check_config(config)
+    config_checks.check_config(config)
   config.train.chunk_size = 8
   config.loss.num_negatives = 31
   with pytest.raises(ValueError, match="num_negatives is 31, but nt_xent at batch 16 has only 30"):
-    train_config.check_config(config)
+    config_checks.check_config(config)
   config.loss.num_negatives = 30
-  train_config.check_config(config)
-  assert train_config.step_options(config) == {"num_negatives": 30, "chunk_size": 8,
+  config_checks.check_config(config)
+  assert config_checks.step_options(config) == {"num_negatives": 30, "chunk_size": 8,
                                         "chunk_loop": "auto", "pairs": "",
       "hard_negatives": PLAIN_NT_XENT}
-  assert train_config.step_options(tiny.get_config()) == {"num_negatives": 0, "chunk_size": 0,
+  assert config_checks.step_options(tiny.get_config()) == {"num_negatives": 0, "chunk_size": 0,
                                                    "chunk_loop": "auto", "pairs": "",
       "hard_negatives": PLAIN_NT_XENT}
   config.train.chunk_loop = "while"
   with pytest.raises(ValueError, match="config.train.chunk_loop must be one of"):
-    train_config.check_config(config)
+    config_checks.check_config(config)
 
 
 def test_runs_saved_before_the_new_fields_still_resume():

@@ -83,7 +83,8 @@ def test_finds_a_planted_cycle():
 
 def test_the_library_has_no_import_cycle():
   graph = _graph()
-  assert "cttp_jax.train" in graph and "cttp_jax.train_state" in graph["cttp_jax.inference"]
+  assert ("cttp_jax.training.cttp" in graph
+          and "cttp_jax.training.state" in graph["cttp_jax.inference"])
   cycle = _cycle(graph)
   assert cycle is None, "import cycle: " + " -> ".join(cycle)
 

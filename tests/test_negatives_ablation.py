@@ -11,8 +11,8 @@ import pytest
 
 from tests import golden
 from cttp_jax import losses
-from cttp_jax import train_config
 from cttp_jax.rundir import config_io
+from cttp_jax.training import config_checks
 from experiments import common
 from experiments.negatives_ablation import run as ablation_lib
 from experiments.negatives_ablation import report
@@ -32,15 +32,15 @@ def test_each_variant_moves_one_thing():
   config = lambda name: ablation_lib.run_config(ablation, variants[name], 43, "/data", 594)
   plain = config("plain_32")
   assert (plain.train.global_batch_size, plain.train.num_examples, plain.seed) == (32, 594, 43)
-  assert report.negatives_per_anchor(plain) == 62 and train_config.step_options(plain) == {
+  assert report.negatives_per_anchor(plain) == 62 and config_checks.step_options(plain) == {
       "num_negatives": 0, "chunk_size": 0, "chunk_loop": "auto", "pairs": "",
       "hard_negatives": PLAIN_NT_XENT}
   fewer = config("negatives_30_at_32")
   assert report.negatives_per_anchor(fewer) == 30 == report.negatives_per_anchor(config("plain_16"))
-  assert train_config.step_options(fewer) == {"num_negatives": 30, "chunk_size": 0,
+  assert config_checks.step_options(fewer) == {"num_negatives": 30, "chunk_size": 0,
                                        "chunk_loop": "auto", "pairs": "",
       "hard_negatives": PLAIN_NT_XENT}
-  assert train_config.step_options(config("gradcache_64_bn_16"))["chunk_size"] == 16
+  assert config_checks.step_options(config("gradcache_64_bn_16"))["chunk_size"] == 16
   steps = config("steps_of_16_at_32")
   assert steps.train.num_examples == (594 // 16) * 32  # Batch 16's 37 steps.
   sigmoid = config("sigmoid_32")
@@ -48,7 +48,7 @@ def test_each_variant_moves_one_thing():
       "sigmoid", 0.1, True)
   assert config("temperature_0.2_16").loss.temperature == 0.2
   for name in variants:
-    train_config.check_config(common.set_fields(config(name), [("data.dir", "/data")]))
+    config_checks.check_config(common.set_fields(config(name), [("data.dir", "/data")]))
   assert ablation_lib.seeds_of(_preset("reference"), "gradcache_512_bn_128") == (42, 43, 44)
   assert ablation_lib.seeds_of(_preset("reference"), "sigmoid_256") == (42,)
   with pytest.raises(SystemExit, match="presets reference, demo and tiny"):

@@ -31,7 +31,7 @@ def test_importing_the_package_changes_no_environment():
   # The library and the commands' modules set none of the runtime's settings
   # (jax, TensorFlow and OpenCV set their own variables on import).
   code = ("import os; keys = " + repr(_RUNTIME_KEYS) + "; "
-          "before = [os.environ.get(k) for k in keys]; import cttp_jax.train, "
+          "before = [os.environ.get(k) for k in keys]; import cttp_jax.training.cttp, "
           "cttp_jax.cli.train, cttp_jax.cli.evaluate, cttp_jax.cli.convert_weights; "
           "print([os.environ.get(k) for k in keys] == before)")
   assert _child(code, _clean_env()) == "True"

@@ -258,8 +258,8 @@ def test_pretraining_runs_with_no_tool_label_anywhere(tiny_dataset_dir, tmp_path
   """Label-free, shown: every preprocessed example loses its tool label, so any read of
   it in the sampler, the pipeline or the step would fail; the run trains all the same,
   and its batches hold only the step's fields."""
-  from cttp_jax import train  # pylint: disable=g-import-not-at-top
   from cttp_jax.configs import tiny  # pylint: disable=g-import-not-at-top
+  from cttp_jax.training import cttp  # pylint: disable=g-import-not-at-top
   pipeline._cached_split.cache_clear()  # pylint: disable=protected-access
   real_map = preprocess.Preprocess.map
 
@@ -274,7 +274,7 @@ def test_pretraining_runs_with_no_tool_label_anywhere(tiny_dataset_dir, tmp_path
   config.data.sampler = dict(config.data.sampler, name=sampler, bin_y_mm=20.0, bin_z_mm=20.0,
                              bin_theta_deg=10.0)
   try:
-    summary = train.train(config, str(tmp_path / "run"))
+    summary = cttp.train(config, str(tmp_path / "run"))
     assert summary["steps"] == 3 and np.isfinite(summary["final_loss"])
   finally:
     pipeline._cached_split.cache_clear()  # pylint: disable=protected-access

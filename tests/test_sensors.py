@@ -204,8 +204,8 @@ def test_pairs_and_negative_subsampling_do_not_combine():
 @pytest.mark.slow
 def test_killed_three_sensor_bridge_run_resumes_identically(tiny3_dataset_dir, tmp_path):
   import sys  # pylint: disable=g-import-not-at-top
-  from cttp_jax import train  # pylint: disable=g-import-not-at-top
   from cttp_jax.configs import tiny3  # pylint: disable=g-import-not-at-top
+  from cttp_jax.training import cttp  # pylint: disable=g-import-not-at-top
   from tests import kill_resume  # pylint: disable=g-import-not-at-top
   steps, every = 60, 20
   overrides = [f"--config.train.num_examples={16 * steps}",
@@ -222,7 +222,7 @@ def test_killed_three_sensor_bridge_run_resumes_identically(tiny3_dataset_dir, t
   config.train.checkpoint_every_steps, config.train.log_every_steps = every, 10
   config.loss.pairs = "bubble-digit,gelslim-digit"
   reference = str(tmp_path / "reference")
-  train.train(config, reference)
+  cttp.train(config, reference)
   want, got = (kill_resume.final_variables(d, ("params", "batch_stats"))
                for d in (reference, killed))
   assert want.keys() == got.keys()
@@ -234,13 +234,13 @@ def test_killed_three_sensor_bridge_run_resumes_identically(tiny3_dataset_dir, t
 @pytest.mark.slow
 def test_three_sensor_demo_trains_and_evaluates_every_pair(tiny3_dataset_dir, tmp_path):
   """The three-sensor chain at tiny size: train, then the K x K evaluation."""
-  from cttp_jax import train  # pylint: disable=g-import-not-at-top
   from cttp_jax.configs import tiny3  # pylint: disable=g-import-not-at-top
+  from cttp_jax.training import cttp  # pylint: disable=g-import-not-at-top
   from experiments import common  # pylint: disable=g-import-not-at-top
   config = tiny3.get_config("num_examples=64")
   config.data.dir = tiny3_dataset_dir
   workdir = str(tmp_path / "run")
-  train.train(config, workdir)
+  cttp.train(config, workdir)
   results = common.evaluate_run(workdir, dataset_lib.open_dataset(tiny3_dataset_dir), config,
                                 evals=("linear_probe", "sensor_pairs"))
   pairs = next(iter(results.values()))["sensor_pairs"]["unseen_grasps"]
@@ -266,18 +266,18 @@ def test_raw_digit_frames_get_the_training_preprocessing(tiny3_dataset_dir):
 
 
 def test_configs_naming_absent_sensors_or_bad_pairs_are_refused(tiny_dataset_dir, tmp_path):
-  from cttp_jax import train  # pylint: disable=g-import-not-at-top
-  from cttp_jax import train_config  # pylint: disable=g-import-not-at-top
   from cttp_jax.configs import tiny3  # pylint: disable=g-import-not-at-top
+  from cttp_jax.training import config_checks  # pylint: disable=g-import-not-at-top
+  from cttp_jax.training import cttp  # pylint: disable=g-import-not-at-top
   config = tiny3.get_config()
   config.data.dir = tiny_dataset_dir  # Two sensors: no DIGIT to train on.
   config.loss.pairs = "bubble-tacto"
   with pytest.raises(ValueError, match="config.loss.pairs: 'bubble-tacto'"):
-    train_config.check_config(config)
+    config_checks.check_config(config)
   config.loss.pairs = "bubble-digit"
   config.loss.num_negatives = 4
   with pytest.raises(ValueError, match="cannot be combined"):
-    train_config.check_config(config)
+    config_checks.check_config(config)
   config.loss.num_negatives = 0
   with pytest.raises(ValueError, match=r"config.model.sensors has \['digit'\]"):
-    train.train(config, str(tmp_path / "run"))
+    cttp.train(config, str(tmp_path / "run"))

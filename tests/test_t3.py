@@ -10,15 +10,15 @@ import jax.numpy as jnp
 import numpy as np
 import pytest
 
-from cttp_jax import t3_train
-from cttp_jax import train_state
-from cttp_jax import training_loop
 from cttp_jax.configs import loader
 from cttp_jax.configs import t3 as t3_configs
 from cttp_jax.models import mae
 from cttp_jax.models import t3
 from cttp_jax.models import t3_pretrainer
 from cttp_jax.models.t3 import T3Model
+from cttp_jax.training import sharding as sharding_lib
+from cttp_jax.training import state as state_lib
+from cttp_jax.training import t3 as t3_training
 
 # rbg keys: threefry init of even a tiny transformer compiles slowly on CPU.
 RNG = jax.random.key(0, impl='rbg')
@@ -260,12 +260,12 @@ def test_config_sizes_and_argument_errors():
 
 
 def test_optimizer_is_maes_adamw():
-  """Two steps of train_state.make_optimizer on T3's optim section vs AdamW written out in
+  """Two steps of state_lib.make_optimizer on T3's optim section vs AdamW written out in
   numpy: betas (0.9, 0.95), eps 1e-8, lr 1.5e-4 on a cosine decay, decoupled decay
   0.05 on kernels only."""
   config = _config()
   steps = 4
-  tx = train_state.make_optimizer(config, total_steps=steps)
+  tx = state_lib.make_optimizer(config, total_steps=steps)
   params = {'dense': {'kernel': jnp.full((2, 2), 2.0), 'bias': jnp.full((2,), 3.0)}}
   grads = [{'dense': {'kernel': jnp.full((2, 2), 0.5 * (k + 1)), 'bias': jnp.full((2,), -1.0)}}
            for k in range(2)]
@@ -293,15 +293,15 @@ def _fixed_batch_run(mode, num_steps=8):
   config = _config(mode=mode, pose_hidden_dims=(32,))
   config.optim.learning_rate, config.optim.schedule = 3e-3, 'constant'
   pretrainer = t3_pretrainer.make_pretrainer(config)
-  tx = train_state.make_optimizer(config, num_steps)
+  tx = state_lib.make_optimizer(config, num_steps)
   pose_stats = t3_pretrainer.pose_statistics(BATCH['pose'])
-  mesh = training_loop.make_mesh()
+  mesh = sharding_lib.make_mesh()
   replicated = jax.sharding.NamedSharding(mesh, jax.sharding.PartitionSpec())
-  state = t3_train.state_initializer(pretrainer, tx, config, pose_stats)()
+  state = t3_training.state_initializer(pretrainer, tx, config, pose_stats)()
   params0 = jax.tree.map(np.asarray, state.params)
   state = jax.device_put(state, replicated)  # As the training loop does.
-  step = t3_train.compile_step(pretrainer, tx, config, mesh)
-  batch = training_loop.shard_batch(BATCH, mesh, t3_pretrainer.batch_keys(pretrainer))
+  step = t3_training.compile_step(pretrainer, tx, config, mesh)
+  batch = sharding_lib.shard_batch(BATCH, mesh, t3_pretrainer.batch_keys(pretrainer))
   assert 'finger' not in batch
   losses = []
   for _ in range(num_steps):
@@ -343,11 +343,11 @@ def test_pretraining_lowers_the_loss(mode):
 def test_nonfinite_batch_leaves_the_state_unchanged():
   config = _config(mode='class')
   pretrainer = t3_pretrainer.make_pretrainer(config)
-  tx = train_state.make_optimizer(config, 10)
-  state = t3_train.state_initializer(pretrainer, tx, config, (np.zeros(3), np.ones(3)))()
+  tx = state_lib.make_optimizer(config, 10)
+  state = t3_training.state_initializer(pretrainer, tx, config, (np.zeros(3), np.ones(3)))()
   batch = {k: BATCH[k].copy() for k in t3_pretrainer.batch_keys(pretrainer)}
   batch['bubble'][0, 0, 0, 0] = np.nan
-  new_state, metrics = jax.jit(lambda s, b: t3_train.train_step(
+  new_state, metrics = jax.jit(lambda s, b: t3_training.train_step(
       s, b, RNG, pretrainer=pretrainer, tx=tx))(state, batch)
   assert bool(metrics['nonfinite'])
   for x, y in zip(jax.tree.leaves(state), jax.tree.leaves(new_state)):

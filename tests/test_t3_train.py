@@ -13,11 +13,11 @@ import pytest
 from cttp_jax.rundir import checkpointing
 from cttp_jax.rundir import metrics_writer
 from data_prep import pose as pose_lib
-from cttp_jax import t3_train
-from cttp_jax import train_state
 from cttp_jax.configs import t3 as t3_configs
 from cttp_jax.data import dataset as dataset_lib
 from cttp_jax.models import t3_pretrainer
+from cttp_jax.training import state as state_lib
+from cttp_jax.training import t3
 from tests import kill_resume
 
 REPO = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
@@ -42,7 +42,7 @@ def test_run_checkpoints_pose_statistics_and_backbone(tiny_dataset_dir, tmp_path
     hook_calls.append(int(state.step))
     return {"probe_score": 0.5 * step}
 
-  summary = t3_train.train(config, workdir, eval_hook=eval_hook)
+  summary = t3.train(config, workdir, eval_hook=eval_hook)
   assert (summary["steps"], summary["start_step"]) == (4, 0)
   assert hook_calls == [2, 4]
   steps = sorted(int(d) for d in os.listdir(checkpointing.checkpoint_dir(workdir)) if d.isdigit())
@@ -59,35 +59,35 @@ def test_run_checkpoints_pose_statistics_and_backbone(tiny_dataset_dir, tmp_path
   state = summary["state"]
   np.testing.assert_allclose(state.pose_mean, poses.mean(0), rtol=1e-5)
   np.testing.assert_allclose(state.pose_std, poses.std(0), rtol=1e-5)
-  backbone, saved, step = t3_train.load_backbone(workdir)
+  backbone, saved, step = t3.load_backbone(workdir)
   assert step == 4 and saved.pretraining.mode == "pose"
   for a, b in zip(jax.tree.leaves(backbone), jax.tree.leaves(state.params["backbone"])):
     np.testing.assert_array_equal(a, b)
   # A finished run trains nothing more; another config is refused.
-  again = t3_train.train(config, workdir)
+  again = t3.train(config, workdir)
   assert again["start_step"] == again["steps"] == 4
   other = _config(tiny_dataset_dir, "pose", num_steps=4, checkpoint_every_steps=2,
                   log_every_steps=2)
   other.optim.learning_rate = 1e-3
   with pytest.raises(checkpointing.ConfigMismatch, match="optim.learning_rate"):
-    t3_train.train(other, workdir)
+    t3.train(other, workdir)
 
 
 def test_config_errors(tiny_dataset_dir, tmp_path):
   with pytest.raises(ValueError, match="--data-dir"):
-    t3_train.train(_config("", "mae"), str(tmp_path))
+    t3.train(_config("", "mae"), str(tmp_path))
   config = _config(tiny_dataset_dir, "class")
   config.pretraining.num_classes = 5
   with pytest.raises(ValueError, match="12 tools.*num_classes=12"):
-    t3_train.train(config, str(tmp_path))
+    t3.train(config, str(tmp_path))
   with pytest.raises(ValueError, match="num_steps must be positive"):
-    t3_train.train(_config(tiny_dataset_dir, "mae", num_steps=0), str(tmp_path))
+    t3.train(_config(tiny_dataset_dir, "mae", num_steps=0), str(tmp_path))
 
 
 def _final_state(workdir, config):
   pretrainer = t3_pretrainer.make_pretrainer(config)
-  tx = train_state.make_optimizer(config, config.train.num_steps)
-  abstract = jax.eval_shape(t3_train.state_initializer(pretrainer, tx, config,
+  tx = state_lib.make_optimizer(config, config.train.num_steps)
+  abstract = jax.eval_shape(t3.state_initializer(pretrainer, tx, config,
                                                        (np.zeros(3), np.ones(3))))
   state, _, step = checkpointing.restore_state(workdir, abstract)
   assert step == config.train.num_steps
@@ -116,7 +116,7 @@ def test_killed_t3_run_resumes_identically(tiny_dataset_dir, tmp_path, mode):
   reference = str(tmp_path / "reference")
   config = _config(tiny_dataset_dir, mode, num_steps=steps, checkpoint_every_steps=every,
                    log_every_steps=10)
-  t3_train.train(config, reference)
+  t3.train(config, reference)
   want, got = _final_state(reference, config), _final_state(killed, config)
   assert want.keys() == got.keys()
   for key in want:

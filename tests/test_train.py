@@ -15,17 +15,18 @@ import numpy as np
 import pytest
 
 from cttp_jax import inference
-from cttp_jax import train
-from cttp_jax import train_config
-from cttp_jax import train_state
-from cttp_jax import train_step
-from cttp_jax import training_loop
 from cttp_jax.configs import demo
 from cttp_jax.configs import paper
 from cttp_jax.configs import tiny
 from cttp_jax.evaluation.evaluators import base
 from cttp_jax.rundir import checkpointing
 from cttp_jax.rundir import metrics_writer
+from cttp_jax.training import config_checks
+from cttp_jax.training import cttp
+from cttp_jax.training import nan_guard
+from cttp_jax.training import sharding as sharding_lib
+from cttp_jax.training import state as state_lib
+from cttp_jax.training import step as step_lib
 from tests import kill_resume
 
 SCRIPTS = os.path.join(os.path.dirname(__file__), "scripts")
@@ -43,10 +44,10 @@ def _tiny_config(data_dir, **train_overrides):
 @pytest.fixture(scope="module")
 def compiled(tiny_dataset_dir):
   config = _tiny_config(tiny_dataset_dir)
-  model = train_state.create_model(config)
-  tx = train_state.make_optimizer(config, total_steps=20)
-  mesh = training_loop.make_mesh()
-  return config, model, tx, mesh, train_step.compile_step(model, tx, config.loss.name, mesh)
+  model = state_lib.create_model(config)
+  tx = state_lib.make_optimizer(config, total_steps=20)
+  mesh = sharding_lib.make_mesh()
+  return config, model, tx, mesh, step_lib.compile_step(model, tx, config.loss.name, mesh)
 
 
 def _batch(model, size, n=16, seed=0):
@@ -56,11 +57,11 @@ def _batch(model, size, n=16, seed=0):
 
 def test_step_is_pure_and_learns_on_a_fixed_batch(compiled):
   config, model, tx, mesh, step = compiled
-  state = train_state.init_state(model, tx, config)
-  batch = training_loop.shard_batch(_batch(model, config.data.image_size), mesh, model.sensors)
+  state = state_lib.init_state(model, tx, config)
+  batch = sharding_lib.shard_batch(_batch(model, config.data.image_size), mesh, model.sensors)
   rng = jax.random.key(0)
-  a, ma = train_step.train_step(state, batch, rng, model=model, tx=tx, loss_name="nt_xent")
-  b, mb = train_step.train_step(state, batch, rng, model=model, tx=tx, loss_name="nt_xent")
+  a, ma = step_lib.train_step(state, batch, rng, model=model, tx=tx, loss_name="nt_xent")
+  b, mb = step_lib.train_step(state, batch, rng, model=model, tx=tx, loss_name="nt_xent")
   assert float(ma["loss"]) == float(mb["loss"])
   assert all(np.array_equal(x, y) for x, y in zip(jax.tree.leaves(a), jax.tree.leaves(b)))
   # NT-Xent at initialisation is near log(2N - 1): the model knows nothing yet.
@@ -77,10 +78,10 @@ def test_step_is_pure_and_learns_on_a_fixed_batch(compiled):
 
 def test_nonfinite_batch_leaves_the_state_unchanged(compiled):
   config, model, tx, mesh, _ = compiled
-  state = train_state.init_state(model, tx, config)
+  state = state_lib.init_state(model, tx, config)
   batch = _batch(model, config.data.image_size)
   batch["bubble"][0, 0, 0, 0] = np.nan
-  new_state, metrics = train_step.train_step(state, batch, jax.random.key(0), model=model, tx=tx,
+  new_state, metrics = step_lib.train_step(state, batch, jax.random.key(0), model=model, tx=tx,
                                         loss_name="nt_xent")
   assert bool(metrics["nonfinite"])
   for x, y in zip(jax.tree.leaves(state), jax.tree.leaves(new_state)):
@@ -90,7 +91,7 @@ def test_nonfinite_batch_leaves_the_state_unchanged(compiled):
 def test_nan_stops_training_and_keeps_the_last_good_checkpoint(tiny_dataset_dir, tmp_path,
                                                                monkeypatch):
   config = _tiny_config(tiny_dataset_dir, checkpoint_every_steps=5, log_every_steps=1)
-  real_shard = training_loop.shard_batch
+  real_shard = sharding_lib.shard_batch
   calls = {"n": 0}
 
   def poisoned(batch, mesh, keys):
@@ -99,9 +100,9 @@ def test_nan_stops_training_and_keeps_the_last_good_checkpoint(tiny_dataset_dir,
       batch = dict(batch, bubble=np.full_like(batch["bubble"], np.nan))
     return real_shard(batch, mesh, keys)
 
-  monkeypatch.setattr(training_loop, "shard_batch", poisoned)
-  with pytest.raises(training_loop.TrainingDiverged, match=r"NaN/inf.*last good checkpoint \(step 5\)"):
-    train.train(config, str(tmp_path))
+  monkeypatch.setattr(sharding_lib, "shard_batch", poisoned)
+  with pytest.raises(nan_guard.TrainingDiverged, match=r"NaN/inf.*last good checkpoint \(step 5\)"):
+    cttp.train(config, str(tmp_path))
   encoder = inference.load_run(str(tmp_path))
   assert encoder.step == 5
   assert all(np.all(np.isfinite(x)) for x in jax.tree.leaves(encoder.variables))
@@ -109,7 +110,7 @@ def test_nan_stops_training_and_keeps_the_last_good_checkpoint(tiny_dataset_dir,
 
 def test_checkpoint_holds_state_data_and_config(tiny_dataset_dir, tmp_path):
   config = _tiny_config(tiny_dataset_dir, keep_checkpoints=2, checkpoint_every_steps=5)
-  summary = train.train(config, str(tmp_path))
+  summary = cttp.train(config, str(tmp_path))
   steps = sorted(int(d) for d in os.listdir(checkpointing.checkpoint_dir(str(tmp_path)))
                  if d.isdigit())
   assert steps == [15, 20]  # Every 5 steps, the last 2 kept.
@@ -124,12 +125,12 @@ def test_checkpoint_holds_state_data_and_config(tiny_dataset_dir, tmp_path):
   with open(os.path.join(str(tmp_path), "config.json")) as f:
     assert json.load(f)["train"]["global_batch_size"] == 16
   # Rerunning a finished run restores it and trains nothing more.
-  again = train.train(config, str(tmp_path))
+  again = cttp.train(config, str(tmp_path))
   assert again["start_step"] == again["steps"] == summary["steps"]
   other = _tiny_config(tiny_dataset_dir, keep_checkpoints=2, checkpoint_every_steps=5)
   other.loss.temperature = 0.1
   with pytest.raises(checkpointing.ConfigMismatch, match="loss.temperature: 0.5 -> 0.1"):
-    train.train(other, str(tmp_path))
+    cttp.train(other, str(tmp_path))
   embeddings = inference.load_run(str(tmp_path)).embed(
       np.zeros((3, 16, 16, 3), np.float32), "gelslim", batch_size=2)
   assert embeddings[0].shape == (3, 8) and embeddings[1].shape == (3, 8)  # h: 2 stages of width 4, 8.
@@ -149,7 +150,7 @@ def test_killed_run_resumes_identically(tiny_dataset_dir, tmp_path):
   reference = str(tmp_path / "reference")
   config = _tiny_config(tiny_dataset_dir, num_examples=16 * steps,
                         checkpoint_every_steps=every, log_every_steps=10)
-  train.train(config, reference)
+  cttp.train(config, reference)
   want, got = (kill_resume.final_variables(d) for d in (reference, killed))
   assert want.keys() == got.keys()
   for key in want:
@@ -170,7 +171,7 @@ def test_eight_devices_match_one_device():
   assert out["grad_max_diff"] < 1e-5 * max(1.0, out["grad_max_abs"])
   assert out["param_max_diff"] < 1e-5
   assert out["batch_stats_max_diff"] < 1e-5
-  assert out["seeds_max_diff"] < 1e-5  # Seeds trained together (cttp_jax/train_seeds.py).
+  assert out["seeds_max_diff"] < 1e-5  # Seeds trained together (cttp_jax/training/seeds.py).
   assert out["seed_vs_lone_max_diff"] < 1e-5
   assert out["three_sensors"] == ["bubble", "gelslim", "digit"]
   assert out["three_loss_8"] == pytest.approx(out["three_loss_1"], rel=1e-5)
@@ -215,29 +216,29 @@ def test_config_validation(tiny_dataset_dir):
   config = _tiny_config(tiny_dataset_dir)
   config.train.num_epochs = 3  # Both set.
   with pytest.raises(ValueError, match="exactly one of config.train.num_epochs"):
-    train_config.total_steps(config, 100)
+    config_checks.total_steps(config, 100)
   config = _tiny_config(tiny_dataset_dir, num_examples=8)
   with pytest.raises(ValueError, match="0 steps"):
-    train_config.total_steps(config, 100)
+    config_checks.total_steps(config, 100)
   config = _tiny_config(tiny_dataset_dir)
   config.optim.schedule = "linear"
   with pytest.raises(ValueError, match="schedule must be 'constant' or 'cosine'"):
-    train_state.make_optimizer(config, 10)
+    state_lib.make_optimizer(config, 10)
   config = _tiny_config(tiny_dataset_dir)
   config.optim.learning_rate = -1.0
   with pytest.raises(ValueError, match="learning_rate must be positive"):
-    train_state.make_optimizer(config, 10)
+    state_lib.make_optimizer(config, 10)
   config = _tiny_config("")
   with pytest.raises(ValueError, match="--data-dir"):
-    train.train(config, "/tmp/unused")
-  training_loop.check_batch_divides(3, training_loop.make_mesh(jax.devices()[:1]))  # 1 device divides all.
+    cttp.train(config, "/tmp/unused")
+  sharding_lib.check_batch_divides(3, sharding_lib.make_mesh(jax.devices()[:1]))  # 1 device divides all.
 
 
 def test_optimizer_options_follow_optax():
   config = tiny.get_config()
   config.optim.schedule, config.optim.warmup_steps = "cosine", 4
   config.optim.weight_decay = 0.1
-  tx = train_state.make_optimizer(config, total_steps=20)
+  tx = state_lib.make_optimizer(config, total_steps=20)
   params = {"w": jnp.ones(3)}
   grads = {"w": jnp.full(3, 0.5)}
   ours = tx.update(grads, tx.init(params), params)[0]
@@ -265,14 +266,14 @@ def test_periodic_evals_are_logged_as_learning_curves(tiny_dataset_dir, tmp_path
                         checkpoint_every_steps=10)
   config.train_evals.names = ("knn", "retrieval")
   config.train_evals.max_examples = 48
-  train.train(config, str(tmp_path))
+  cttp.train(config, str(tmp_path))
   logged = [m for m in metrics_writer.read_metrics(str(tmp_path)) if "eval/retrieval/z_R@1" in m]
   assert [m["step"] for m in logged] == [5, 10]
   assert all(0 <= m["eval/unseen_grasps/knn_within"] <= 100 for m in logged)
   assert os.path.getsize(os.path.join(str(tmp_path), "learning_curves.png")) > 0
   config.train_evals.names = ("bogus",)
   with pytest.raises(ValueError, match="unknown evaluator 'bogus'"):
-    train.train(config, str(tmp_path / "other"))
+    cttp.train(config, str(tmp_path / "other"))
 
 
 def test_curves_at_evenly_spaced_points_and_timed(tiny_dataset_dir, tmp_path):
@@ -283,7 +284,7 @@ def test_curves_at_evenly_spaced_points_and_timed(tiny_dataset_dir, tmp_path):
   config.train_evals.names = ("knn",)
   config.train_evals.max_examples = 32
   config.train_evals.num_points = 3
-  train.train(config, str(tmp_path))
+  cttp.train(config, str(tmp_path))
   metrics = metrics_writer.read_metrics(str(tmp_path))
   # 20 steps, marks at 20/3, 40/3, 20: the first log steps at or past them.
   assert [m["step"] for m in metrics if "eval/unseen_grasps/knn_within" in m] == [8, 14, 20]
@@ -384,12 +385,12 @@ def test_supervised_step_is_cross_entropy_of_the_named_sensor(tiny_dataset_dir):
   from cttp_jax.models import cttp as cttp_lib
   config = supervised.get_config("base=tiny,sensors=gelslim")
   config.data.dir = tiny_dataset_dir
-  model = train_state.create_model(config)
-  tx = train_state.make_optimizer(config, total_steps=1)
-  state = train_state.init_state(model, tx, config)
+  model = state_lib.create_model(config)
+  tx = state_lib.make_optimizer(config, total_steps=1)
+  state = state_lib.init_state(model, tx, config)
   batch = _batch(model, config.data.image_size)
   labels = np.arange(16) % 12
-  _, metrics = train_step.train_step(state, {**batch, "tool": jnp.asarray(labels)}, jax.random.key(0),
+  _, metrics = step_lib.train_step(state, {**batch, "tool": jnp.asarray(labels)}, jax.random.key(0),
                                 model=model, tx=tx, loss_name=losses.SUPERVISED,
                                 supervised_sensors=("gelslim",))
   out, _ = cttp_lib.apply_model(model, state.params, state.batch_stats, batch, train=True)
@@ -403,14 +404,14 @@ def test_supervised_run_trains_and_checks_its_head(tiny_dataset_dir, tmp_path):
   from cttp_jax.configs import supervised
   config = supervised.get_config("base=tiny")
   config.data.dir = tiny_dataset_dir
-  summary = train.train(config, str(tmp_path / "run"))
+  summary = cttp.train(config, str(tmp_path / "run"))
   assert summary["steps"] == 20 and np.isfinite(summary["final_loss"])
   losses_logged = [m["loss"] for m in metrics_writer.read_metrics(str(tmp_path / "run"))]
   assert losses_logged[-1] < losses_logged[0]  # Cross-entropy on labels falls in 20 steps.
   config.model.head_out_dim = 8
   with pytest.raises(ValueError, match="one logit per tool"):
-    train.train(config, str(tmp_path / "small_head"))
+    cttp.train(config, str(tmp_path / "small_head"))
   config.model.head_out_dim = 12
   config.loss.sensors = ("digit",)
   with pytest.raises(ValueError, match="config.loss.sensors"):
-    train.train(config, str(tmp_path / "bad_sensor"))
+    cttp.train(config, str(tmp_path / "bad_sensor"))

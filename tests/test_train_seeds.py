@@ -1,5 +1,5 @@
-"""Seeds trained together (cttp_jax/train_seeds.py) against the same seeds trained
-alone by train.train: parameters and BatchNorm statistics, the run directory's
+"""Seeds trained together (cttp_jax/training/seeds.py) against the same seeds trained
+alone by cttp.train: parameters and BatchNorm statistics, the run directory's
 layout and evaluation, the per-seed NaN guard, and resumption."""
 
 from __future__ import annotations
@@ -12,14 +12,14 @@ import jax
 import numpy as np
 import pytest
 
-from cttp_jax import train
-from cttp_jax import train_seeds
-from cttp_jax import train_state
-from cttp_jax import training_loop
 from cttp_jax.configs import tiny
 from cttp_jax.rundir import checkpointing
 from cttp_jax.rundir import config_io
 from cttp_jax.rundir import metrics_writer
+from cttp_jax.training import cttp
+from cttp_jax.training import nan_guard
+from cttp_jax.training import seeds as seeds_lib
+from cttp_jax.training import state as state_lib
 from experiments import common
 from tests import kill_resume
 
@@ -47,9 +47,9 @@ def _variables(workdir, step=None):
   """{'params/...' or 'batch_stats/...': array} of a run's checkpoint, read back
   through the path evaluation uses (checkpointing.restore_state)."""
   config = config_io.read_config(workdir)
-  model = train_state.create_model(config)
-  tx = train_state.make_optimizer(config, total_steps=1)
-  abstract = jax.eval_shape(lambda: train_state.init_state(model, tx, config))
+  model = state_lib.create_model(config)
+  tx = state_lib.make_optimizer(config, total_steps=1)
+  abstract = jax.eval_shape(lambda: state_lib.init_state(model, tx, config))
   state, _, got_step = checkpointing.restore_state(workdir, abstract, step)
   flat = jax.tree_util.tree_flatten_with_path({"params": state.params,
                                                "batch_stats": state.batch_stats})[0]
@@ -84,7 +84,7 @@ def alone(tiny_dataset_dir, tmp_path_factory):
   dirs = {}
   for seed in SEEDS:
     dirs[seed] = str(root / f"seed{seed}")
-    train.train(_config(tiny_dataset_dir, seed), dirs[seed])
+    cttp.train(_config(tiny_dataset_dir, seed), dirs[seed])
   return dirs
 
 
@@ -92,7 +92,7 @@ def alone(tiny_dataset_dir, tmp_path_factory):
 def together(tiny_dataset_dir, tmp_path_factory):
   root = tmp_path_factory.mktemp("together")
   dirs = {seed: str(root / f"seed{seed}") for seed in SEEDS}
-  summaries = train_seeds.train_seeds([_config(tiny_dataset_dir, s) for s in SEEDS],
+  summaries = seeds_lib.train_seeds([_config(tiny_dataset_dir, s) for s in SEEDS],
                                       [dirs[s] for s in SEEDS])
   assert [s["steps"] for s in summaries] == [STEPS] * len(SEEDS)
   return dirs
@@ -130,7 +130,7 @@ def test_a_seed_behind_the_others_catches_up_alone(alone, together, tmp_path, ti
   for seed in SEEDS:
     shutil.copytree(together[seed], dirs[seed])
   shutil.rmtree(os.path.join(checkpointing.checkpoint_dir(dirs[43]), str(STEPS)))
-  summaries = train_seeds.train_seeds([_config(tiny_dataset_dir, s) for s in SEEDS],
+  summaries = seeds_lib.train_seeds([_config(tiny_dataset_dir, s) for s in SEEDS],
                                       [dirs[s] for s in SEEDS])
   assert [s["start_step"] for s in summaries] == [STEPS, 5]
   for seed in SEEDS:
@@ -139,7 +139,7 @@ def test_a_seed_behind_the_others_catches_up_alone(alone, together, tmp_path, ti
 
 
 def test_nan_in_one_seed_stops_that_seed_only(alone, tmp_path, tiny_dataset_dir, monkeypatch):
-  real = train_seeds.shard_seed_batches
+  real = seeds_lib.shard_seed_batches
   calls = {"n": 0}
 
   def poisoned(batches, mesh, keys):
@@ -149,11 +149,11 @@ def test_nan_in_one_seed_stops_that_seed_only(alone, tmp_path, tiny_dataset_dir,
       batches[1] = dict(batches[1], bubble=np.full_like(batches[1]["bubble"], np.nan))
     return real(batches, mesh, keys)
 
-  monkeypatch.setattr(train_seeds, "shard_seed_batches", poisoned)
+  monkeypatch.setattr(seeds_lib, "shard_seed_batches", poisoned)
   dirs = {s: str(tmp_path / f"seed{s}") for s in SEEDS}
-  with pytest.raises(training_loop.TrainingDiverged, match=r"seed43: loss or gradients became NaN/inf.*"
+  with pytest.raises(nan_guard.TrainingDiverged, match=r"seed43: loss or gradients became NaN/inf.*"
                      r"last good checkpoint \(step 5\)") as raised:
-    train_seeds.train_seeds([_config(tiny_dataset_dir, s) for s in SEEDS],
+    seeds_lib.train_seeds([_config(tiny_dataset_dir, s) for s in SEEDS],
                             [dirs[s] for s in SEEDS])
   assert "seed42" not in str(raised.value)
   _assert_close(dirs[42], alone[42])
@@ -165,11 +165,11 @@ def test_configs_must_differ_in_seed_only(tiny_dataset_dir, tmp_path):
   a, b = _config(tiny_dataset_dir, 42), _config(tiny_dataset_dir, 43)
   b.loss.temperature = 0.1
   with pytest.raises(ValueError, match="beyond the seed: loss.temperature: 0.5 -> 0.1"):
-    train_seeds.train_seeds([a, b], [str(tmp_path / "a"), str(tmp_path / "b")])
+    seeds_lib.train_seeds([a, b], [str(tmp_path / "a"), str(tmp_path / "b")])
   with pytest.raises(ValueError, match="seeds must differ"):
-    train_seeds.train_seeds([a, a], [str(tmp_path / "a"), str(tmp_path / "b")])
+    seeds_lib.train_seeds([a, a], [str(tmp_path / "a"), str(tmp_path / "b")])
   with pytest.raises(ValueError, match="workdirs must differ"):
-    train_seeds.train_seeds([a, _config(tiny_dataset_dir, 43)], [str(tmp_path / "a")] * 2)
+    seeds_lib.train_seeds([a, _config(tiny_dataset_dir, 43)], [str(tmp_path / "a")] * 2)
 
 
 @pytest.mark.slow
@@ -183,7 +183,7 @@ def test_killed_seeds_run_resumes(alone, tiny_dataset_dir, tmp_path):
     reference = str(tmp_path / f"alone{seed}")
     config = _config(tiny_dataset_dir, seed, steps)
     config.train.checkpoint_every_steps = 10
-    train.train(config, reference)
+    cttp.train(config, reference)
     _assert_close(os.path.join(root, f"seed{seed}"), reference)
     logged = [m["step"] for m in metrics_writer.read_metrics(os.path.join(root, f"seed{seed}"))]
     assert logged == list(range(5, steps + 1, 5))  # No duplicates from the killed part.

@@ -71,7 +71,7 @@ def _message(error: BaseException) -> str:
 
 @contextlib.contextmanager
 def on_interrupt(prog: str):
-  """Training stopped by SIGINT / SIGTERM (training_loop.TrainingInterrupted, after a
+  """Training stopped by SIGINT / SIGTERM (loop.TrainingInterrupted, after a
   checkpoint): one line, `prog: stopped by SIGINT at step N ...; rerun ... to resume`,
   and the exit status a shell gives that signal (130, 143)."""
   try:

@@ -96,9 +96,9 @@ def load_encoder(workdir: str, step: int | None = None):
   if "pretraining" not in config_io.read_config(workdir):
     encoder = inference.load_run(workdir, step)
     return encoder, encoder.config, "CTTP"
-  from cttp_jax import t3_train  # pylint: disable=g-import-not-at-top
   from cttp_jax.evaluation import encoders  # pylint: disable=g-import-not-at-top
-  params, config, step = t3_train.load_backbone(workdir, step)
+  from cttp_jax.training import t3  # pylint: disable=g-import-not-at-top
+  params, config, step = t3.load_backbone(workdir, step)
   mode = config.pretraining.mode
   model = dict(config.model.to_dict(), image_size=config.data.image_size)
   ident = {"steps": step, "seed": config.seed, "batch_size": config.train.global_batch_size,

@@ -1,4 +1,4 @@
-r"""cttp-t3-train: T3 baseline pretraining from a config file (cttp_jax/t3_train.py).
+r"""cttp-t3-train: T3 baseline pretraining from a config file (cttp_jax/training/t3.py).
 
   cttp-t3-train --config cttp_jax/configs/t3.py:size=demo,mode=mae \
       --data-dir DIR --workdir RUN [--config.train.num_steps=300 ...]
@@ -21,8 +21,8 @@ PROG = "cttp-t3-train"
 
 
 def _train(config, workdir: str) -> dict:
-  from cttp_jax import t3_train  # pylint: disable=g-import-not-at-top
-  return t3_train.train(config, workdir)
+  from cttp_jax.training import t3  # pylint: disable=g-import-not-at-top
+  return t3.train(config, workdir)
 
 
 def main(argv=None) -> dict:

@@ -229,8 +229,8 @@ def _final_retrieval(config, workdir: str, summary: dict) -> None:
 
 
 def _train(config, workdir: str) -> dict:
-  from cttp_jax import train  # pylint: disable=g-import-not-at-top
-  return train.train(config, workdir)
+  from cttp_jax.training import cttp  # pylint: disable=g-import-not-at-top
+  return cttp.train(config, workdir)
 
 
 def main(argv=None) -> dict:

@@ -109,7 +109,7 @@ def base_config() -> ml_collections.ConfigDict:
   c.train.log_every_steps = 50
   c.train.checkpoint_every_steps = 500
   c.train.keep_checkpoints = 2
-  # GradCache (cttp_jax/gradcache.py): run the encoder this many pairs at a time,
+  # GradCache (cttp_jax/training/gradcache.py): run the encoder this many pairs at a time,
   # BatchNorm per chunk, with the full batch's loss and exact gradient (0: off).
   c.train.chunk_size = 0
   # How the chunks run (gradcache.resolve_loop): 'scan' holds one chunk's
@@ -165,10 +165,10 @@ def train_on_examples(c: ml_collections.ConfigDict, num_examples: int) -> ml_col
   """
   if not num_examples:
     return c
-  from cttp_jax import train_config  # pylint: disable=g-import-not-at-top
+  from cttp_jax.training import config_checks  # pylint: disable=g-import-not-at-top
   c.train.num_epochs = 0
   c.train.num_examples = num_examples
-  steps = train_config.total_steps(c)
+  steps = config_checks.total_steps(c)
   c.train.log_every_steps = max(1, min(50, steps // 20))
   c.train.checkpoint_every_steps = max(10, steps // 4)
   return c

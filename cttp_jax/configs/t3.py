@@ -16,7 +16,7 @@ Produces, in the workdir: checkpoints/ (orbax: train state, grain iterator
 state, config; rerunning resumes, a different config is refused),
 metrics.jsonl and tensorboard/ (loss, loss_<sensor>, grad_norm, acc_<sensor>
 for class, pairs_per_s), config.json. The backbone (state.params['backbone'])
-is what the baselines evaluate (`t3_train.load_backbone`), and what
+is what the baselines evaluate (cttp_jax/training/t3.py's `load_backbone`), and what
 `cttp-eval --workdir RUN` evaluates with config.evals (the evaluators of the CTTP
 config of the same size: tiny, demo or paper). The class loss
 starts at log 12 (zero-initialised head); every mode's loss falls during

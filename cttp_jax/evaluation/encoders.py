@@ -23,12 +23,12 @@ import ml_collections
 import numpy as np
 
 from cttp_jax import inference
-from cttp_jax import train_state
 from cttp_jax.models import convert
 from cttp_jax.models import cttp as cttp_lib
 from cttp_jax.models import resnet
 from cttp_jax.models import t3 as t3_lib
 from cttp_jax.rundir import config_io
+from cttp_jax.training import state as state_lib
 
 # How normalised sensor tensors become ImageNet-model inputs (see imagenet_input).
 INPUT_MAPS = ("standardised", "clip")
@@ -90,9 +90,9 @@ def random_init(config: ml_collections.ConfigDict, seed: int | None = None) -> J
   config = ml_collections.ConfigDict(config.to_dict())
   if seed is not None:
     config.seed = seed
-  model = train_state.create_model(config)
-  tx = train_state.make_optimizer(config, total_steps=1)
-  state = train_state.init_state(model, tx, config)
+  model = state_lib.create_model(config)
+  tx = state_lib.make_optimizer(config, total_steps=1)
+  state = state_lib.init_state(model, tx, config)
   # Initial statistics are the same for every sensor: one set, shared.
   stats = cttp_lib.sensor_variables(model, state.params, state.batch_stats,
                                     model.sensors[0])["batch_stats"]

@@ -10,7 +10,7 @@
 stem (patch embedding + a few blocks) and shares one transformer trunk across
 sensors; task heads read the trunk's cls token. The MAE pieces (masking,
 decoder, norm-pix loss) are in `models/mae.py`, the pretraining heads and
-losses in `models/t3_pretrainer.py`, the trainer in `cttp_jax/t3_train.py`
+losses in `models/t3_pretrainer.py`, the trainer in `cttp_jax/training/t3.py`
 and the settings in `cttp_jax/configs/t3.py`.
 
 Param names:

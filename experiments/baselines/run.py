@@ -26,7 +26,6 @@ import ml_collections
 import numpy as np
 
 from cttp_jax import inference
-from cttp_jax import t3_train
 from cttp_jax.configs import loader
 from cttp_jax.evaluation import encoders
 from cttp_jax.evaluation import evaluate
@@ -35,6 +34,7 @@ from cttp_jax.evaluation import registry
 from cttp_jax.evaluation import tables
 from cttp_jax.evaluation import tsne
 from cttp_jax.rundir import io_util
+from cttp_jax.training import t3
 from experiments import claims
 from experiments import common
 
@@ -52,8 +52,8 @@ def pretrained_t3(preset: ml_collections.ConfigDict, ds, mode: str, workdir: str
   config.data.dir = ds.directory
   config.pretraining.num_classes = len(ds.tool_names)
   run_dir = os.path.join(workdir, f"t3_{mode}")
-  common.train_run(config, run_dir, preset.get("reuse_stale", False), trainer=t3_train.train)
-  params, config, step = t3_train.load_backbone(run_dir)
+  common.train_run(config, run_dir, preset.get("reuse_stale", False), trainer=t3.train)
+  params, config, step = t3.load_backbone(run_dir)
   model_config = dict(config.model.to_dict(), image_size=config.data.image_size)
   return encoders.t3(params, model_config, mode, {"steps": step, "seed": seed,
                                                   "batch_size": config.train.global_batch_size})

@@ -82,7 +82,7 @@ def get_config(arg=None):
   # After training: the probe's and kNN's tool accuracy, retrieval, alignment (no pose,
   # insertion or t-SNE, which answer none of the questions).
   c.evals = ("linear_probe", "knn", "retrieval", "alignment")
-  # Train a variant's seeds as one program (cttp_jax/train_seeds.py; cttp-ablation
+  # Train a variant's seeds as one program (cttp_jax/training/seeds.py; cttp-ablation
   # --seeds-together): the same runs; off, as on this CPU it is 0.31-0.80x (docs/performance.md).
   c.seeds_together = False
   return c

@@ -23,12 +23,12 @@ import sys
 import time
 from typing import Mapping, Sequence
 
-from cttp_jax import train_config
 from cttp_jax.evaluation import plots
 from cttp_jax.rundir import checkpointing
 from cttp_jax.rundir import config_io
 from cttp_jax.rundir import io_util
 from cttp_jax.rundir import metrics_writer
+from cttp_jax.training import config_checks
 from experiments import common
 from experiments.negatives_ablation import report as negatives_report
 from experiments import reports
@@ -78,7 +78,7 @@ def is_trained(run_dir: str, config, num_train: int) -> bool:
   """Whether `run_dir` holds a checkpoint of the run's last step."""
   directory = checkpointing.checkpoint_dir(run_dir)
   steps = [int(d) for d in os.listdir(directory) if d.isdigit()] if os.path.isdir(directory) else []
-  return bool(steps) and max(steps) >= train_config.total_steps(config, num_train)
+  return bool(steps) and max(steps) >= config_checks.total_steps(config, num_train)
 
 
 def run_variant(ablation, variant, seeds: Sequence[int], ds, workdir: str,
@@ -109,7 +109,7 @@ def run_variant(ablation, variant, seeds: Sequence[int], ds, workdir: str,
     variants = common.evaluate_run(run_dir, ds, config, evals=ablation.evals, heldout=heldout,
                                    bn_modes=ablation.get("bn_modes", ()),
                                    other_mode_evals=ablation.get("other_mode_evals", None))
-    steps = train_config.total_steps(config, num_train)
+    steps = config_checks.total_steps(config, num_train)
     metrics = metrics_writer.read_metrics(run_dir)
     summaries.append(dict(common.variants_summary(variants), steps=steps,
                           pairs_seen=steps * config.train.global_batch_size,

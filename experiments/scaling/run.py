@@ -23,13 +23,13 @@ from typing import Any, Mapping, Sequence
 import numpy as np
 
 from cttp_jax import losses
-from cttp_jax import train_config
 from cttp_jax.evaluation import encoders
 from cttp_jax.evaluation import evaluate
 from cttp_jax.evaluation import plots
 from cttp_jax.evaluation import registry
 from cttp_jax.rundir import io_util
 from cttp_jax.rundir import metrics_writer
+from cttp_jax.training import config_checks
 from experiments import common
 
 DIRECTIONS = ("B->B", "G->G", "B->G", "G->B")
@@ -74,8 +74,8 @@ def run_row(name: str, spec: str, config, run_dir: str, results: Mapping[str, An
   row = {"name": name, "config": spec, "train_pairs": num_train,
          "image_size": config.data.image_size, "width": config.model.encoder.width,
          "epochs": config.train.num_epochs, "learning_rate": config.optim.learning_rate,
-         "objective": config.loss.name, "steps": train_config.total_steps(config, num_train),
-         "pairs_seen": train_config.total_steps(config, num_train) * config.train.global_batch_size,
+         "objective": config.loss.name, "steps": config_checks.total_steps(config, num_train),
+         "pairs_seen": config_checks.total_steps(config, num_train) * config.train.global_batch_size,
          "train_s": training_seconds(metrics, config.train.global_batch_size),
          "curve_eval_s": float(sum(m.get("eval_s", 0.0) for m in metrics)),
          **_probe_figures(probe), **_partner_figures(summary), "retrieval_R@1": summary.get("unseen_grasps/retrieval_R@1"),

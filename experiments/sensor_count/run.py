@@ -24,11 +24,11 @@ import sys
 import time
 from typing import Any, Sequence
 
-from cttp_jax import train_config
 from cttp_jax.configs import common as configs_common
 from cttp_jax.evaluation import registry
 from cttp_jax.rundir import io_util
 from cttp_jax.rundir import metrics_writer
+from cttp_jax.training import config_checks
 from experiments import common
 from experiments.sensor_count import report as report_lib
 
@@ -71,7 +71,7 @@ def run_model(study, model, ds, workdir: str, budget: str = "images"
   summaries = []
   for config, seed, run_dir in zip(configs, study.seeds, run_dirs):
     results = next(iter(common.evaluate_run(run_dir, ds, config, evals=study.evals).values()))
-    steps = train_config.total_steps(config, num_train)
+    steps = config_checks.total_steps(config, num_train)
     metrics = metrics_writer.read_metrics(run_dir)
     summaries.append(dict(registry.summarise(results), steps=steps, seed=seed,
                           batch_size=config.train.global_batch_size,

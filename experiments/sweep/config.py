@@ -53,7 +53,7 @@ def get_config(arg=None):
   c.skip_evals = ("pose",)
   c.bn_modes = ("shared",)
   c.other_mode_evals = ("linear_probe", "paper_probe")
-  # Train each batch size's seeds as one program (cttp_jax/train_seeds.py; cttp-sweep
+  # Train each batch size's seeds as one program (cttp_jax/training/seeds.py; cttp-sweep
   # --seeds-together): the same runs; off, as on this CPU it is 0.31-0.80x (docs/performance.md).
   c.seeds_together = False
   return c

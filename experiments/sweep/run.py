@@ -27,7 +27,7 @@ import ml_collections
 
 from cttp_jax.rundir import io_util
 from cttp_jax import timing
-from cttp_jax import train_config
+from cttp_jax.training import config_checks as train_config
 from cttp_jax.data import dataset as dataset_lib
 from cttp_jax.evaluation import evaluate
 from cttp_jax.evaluation import registry

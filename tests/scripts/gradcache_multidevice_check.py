@@ -11,44 +11,44 @@ import json
 import jax
 import numpy as np
 
-from cttp_jax import train_state
-from cttp_jax import train_step
-from cttp_jax import training_loop
 from cttp_jax.configs import tiny
+from cttp_jax.training import sharding as sharding_lib
+from cttp_jax.training import state as state_lib
+from cttp_jax.training import step as step_lib
 
 
 def main():
   assert jax.device_count() == 8, jax.devices()
   config = tiny.get_config()
-  model = train_state.create_model(config)
-  tx = train_state.make_optimizer(config, total_steps=10)
-  state0 = jax.device_get(train_state.init_state(model, tx, config))
+  model = state_lib.create_model(config)
+  tx = state_lib.make_optimizer(config, total_steps=10)
+  state0 = jax.device_get(state_lib.init_state(model, tx, config))
   size = config.data.image_size
   batch = {s: np.random.default_rng(0).normal(size=(16, size, size, 3)).astype(np.float32)
            for s in model.sensors}
   options = {"num_negatives": 4, "chunk_size": 8}
 
   def grads_fn(state, batch):
-    (loss, _, _, stats), grads = train_step.loss_and_grads(
+    (loss, _, _, stats), grads = step_lib.loss_and_grads(
         state, batch, jax.random.key(1), model=model, loss_name="nt_xent", **options)
     return loss, grads, stats
 
   results = {}
   for n in (1, 8):
-    mesh = training_loop.make_mesh(jax.devices()[:n])
+    mesh = sharding_lib.make_mesh(jax.devices()[:n])
     replicated = jax.sharding.NamedSharding(mesh, jax.sharding.PartitionSpec())
     state = jax.device_put(state0, replicated)
-    sharded = training_loop.shard_batch(batch, mesh, model.sensors)
+    sharded = sharding_lib.shard_batch(batch, mesh, model.sensors)
     results[n] = jax.device_get(jax.jit(grads_fn, in_shardings=(
         replicated, sharded["bubble"].sharding))(state, sharded))
 
-  mesh = training_loop.make_mesh()
-  step = train_step.compile_step(model, tx, "nt_xent", mesh, **options)
+  mesh = sharding_lib.make_mesh()
+  step = step_lib.compile_step(model, tx, "nt_xent", mesh, **options)
   bad = dict(batch)
   bad["bubble"] = bad["bubble"].copy()
   bad["bubble"][3, 0, 0, 0] = np.nan
   state = jax.device_put(state0, jax.sharding.NamedSharding(mesh, jax.sharding.PartitionSpec()))
-  new_state, metrics = step(state, training_loop.shard_batch(bad, mesh, model.sensors))
+  new_state, metrics = step(state, sharding_lib.shard_batch(bad, mesh, model.sensors))
   unchanged = all(np.array_equal(a, b) for a, b in zip(jax.tree.leaves(jax.device_get(new_state)),
                                                        jax.tree.leaves(state0)))
 

@@ -13,22 +13,22 @@ import jax.numpy as jnp
 import numpy as np
 
 from cttp_jax import losses
-from cttp_jax import train_config
-from cttp_jax import train_seeds
-from cttp_jax import train_state
-from cttp_jax import train_step
-from cttp_jax import training_loop
 from cttp_jax.configs import tiny
 from cttp_jax.configs import tiny3
 from cttp_jax.models import cttp as cttp_lib
+from cttp_jax.training import config_checks
+from cttp_jax.training import seeds as seeds_lib
+from cttp_jax.training import sharding as sharding_lib
+from cttp_jax.training import state as state_lib
+from cttp_jax.training import step as step_lib
 
 
 def main():
   assert jax.device_count() == 8, jax.devices()
   config = tiny.get_config()
-  model = train_state.create_model(config)
-  tx = train_state.make_optimizer(config, total_steps=10)
-  state0 = jax.device_get(train_state.init_state(model, tx, config))
+  model = state_lib.create_model(config)
+  tx = state_lib.make_optimizer(config, total_steps=10)
+  state0 = jax.device_get(state_lib.init_state(model, tx, config))
   rng = np.random.default_rng(0)
   size = config.data.image_size
   batch = {s: rng.normal(size=(16, size, size, 3)).astype(np.float32) for s in model.sensors}
@@ -42,11 +42,11 @@ def main():
 
   results = {}
   for n in (1, 8):
-    mesh = training_loop.make_mesh(jax.devices()[:n])
-    step = train_step.compile_step(model, tx, config.loss.name, mesh)
+    mesh = sharding_lib.make_mesh(jax.devices()[:n])
+    step = step_lib.compile_step(model, tx, config.loss.name, mesh)
     replicated = jax.sharding.NamedSharding(mesh, jax.sharding.PartitionSpec())
     state = jax.device_put(state0, replicated)
-    sharded = training_loop.shard_batch(batch, mesh, model.sensors)
+    sharded = sharding_lib.shard_batch(batch, mesh, model.sensors)
     grads = jax.jit(grads_fn, in_shardings=(replicated, sharded["bubble"].sharding))(
         state, sharded)
     new_state, metrics = step(state, sharded)
@@ -55,13 +55,13 @@ def main():
                   "batch_stats": jax.device_get(new_state.batch_stats)}
 
   # Two seeds trained together: their stacked state replicated, each batch sharded.
-  states = [state0, jax.device_get(train_state.init_state(model, tx, tiny.get_config("seed=43")))]
+  states = [state0, jax.device_get(state_lib.init_state(model, tx, tiny.get_config("seed=43")))]
   other = {s: rng.normal(size=(16, size, size, 3)).astype(np.float32) for s in model.sensors}
   for n in (1, 8):
-    mesh = training_loop.make_mesh(jax.devices()[:n])
-    step = train_seeds.jit_seeds_step(train_step.make_step(model, tx, config.loss.name), mesh)
-    new_state, _ = step(train_seeds.stack_states(states, mesh),
-                        train_seeds.shard_seed_batches([batch, other], mesh, model.sensors),
+    mesh = sharding_lib.make_mesh(jax.devices()[:n])
+    step = seeds_lib.jit_seeds_step(step_lib.make_step(model, tx, config.loss.name), mesh)
+    new_state, _ = step(seeds_lib.stack_states(states, mesh),
+                        seeds_lib.shard_seed_batches([batch, other], mesh, model.sensors),
                         np.ones(2, bool))
     results[n]["seeds"] = jax.device_get({"params": new_state.params,
                                           "batch_stats": new_state.batch_stats})
@@ -77,15 +77,15 @@ def main():
   # per-sensor BatchNorm and the pair-restricted loss sharded as the rest.
   three = tiny3.get_config()
   three.loss.pairs = "bubble-digit,gelslim-digit"
-  model3 = train_state.create_model(three)
-  tx3 = train_state.make_optimizer(three, total_steps=10)
-  state3 = jax.device_get(train_state.init_state(model3, tx3, three))
+  model3 = state_lib.create_model(three)
+  tx3 = state_lib.make_optimizer(three, total_steps=10)
+  state3 = jax.device_get(state_lib.init_state(model3, tx3, three))
   batch3 = {s: rng.normal(size=(16, size, size, 3)).astype(np.float32) for s in model3.sensors}
   for n in (1, 8):
-    mesh = training_loop.make_mesh(jax.devices()[:n])
-    step = train_step.compile_step(model3, tx3, three.loss.name, mesh, **train_config.step_options(three))
+    mesh = sharding_lib.make_mesh(jax.devices()[:n])
+    step = step_lib.compile_step(model3, tx3, three.loss.name, mesh, **config_checks.step_options(three))
     state = jax.device_put(state3, jax.sharding.NamedSharding(mesh, jax.sharding.PartitionSpec()))
-    new_state, metrics = step(state, training_loop.shard_batch(batch3, mesh, model3.sensors))
+    new_state, metrics = step(state, sharding_lib.shard_batch(batch3, mesh, model3.sensors))
     results[n]["three"] = {"loss": float(metrics["loss"]),
                            "state": jax.device_get({"params": new_state.params,
                                                     "batch_stats": new_state.batch_stats})}
@@ -95,17 +95,17 @@ def main():
   kernel.loss.temperature, kernel.loss.pose_kernel_deg, kernel.loss.pose_kernel_mm = 0.1, 2.0, 1.5
   labelled = dict(batch, pose=rng.uniform(-5, 5, (16, 3)).astype(np.float32),
                   finger=rng.integers(0, 2, 16).astype(np.int32))
-  keys = train_config.batch_keys(kernel, model.sensors, ())
+  keys = config_checks.batch_keys(kernel, model.sensors, ())
   for n in (1, 8):
-    mesh = training_loop.make_mesh(jax.devices()[:n])
-    step = train_step.compile_step(model, tx, kernel.loss.name, mesh,
-                                   **train_config.step_options(kernel))
+    mesh = sharding_lib.make_mesh(jax.devices()[:n])
+    step = step_lib.compile_step(model, tx, kernel.loss.name, mesh,
+                                   **config_checks.step_options(kernel))
     state = jax.device_put(state0, jax.sharding.NamedSharding(mesh, jax.sharding.PartitionSpec()))
-    new_state, metrics = step(state, training_loop.shard_batch(labelled, mesh, keys))
+    new_state, metrics = step(state, sharding_lib.shard_batch(labelled, mesh, keys))
     results[n]["kernel"] = {"loss": float(metrics["loss"]), "params": jax.device_get(new_state.params)}
 
   try:
-    training_loop.check_batch_divides(12, training_loop.make_mesh())
+    sharding_lib.check_batch_divides(12, sharding_lib.make_mesh())
     refused = None
   except ValueError as e:
     refused = str(e)

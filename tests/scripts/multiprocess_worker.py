@@ -18,13 +18,13 @@ def main(process_id: int, num_processes: int, port: int, data_dir: str, workdir:
     jax.config.update("jax_cpu_collectives_implementation", "gloo")
     jax.distributed.initialize(coordinator_address=f"localhost:{port}",
                                num_processes=num_processes, process_id=process_id)
-  from cttp_jax import train  # pylint: disable=g-import-not-at-top
   from cttp_jax.configs import tiny  # pylint: disable=g-import-not-at-top
+  from cttp_jax.training import cttp  # pylint: disable=g-import-not-at-top
   config = tiny.get_config()
   config.data.dir = data_dir
   config.train.num_examples = 2 * config.train.global_batch_size  # Two steps.
   config.train.checkpoint_every_steps = 2
-  summary = train.train(config, workdir)
+  summary = cttp.train(config, workdir)
   if process_id == 0:
     # The state is replicated: every process holds a full local copy.
     params = summary["state"].params

@@ -1,4 +1,4 @@
-"""train_seeds.train_seeds over tiny configs, for tests/test_train_seeds.py's kill-and-resume.
+"""seeds_lib.train_seeds over tiny configs, for tests/test_train_seeds.py's kill-and-resume.
 
   python tests/scripts/train_seeds_worker.py DATA_DIR ROOT STEPS 42,43,44
 
@@ -9,8 +9,8 @@ import os
 import sys
 
 from cttp_jax import runtime
-from cttp_jax import train_seeds
 from cttp_jax.configs import tiny
+from cttp_jax.training import seeds as seeds_lib
 
 
 def main(data_dir, root, steps, seeds):
@@ -22,7 +22,7 @@ def main(data_dir, root, steps, seeds):
     config.train.checkpoint_every_steps = 10
     config.train.log_every_steps = 5
     configs.append(config)
-  train_seeds.train_seeds(configs, [os.path.join(root, f"seed{c.seed}") for c in configs])
+  seeds_lib.train_seeds(configs, [os.path.join(root, f"seed{c.seed}") for c in configs])
 
 
 if __name__ == "__main__":

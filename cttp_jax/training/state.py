@@ -1,6 +1,6 @@
 """A CTTP run's model, optimiser and train state, built from its config.
 
-Shared by every user of a CTTP model: training (cttp_jax/train.py), inference
+Shared by every user of a CTTP model: training (cttp_jax/training/cttp.py), inference
 (cttp_jax/inference.py), the T3 baseline (its optimiser) and the evaluation
 encoders. Nothing here reads data or writes files.
 """

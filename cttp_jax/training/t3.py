@@ -2,12 +2,12 @@
 
     config = load_config(config_path("t3") + ":size=demo,mode=mae")
     config.data.dir = DATA
-    t3_train.train(config, "runs/t3_mae")       # or cttp-t3-train
-    params, config = t3_train.load_backbone("runs/t3_mae")
+    t3.train(config, "runs/t3_mae")       # or cttp-t3-train
+    params, config = t3.load_backbone("runs/t3_mae")
 
-Everything CTTP's `train.train` does (orbax checkpoints of state + grain
+Everything CTTP's `cttp.train` does (orbax checkpoints of state + grain
 iterator + config, exact resume, the NaN guard, metrics, eval hook) comes
-from `cttp_jax/training_loop.py`, the optimiser from `train_state.make_optimizer`
+from `cttp_jax/training/loop.py`, the optimiser from `state.make_optimizer`
 and the batches from the same grain pipeline. The pose standardisation
 statistics (train split, ddof 0) live in the train state, so a resumed run
 uses exactly the values it started with.
@@ -26,15 +26,17 @@ import ml_collections
 import numpy as np
 import optax
 
-from cttp_jax import train_config
-from cttp_jax import train_state
-from cttp_jax import training_loop
 from cttp_jax.data import dataset as dataset_lib
 from cttp_jax.data import pipeline
 from cttp_jax.models import t3_pretrainer as pretrainer_lib
 from cttp_jax.rundir import checkpointing
 from cttp_jax.rundir import config_io
 from cttp_jax.rundir import workdir_lock
+from cttp_jax.training import config_checks
+from cttp_jax.training import loop
+from cttp_jax.training import nan_guard
+from cttp_jax.training import sharding as sharding_lib
+from cttp_jax.training import state as state_lib
 
 
 @flax.struct.dataclass
@@ -92,7 +94,7 @@ def train_step(state: T3TrainState, batch: Mapping[str, jax.Array], rng: jax.Arr
   grad_norm = optax.global_norm(grads)
   new_state = state.replace(step=state.step + 1, opt_state=opt_state,
                             params=optax.apply_updates(state.params, updates))
-  new_state, nonfinite = training_loop.keep_if_finite(new_state, state, loss, grad_norm)
+  new_state, nonfinite = nan_guard.keep_if_finite(new_state, state, loss, grad_norm)
   return new_state, dict(metrics, grad_norm=grad_norm, nonfinite=nonfinite)
 
 
@@ -103,23 +105,23 @@ def compile_step(pretrainer, tx, config: ml_collections.ConfigDict, mesh):
     return train_step(state, batch, jax.random.fold_in(key, state.step),
                       pretrainer=pretrainer, tx=tx)
 
-  return training_loop.jit_step(step, mesh)
+  return sharding_lib.jit_step(step, mesh)
 
 
 def check_config(config: ml_collections.ConfigDict) -> None:
   """Validates a T3 config whole, before any data is read; errors name the key."""
-  train_config.check_training_config(config)
+  config_checks.check_training_config(config)
   if config.pretraining.mode not in pretrainer_lib.MODES:
     raise ValueError(f"config.pretraining.mode must be one of {pretrainer_lib.MODES}, "
                      f"got {config.pretraining.mode!r}")
-  train_config.check_positive(config, ("train.num_steps", "pretraining.num_classes"))
+  config_checks.check_positive(config, ("train.num_steps", "pretraining.num_classes"))
   if not 0 <= config.pretraining.mask_ratio < 1:
     raise ValueError("config.pretraining.mask_ratio must be in [0, 1), got "
                      f"{config.pretraining.mask_ratio}")
 
 
 def _check_dataset(config: ml_collections.ConfigDict, ds: dataset_lib.PairedDataset) -> None:
-  train_config.check_batch_fits(config, ds)
+  config_checks.check_batch_fits(config, ds)
   if len(ds.tool_names) != config.pretraining.num_classes:
     raise ValueError(f"{ds.directory} has {len(ds.tool_names)} tools but "
                      f"config.pretraining.num_classes is {config.pretraining.num_classes}; "
@@ -127,7 +129,7 @@ def _check_dataset(config: ml_collections.ConfigDict, ds: dataset_lib.PairedData
 
 
 def train(config: ml_collections.ConfigDict, workdir: str,
-          eval_hook: training_loop.EvalHook | None = None) -> dict[str, Any]:
+          eval_hook: loop.EvalHook | None = None) -> dict[str, Any]:
   """Pretrains (or resumes, or skips a finished) T3 run in `workdir`; returns a summary.
 
   `eval_hook(step, state)` runs at every logged step; its dict is logged too.
@@ -141,21 +143,21 @@ def train(config: ml_collections.ConfigDict, workdir: str,
 
 
 def _train_locked(config, ds, workdir, eval_hook) -> dict[str, Any]:
-  mesh = training_loop.make_mesh()
-  training_loop.check_batch_divides(config.train.global_batch_size, mesh)
+  mesh = sharding_lib.make_mesh()
+  sharding_lib.check_batch_divides(config.train.global_batch_size, mesh)
   pretrainer = pretrainer_lib.make_pretrainer(config)
   keys = pretrainer_lib.batch_keys(pretrainer)
   steps = config.train.num_steps
-  tx = train_state.make_optimizer(config, steps)
+  tx = state_lib.make_optimizer(config, steps)
   # The pipeline first (it reads the split): a damaged shard leaves nothing in `workdir`.
   data_iter = iter(pipeline.train_dataset(ds, config.data.train_split,
-                                          train_config.input_config(config)))
+                                          config_checks.input_config(config)))
   os.makedirs(workdir, exist_ok=True)
   pose_stats = split_pose_statistics(ds, config)
-  result = training_loop.run(
+  result = loop.run(
       config, workdir, init_state=state_initializer(pretrainer, tx, config, pose_stats),
       step_fn=compile_step(pretrainer, tx, config, mesh), data_iter=data_iter, num_steps=steps,
-      prepare_batch=lambda batch: training_loop.shard_batch(batch, mesh, keys), mesh=mesh,
+      prepare_batch=lambda batch: sharding_lib.shard_batch(batch, mesh, keys), mesh=mesh,
       eval_hook=eval_hook, desc=f"t3-train ({config.pretraining.mode})")
   return {"steps": steps, "start_step": result.start_step,
           "final_loss": result.last_metrics.get("loss"), "workdir": workdir,
@@ -167,7 +169,7 @@ def load_backbone(workdir: str, step: int | None = None) -> tuple[Any, ml_collec
   (default: the latest)."""
   config = config_io.read_config(workdir)
   pretrainer = pretrainer_lib.make_pretrainer(config)
-  tx = train_state.make_optimizer(config, total_steps=1)  # Only its state's structure matters.
+  tx = state_lib.make_optimizer(config, total_steps=1)  # Only its state's structure matters.
   abstract = jax.eval_shape(state_initializer(pretrainer, tx, config, (np.zeros(3), np.ones(3))))
   state, saved_config, step = checkpointing.restore_state(workdir, abstract, step)
   return state.params["backbone"], ml_collections.ConfigDict(saved_config), int(step)

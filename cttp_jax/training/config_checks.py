@@ -12,15 +12,15 @@ from typing import Any, Sequence
 
 import ml_collections
 
-from cttp_jax import gradcache
 from cttp_jax import losses
-from cttp_jax import train_state
 from cttp_jax.data import dataset as dataset_lib
 from cttp_jax.data import pipeline
 from cttp_jax.data import preprocess as preprocess_lib
 from cttp_jax.data import samplers
 from cttp_jax.models import cttp as cttp_lib
 from cttp_jax.models import resnet as resnet_lib
+from cttp_jax.training import gradcache
+from cttp_jax.training import state as state_lib
 
 
 def total_steps(config: ml_collections.ConfigDict, num_train_examples: int | None = None) -> int:
@@ -127,7 +127,7 @@ def check_training_config(config: ml_collections.ConfigDict) -> None:
                           "train.checkpoint_every_steps", "train.keep_checkpoints"))
   if config.optim.warmup_steps < 0:
     raise ValueError(f"config.optim.warmup_steps must be >= 0, got {config.optim.warmup_steps}")
-  train_state.make_optimizer(config, total_steps=1)  # Its own checks name the optim.* keys.
+  state_lib.make_optimizer(config, total_steps=1)  # Its own checks name the optim.* keys.
   if config.get("train_evals") and config.train_evals.names:
     from cttp_jax.evaluation import registry  # pylint: disable=g-import-not-at-top
     registry.check(registry.select(config.evals, config.train_evals.names))
@@ -149,7 +149,7 @@ def check_config(config: ml_collections.ConfigDict) -> None:
   if model.encoder.get("name") not in resnet_lib.ARCHITECTURES:
     raise ValueError(f"config.model.encoder.name must be one of "
                      f"{', '.join(resnet_lib.ARCHITECTURES)}, got {model.encoder.get('name')!r}")
-  train_state.compute_dtype(model.get("dtype", "float32"))
+  state_lib.compute_dtype(model.get("dtype", "float32"))
   samplers.SamplerConfig.from_config(config.data.get("sampler"))  # Errors name the key.
   preprocess_lib.check_view_augment(config.data.get("view_augment"))
   losses.check_hard_negatives(loss.name, **hard_negative_options(config))

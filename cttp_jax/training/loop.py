@@ -1,21 +1,22 @@
-"""The training machinery every trainer shares (CTTP and the T3 baseline).
+"""The training loop every trainer shares (CTTP, seeds trained together, the T3 baseline).
 
-    mesh = training_loop.make_mesh()
-    step_fn = training_loop.jit_step(step, mesh)        # (state, batch) -> (state, metrics)
-    result = training_loop.run(config, workdir, init_state=init, step_fn=step_fn,
-                               data_iter=iter(grain_dataset), num_steps=steps,
-                               prepare_batch=lambda b: shard_batch(b, mesh, keys), mesh=mesh)
+    mesh = sharding.make_mesh()
+    step_fn = sharding.jit_step(step, mesh)            # (state, batch) -> (state, metrics)
+    result = loop.run(config, workdir, init_state=init, step_fn=step_fn,
+                      data_iter=iter(grain_dataset), num_steps=steps,
+                      prepare_batch=lambda b: sharding.shard_batch(b, mesh, keys), mesh=mesh)
 
 `run` restores the newest orbax checkpoint of `workdir` (train state, grain
 iterator state, config; a different config is refused) or initialises, then
 steps, logs every `config.train.log_every_steps` (JSONL + TensorBoard, plus
 what an optional `eval_hook(step, state)` returns) and checkpoints every
 `config.train.checkpoint_every_steps`. A step must report metrics['loss'] and
-metrics['nonfinite']; the step keeps its old state when nonfinite, and `run`
-then stops with TrainingDiverged without saving, so the last good checkpoint
-stays. With a deterministic step, a killed run resumes exactly.
+metrics['nonfinite']; the step keeps its old state when nonfinite
+(cttp_jax/training/nan_guard.py), and `run` then stops with TrainingDiverged
+without saving, so the last good checkpoint stays. With a deterministic step, a
+killed run resumes exactly.
 
-Seeds trained together as one program are cttp_jax/train_seeds.py's; they share
+Seeds trained together as one program are cttp_jax/training/seeds.py's; they share
 this module's restore, log-record and message helpers.
 """
 
@@ -30,7 +31,6 @@ import time
 from typing import Any, Callable, Iterator, Mapping
 
 import jax
-import jax.numpy as jnp
 import ml_collections
 import numpy as np
 from jax.sharding import Mesh, NamedSharding, PartitionSpec as P
@@ -41,14 +41,9 @@ from cttp_jax.rundir import checkpointing
 from cttp_jax.rundir import config_io
 from cttp_jax.rundir import metrics_writer
 from cttp_jax.rundir import run_record
-
-DATA_AXIS = "data"
+from cttp_jax.training import nan_guard
 
 EvalHook = Callable[[int, Any], "Mapping[str, float] | None"]
-
-
-class TrainingDiverged(RuntimeError):
-  """The loss or the gradients became NaN/inf; the last good checkpoint is kept."""
 
 
 class TrainingInterrupted(RuntimeError):
@@ -86,52 +81,11 @@ def stop_on_signals():
       signal.signal(s, h)
 
 
-# ---- sharding: state replicated, batch split over the `data` axis ----
-
-def make_mesh(devices=None) -> Mesh:
-  devices = jax.devices() if devices is None else devices
-  return Mesh(np.asarray(devices), (DATA_AXIS,))
-
-
-def check_batch_divides(global_batch_size: int, mesh: Mesh) -> None:
-  n = mesh.devices.size
-  if global_batch_size % n:
-    raise ValueError(f"global batch size {global_batch_size} is not divisible by the "
-                     f"{n} devices of the mesh; choose a multiple of {n}")
-
-
-def shard_batch(batch: Mapping[str, np.ndarray], mesh: Mesh, keys) -> dict[str, jax.Array]:
-  """This process's slice of the global batch -> global arrays sharded on `data`."""
-  sharding = NamedSharding(mesh, P(DATA_AXIS))
-  return {k: jax.make_array_from_process_local_data(sharding, np.asarray(batch[k]))
-          for k in keys}
-
-
-def jit_step(step: Callable, mesh: Mesh):
-  """jit(step) with the state replicated, the batch sharded and the state donated.
-
-  Under jit a loss over the batch sees the *global* batch (every device, every host).
-  """
-  replicated = NamedSharding(mesh, P())
-  return jax.jit(step, in_shardings=(replicated, NamedSharding(mesh, P(DATA_AXIS))),
-                 out_shardings=(replicated, replicated), donate_argnums=0)
-
-
-def keep_if_finite(new_state, state, loss, grad_norm):
-  """(new_state, or the old state where loss or gradients are NaN/inf; nonfinite flag).
-
-  The whole state is kept, step included, so no NaN ever reaches parameters
-  or checkpoints.
-  """
-  finite = jnp.isfinite(loss) & jnp.isfinite(grad_norm)
-  kept = jax.tree.map(lambda new, old: jnp.where(finite, new, old), new_state, state)
-  return kept, jnp.logical_not(finite)
-
-
 # ---- the loop ----
 
 @dataclasses.dataclass
 class LoopResult:
+  """What a loop ends with: the final state, the step it started from, the last record."""
   state: Any
   start_step: int
   last_metrics: dict[str, float]  # The last logged record ({} if nothing was logged).
@@ -182,19 +136,9 @@ def fetch(pending: list) -> list[dict[str, float]]:
   return [{k: float(v) for k, v in m.items()} for m in jax.device_get(pending)]
 
 
-def first_nonfinite(host: list[dict[str, float]]) -> dict[str, float] | None:
-  """The first of the steps' host metrics that saw a NaN/inf, or None."""
-  return next((m for m in host if m["nonfinite"]), None)
-
-
-def diverged(bad: Mapping[str, float], upto_step: int, last_saved: int, workdir: str) -> str:
-  return (f"loss or gradients became NaN/inf (loss={bad['loss']}) before step {upto_step}; "
-          f"training stopped. The last good checkpoint (step {last_saved}) is kept in "
-          f"{checkpointing.checkpoint_dir(workdir)}.")
-
-
 def interrupted(signum: int, step: int, num_steps: int, workdir: str, others: int = 0
                 ) -> TrainingInterrupted:
+  """TrainingInterrupted for signal `signum` at `step`: where its checkpoint is, how to resume."""
   return TrainingInterrupted(
       f"stopped by {signal.Signals(signum).name} at step {step} of {num_steps}; checkpoint "
       f"saved in {checkpointing.checkpoint_dir(workdir)}"
@@ -266,8 +210,8 @@ def run(config: ml_collections.ConfigDict, workdir: str, *, init_state: Callable
         if done % log_every == 0 or done == num_steps or requested:
           with timing.phase("train steps"):  # The wait for the window's steps.
             host, pending = fetch(pending), []
-            if bad := first_nonfinite(host):
-              raise TrainingDiverged(diverged(bad, done, last_saved, workdir))
+            if bad := nan_guard.first_nonfinite(host):
+              raise nan_guard.TrainingDiverged(nan_guard.diverged(bad, done, last_saved, workdir))
             record = log_record(host, done, time.perf_counter() - window_start, window_steps,
                                 compile_s, config.train.global_batch_size)
             run_eval_hook(eval_hook, done, state, record)
@@ -279,8 +223,8 @@ def run(config: ml_collections.ConfigDict, workdir: str, *, init_state: Callable
         if done % ckpt_every == 0 or done == num_steps or requested:
           with timing.phase("checkpoint"):  # Never a state that saw a NaN.
             host, pending = fetch(pending), []
-            if bad := first_nonfinite(host):
-              raise TrainingDiverged(diverged(bad, done, last_saved, workdir))
+            if bad := nan_guard.first_nonfinite(host):
+              raise nan_guard.TrainingDiverged(nan_guard.diverged(bad, done, last_saved, workdir))
             checkpointing.save(manager, done, state, data_iter, config)
             last_saved = done
         progress.update(1)

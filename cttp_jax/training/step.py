@@ -1,7 +1,7 @@
 """CTTP's training step: one pure function (state, batch, rng) -> (state, metrics).
 
 It is jit-compiled with the state replicated and the batch sharded over a `data`
-mesh axis (cttp_jax/training_loop.py); under jit the contrastive loss and
+mesh axis (cttp_jax/training/sharding.py); under jit the contrastive loss and
 BatchNorm see the *global* batch, so negatives come from every device and host.
 Compiled steps are cached across the runs of a sweep that differ only by seed.
 """
@@ -16,12 +16,13 @@ import ml_collections
 import optax
 from jax.sharding import Mesh
 
-from cttp_jax import gradcache
 from cttp_jax import losses
-from cttp_jax import training_loop
 from cttp_jax.models import cttp as cttp_lib
 from cttp_jax.rundir import config_io
-from cttp_jax.train_state import TrainState
+from cttp_jax.training import gradcache
+from cttp_jax.training import nan_guard
+from cttp_jax.training import sharding as sharding_lib
+from cttp_jax.training.state import TrainState
 
 
 def loss_and_grads(state: TrainState, batch: Mapping[str, jax.Array], rng: jax.Array, *,
@@ -35,7 +36,7 @@ def loss_and_grads(state: TrainState, batch: Mapping[str, jax.Array], rng: jax.A
   logits against batch['tool'], on the sensors `supervised_sensors` only.
   num_negatives > 0 keeps that many random negatives per anchor (from `rng`);
   chunk_size > 0 runs the encoder in chunks of that many pairs (BatchNorm per
-  chunk) with the full loss's exact gradient (cttp_jax/gradcache.py), the chunks
+  chunk) with the full loss's exact gradient (cttp_jax/training/gradcache.py), the chunks
   in a while loop or unrolled (`chunk_loop`, gradcache.resolve_loop). `pairs`
   (config.loss.pairs, losses.pair_mask) restricts the sensor pairs aligned.
   `hard_negatives` ((name, value) pairs of losses.HARD_NEGATIVE_DEFAULTS) reweights
@@ -89,7 +90,7 @@ def train_step(state: TrainState, batch: Mapping[str, jax.Array], rng: jax.Array
   grad_norm = optax.global_norm(grads)
   new_state = state.replace(step=state.step + 1, params=params, batch_stats=batch_stats,
                             opt_state=opt_state)
-  new_state, nonfinite = training_loop.keep_if_finite(new_state, state, loss, grad_norm)
+  new_state, nonfinite = nan_guard.keep_if_finite(new_state, state, loss, grad_norm)
   sims = losses.similarity_stats(jax.lax.stop_gradient(z))
   metrics = {"loss": loss, "temperature": temperature, "grad_norm": grad_norm,
              "positive_cosine": sims["positive_cosine"],
@@ -116,7 +117,7 @@ def make_step(model, tx, loss_name: str, supervised_sensors: tuple[str, ...] = (
 def compile_step(model, tx, loss_name: str, mesh: Mesh, supervised_sensors: tuple[str, ...] = (),
                  **options):
   """jit(make_step(...)) with the state replicated, the batch sharded, state donated."""
-  return training_loop.jit_step(make_step(model, tx, loss_name, supervised_sensors, **options),
+  return sharding_lib.jit_step(make_step(model, tx, loss_name, supervised_sensors, **options),
                                 mesh)
 
 
@@ -137,7 +138,7 @@ def step_key(config: ml_collections.ConfigDict, mesh: Mesh) -> str:
 
 
 def cached_step(config: ml_collections.ConfigDict, step, mesh: Mesh, compile_fn):
-  """compile_fn(step, mesh) (training_loop.jit_step or jit_seeds_step), reused for
+  """compile_fn(step, mesh) (sharding.jit_step or seeds.jit_seeds_step), reused for
   any later run whose step_key and compile_fn are the same."""
   key = step_key(config, mesh) + compile_fn.__name__
   if key not in _STEPS:

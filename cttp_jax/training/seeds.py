@@ -1,7 +1,7 @@
 """Seeds trained together: S runs of one configuration as one compiled program.
 
-    summaries = train_seeds.train_seeds([config_42, config_43, config_44],
-                                        ["runs/bs64_seed42", "runs/bs64_seed43", ...])
+    summaries = seeds.train_seeds([config_42, config_43, config_44],
+                                  ["runs/bs64_seed42", "runs/bs64_seed43", ...])
 
 The configs may differ in `seed` only. The train states are stacked on a
 leading seed axis and one jitted `jax.vmap` of the CTTP step updates them all
@@ -11,7 +11,7 @@ each seed's parameters equal (to float rounding) those of its lone run
 (tests/test_train_seeds.py). A shared stream would save host work but change
 every seed but one's run, so it is not offered.
 
-Every workdir ends up exactly as `train.train` leaves it (checkpoints/,
+Every workdir ends up exactly as `cttp.train` leaves it (checkpoints/,
 metrics.jsonl, config.json, tensorboard/, the preprocessing record), so
 evaluation, `cttp-eval` and resumption by either path are unchanged; a seed
 behind the others on resume steps alone until they are level, and a seed
@@ -35,16 +35,18 @@ from jax.sharding import Mesh, NamedSharding, PartitionSpec as P
 from tqdm import tqdm
 
 from cttp_jax import timing
-from cttp_jax import train
-from cttp_jax import train_config
-from cttp_jax import train_state
-from cttp_jax import train_step
-from cttp_jax import training_loop
 from cttp_jax.data import dataset as dataset_lib
-from cttp_jax.evaluation import periodic
 from cttp_jax.rundir import checkpointing
 from cttp_jax.rundir import config_io
 from cttp_jax.rundir import workdir_lock
+from cttp_jax.training import config_checks
+from cttp_jax.training import cttp
+from cttp_jax.training import learning_curves
+from cttp_jax.training import loop
+from cttp_jax.training import nan_guard
+from cttp_jax.training import sharding as sharding_lib
+from cttp_jax.training import state as state_lib
+from cttp_jax.training import step as step_lib
 
 
 def jit_seeds_step(step: Callable, mesh: Mesh):
@@ -60,8 +62,8 @@ def jit_seeds_step(step: Callable, mesh: Mesh):
     return jax.tree.map(lambda new, old: jnp.where(active, new, old), new_state, state), metrics
 
   replicated = NamedSharding(mesh, P())
-  return jax.jit(jax.vmap(masked), in_shardings=(replicated, NamedSharding(mesh, P(None, training_loop.DATA_AXIS)),
-                                                 replicated),
+  batches = NamedSharding(mesh, P(None, sharding_lib.DATA_AXIS))
+  return jax.jit(jax.vmap(masked), in_shardings=(replicated, batches, replicated),
                  out_shardings=(replicated, replicated), donate_argnums=0)
 
 
@@ -69,7 +71,7 @@ def shard_seed_batches(batches, mesh: Mesh, keys) -> dict[str, jax.Array]:
   """S host batches (None for a seed not stepping: any other's stands in) ->
   global [S, B, ...] arrays sharded on the example axis."""
   like = next(b for b in batches if b is not None)
-  sharding = NamedSharding(mesh, P(None, training_loop.DATA_AXIS))
+  sharding = NamedSharding(mesh, P(None, sharding_lib.DATA_AXIS))
   return {k: jax.make_array_from_process_local_data(
       sharding, np.stack([np.asarray((like if b is None else b)[k]) for b in batches]))
           for k in keys}
@@ -98,7 +100,7 @@ class _Lane:
   config: ml_collections.ConfigDict
   workdir: str
   data_iter: Iterator
-  eval_hook: training_loop.EvalHook | None
+  eval_hook: loop.EvalHook | None
   manager: Any = None
   writer: Any = None
   start_step: int = 0
@@ -112,9 +114,9 @@ def _check(lane: _Lane, index: int, upto_step: int):
   lane failed (and returns None) if one of its steps saw a NaN/inf."""
   host = [{k: float(v[index]) for k, v in m.items()} for m in jax.device_get(lane.pending)]
   lane.pending = []
-  bad = training_loop.first_nonfinite(host)
+  bad = nan_guard.first_nonfinite(host)
   if bad:
-    lane.failure = training_loop.diverged(bad, upto_step, lane.last_saved, lane.workdir)
+    lane.failure = nan_guard.diverged(bad, upto_step, lane.last_saved, lane.workdir)
     return None
   return host
 
@@ -126,9 +128,9 @@ def _log(lanes, stepping, states, done: int, window, compile_s: float, progress)
     host = _check(lane, i, done) if lane in stepping else None
     if host is None:
       continue
-    record = training_loop.log_record(host, done, window_s, window_steps, compile_s,
-                                      lane.config.train.global_batch_size, len(stepping))
-    training_loop.run_eval_hook(lane.eval_hook, done, states and states[i], record)
+    record = loop.log_record(host, done, window_s, window_steps, compile_s,
+                             lane.config.train.global_batch_size, len(stepping))
+    loop.run_eval_hook(lane.eval_hook, done, states and states[i], record)
     lane.writer.write(done, record)
     progress.set_postfix(loss=f"{record['loss']:.3f}",
                          pairs_s=f"{record.get('pairs_per_s', 0):.0f}")
@@ -144,8 +146,8 @@ def _save(lanes, stepping, states, done: int) -> None:
 
 
 def run_seeds(configs, workdirs, *, init_states, step_fn, data_iters, num_steps: int,
-              keys, mesh, eval_hooks=None, desc: str = "train") -> list[training_loop.LoopResult]:
-  """training_loop.run for S runs trained as one program (seeds of one configuration).
+              keys, mesh, eval_hooks=None, desc: str = "train") -> list[loop.LoopResult]:
+  """loop.run for S runs trained as one program (seeds of one configuration).
   (Longer than the plain loop: each seed keeps its own resume, checkpoint, metrics
   and stopping, written out here rather than hidden in more helpers.)
 
@@ -162,13 +164,13 @@ def run_seeds(configs, workdirs, *, init_states, step_fn, data_iters, num_steps:
   with timing.phase("train init/restore"):
     states = []
     for lane, init_state in zip(lanes, init_states):
-      lane.manager, lane.writer, state, lane.start_step = training_loop.open_run(
+      lane.manager, lane.writer, state, lane.start_step = loop.open_run(
           lane.config, lane.workdir, init_state, lane.data_iter, mesh)
       lane.last_saved = lane.start_step
       states.append(state)
     state = stack_states(states, mesh)
   for lane in lanes:
-    training_loop.announce(desc, lane.workdir, lane.start_step, num_steps)
+    loop.announce(desc, lane.workdir, lane.start_step, num_steps)
   config = lanes[0].config  # The lanes differ in their seed only.
   log_every = max(1, config.train.log_every_steps)
   ckpt_every = max(1, config.train.checkpoint_every_steps)
@@ -177,7 +179,7 @@ def run_seeds(configs, workdirs, *, init_states, step_fn, data_iters, num_steps:
                   disable=jax.process_index() != 0, dynamic_ncols=True)
   window, compile_s = [time.perf_counter(), 0], 0.0  # [start, steps] of the log window.
   try:
-    with training_loop.stop_on_signals() as requested:
+    with loop.stop_on_signals() as requested:
       for step in range(first, num_steps):
         active = [lane.failure is None and step >= lane.start_step for lane in lanes]
         if not any(active):
@@ -205,8 +207,8 @@ def run_seeds(configs, workdirs, *, init_states, step_fn, data_iters, num_steps:
           _save(lanes, stepping, unstack_state(state, len(lanes)), done)
         progress.update(1)
         if requested and done < num_steps:
-          raise training_loop.interrupted(requested[0], done, num_steps, lanes[0].workdir,
-                                          len(lanes) - 1)
+          raise loop.interrupted(requested[0], done, num_steps, lanes[0].workdir,
+                                 len(lanes) - 1)
   finally:
     progress.close()
     for lane in lanes:
@@ -214,9 +216,9 @@ def run_seeds(configs, workdirs, *, init_states, step_fn, data_iters, num_steps:
       lane.writer.close()
   failed = [f"{lane.workdir}: {lane.failure}" for lane in lanes if lane.failure]
   if failed:
-    raise training_loop.TrainingDiverged(" | ".join(failed))
-  return [training_loop.LoopResult(state=s, start_step=lane.start_step,
-                                   last_metrics=lane.writer.last)
+    raise nan_guard.TrainingDiverged(" | ".join(failed))
+  return [loop.LoopResult(state=s, start_step=lane.start_step,
+                          last_metrics=lane.writer.last)
           for lane, s in zip(lanes, unstack_state(state, len(lanes)))]
 
 
@@ -242,16 +244,16 @@ def check_same_but_seed(configs: Sequence[ml_collections.ConfigDict]) -> None:
 def train_seeds(configs: Sequence[ml_collections.ConfigDict],
                 workdirs: Sequence[str]) -> list[dict[str, Any]]:
   """Trains (or resumes, or skips finished) runs configs[i] in workdirs[i] together;
-  returns `train.train`'s summary of each. One config is a plain `train.train`."""
+  returns `cttp.train`'s summary of each. One config is a plain `cttp.train`."""
   if len(configs) != len(workdirs):
     raise ValueError(f"train_seeds: {len(configs)} configs but {len(workdirs)} workdirs")
   if len(set(workdirs)) != len(workdirs):
     raise ValueError(f"train_seeds: the workdirs must differ, got {list(workdirs)}")
   if len(configs) == 1:
-    return [train.train(configs[0], workdirs[0])]
+    return [cttp.train(configs[0], workdirs[0])]
   check_same_but_seed(configs)
   for config in configs:
-    train_config.check_config(config)
+    config_checks.check_config(config)
   ds = dataset_lib.open_dataset(configs[0].data.dir)
   with contextlib.ExitStack() as locks:
     for workdir in workdirs:
@@ -260,14 +262,15 @@ def train_seeds(configs: Sequence[ml_collections.ConfigDict],
 
 
 def _train_locked(configs, ds, workdirs) -> list[dict[str, Any]]:
-  mesh = training_loop.make_mesh()
-  steps, model, tx, step, keys = train.run_parts(configs[0], ds, mesh)
-  hooks = [periodic.periodic_evals(c, ds, model, steps) if periodic.enabled(c) else None
-           for c in configs]
-  data_iters = [train.start_run(c, ds, w, keys) for c, w in zip(configs, workdirs)]
-  step_fn = train_step.cached_step(configs[0], step, mesh, jit_seeds_step)
+  mesh = sharding_lib.make_mesh()
+  steps, model, tx, step, keys = cttp.run_parts(configs[0], ds, mesh)
+  hooks = [learning_curves.periodic_evals(c, ds, model, steps) if learning_curves.enabled(c)
+           else None for c in configs]
+  data_iters = [cttp.start_run(c, ds, w, keys) for c, w in zip(configs, workdirs)]
+  step_fn = step_lib.cached_step(configs[0], step, mesh, jit_seeds_step)
   results = run_seeds(
-      configs, workdirs, init_states=[lambda c=c: train_state.init_state(model, tx, c) for c in configs],
+      configs, workdirs,
+      init_states=[lambda c=c: state_lib.init_state(model, tx, c) for c in configs],
       step_fn=step_fn, data_iters=data_iters, num_steps=steps, keys=keys, mesh=mesh,
       eval_hooks=hooks, desc=f"cttp-train x{len(configs)} seeds")
-  return [train.run_summary(c, w, steps, r) for c, w, r in zip(configs, workdirs, results)]
+  return [cttp.run_summary(c, w, steps, r) for c, w, r in zip(configs, workdirs, results)]

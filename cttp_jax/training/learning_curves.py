@@ -1,14 +1,19 @@
-"""Evaluation during training: the figures of learning curves, logged beside the loss."""
+"""Evaluation during training: the figures of learning curves, logged beside the loss.
+
+The trainer's eval hook (loop.EvalHook) built from config.train_evals; the
+evaluators it runs are cttp_jax/evaluation/'s. It lives with the trainers
+rather than in evaluation/ so that the evaluation never imports the loop.
+"""
 
 from __future__ import annotations
 
 import ml_collections
 
 from cttp_jax import inference
-from cttp_jax import training_loop
 from cttp_jax.data import dataset as dataset_lib
 from cttp_jax.evaluation import registry
 from cttp_jax.models import cttp as cttp_lib
+from cttp_jax.training import loop
 
 
 def enabled(config: ml_collections.ConfigDict) -> bool:
@@ -17,7 +22,7 @@ def enabled(config: ml_collections.ConfigDict) -> bool:
 
 
 def periodic_evals(config: ml_collections.ConfigDict, ds: dataset_lib.PairedDataset,
-                   model: cttp_lib.CTTPModel, num_steps: int) -> training_loop.EvalHook:
+                   model: cttp_lib.CTTPModel, num_steps: int) -> loop.EvalHook:
   """An eval hook running the evaluators config.train_evals.names (entries of
   config.evals) at every logged step (or at config.train_evals.num_points of them,
   evenly spaced over the `num_steps`), on the first config.train_evals.max_examples rows of each split
