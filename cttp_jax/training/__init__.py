@@ -8,7 +8,7 @@
   gradcache.py        the exact gradient of a contrastive loss with the encoder run in chunks
   sharding.py         the mesh, the sharded batch and `jit_step`
   nan_guard.py        no NaN/inf reaches parameters or checkpoints; TrainingDiverged
-  loop.py             the loop: restore or init, step, log, checkpoint, signals
+  loop.py             the loop: restore or init, `step_rhythm` (log / checkpoint / signals)
   config_checks.py    a config checked whole before any data is read; the step count
   learning_curves.py  the evals logged during training (config.train_evals)
 

@@ -16,8 +16,10 @@ metrics['nonfinite']; the step keeps its old state when nonfinite
 without saving, so the last good checkpoint stays. With a deterministic step, a
 killed run resumes exactly.
 
-Seeds trained together as one program are cttp_jax/training/seeds.py's; they share
-this module's restore, log-record and message helpers.
+The rhythm of a loop (steps, when to log and to checkpoint, the compile kept out
+of the throughput, SIGINT / SIGTERM, the progress bar) is `step_rhythm`'s alone:
+`run` and seeds trained together (cttp_jax/training/seeds.py's `run_seeds`)
+both step to it, and share this module's restore, log-record and message helpers.
 """
 
 from __future__ import annotations
@@ -175,6 +177,72 @@ def run_eval_hook(eval_hook: EvalHook | None, done: int, state, record: dict) ->
       record.update({k: float(v) for k, v in extra.items()})
 
 
+# ---- the rhythm every loop steps to ----
+
+@dataclasses.dataclass
+class Window:
+  """The steps since the last log: when the window began, how many steps it holds, and
+  the seconds the run's first step took to compile (kept out of every window)."""
+  start: float
+  steps: int = 0
+  compile_s: float = 0.0
+
+  def seconds(self) -> float:
+    """Seconds since the window began."""
+    return time.perf_counter() - self.start
+
+
+def step_rhythm(config: ml_collections.ConfigDict, *, first: int, num_steps: int,
+                step: Callable[[int], Any], log: Callable[[int, Window], dict | None],
+                save: Callable[[int], None], workdir: str, others: int = 0,
+                desc: str = "train") -> None:
+  """Steps `first` .. num_steps - 1 to the rhythm every loop shares (`run`, seeds.run_seeds).
+
+  `step(i)` runs step i and returns its device metrics (None: nothing is left to
+  train; the loop ends). The first step is waited for, so its compile is kept
+  out of the log window. After every config.train.log_every_steps steps, the
+  last and a signal's, `log(done, window)` checks and logs the window's steps
+  and returns the record shown beside the progress bar (None: none); after every
+  config.train.checkpoint_every_steps (the same three cases), `save(done)`.
+  SIGINT / SIGTERM (stop_on_signals) end the loop at the next step boundary,
+  logged and saved, with TrainingInterrupted naming `workdir` (and `others` runs).
+  """
+  log_every = max(1, config.train.log_every_steps)
+  ckpt_every = max(1, config.train.checkpoint_every_steps)
+  progress = tqdm(total=num_steps, initial=first, desc=desc,
+                  disable=jax.process_index() != 0, dynamic_ncols=True)
+  window = Window(time.perf_counter())
+  try:
+    with stop_on_signals() as requested:
+      for i in range(first, num_steps):
+        with timing.phase("train compile" if i == first else "train steps"):
+          metrics = step(i)
+          if metrics is not None and i == first:  # Keep compilation out of the throughput figure.
+            jax.block_until_ready(metrics)
+            window.compile_s = window.seconds()
+            window.start, window.steps = time.perf_counter(), -1
+        if metrics is None:
+          break
+        window.steps += 1
+        done = i + 1
+        if done % log_every == 0 or done == num_steps or requested:
+          with timing.phase("train steps"):  # The wait for the window's steps.
+            record = log(done, window)
+            if record:
+              progress.set_postfix(loss=f"{record['loss']:.3f}",
+                                   pairs_s=f"{record.get('pairs_per_s', 0):.0f}")
+          # After the eval hooks, so their time is not counted as training.
+          window.start, window.steps = time.perf_counter(), 0
+        if done % ckpt_every == 0 or done == num_steps or requested:
+          with timing.phase("checkpoint"):
+            save(done)
+        progress.update(1)
+        if requested and done < num_steps:
+          raise interrupted(requested[0], done, num_steps, workdir, others)
+  finally:
+    progress.close()
+
+
 def run(config: ml_collections.ConfigDict, workdir: str, *, init_state: Callable[[], Any],
         step_fn: Callable, data_iter: Iterator, num_steps: int,
         prepare_batch: Callable[[Any], Any], mesh: Mesh, eval_hook: EvalHook | None = None,
@@ -189,49 +257,40 @@ def run(config: ml_collections.ConfigDict, workdir: str, *, init_state: Callable
   with timing.phase("train init/restore"):
     manager, writer, state, start = open_run(config, workdir, init_state, data_iter, mesh)
   announce(desc, workdir, start, num_steps)
-  log_every = max(1, config.train.log_every_steps)
-  ckpt_every = max(1, config.train.checkpoint_every_steps)
-  progress = tqdm(total=num_steps, initial=start, desc=desc,
-                  disable=jax.process_index() != 0, dynamic_ncols=True)
   pending, last_saved = [], start  # Device metrics of the steps not yet checked.
-  window_start, window_steps, compile_s = time.perf_counter(), 0, 0.0
+
+  def checked(done: int) -> list[dict[str, float]]:
+    # The pending steps' metrics on the host (one sync), after the NaN guard's check.
+    nonlocal pending
+    host, pending = fetch(pending), []
+    if bad := nan_guard.first_nonfinite(host):
+      raise nan_guard.TrainingDiverged(nan_guard.diverged(bad, done, last_saved, workdir))
+    return host
+
+  def step(_):
+    nonlocal state
+    state, metrics = step_fn(state, prepare_batch(next(data_iter)))
+    pending.append(metrics)
+    return metrics
+
+  def log(done: int, window: Window) -> dict[str, float]:
+    host = checked(done)
+    record = log_record(host, done, window.seconds(), window.steps, window.compile_s,
+                        config.train.global_batch_size)
+    run_eval_hook(eval_hook, done, state, record)
+    writer.write(done, record)
+    return record
+
+  def save(done: int) -> None:
+    nonlocal last_saved
+    checked(done)  # Never a state that saw a NaN.
+    checkpointing.save(manager, done, state, data_iter, config)
+    last_saved = done
+
   try:
-    with stop_on_signals() as requested:
-      for step in range(start, num_steps):
-        with timing.phase("train compile" if step == start else "train steps"):
-          state, metrics = step_fn(state, prepare_batch(next(data_iter)))
-          if step == start:  # Keep compilation out of the throughput figure.
-            jax.block_until_ready(metrics)
-            compile_s = time.perf_counter() - window_start
-            window_start, window_steps = time.perf_counter(), -1
-        pending.append(metrics)
-        window_steps += 1
-        done = step + 1
-        if done % log_every == 0 or done == num_steps or requested:
-          with timing.phase("train steps"):  # The wait for the window's steps.
-            host, pending = fetch(pending), []
-            if bad := nan_guard.first_nonfinite(host):
-              raise nan_guard.TrainingDiverged(nan_guard.diverged(bad, done, last_saved, workdir))
-            record = log_record(host, done, time.perf_counter() - window_start, window_steps,
-                                compile_s, config.train.global_batch_size)
-            run_eval_hook(eval_hook, done, state, record)
-            writer.write(done, record)
-            progress.set_postfix(loss=f"{record['loss']:.3f}",
-                                 pairs_s=f"{record.get('pairs_per_s', 0):.0f}")
-          # After the eval hook, so its time is not counted as training.
-          window_start, window_steps = time.perf_counter(), 0
-        if done % ckpt_every == 0 or done == num_steps or requested:
-          with timing.phase("checkpoint"):  # Never a state that saw a NaN.
-            host, pending = fetch(pending), []
-            if bad := nan_guard.first_nonfinite(host):
-              raise nan_guard.TrainingDiverged(nan_guard.diverged(bad, done, last_saved, workdir))
-            checkpointing.save(manager, done, state, data_iter, config)
-            last_saved = done
-        progress.update(1)
-        if requested and done < num_steps:
-          raise interrupted(requested[0], done, num_steps, workdir)
+    step_rhythm(config, first=start, num_steps=num_steps, step=step, log=log, save=save,
+                workdir=workdir, desc=desc)
   finally:
-    progress.close()
     manager.wait_until_finished()
     writer.close()
   return LoopResult(state=state, start_step=start, last_metrics=writer.last)

@@ -16,7 +16,8 @@ metrics.jsonl, config.json, tensorboard/, the preprocessing record), so
 evaluation, `cttp-eval` and resumption by either path are unchanged; a seed
 behind the others on resume steps alone until they are level, and a seed
 whose loss becomes NaN/inf stops alone. Logged train_s is each seed's share
-of the window's seconds (docs/training.md).
+of the window's seconds (docs/training.md). The loop steps to the plain loop's
+rhythm (loop.step_rhythm: log, checkpoint, signals, progress bar).
 """
 
 from __future__ import annotations
@@ -24,7 +25,6 @@ from __future__ import annotations
 import contextlib
 import dataclasses
 import functools
-import time
 from typing import Any, Callable, Iterator, Sequence
 
 import jax
@@ -32,7 +32,6 @@ import jax.numpy as jnp
 import ml_collections
 import numpy as np
 from jax.sharding import Mesh, NamedSharding, PartitionSpec as P
-from tqdm import tqdm
 
 from cttp_jax import timing
 from cttp_jax.data import dataset as dataset_lib
@@ -121,35 +120,34 @@ def _check(lane: _Lane, index: int, upto_step: int):
   return host
 
 
-def _log(lanes, stepping, states, done: int, window, compile_s: float, progress) -> None:
-  """Checks and logs the window ending at step `done` for every lane that stepped."""
-  window_s, window_steps = time.perf_counter() - window[0], window[1]
+def _log(lanes, stepping, states, done: int, window: loop.Window) -> dict | None:
+  """Checks and logs the window ending at step `done` for every lane that stepped;
+  returns the last record logged (None: none)."""
+  window_s, record = window.seconds(), None
   for i, lane in enumerate(lanes):
     host = _check(lane, i, done) if lane in stepping else None
     if host is None:
       continue
-    record = loop.log_record(host, done, window_s, window_steps, compile_s,
+    record = loop.log_record(host, done, window_s, window.steps, window.compile_s,
                              lane.config.train.global_batch_size, len(stepping))
     loop.run_eval_hook(lane.eval_hook, done, states and states[i], record)
     lane.writer.write(done, record)
-    progress.set_postfix(loss=f"{record['loss']:.3f}",
-                         pairs_s=f"{record.get('pairs_per_s', 0):.0f}")
+  return record
 
 
 def _save(lanes, stepping, states, done: int) -> None:
   """Checkpoints every lane that stepped and saw no NaN (never a state that did)."""
-  with timing.phase("checkpoint"):
-    for i, lane in enumerate(lanes):
-      if lane in stepping and lane.failure is None and _check(lane, i, done) is not None:
-        checkpointing.save(lane.manager, done, states[i], lane.data_iter, lane.config)
-        lane.last_saved = done
+  for i, lane in enumerate(lanes):
+    if lane in stepping and lane.failure is None and _check(lane, i, done) is not None:
+      checkpointing.save(lane.manager, done, states[i], lane.data_iter, lane.config)
+      lane.last_saved = done
 
 
 def run_seeds(configs, workdirs, *, init_states, step_fn, data_iters, num_steps: int,
               keys, mesh, eval_hooks=None, desc: str = "train") -> list[loop.LoopResult]:
-  """loop.run for S runs trained as one program (seeds of one configuration).
-  (Longer than the plain loop: each seed keeps its own resume, checkpoint, metrics
-  and stopping, written out here rather than hidden in more helpers.)
+  """loop.run for S runs trained as one program (seeds of one configuration), to the
+  same rhythm (loop.step_rhythm); each seed keeps its own resume, checkpoints,
+  metrics and stopping.
 
   `step_fn` is `jit_seeds_step(step, mesh)`; configs[i], workdirs[i],
   init_states[i], data_iters[i] and eval_hooks[i] are seed i's, and each
@@ -171,54 +169,40 @@ def run_seeds(configs, workdirs, *, init_states, step_fn, data_iters, num_steps:
     state = stack_states(states, mesh)
   for lane in lanes:
     loop.announce(desc, lane.workdir, lane.start_step, num_steps)
-  config = lanes[0].config  # The lanes differ in their seed only.
-  log_every = max(1, config.train.log_every_steps)
-  ckpt_every = max(1, config.train.checkpoint_every_steps)
-  first = min(lane.start_step for lane in lanes)
-  progress = tqdm(total=num_steps, initial=first, desc=desc,
-                  disable=jax.process_index() != 0, dynamic_ncols=True)
-  window, compile_s = [time.perf_counter(), 0], 0.0  # [start, steps] of the log window.
+  stepping: list[_Lane] = []  # The lanes the last step trained.
+
+  def step(i):
+    nonlocal state, stepping
+    active = [lane.failure is None and i >= lane.start_step for lane in lanes]
+    if not any(active):
+      return None  # Every seed has stopped.
+    batches = [next(lane.data_iter) if a else None for lane, a in zip(lanes, active)]
+    state, metrics = step_fn(state, shard_seed_batches(batches, mesh, keys), np.asarray(active))
+    stepping = [lane for lane, a in zip(lanes, active) if a]
+    for lane in stepping:
+      lane.pending.append(metrics)
+    return metrics
+
+  def log(done, window):
+    states = unstack_state(state, len(lanes)) if any(l.eval_hook for l in lanes) else None
+    return _log(lanes, stepping, states, done, window)
+
+  def save(done):
+    _save(lanes, stepping, unstack_state(state, len(lanes)), done)
+
   try:
-    with loop.stop_on_signals() as requested:
-      for step in range(first, num_steps):
-        active = [lane.failure is None and step >= lane.start_step for lane in lanes]
-        if not any(active):
-          break
-        with timing.phase("train compile" if step == first else "train steps"):
-          batches = [next(lane.data_iter) if a else None for lane, a in zip(lanes, active)]
-          state, metrics = step_fn(state, shard_seed_batches(batches, mesh, keys),
-                                   np.asarray(active))
-          if step == first:  # Keep compilation out of the throughput figure.
-            jax.block_until_ready(metrics)
-            compile_s = time.perf_counter() - window[0]
-            window = [time.perf_counter(), -1]
-        stepping = [lane for lane, a in zip(lanes, active) if a]
-        for lane in stepping:
-          lane.pending.append(metrics)
-        window[1] += 1
-        done = step + 1
-        if done % log_every == 0 or done == num_steps or requested:
-          with timing.phase("train steps"):  # The wait for the window's steps.
-            states = (unstack_state(state, len(lanes)) if any(l.eval_hook for l in lanes)
-                      else None)
-            _log(lanes, stepping, states, done, window, compile_s, progress)
-          window = [time.perf_counter(), 0]  # After the eval hooks: not training time.
-        if done % ckpt_every == 0 or done == num_steps or requested:
-          _save(lanes, stepping, unstack_state(state, len(lanes)), done)
-        progress.update(1)
-        if requested and done < num_steps:
-          raise loop.interrupted(requested[0], done, num_steps, lanes[0].workdir,
-                                 len(lanes) - 1)
+    # The lanes differ in their seed only, so the first one's config gives the rhythm.
+    loop.step_rhythm(lanes[0].config, first=min(lane.start_step for lane in lanes),
+                     num_steps=num_steps, step=step, log=log, save=save,
+                     workdir=lanes[0].workdir, others=len(lanes) - 1, desc=desc)
   finally:
-    progress.close()
     for lane in lanes:
       lane.manager.wait_until_finished()
       lane.writer.close()
   failed = [f"{lane.workdir}: {lane.failure}" for lane in lanes if lane.failure]
   if failed:
     raise nan_guard.TrainingDiverged(" | ".join(failed))
-  return [loop.LoopResult(state=s, start_step=lane.start_step,
-                          last_metrics=lane.writer.last)
+  return [loop.LoopResult(state=s, start_step=lane.start_step, last_metrics=lane.writer.last)
           for lane, s in zip(lanes, unstack_state(state, len(lanes)))]
 
 
