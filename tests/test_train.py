@@ -1,13 +1,15 @@
 """CTTP training: the step, sharding over devices and processes, checkpoints,
-kill-and-resume, the NaN guard, and config validation."""
+kill-and-resume, the NaN guard, the loop's rhythm, and config validation."""
 
 from __future__ import annotations
 
 import json
 import os
+import signal
 import socket
 import subprocess
 import sys
+import threading
 
 import jax
 import jax.numpy as jnp
@@ -23,6 +25,7 @@ from cttp_jax.rundir import checkpointing
 from cttp_jax.rundir import metrics_writer
 from cttp_jax.training import config_checks
 from cttp_jax.training import cttp
+from cttp_jax.training import loop
 from cttp_jax.training import nan_guard
 from cttp_jax.training import sharding as sharding_lib
 from cttp_jax.training import state as state_lib
@@ -106,6 +109,54 @@ def test_nan_stops_training_and_keeps_the_last_good_checkpoint(tiny_dataset_dir,
   encoder = inference.load_run(str(tmp_path))
   assert encoder.step == 5
   assert all(np.all(np.isfinite(x)) for x in jax.tree.leaves(encoder.variables))
+
+
+def _rhythm(first, num_steps, stop_after=None, signal_at=None, log_every=3, ckpt_every=4,
+            calls=None):
+  """The calls loop.step_rhythm makes, for a step that does nothing."""
+  config = tiny.get_config()
+  config.train.log_every_steps, config.train.checkpoint_every_steps = log_every, ckpt_every
+  calls = [] if calls is None else calls
+
+  def step(i):
+    if stop_after is not None and i >= stop_after:
+      return None
+    if i == signal_at:
+      signal.raise_signal(signal.SIGTERM)
+    calls.append(("step", i))
+    return {"loss": jnp.zeros(())}
+
+  def log(done, window):
+    calls.append(("log", done, window.steps))
+    return {"loss": 0.0}
+
+  loop.step_rhythm(config, first=first, num_steps=num_steps, step=step, log=log,
+                   save=lambda done: calls.append(("save", done)), workdir="/tmp/run")
+  return calls
+
+
+def test_the_rhythm_logs_and_saves_on_its_beat_and_at_the_end():
+  calls = _rhythm(first=1, num_steps=9)
+  assert [c for c in calls if c[0] != "step"] == [
+      ("log", 3, 1), ("save", 4), ("log", 6, 3), ("save", 8), ("log", 9, 3), ("save", 9)]
+  assert [c[1] for c in calls if c[0] == "step"] == list(range(1, 9))
+  # The first step's window is its compile only: the throughput counts from the next.
+  assert _rhythm(first=0, num_steps=2, log_every=1)[1] == ("log", 1, 0)
+  assert _rhythm(first=5, num_steps=5) == []  # A finished run steps nothing.
+
+
+def test_the_rhythm_ends_when_nothing_is_left_to_train():
+  assert _rhythm(first=0, num_steps=9, stop_after=2) == [("step", 0), ("step", 1)]
+
+
+def test_a_signal_ends_the_rhythm_at_the_step_boundary_logged_and_saved():
+  if threading.current_thread() is not threading.main_thread():
+    pytest.skip("signal handlers are the main thread's")  # Else SIGTERM would end the test run.
+  calls = []
+  with pytest.raises(loop.TrainingInterrupted, match="stopped by SIGTERM at step 2 of 9") as e:
+    _rhythm(first=0, num_steps=9, signal_at=1, calls=calls)
+  assert e.value.exit_code == 128 + signal.SIGTERM
+  assert calls == [("step", 0), ("step", 1), ("log", 2, 1), ("save", 2)]
 
 
 def test_checkpoint_holds_state_data_and_config(tiny_dataset_dir, tmp_path):
