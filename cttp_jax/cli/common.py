@@ -10,7 +10,7 @@ import argparse
 import contextlib
 import sys
 
-from cttp_jax import workdir_lock
+from cttp_jax.rundir import workdir_lock
 from data_prep import data_warnings
 
 # Input a user can fix. loader.ConfigError, dataset.DatasetError,
@@ -71,7 +71,7 @@ def _message(error: BaseException) -> str:
 
 @contextlib.contextmanager
 def on_interrupt(prog: str):
-  """Training stopped by SIGINT / SIGTERM (training_loop.TrainingInterrupted, after a
+  """Training stopped by SIGINT / SIGTERM (loop.TrainingInterrupted, after a
   checkpoint): one line, `prog: stopped by SIGINT at step N ...; rerun ... to resume`,
   and the exit status a shell gives that signal (130, 143)."""
   try:

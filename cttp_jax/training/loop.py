@@ -1,22 +1,25 @@
-"""The training machinery every trainer shares (CTTP and the T3 baseline).
+"""The training loop every trainer shares (CTTP, seeds trained together, the T3 baseline).
 
-    mesh = training_loop.make_mesh()
-    step_fn = training_loop.jit_step(step, mesh)        # (state, batch) -> (state, metrics)
-    result = training_loop.run(config, workdir, init_state=init, step_fn=step_fn,
-                               data_iter=iter(grain_dataset), num_steps=steps,
-                               prepare_batch=lambda b: shard_batch(b, mesh, keys), mesh=mesh)
+    mesh = sharding.make_mesh()
+    step_fn = sharding.jit_step(step, mesh)            # (state, batch) -> (state, metrics)
+    result = loop.run(config, workdir, init_state=init, step_fn=step_fn,
+                      data_iter=iter(grain_dataset), num_steps=steps,
+                      prepare_batch=lambda b: sharding.shard_batch(b, mesh, keys), mesh=mesh)
 
 `run` restores the newest orbax checkpoint of `workdir` (train state, grain
 iterator state, config; a different config is refused) or initialises, then
 steps, logs every `config.train.log_every_steps` (JSONL + TensorBoard, plus
 what an optional `eval_hook(step, state)` returns) and checkpoints every
 `config.train.checkpoint_every_steps`. A step must report metrics['loss'] and
-metrics['nonfinite']; the step keeps its old state when nonfinite, and `run`
-then stops with TrainingDiverged without saving, so the last good checkpoint
-stays. With a deterministic step, a killed run resumes exactly.
+metrics['nonfinite']; the step keeps its old state when nonfinite
+(cttp_jax/training/nan_guard.py), and `run` then stops with TrainingDiverged
+without saving, so the last good checkpoint stays. With a deterministic step, a
+killed run resumes exactly.
 
-Seeds trained together as one program are cttp_jax/train_seeds.py's; they share
-this module's restore, log-record and message helpers.
+The rhythm of a loop (steps, when to log and to checkpoint, the compile kept out
+of the throughput, SIGINT / SIGTERM, the progress bar) is `step_rhythm`'s alone:
+`run` and seeds trained together (cttp_jax/training/seeds.py's `run_seeds`)
+both step to it, and share this module's restore, log-record and message helpers.
 """
 
 from __future__ import annotations
@@ -30,24 +33,19 @@ import time
 from typing import Any, Callable, Iterator, Mapping
 
 import jax
-import jax.numpy as jnp
 import ml_collections
 import numpy as np
 from jax.sharding import Mesh, NamedSharding, PartitionSpec as P
 from tqdm import tqdm
 
-from cttp_jax import checkpointing
-from cttp_jax import metrics_writer
-from cttp_jax import run_record
 from cttp_jax import timing
-
-DATA_AXIS = "data"
+from cttp_jax.rundir import checkpointing
+from cttp_jax.rundir import config_io
+from cttp_jax.rundir import metrics_writer
+from cttp_jax.rundir import run_record
+from cttp_jax.training import nan_guard
 
 EvalHook = Callable[[int, Any], "Mapping[str, float] | None"]
-
-
-class TrainingDiverged(RuntimeError):
-  """The loss or the gradients became NaN/inf; the last good checkpoint is kept."""
 
 
 class TrainingInterrupted(RuntimeError):
@@ -85,52 +83,11 @@ def stop_on_signals():
       signal.signal(s, h)
 
 
-# ---- sharding: state replicated, batch split over the `data` axis ----
-
-def make_mesh(devices=None) -> Mesh:
-  devices = jax.devices() if devices is None else devices
-  return Mesh(np.asarray(devices), (DATA_AXIS,))
-
-
-def check_batch_divides(global_batch_size: int, mesh: Mesh) -> None:
-  n = mesh.devices.size
-  if global_batch_size % n:
-    raise ValueError(f"global batch size {global_batch_size} is not divisible by the "
-                     f"{n} devices of the mesh; choose a multiple of {n}")
-
-
-def shard_batch(batch: Mapping[str, np.ndarray], mesh: Mesh, keys) -> dict[str, jax.Array]:
-  """This process's slice of the global batch -> global arrays sharded on `data`."""
-  sharding = NamedSharding(mesh, P(DATA_AXIS))
-  return {k: jax.make_array_from_process_local_data(sharding, np.asarray(batch[k]))
-          for k in keys}
-
-
-def jit_step(step: Callable, mesh: Mesh):
-  """jit(step) with the state replicated, the batch sharded and the state donated.
-
-  Under jit a loss over the batch sees the *global* batch (every device, every host).
-  """
-  replicated = NamedSharding(mesh, P())
-  return jax.jit(step, in_shardings=(replicated, NamedSharding(mesh, P(DATA_AXIS))),
-                 out_shardings=(replicated, replicated), donate_argnums=0)
-
-
-def keep_if_finite(new_state, state, loss, grad_norm):
-  """(new_state, or the old state where loss or gradients are NaN/inf; nonfinite flag).
-
-  The whole state is kept, step included, so no NaN ever reaches parameters
-  or checkpoints.
-  """
-  finite = jnp.isfinite(loss) & jnp.isfinite(grad_norm)
-  kept = jax.tree.map(lambda new, old: jnp.where(finite, new, old), new_state, state)
-  return kept, jnp.logical_not(finite)
-
-
 # ---- the loop ----
 
 @dataclasses.dataclass
 class LoopResult:
+  """What a loop ends with: the final state, the step it started from, the last record."""
   state: Any
   start_step: int
   last_metrics: dict[str, float]  # The last logged record ({} if nothing was logged).
@@ -158,7 +115,7 @@ def open_run(config: ml_collections.ConfigDict, workdir: str, init_state: Callab
   manager = checkpointing.make_manager(workdir, config)
   state, start = restore_or_init(manager, init_state, data_iter, mesh, config)
   if lead:
-    metrics_writer.write_config(workdir, config)
+    config_io.write_config(workdir, config)
   writer = metrics_writer.MetricsWriter(workdir, enabled=lead, resume_step=start)
   return manager, writer, state, start
 
@@ -181,19 +138,9 @@ def fetch(pending: list) -> list[dict[str, float]]:
   return [{k: float(v) for k, v in m.items()} for m in jax.device_get(pending)]
 
 
-def first_nonfinite(host: list[dict[str, float]]) -> dict[str, float] | None:
-  """The first of the steps' host metrics that saw a NaN/inf, or None."""
-  return next((m for m in host if m["nonfinite"]), None)
-
-
-def diverged(bad: Mapping[str, float], upto_step: int, last_saved: int, workdir: str) -> str:
-  return (f"loss or gradients became NaN/inf (loss={bad['loss']}) before step {upto_step}; "
-          f"training stopped. The last good checkpoint (step {last_saved}) is kept in "
-          f"{checkpointing.checkpoint_dir(workdir)}.")
-
-
 def interrupted(signum: int, step: int, num_steps: int, workdir: str, others: int = 0
                 ) -> TrainingInterrupted:
+  """TrainingInterrupted for signal `signum` at `step`: where its checkpoint is, how to resume."""
   return TrainingInterrupted(
       f"stopped by {signal.Signals(signum).name} at step {step} of {num_steps}; checkpoint "
       f"saved in {checkpointing.checkpoint_dir(workdir)}"
@@ -230,6 +177,72 @@ def run_eval_hook(eval_hook: EvalHook | None, done: int, state, record: dict) ->
       record.update({k: float(v) for k, v in extra.items()})
 
 
+# ---- the rhythm every loop steps to ----
+
+@dataclasses.dataclass
+class Window:
+  """The steps since the last log: when the window began, how many steps it holds, and
+  the seconds the run's first step took to compile (kept out of every window)."""
+  start: float
+  steps: int = 0
+  compile_s: float = 0.0
+
+  def seconds(self) -> float:
+    """Seconds since the window began."""
+    return time.perf_counter() - self.start
+
+
+def step_rhythm(config: ml_collections.ConfigDict, *, first: int, num_steps: int,
+                step: Callable[[int], Any], log: Callable[[int, Window], dict | None],
+                save: Callable[[int], None], workdir: str, others: int = 0,
+                desc: str = "train") -> None:
+  """Steps `first` .. num_steps - 1 to the rhythm every loop shares (`run`, seeds.run_seeds).
+
+  `step(i)` runs step i and returns its device metrics (None: nothing is left to
+  train; the loop ends). The first step is waited for, so its compile is kept
+  out of the log window. After every config.train.log_every_steps steps, the
+  last and a signal's, `log(done, window)` checks and logs the window's steps
+  and returns the record shown beside the progress bar (None: none); after every
+  config.train.checkpoint_every_steps (the same three cases), `save(done)`.
+  SIGINT / SIGTERM (stop_on_signals) end the loop at the next step boundary,
+  logged and saved, with TrainingInterrupted naming `workdir` (and `others` runs).
+  """
+  log_every = max(1, config.train.log_every_steps)
+  ckpt_every = max(1, config.train.checkpoint_every_steps)
+  progress = tqdm(total=num_steps, initial=first, desc=desc,
+                  disable=jax.process_index() != 0, dynamic_ncols=True)
+  window = Window(time.perf_counter())
+  try:
+    with stop_on_signals() as requested:
+      for i in range(first, num_steps):
+        with timing.phase("train compile" if i == first else "train steps"):
+          metrics = step(i)
+          if metrics is not None and i == first:  # Keep compilation out of the throughput figure.
+            jax.block_until_ready(metrics)
+            window.compile_s = window.seconds()
+            window.start, window.steps = time.perf_counter(), -1
+        if metrics is None:
+          break
+        window.steps += 1
+        done = i + 1
+        if done % log_every == 0 or done == num_steps or requested:
+          with timing.phase("train steps"):  # The wait for the window's steps.
+            record = log(done, window)
+            if record:
+              progress.set_postfix(loss=f"{record['loss']:.3f}",
+                                   pairs_s=f"{record.get('pairs_per_s', 0):.0f}")
+          # After the eval hooks, so their time is not counted as training.
+          window.start, window.steps = time.perf_counter(), 0
+        if done % ckpt_every == 0 or done == num_steps or requested:
+          with timing.phase("checkpoint"):
+            save(done)
+        progress.update(1)
+        if requested and done < num_steps:
+          raise interrupted(requested[0], done, num_steps, workdir, others)
+  finally:
+    progress.close()
+
+
 def run(config: ml_collections.ConfigDict, workdir: str, *, init_state: Callable[[], Any],
         step_fn: Callable, data_iter: Iterator, num_steps: int,
         prepare_batch: Callable[[Any], Any], mesh: Mesh, eval_hook: EvalHook | None = None,
@@ -244,49 +257,40 @@ def run(config: ml_collections.ConfigDict, workdir: str, *, init_state: Callable
   with timing.phase("train init/restore"):
     manager, writer, state, start = open_run(config, workdir, init_state, data_iter, mesh)
   announce(desc, workdir, start, num_steps)
-  log_every = max(1, config.train.log_every_steps)
-  ckpt_every = max(1, config.train.checkpoint_every_steps)
-  progress = tqdm(total=num_steps, initial=start, desc=desc,
-                  disable=jax.process_index() != 0, dynamic_ncols=True)
   pending, last_saved = [], start  # Device metrics of the steps not yet checked.
-  window_start, window_steps, compile_s = time.perf_counter(), 0, 0.0
+
+  def checked(done: int) -> list[dict[str, float]]:
+    # The pending steps' metrics on the host (one sync), after the NaN guard's check.
+    nonlocal pending
+    host, pending = fetch(pending), []
+    if bad := nan_guard.first_nonfinite(host):
+      raise nan_guard.TrainingDiverged(nan_guard.diverged(bad, done, last_saved, workdir))
+    return host
+
+  def step(_):
+    nonlocal state
+    state, metrics = step_fn(state, prepare_batch(next(data_iter)))
+    pending.append(metrics)
+    return metrics
+
+  def log(done: int, window: Window) -> dict[str, float]:
+    host = checked(done)
+    record = log_record(host, done, window.seconds(), window.steps, window.compile_s,
+                        config.train.global_batch_size)
+    run_eval_hook(eval_hook, done, state, record)
+    writer.write(done, record)
+    return record
+
+  def save(done: int) -> None:
+    nonlocal last_saved
+    checked(done)  # Never a state that saw a NaN.
+    checkpointing.save(manager, done, state, data_iter, config)
+    last_saved = done
+
   try:
-    with stop_on_signals() as requested:
-      for step in range(start, num_steps):
-        with timing.phase("train compile" if step == start else "train steps"):
-          state, metrics = step_fn(state, prepare_batch(next(data_iter)))
-          if step == start:  # Keep compilation out of the throughput figure.
-            jax.block_until_ready(metrics)
-            compile_s = time.perf_counter() - window_start
-            window_start, window_steps = time.perf_counter(), -1
-        pending.append(metrics)
-        window_steps += 1
-        done = step + 1
-        if done % log_every == 0 or done == num_steps or requested:
-          with timing.phase("train steps"):  # The wait for the window's steps.
-            host, pending = fetch(pending), []
-            if bad := first_nonfinite(host):
-              raise TrainingDiverged(diverged(bad, done, last_saved, workdir))
-            record = log_record(host, done, time.perf_counter() - window_start, window_steps,
-                                compile_s, config.train.global_batch_size)
-            run_eval_hook(eval_hook, done, state, record)
-            writer.write(done, record)
-            progress.set_postfix(loss=f"{record['loss']:.3f}",
-                                 pairs_s=f"{record.get('pairs_per_s', 0):.0f}")
-          # After the eval hook, so its time is not counted as training.
-          window_start, window_steps = time.perf_counter(), 0
-        if done % ckpt_every == 0 or done == num_steps or requested:
-          with timing.phase("checkpoint"):  # Never a state that saw a NaN.
-            host, pending = fetch(pending), []
-            if bad := first_nonfinite(host):
-              raise TrainingDiverged(diverged(bad, done, last_saved, workdir))
-            checkpointing.save(manager, done, state, data_iter, config)
-            last_saved = done
-        progress.update(1)
-        if requested and done < num_steps:
-          raise interrupted(requested[0], done, num_steps, workdir)
+    step_rhythm(config, first=start, num_steps=num_steps, step=step, log=log, save=save,
+                workdir=workdir, desc=desc)
   finally:
-    progress.close()
     manager.wait_until_finished()
     writer.close()
   return LoopResult(state=state, start_step=start, last_metrics=writer.last)
