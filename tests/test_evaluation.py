@@ -53,7 +53,7 @@ def test_cttp_eval_writes_results_tables_and_plots(tiny_run):
   # Every evaluator of the tiny config's evals wrote its part, and nothing else is there.
   assert set(results) == {"feature", "classification", "pose", "alignment", "insertion_proxy",
                           "knn", "retrieval", "partners", "tsne_png", "encoder", "inputs", "method",
-                          "bn_stats", "code"}
+                          "bn_stats", "code", "paper_classification"}
   assert results["code"] == provenance.code_identity()  # The code that computed them.
   assert results["bn_stats"] == "per_sensor"
   with open(os.path.join(out, "results.json")) as f:  # The shared BN statistics too.

@@ -146,7 +146,7 @@ def test_a_changed_config_is_still_refused_not_taken_for_damage(finished_run, ti
 # ---- the workdir lock ----
 
 def _hold_lock_in_another_process(workdir):
-  code = ("import sys, time; from cttp_jax import workdir_lock\n"
+  code = ("import sys, time; from cttp_jax.rundir import workdir_lock\n"
           "with workdir_lock.hold(sys.argv[1]):\n  print('held', flush=True); time.sleep(120)")
   proc = subprocess.Popen([sys.executable, "-c", code, workdir], cwd=REPO,
                           stdout=subprocess.PIPE, text=True)
