@@ -56,7 +56,9 @@ def get_config(arg=None):
   # BatchNorm statistics beside the run's own (evaluation/bn_stats.py), for the probe only.
   # Evaluators of the training config the sweep's report does not read: the in-hand
   # pose heads (300 epochs each) were 10% of the demo sweep's time (docs/performance.md).
-  c.skip_evals = ("pose",)
+  # main also skips the offline insertion proxy (a probe and pose heads per run) and kNN,
+  # which were about half of each of its runs' evaluation; its tables show '-' there.
+  c.skip_evals = ("pose", "insertion", "knn") if c.preset == "main" else ("pose",)
   c.bn_modes = ("shared",)
   c.other_mode_evals = ("linear_probe", "paper_probe")
   # Train each batch size's seeds as one program (cttp_jax/training/seeds.py; cttp-sweep

@@ -233,7 +233,7 @@ def markdown_report(summaries: Mapping[int, Sequence[Mapping[str, float]]], meta
             "| batch | retrieval R@1 (%) | sensor mixing (z) | sensor mixing (h) | tool purity h (%) "
             "| alignment | modality gap | insertion proxy /30 | NN same tool (%) "
             "| NN near pose, other tool (%) |", "|---|---|---|---|---|---|---|---|---|---|"]
-  optional = lambda bs, k: cell(bs, k) if k in agg[bs] else "-"
+  optional = lambda bs, k, fmt="{:.1f}": cell(bs, k, fmt) if k in agg[bs] else "-"
   for bs in sizes:
     lines.append(f"| {bs} | {cell(bs, 'unseen_grasps/retrieval_R@1')} | "
                  f"{cell(bs, 'unseen_grasps/mixing_z', '{:.2f}')} | "
@@ -241,7 +241,7 @@ def markdown_report(summaries: Mapping[int, Sequence[Mapping[str, float]]], meta
                  f"{cell(bs, 'unseen_grasps/tool_purity_h')} | "
                  f"{cell(bs, 'unseen_grasps/alignment_z', '{:.3f}')} | "
                  f"{cell(bs, 'unseen_grasps/modality_gap_z', '{:.3f}')} | "
-                 f"{cell(bs, 'insertion_successes', '{:.0f}')} | "
+                 f"{optional(bs, 'insertion_successes')} | "
                  f"{optional(bs, 'partners/same_tool')} | "
                  f"{optional(bs, 'partners/near_pose_other_tool')} |")
   gallery = int(chance["unseen_grasps/gallery_size"][0])
