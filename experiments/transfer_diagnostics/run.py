@@ -219,7 +219,17 @@ def main(argv=None) -> None:
   parser.add_argument("--runs", required=True, help="comma-separated CTTP run directories")
   parser.add_argument("--workdir", required=True)
   parser.add_argument("--data-dir", help="the dataset (default: each run's)")
+  parser.add_argument("--cuts", default=",".join(f"{c:g}" for c in CUTS),
+                      help="comma-separated shares of the BatchNorm layers that keep per-sensor "
+                      "statistics in 'partial' (each costs two embeddings of the train split; "
+                      "default: %(default)s)")
   args = parser.parse_args(argv)
+  try:
+    cuts = tuple(float(c) for c in args.cuts.split(","))
+  except ValueError:
+    parser.error(f"--cuts: {args.cuts!r} is not a comma-separated list of numbers")
+  if not all(0.0 <= c <= 1.0 for c in cuts):
+    parser.error(f"--cuts: {args.cuts!r}: each share must be in [0, 1]")
   runs = [os.path.abspath(r) for r in args.runs.split(",")]
   missing = [r for r in runs if not os.path.isdir(os.path.join(r, "checkpoints"))]
   if missing:
@@ -231,7 +241,7 @@ def main(argv=None) -> None:
   for run_dir in runs:
     data_dir = args.data_dir or inference.load_run(run_dir).config.data.dir
     ds = datasets.setdefault(data_dir, dataset_lib.open_dataset(data_dir))
-    found.append(diagnose(run_dir, ds))
+    found.append(diagnose(run_dir, ds, cuts))
     print(f"[transfer] {run_dir}: own across {found[-1]['own']['unseen_grasps/across']:.1f}"
           + (f", shared {found[-1]['shared']['unseen_grasps/across']:.1f}" if "shared" in found[-1]
              else ""), flush=True)
