@@ -83,7 +83,7 @@ def test_findings_has_one_section_per_report_marked_as_the_index_marks_it():
   _, rows = _rows()
   stale = {_report_path(r): r["golden"].startswith("stale") for r in rows}
   text = open(os.path.join(DOCS, "findings.md")).read()
-  assert "## This round (being written)" in text
+  assert "## This round\n" in text
   seen = {}
   for section in re.split(r"^## ", text, flags=re.M)[1:]:
     for target in re.findall(r"\]\((reports/[^)#]+/report\.md)\)", section):

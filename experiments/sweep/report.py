@@ -118,9 +118,10 @@ def verdict(summaries: Mapping[int, Sequence[Mapping[str, float]]]) -> list[str]
         + "; modality gap "
         + ", ".join(f"{fmt('unseen_grasps/modality_gap_z', bs, '{:.3f}')} at {bs}" for bs in sizes)
         + ".")
-  lines.append("In one line: " + "; ".join(
-      f"{claim.replace('/', ' ').replace('_', ' ')} — {r['verdict']}" for claim, r in found.items()
-      if not claim.startswith("shared/")) + " (per-sensor BN).")
+  summary = [f"{claim.replace('/', ' ').replace('_', ' ')} — {r['verdict']}"
+             for claim, r in found.items() if not claim.startswith("shared/")]
+  if summary:  # A single batch size has no claim to sum up.
+    lines.append("In one line: " + "; ".join(summary) + " (per-sensor BN).")
   return lines
 
 
@@ -269,8 +270,9 @@ def markdown_report(summaries: Mapping[int, Sequence[Mapping[str, float]]], meta
             "pairs per run, a small ResNet at low resolution (see the config), not the authors' "
             "ResNet-50 at 224 for 100 epochs on the real data.",
             "- Holding the examples seen fixed (as the paper's epochs do) gives large batches "
-            "far fewer optimiser steps; at demo scale that under-trains them, which alone can "
-            "lower every figure at batch 256 independently of the negatives-to-positives ratio.",
+            "far fewer optimiser steps; where that under-trains them (the learning curves show it), "
+            "that alone can lower every figure at batch 256 independently of the "
+            "negatives-to-positives ratio.",
             "- The simulator was tuned for physical fidelity (image statistics, geometry), never "
             "for this result.", "",
             "## Figures", ""]
