@@ -1,6 +1,8 @@
 r"""The batch-size sweep (experiments/sweep/run.py), one preset per argument.
 
-  cttp-sweep --preset demo --workdir runs/sweep       # this file's get_config("demo")
+  cttp-sweep --preset main --workdir runs/main        # this file's get_config("main")
+  cttp-sweep --preset demo --workdir runs/sweep       # get_config("demo")
+  cttp-sweep --preset xlarge --data-dir DATA/synthetic_touch/xlarge/2.0.0 --workdir runs/sweep_xl
   cttp-sweep --preset tiny --workdir /tmp/sweep_tiny  # seconds per run
   cttp-sweep --preset paper --data-dir DATA --workdir runs/sweep_paper   # GPU
 
@@ -10,8 +12,12 @@ train split>: every run is given the same pairs whatever its batch size (it sees
 whole batches only, steps x batch, the remainder of the last dropped). Each
 run is evaluated with its own BatchNorm statistics (per sensor) and, for the
 evaluators `other_mode_evals`, under each mode of `bn_modes` too.
-Expected (demo): nine runs (batches 32, 128 and 256, three seeds each), the whole
-command in the time the README states, a report matching docs/reports/sweep_demo/report.md.
+Expected (main): three runs (the best label-free setting at batches 128 and 256, the
+authors' setting at 128; seed 42; 64,000 pairs each), about 33 minutes on 2 CPU cores, and
+docs/reports/main/report.md's figures (batch 128: 84.0 % within, 70.9 % across on unseen
+grasps). Expected (demo): nine runs (batches 32, 128 and 256, three seeds each), about 15
+minutes, a report matching docs/reports/sweep_demo/report.md. xlarge: the full study
+(batches 128, 256, 32, 64 at seeds 45-47, 10 epochs, plus its arms), hours.
 """
 
 from experiments import presets

@@ -1,6 +1,7 @@
 r"""The batch-size sweep, the project's main job.
 
-  cttp-sweep --preset demo --workdir runs/sweep              # CPU, from nothing
+  cttp-sweep --preset main --workdir runs/main               # the README's main job, CPU
+  cttp-sweep --preset demo --workdir runs/sweep              # CPU, the authors' setting, small
   cttp-sweep --preset paper --data-dir DATA --workdir runs/sweep_paper   # GPU
 
 For each batch size (16 ... 256) and seed: train CTTP on the same number of
@@ -10,9 +11,10 @@ WORKDIR/sweep_results.json, WORKDIR/sweep_report.md and the plots:
 accuracy bars, the alignment-vs-discrimination chart and a t-SNE grid.
 Resumable: finished runs are not retrained; an interrupted one resumes from
 its checkpoint. Without --data-dir the preset's simulated dataset is built
-into WORKDIR/data first. The demo preset took 15 min 18 s on a quiet 2-core AMD
-EPYC (2026-12-18, peak 2.6 GB) and reproduces docs/reports/sweep_demo/report.md exactly on
-the same kind of CPU and code (docs/results.md). --jobs N trains N runs side by
+into WORKDIR/data first. The main preset took 33 min 9 s on a quiet 2-core AMD EPYC
+(2026-12-23, peak 3.5 GB; docs/reports/main/report.md), the demo preset 15 min 18 s
+(2026-12-18, peak 2.6 GB), each reproducing its committed report on the same kind of CPU
+and code (docs/results.md). --jobs N trains N runs side by
 side (measured no faster on 2 cores: docs/performance.md). The presets
 (dataset, training config, batch sizes, seeds, epochs) are experiments/sweep/config.py.
 """
