@@ -11,17 +11,23 @@ import argparse
 import os
 import sys
 import time
-from typing import Any, Mapping, Sequence
+from typing import Any, Callable, Mapping, Sequence
 
 import ml_collections
 
 from cttp_jax import inference
+from cttp_jax import losses
 from cttp_jax import timing
 from cttp_jax.configs import loader
 from cttp_jax.data import dataset as dataset_lib
 from cttp_jax.evaluation import evaluate
+from cttp_jax.rundir import checkpointing
+from cttp_jax.rundir import config_io
+from cttp_jax.rundir import io_util
+from cttp_jax.rundir import metrics_writer
 from cttp_jax.rundir import provenance
 from cttp_jax.rundir import run_record
+from cttp_jax.training import config_checks
 from cttp_jax.training import cttp
 from cttp_jax.training import seeds as seeds_lib
 from cttp_jax.evaluation.bn_stats import available_modes, bn_stats_mode
@@ -224,6 +230,110 @@ def variants_summary(variants: Mapping[str, Mapping[str, Any]]) -> dict[str, flo
   return summary
 
 
+# A run's length: a study's `epochs` passes over train (or `num_examples` pairs, where its
+# preset sets it) under a schedule.
+SCHEDULES = ("examples", "steps")
+
+
+def examples_per_run(study: ml_collections.ConfigDict, num_train: int,
+                     batch_size: int | None = None, schedule: str = "examples",
+                     reference_batch: int | None = None, what: str = "schedule") -> int:
+  """Pairs a run is given. Schedule 'examples' (the paper's): `study.epochs` passes over
+  the `num_train` train pairs (or `study.num_examples` pairs, where a preset sets it)
+  whatever the batch size, so larger batches take fewer steps. Schedule 'steps': batch
+  `batch_size` takes the steps `reference_batch` takes under 'examples', so larger
+  batches see more pairs and the number of updates is held. Without a batch size, the
+  pairs under 'examples'. `what` names the schedule in the error for an unknown one."""
+  examples = study.get("num_examples") or int(round(study.epochs * num_train))
+  if schedule == "examples" or batch_size is None:
+    return examples
+  if schedule != "steps":
+    raise ValueError(f"{what} must be one of {SCHEDULES}, got {schedule!r}")
+  return (examples // reference_batch) * batch_size
+
+
+# A variant (the negatives ablation's, the identity study's): (name, batch, schedule,
+# fields), config fields set on the study's train_config at that batch and seed, for
+# `study.epochs` passes over train; schedule 'steps' takes the steps of batch `study.small`.
+
+def variant_config(study, variant, seed: int, data_dir: str, num_train: int
+                   ) -> ml_collections.ConfigDict:
+  """The training config of one variant's run at `seed`."""
+  _, batch_size, schedule, fields = variant
+  config = training_config(
+      study.train_config, data_dir, batch_size=batch_size, seed=seed,
+      num_examples=examples_per_run(study, num_train, batch_size, schedule, study.small,
+                                    what="variant schedule"))
+  return set_fields(config, fields)
+
+
+def negatives_per_anchor(config) -> int:
+  """The negatives each anchor's loss sees: loss.num_negatives, or all of the batch's."""
+  return config.loss.get("num_negatives", 0) or losses.available_negatives(
+      config.loss.name, config.train.global_batch_size, len(config.model.sensors))
+
+
+def reusable_sweep_run(sweep_dir: str | None, config, seed: int) -> str | None:
+  """The sweep's run at this batch and seed, if it holds checkpoints of `config`."""
+  if not sweep_dir:
+    return None
+  run_dir = os.path.join(os.path.abspath(sweep_dir), "runs",
+                         f"bs{config.train.global_batch_size}_seed{seed}")
+  try:
+    saved = config_io.config_to_dict(config_io.read_config(run_dir))
+    checkpointing.check_same_config(run_dir, saved, config)
+  except (OSError, ValueError):
+    return None
+  return run_dir
+
+
+def is_trained(run_dir: str, config, num_train: int) -> bool:
+  """Whether `run_dir` holds a checkpoint of the run's last step."""
+  directory = checkpointing.checkpoint_dir(run_dir)
+  steps = [int(d) for d in os.listdir(directory) if d.isdigit()] if os.path.isdir(directory) else []
+  return bool(steps) and max(steps) >= config_checks.total_steps(config, num_train)
+
+
+def run_variant(study, variant, seeds: Sequence[int], ds, workdir: str,
+                sweep_dir: str | None = None, report_only: bool = False, heldout: str = "test"
+                ) -> tuple[list[dict[str, float]], list[str], list[int]]:
+  """Trains (or reuses) every seed's run of one variant (as one program with
+  study.seeds_together), then evaluates each on `heldout` data ('test', or 'val'
+  to choose on) under its own BatchNorm statistics and study.bn_modes (for
+  study.other_mode_evals; figures prefixed by the mode): (their flat figures with
+  their compute, their dirs, their seeds). A variant without fields reuses the sweep's
+  run in `sweep_dir` where it is this run (reusable_sweep_run). With `report_only`
+  nothing is trained and a seed whose run has not reached its end is left out."""
+  num_train = ds.num_examples("train")
+  configs = [variant_config(study, variant, seed, ds.directory, num_train) for seed in seeds]
+  if configs[0].train.global_batch_size > num_train:
+    raise SystemExit(f"cttp-ablation: error: batch {configs[0].train.global_batch_size} exceeds "
+                     f"the {num_train} train pairs")
+  run_dirs = [(reusable_sweep_run(sweep_dir, config, seed) if not variant[3] else None)
+              or os.path.join(workdir, "runs", f"{variant[0]}_seed{seed}")
+              for config, seed in zip(configs, seeds)]
+  if report_only:
+    kept = [i for i, (c, d) in enumerate(zip(configs, run_dirs)) if is_trained(d, c, num_train)]
+    configs, run_dirs, seeds = ([x[i] for i in kept] for x in (configs, run_dirs, seeds))
+  else:
+    train_runs(configs, run_dirs, together=study.get("seeds_together", False),
+               reuse_stale=study.get("reuse_stale", False))
+  summaries = []
+  for config, seed, run_dir in zip(configs, seeds, run_dirs):
+    variants = evaluate_run(run_dir, ds, config, evals=study.evals, heldout=heldout,
+                            bn_modes=study.get("bn_modes", ()),
+                            other_mode_evals=study.get("other_mode_evals", None))
+    steps = config_checks.total_steps(config, num_train)
+    metrics = metrics_writer.read_metrics(run_dir)
+    summaries.append(dict(variants_summary(variants), steps=steps,
+                          pairs_seen=steps * config.train.global_batch_size,
+                          train_s=float(sum(m.get("train_s", 0.0) for m in metrics)),
+                          negatives=negatives_per_anchor(config),
+                          bn_batch=config.train.get("chunk_size", 0)
+                          or config.train.global_batch_size, seed=seed))
+  return summaries, run_dirs, list(seeds)
+
+
 def report_provenance(run_dirs, started: float, ds: dataset_lib.PairedDataset | None = None
                       ) -> dict[str, Any]:
   """What a study's results JSON and report carry at the top (cttp_jax/rundir/provenance.py):
@@ -258,6 +368,21 @@ def provenance_markdown(head: dict[str, Any]) -> str:
     text += ("\n\n**Stale runs kept (--reuse-stale): their figures come from other code.**\n\n"
              + "\n".join(f"- `{run}`: {why}" for run, why in sorted(stale.items())))
   return text
+
+
+def command_line(prog: str, argv: Sequence[str] | None) -> str:
+  """The command as typed: `prog` and its arguments (`argv`, default the process's)."""
+  return " ".join([prog, *(argv if argv is not None else sys.argv[1:])])
+
+
+def write_results(workdir: str, stem: str, tag: str, start: float, results: Mapping[str, Any],
+                  report: Callable[[], str]) -> None:
+  """A study's outputs, in order: WORKDIR/<stem>_results.json (`results`), then
+  WORKDIR/<stem>_report.md (the text `report()` makes once the JSON is written), then
+  the line '[<tag>] wrote ...' with the seconds since `start` (time.perf_counter())."""
+  io_util.write_json_atomic(os.path.join(workdir, f"{stem}_results.json"), results)
+  io_util.write_text_atomic(os.path.join(workdir, f"{stem}_report.md"), report())
+  print(f"[{tag}] wrote {workdir}/{stem}_report.md in {time.perf_counter() - start:.0f} s")
 
 
 def add_jobs_flag(parser: argparse.ArgumentParser) -> None:

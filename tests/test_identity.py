@@ -140,10 +140,9 @@ def test_the_named_configs_are_the_screened_variants(name, variant):
   of the large train split, 4,836 pairs)."""
   from cttp_jax.configs import loader  # pylint: disable=g-import-not-at-top
   from cttp_jax.rundir import config_io  # pylint: disable=g-import-not-at-top
-  from experiments.negatives_ablation import run as ablation  # pylint: disable=g-import-not-at-top
   study = common.load_preset("identity", "reference", "test")
   variant = next(v for v in study.variants if v[0] == variant)
-  measured = ablation.run_config(study, variant, 42, "/data", 4836)
+  measured = common.variant_config(study, variant, 42, "/data", 4836)
   named = loader.load_config(loader.config_path(name), ["data.dir=/data"])
   strip = lambda c: {k: v for k, v in config_io.config_to_dict(c).items() if k != "train"}
   assert strip(named) == strip(measured)

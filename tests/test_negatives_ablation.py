@@ -29,14 +29,14 @@ def test_each_variant_moves_one_thing():
   """Tiny (S = 16) on a 594-pair train split: 1 epoch is 594 pairs."""
   ablation = _preset()
   variants = {v[0]: v for v in ablation.variants}
-  config = lambda name: ablation_lib.run_config(ablation, variants[name], 43, "/data", 594)
+  config = lambda name: common.variant_config(ablation, variants[name], 43, "/data", 594)
   plain = config("plain_32")
   assert (plain.train.global_batch_size, plain.train.num_examples, plain.seed) == (32, 594, 43)
-  assert report.negatives_per_anchor(plain) == 62 and config_checks.step_options(plain) == {
+  assert common.negatives_per_anchor(plain) == 62 and config_checks.step_options(plain) == {
       "num_negatives": 0, "chunk_size": 0, "chunk_loop": "auto", "pairs": "",
       "hard_negatives": PLAIN_NT_XENT}
   fewer = config("negatives_30_at_32")
-  assert report.negatives_per_anchor(fewer) == 30 == report.negatives_per_anchor(config("plain_16"))
+  assert common.negatives_per_anchor(fewer) == 30 == common.negatives_per_anchor(config("plain_16"))
   assert config_checks.step_options(fewer) == {"num_negatives": 30, "chunk_size": 0,
                                        "chunk_loop": "auto", "pairs": "",
       "hard_negatives": PLAIN_NT_XENT}
@@ -93,14 +93,14 @@ def test_verdicts_follow_the_rule():
 
 def test_a_sweep_run_is_reused_only_with_the_same_config(tmp_path):
   ablation = _preset()
-  plain = ablation_lib.run_config(ablation, ablation.variants[0], 42, "/data", 594)
+  plain = common.variant_config(ablation, ablation.variants[0], 42, "/data", 594)
   config_io.write_config(str(tmp_path / "runs" / "bs16_seed42"), plain)
-  assert ablation_lib.reusable_sweep_run(str(tmp_path), plain, 42) == str(
+  assert common.reusable_sweep_run(str(tmp_path), plain, 42) == str(
       tmp_path / "runs" / "bs16_seed42")
   other = common.set_fields(plain.copy_and_resolve_references(), [("optim.learning_rate", 1e-3)])
-  assert ablation_lib.reusable_sweep_run(str(tmp_path), other, 42) is None
-  assert ablation_lib.reusable_sweep_run(str(tmp_path), plain, 43) is None
-  assert ablation_lib.reusable_sweep_run(None, plain, 42) is None
+  assert common.reusable_sweep_run(str(tmp_path), other, 42) is None
+  assert common.reusable_sweep_run(str(tmp_path), plain, 43) is None
+  assert common.reusable_sweep_run(None, plain, 42) is None
 
 
 def _checkpoints(workdir):

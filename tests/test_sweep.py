@@ -186,7 +186,7 @@ def test_steps_schedule_holds_the_number_of_updates():
   """Schedule 'steps' on the 1,206-pair demo split at 10 epochs: batch 128 takes
   12,060 // 128 = 94 steps under 'examples', so every batch size takes 94 steps."""
   sweep = common.load_preset("sweep", "demo", "test")
-  assert batch_size_sweep.examples_per_run(sweep, 1206, 16) == 12060  # 'examples': fixed pairs.
+  assert common.examples_per_run(sweep, 1206, 16) == 12060  # 'examples': fixed pairs.
   sweep.schedule = "steps"
   for bs in (16, 128, 256):
     config = batch_size_sweep.run_config(sweep, "/data", bs, 42, 1206)
@@ -195,7 +195,7 @@ def test_steps_schedule_holds_the_number_of_updates():
   assert batch_size_sweep.run_name(sweep, 16, 42) == "bs16_seed42_steps"
   sweep.schedule = "epochs"
   with pytest.raises(ValueError, match="schedule must be one of"):
-    batch_size_sweep.examples_per_run(sweep, 1206, 16)
+    batch_size_sweep.run_config(sweep, "/data", 16, 42, 1206)
 
 
 @pytest.mark.parametrize("scaling,factor", [("none", 1.0), ("sqrt", 2 ** 0.5), ("linear", 2.0)])

@@ -8,7 +8,7 @@ Each variant of the preset (experiments/identity/config.py) switches on one leve
 pose-conditioned negatives, independent views per sensor, hard-negative or IFM
 losses, a lower temperature, one-finger batches; the baseline is the authors'
 setting with their batching. Training and evaluation are the negatives ablation's
-(`negatives_ablation.run_variant`: resumable, stale runs retrained); this file adds
+(`common.run_variant`: resumable, stale runs retrained); this file adds
 the screen's logic and the report. Every choice is made on validation data
 (unseen_grasps_val; unseen_tools_val's two halves of grasps: base.VALIDATION_SPLITS);
 the test splits are read by stage `final` alone. Stages, in one resumable call:
@@ -43,7 +43,6 @@ from typing import Any, Mapping, Sequence
 
 import numpy as np
 
-from cttp_jax.rundir import io_util
 from cttp_jax import losses
 from cttp_jax.rundir import metrics_writer
 from cttp_jax.evaluation import evaluate
@@ -51,7 +50,6 @@ from cttp_jax.evaluation import features as features_lib
 from cttp_jax.evaluation import plots
 from experiments import claims
 from experiments import common
-from experiments.negatives_ablation import run as negatives_ablation
 from experiments import reports
 
 DIRECTIONS = ("B->B", "G->G", "B->G", "G->B")
@@ -141,11 +139,11 @@ def combined_variant(study, confirmed: Sequence[str]):
 def _train(study, variant, seeds, ds, workdir, summaries, run_dirs, heldout: str = "val"):
   """Trains and evaluates `variant` at `seeds` into workdir/runs on `heldout` data; sets
   its figures in `summaries` and its run dirs in `run_dirs` (one stage's), under its name."""
-  found, dirs, _ = negatives_ablation.run_variant(study, variant, seeds, ds, workdir, None,
-                                                  heldout=heldout)
+  found, dirs, _ = common.run_variant(study, variant, seeds, ds, workdir, None,
+                                      heldout=heldout)
   num_train = ds.num_examples("train")
   for summary, seed, run_dir in zip(found, seeds, dirs):
-    config = negatives_ablation.run_config(study, variant, seed, ds.directory, num_train)
+    config = common.variant_config(study, variant, seed, ds.directory, num_train)
     results = next(iter(evaluate.load_results(
         os.path.join(run_dir, common.EVAL_DIRS[heldout])).values()))
     summary.update(run_figures(run_dir, results, config, heldout))
@@ -198,7 +196,11 @@ def best_variant(effects: Mapping[str, Mapping[str, Any]], summaries, baseline: 
 
 
 def main(argv=None) -> None:
-  """The stages up to --stage (module docstring), then the report."""
+  """cttp-identity, in order: the flags and preset; the dataset; the stages up to --stage
+  (module docstring): screen every variant, confirm those that moved, combine the raised
+  levers, the final figures of the best on the test splits, the data side on each
+  sensitivity dataset; the across-sensor plot; identity_results.json, then
+  identity_report.md (with the data side's section and plots when stage axes ran)."""
   args, study = _parse_args(argv)
   reached = lambda stage: STAGES.index(args.stage) >= STAGES.index(stage)
   variants = [v for v in study.variants
@@ -260,21 +262,23 @@ def main(argv=None) -> None:
                        variants + ([combined] if combined else [])},
           "unconfirmed": [n for n in moved if n not in confirm] if confirm else [],
           "stages_run": [s for s in STAGES if reached(s)], "runs": run_dirs}
-  io_util.write_json_atomic(os.path.join(workdir, "identity_results.json"), {
-      "provenance": head, "meta": meta, "per_run": stages, "screen": screen,
-      "confirm": confirm, "final": final, "axes": axes})
-  report = markdown_report(stages, {"screen": screen, "confirm": confirm, "final": final},
+
+  def report() -> str:  # Made once the results are written; the data side's plots too.
+    text = markdown_report(stages, {"screen": screen, "confirm": confirm, "final": final},
                            meta, head, figure)
-  if axes:
-    curves = reports.plot_learning_curves(
-        {**{f"reference/{n}": run_dirs["screen"][n] for n in study.axis_variants},
-         **run_dirs["axes"]},
-        os.path.join(workdir, "identity_axes_curves.png"), batch_size=study.batch,
-        title="Identity, the data side: learning curves")
-    report += axes_report(axes, study, plot_axes(axes, os.path.join(workdir, "identity_axes.png")),
-                          curves)
-  io_util.write_text_atomic(os.path.join(workdir, "identity_report.md"), report)
-  print(f"[identity] wrote {workdir}/identity_report.md in {time.perf_counter() - start:.0f} s")
+    if axes:
+      curves = reports.plot_learning_curves(
+          {**{f"reference/{n}": run_dirs["screen"][n] for n in study.axis_variants},
+           **run_dirs["axes"]},
+          os.path.join(workdir, "identity_axes_curves.png"), batch_size=study.batch,
+          title="Identity, the data side: learning curves")
+      text += axes_report(axes, study,
+                          plot_axes(axes, os.path.join(workdir, "identity_axes.png")), curves)
+    return text
+
+  common.write_results(workdir, "identity", "identity", start, {
+      "provenance": head, "meta": meta, "per_run": stages, "screen": screen,
+      "confirm": confirm, "final": final, "axes": axes}, report)
 
 
 def data_axes(study, by_name, reference, ds, workdir: str, run_dirs) -> dict[str, Any]:

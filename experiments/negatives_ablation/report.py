@@ -19,7 +19,6 @@ from typing import Any, Mapping, Sequence
 
 import numpy as np
 
-from cttp_jax import losses
 from experiments import claims
 from experiments import common
 from experiments import reports
@@ -29,12 +28,6 @@ RULED_OUT = "ruled out"
 NOT_RESOLVED = "not resolved at this noise level"
 SETTINGS = ("unseen_grasps", "unseen_tools")
 TEMPERATURES = (0.1, 0.2, 1.0)
-
-
-def negatives_per_anchor(config) -> int:
-  """The negatives each anchor's loss sees: loss.num_negatives, or all of the batch's."""
-  return config.loss.get("num_negatives", 0) or losses.available_negatives(
-      config.loss.name, config.train.global_batch_size, len(config.model.sensors))
 
 
 def causes(s: int) -> tuple:

@@ -19,105 +19,19 @@ sweep in DIR (DIR/runs/bs<B>_seed<S>) when its config is this run's.
 from __future__ import annotations
 
 import os
-import sys
 import time
 from typing import Mapping, Sequence
 
 from cttp_jax.evaluation import plots
-from cttp_jax.rundir import checkpointing
-from cttp_jax.rundir import config_io
-from cttp_jax.rundir import io_util
-from cttp_jax.rundir import metrics_writer
-from cttp_jax.training import config_checks
 from experiments import common
 from experiments.negatives_ablation import report as negatives_report
 from experiments import reports
-
-
-def examples_per_run(ablation, batch_size: int, schedule: str, num_train: int) -> int:
-  """Pairs a run sees: `epochs` passes over train ('examples', the paper's), or the
-  steps batch `small` takes so, at this batch ('steps')."""
-  examples = int(round(ablation.epochs * num_train))
-  if schedule == "examples":
-    return examples
-  if schedule == "steps":
-    return (examples // ablation.small) * batch_size
-  raise ValueError(f"variant schedule must be 'examples' or 'steps', got {schedule!r}")
-
-
-def run_config(ablation, variant, seed: int, data_dir: str, num_train: int):
-  """The training config of one variant's run."""
-  _, batch_size, schedule, fields = variant
-  config = common.training_config(
-      ablation.train_config, data_dir, batch_size=batch_size, seed=seed,
-      num_examples=examples_per_run(ablation, batch_size, schedule, num_train))
-  return common.set_fields(config, fields)
 
 
 def seeds_of(ablation, name: str) -> tuple[int, ...]:
   """Every seed for the variants of the first two questions, few_seeds for the rest."""
   first_two = {v for _, _, names in ablation.questions[:2] for v in names}
   return tuple(ablation.seeds if name in first_two else ablation.few_seeds)
-
-
-def reusable_sweep_run(sweep_dir: str | None, config, seed: int) -> str | None:
-  """The sweep's run at this batch and seed, if it holds checkpoints of `config`."""
-  if not sweep_dir:
-    return None
-  run_dir = os.path.join(os.path.abspath(sweep_dir), "runs",
-                         f"bs{config.train.global_batch_size}_seed{seed}")
-  try:
-    saved = config_io.config_to_dict(config_io.read_config(run_dir))
-    checkpointing.check_same_config(run_dir, saved, config)
-  except (OSError, ValueError):
-    return None
-  return run_dir
-
-
-def is_trained(run_dir: str, config, num_train: int) -> bool:
-  """Whether `run_dir` holds a checkpoint of the run's last step."""
-  directory = checkpointing.checkpoint_dir(run_dir)
-  steps = [int(d) for d in os.listdir(directory) if d.isdigit()] if os.path.isdir(directory) else []
-  return bool(steps) and max(steps) >= config_checks.total_steps(config, num_train)
-
-
-def run_variant(ablation, variant, seeds: Sequence[int], ds, workdir: str,
-                sweep_dir: str | None, report_only: bool = False, heldout: str = "test"
-                ) -> tuple[list[dict[str, float]], list[str], list[int]]:
-  """Trains (or reuses) every seed's run of one variant (as one program with
-  ablation.seeds_together), then evaluates each on `heldout` data ('test', or 'val'
-  to choose on) under its own BatchNorm statistics and ablation.bn_modes (for
-  ablation.other_mode_evals; figures prefixed by the mode): (their flat figures with
-  their compute, their dirs, their seeds). With `report_only` nothing is trained and a
-  seed whose run has not reached its end is left out."""
-  num_train = ds.num_examples("train")
-  configs = [run_config(ablation, variant, seed, ds.directory, num_train) for seed in seeds]
-  if configs[0].train.global_batch_size > num_train:
-    raise SystemExit(f"cttp-ablation: error: batch {configs[0].train.global_batch_size} exceeds "
-                     f"the {num_train} train pairs")
-  run_dirs = [(reusable_sweep_run(sweep_dir, config, seed) if not variant[3] else None)
-              or os.path.join(workdir, "runs", f"{variant[0]}_seed{seed}")
-              for config, seed in zip(configs, seeds)]
-  if report_only:
-    kept = [i for i, (c, d) in enumerate(zip(configs, run_dirs)) if is_trained(d, c, num_train)]
-    configs, run_dirs, seeds = ([x[i] for i in kept] for x in (configs, run_dirs, seeds))
-  else:
-    common.train_runs(configs, run_dirs, together=ablation.get("seeds_together", False),
-                      reuse_stale=ablation.get("reuse_stale", False))
-  summaries = []
-  for config, seed, run_dir in zip(configs, seeds, run_dirs):
-    variants = common.evaluate_run(run_dir, ds, config, evals=ablation.evals, heldout=heldout,
-                                   bn_modes=ablation.get("bn_modes", ()),
-                                   other_mode_evals=ablation.get("other_mode_evals", None))
-    steps = config_checks.total_steps(config, num_train)
-    metrics = metrics_writer.read_metrics(run_dir)
-    summaries.append(dict(common.variants_summary(variants), steps=steps,
-                          pairs_seen=steps * config.train.global_batch_size,
-                          train_s=float(sum(m.get("train_s", 0.0) for m in metrics)),
-                          negatives=negatives_report.negatives_per_anchor(config),
-                          bn_batch=config.train.get("chunk_size", 0)
-                          or config.train.global_batch_size, seed=seed))
-  return summaries, run_dirs, list(seeds)
 
 
 def plot_question(summaries: Mapping[str, Sequence[Mapping[str, float]]], names: Sequence[str],
@@ -128,6 +42,10 @@ def plot_question(summaries: Mapping[str, Sequence[Mapping[str, float]]], names:
 
 
 def main(argv=None) -> None:
+  """cttp-ablation: parses the flags and loads the preset; picks the questions (--only)
+  and their variants (--variants); gets the dataset; trains and evaluates every variant
+  at its seeds (common.run_variant; --reuse-sweep, --report-only); draws a plot per
+  question; writes ablation_results.json, then ablation_report.md with the verdicts."""
   parser = common.make_parser("cttp-ablation", __doc__, ("reference", "demo", "tiny"))
   parser.set_defaults(preset="reference")
   parser.add_argument("--reuse-sweep", help="a batch-size sweep's workdir whose plain runs "
@@ -164,7 +82,7 @@ def main(argv=None) -> None:
   summaries, run_dirs, not_run = {}, {}, []
   for name in dict.fromkeys(n for _, _, names in questions for n in names):
     seeds = seeds_of(ablation, name)
-    summaries[name], run_dirs[name], done = run_variant(
+    summaries[name], run_dirs[name], done = common.run_variant(
         ablation, by_name[name], seeds, ds, workdir, args.reuse_sweep, args.report_only)
     not_run += [f"{name} seed {seed}" for seed in seeds if seed not in done]
     for seed, summary in zip(done, summaries[name]):
@@ -180,17 +98,15 @@ def main(argv=None) -> None:
   meta = {"preset": ablation.preset, "dataset": ds.directory,
           "source": ds.metadata.get("source", "real"), "train_config": ablation.train_config,
           "small": ablation.small, "epochs": ablation.epochs, "seeds": list(ablation.seeds),
-          "few_seeds": list(ablation.few_seeds), "command": " ".join(["cttp-ablation", *(
-              argv if argv is not None else sys.argv[1:])]),
+          "few_seeds": list(ablation.few_seeds),
+          "command": common.command_line("cttp-ablation", argv),
           "runs": run_dirs, "not_run": not_run, "wall_s": time.perf_counter() - start}
   verdicts = negatives_report.verdicts(summaries, ablation.small)
   meta["provenance"] = common.report_provenance(run_dirs, started, ds)
-  io_util.write_json_atomic(os.path.join(workdir, "ablation_results.json"),
-                            {"provenance": meta["provenance"], "meta": meta, "per_run": summaries,
-                             "verdicts": verdicts})
-  report = negatives_report.markdown_report(summaries, questions, verdicts, meta, figures)
-  io_util.write_text_atomic(os.path.join(workdir, "ablation_report.md"), report)
-  print(f"[ablation] wrote {workdir}/ablation_report.md in {time.perf_counter() - start:.0f} s")
+  common.write_results(
+      workdir, "ablation", "ablation", start,
+      {"provenance": meta["provenance"], "meta": meta, "per_run": summaries, "verdicts": verdicts},
+      lambda: negatives_report.markdown_report(summaries, questions, verdicts, meta, figures))
 
 
 def run() -> None:

@@ -27,7 +27,6 @@ from cttp_jax.evaluation import encoders
 from cttp_jax.evaluation import evaluate
 from cttp_jax.evaluation import plots
 from cttp_jax.evaluation import registry
-from cttp_jax.rundir import io_util
 from cttp_jax.rundir import metrics_writer
 from cttp_jax.training import config_checks
 from experiments import common
@@ -204,13 +203,11 @@ def main(argv=None) -> None:
   head = common.report_provenance(
       [os.path.join(workdir, "runs", name) for name, _, spec in study.variants
        if (not only or name in only) and not spec.startswith(RAW_PIXELS)], started)
-  io_util.write_json_atomic(os.path.join(workdir, "scaling_results.json"),
-                            {"provenance": head, "preset": study.preset, "rows": rows})
-  io_util.write_text_atomic(os.path.join(workdir, "scaling_report.md"),
-                            f"# Scaling study ({study.preset})\n\n"
-                            f"{common.provenance_markdown(head)}\n\n{markdown_table(rows)}\n\n"
-                            f"![curves]({os.path.basename(plot)})\n")
-  print(f"[scaling] wrote {workdir}/scaling_report.md in {time.perf_counter() - start:.0f} s")
+  common.write_results(workdir, "scaling", "scaling", start,
+                       {"provenance": head, "preset": study.preset, "rows": rows},
+                       lambda: f"# Scaling study ({study.preset})\n\n"
+                               f"{common.provenance_markdown(head)}\n\n{markdown_table(rows)}\n\n"
+                               f"![curves]({os.path.basename(plot)})\n")
 
 
 def run() -> None:

@@ -20,13 +20,11 @@ an interrupted one resumes, evaluated runs are read back.
 from __future__ import annotations
 
 import os
-import sys
 import time
 from typing import Any, Sequence
 
 from cttp_jax.configs import common as configs_common
 from cttp_jax.evaluation import registry
-from cttp_jax.rundir import io_util
 from cttp_jax.rundir import metrics_writer
 from cttp_jax.training import config_checks
 from experiments import common
@@ -118,17 +116,15 @@ def main(argv=None) -> None:
           "epochs_three_sensors": study.epochs, "seeds": list(study.seeds),
           "budget": args.budget,
           "models": [list(m[:1]) + [list(m[1]), m[2]] for m in models],
-          "command": " ".join(["cttp-sensors", *(argv if argv is not None else sys.argv[1:])]),
+          "command": common.command_line("cttp-sensors", argv),
           "runs": run_dirs, "wall_s": time.perf_counter() - start}
   verdicts = report_lib.verdicts(summaries)
   meta["provenance"] = common.report_provenance(run_dirs, started, ds)
-  io_util.write_json_atomic(os.path.join(workdir, "sensor_count_results.json"),
-                            {"provenance": meta["provenance"], "meta": meta, "per_run": summaries,
-                             "verdicts": verdicts})
-  text = report_lib.markdown_report(summaries, {m[0]: m[1] for m in models}, verdicts, meta,
-                                    figures)
-  io_util.write_text_atomic(os.path.join(workdir, "sensor_count_report.md"), text)
-  print(f"[sensors] wrote {workdir}/sensor_count_report.md in {time.perf_counter() - start:.0f} s")
+  common.write_results(
+      workdir, "sensor_count", "sensors", start,
+      {"provenance": meta["provenance"], "meta": meta, "per_run": summaries, "verdicts": verdicts},
+      lambda: report_lib.markdown_report(summaries, {m[0]: m[1] for m in models}, verdicts, meta,
+                                         figures))
 
 
 def run() -> None:

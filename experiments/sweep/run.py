@@ -47,37 +47,23 @@ def _sizes(text: str) -> tuple[int, ...]:
   return sizes
 
 
-SCHEDULES = ("examples", "steps")
-
-
-def examples_per_run(sweep: ml_collections.ConfigDict, num_train: int,
-                     batch_size: int | None = None) -> int:
-  """Pairs a run is given. Schedule 'examples' (the paper's): `sweep.epochs` passes over
-  train (or `sweep.num_examples` pairs, where a preset sets it) whatever the batch size,
-  so larger batches take fewer steps. Schedule 'steps': every batch size takes the steps
-  that batch `sweep.reference_batch` takes under 'examples', so larger batches see more
-  pairs and the number of updates is held."""
-  examples = sweep.get("num_examples") or int(round(sweep.epochs * num_train))
-  if sweep.schedule == "examples" or batch_size is None:
-    return examples
-  if sweep.schedule != "steps":
-    raise ValueError(f"sweep schedule must be one of {SCHEDULES}, got {sweep.schedule!r}")
-  return (examples // sweep.reference_batch) * batch_size
-
-
 LR_SCALINGS = {"none": 0.0, "sqrt": 0.5, "linear": 1.0}  # Exponent of batch / reference_batch.
 
 
 def run_config(sweep: ml_collections.ConfigDict, data_dir: str, batch_size: int, seed: int,
                num_train: int) -> ml_collections.ConfigDict:
-  """The training config of one run, from the training config's own arguments.
+  """The training config of one run, from the training config's own arguments, given
+  common.examples_per_run pairs under the preset's schedule ('steps': those of
+  sweep.reference_batch).
 
   With sweep.lr_scaling 'linear' or 'sqrt' the config's learning rate is
   multiplied by (batch / reference_batch) or its square root; 'none' keeps it
   for every batch, as the authors did."""
   config = common.training_config(sweep.train_config, data_dir,
                                   batch_size=batch_size, seed=seed,
-                                  num_examples=examples_per_run(sweep, num_train, batch_size))
+                                  num_examples=common.examples_per_run(
+                                      sweep, num_train, batch_size, sweep.schedule,
+                                      sweep.reference_batch, what="sweep schedule"))
   scaling = sweep.get("lr_scaling", "none")
   if scaling not in LR_SCALINGS:
     raise ValueError(f"sweep lr_scaling must be one of {', '.join(LR_SCALINGS)}, got {scaling!r}")
@@ -102,7 +88,7 @@ def main(argv=None) -> None:
   parser = common.make_parser("cttp-sweep", __doc__)
   parser.add_argument("--batch-sizes", type=_sizes, help="e.g. 16,32,64,128,256")
   parser.add_argument("--seeds", type=_sizes, help="e.g. 42,43,44 for error bars")
-  parser.add_argument("--schedule", choices=SCHEDULES,
+  parser.add_argument("--schedule", choices=common.SCHEDULES,
                       help="examples: the same pairs per run (the paper's, default); steps: the "
                            "same optimiser steps per run (those of the preset's reference batch)")
   parser.add_argument("--lr-scaling", choices=tuple(LR_SCALINGS),
@@ -189,6 +175,11 @@ def _run_arm(sweep, ds, workdir: str, batch_sizes, seeds, start: float, label: s
 
 
 def _sweep(args, sweep, timer: timing.PhaseTimer) -> None:
+  """The sweep, in order: gets the dataset; with --jobs, trains and evaluates every run
+  side by side first; trains (or reads back) and evaluates the main arm's runs, then each
+  further arm's; draws the curves, accuracy, trade-off and t-SNE plots; writes
+  sweep_report.md, then sweep_results.json (with this invocation's time breakdown),
+  and prints the verdict and where the time went."""
   start, started = time.perf_counter(), time.time()
   workdir = os.path.abspath(args.workdir)
   os.makedirs(workdir, exist_ok=True)
@@ -239,7 +230,7 @@ def _sweep(args, sweep, timer: timing.PhaseTimer) -> None:
   probe = common.training_config(sweep.train_config).evals.linear_probe
   meta = {"preset": sweep.preset, "train_config": sweep.train_config, "dataset": ds.directory,
           "source": ds.metadata.get("source", "real"),
-          "examples_per_run": examples_per_run(sweep, num_train), "steps": steps,
+          "examples_per_run": common.examples_per_run(sweep, num_train), "steps": steps,
           "schedule": sweep.schedule, "reference_batch": sweep.reference_batch,
           "lr_scaling": sweep.get("lr_scaling", "none"),
           "seeds": list(seeds), "batch_sizes": list(batch_sizes),
