@@ -45,8 +45,8 @@ def get_config(arg=None):
               ("authors", "reference_authors", "examples", (128, 256)))
   if c.preset == "main":  # The README's main job: the transfer and the paper's drop, quickly.
     c.arms = (("authors", "reference_authors", "examples", (128,)),)
-    # 500 steps at batch 128: where the validation curves of a full xlarge run pass 70 %
-    # across (docs/decisions.md, session 8); a third of the paper's 10 epochs.
+    # 500 steps at batch 128: a run cut there gave 71.2 % across on validation grasps
+    # (docs/decisions.md, session 8); a third of the paper's 10 epochs.
     c.num_examples = 64000
   # Passes over the train split per run: the authors' 100 epochs for the paper.
   # Reference: 10 epochs of the large dataset, where CTTP's curves flatten (docs/reports/scaling/report.md).
@@ -62,8 +62,8 @@ def get_config(arg=None):
   # BatchNorm statistics beside the run's own (evaluation/bn_stats.py), for the probe only.
   # Evaluators of the training config the sweep's report does not read: the in-hand
   # pose heads (300 epochs each) were 10% of the demo sweep's time (docs/performance.md).
-  # main also skips the offline insertion proxy (a probe and pose heads per run) and kNN,
-  # which were about half of each of its runs' evaluation; its tables show '-' there.
+  # main also skips the offline insertion proxy and kNN (about 32 of some 210 s of each
+  # xlarge run's evaluation in the sweep's phase table); its tables show '-' there.
   c.skip_evals = ("pose", "insertion", "knn") if c.preset == "main" else ("pose",)
   c.bn_modes = ("shared",)
   c.other_mode_evals = ("linear_probe", "paper_probe")

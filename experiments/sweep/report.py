@@ -210,11 +210,11 @@ def markdown_report(summaries: Mapping[int, Sequence[Mapping[str, float]]], meta
               f"of batch {meta['reference_batch']} over {meta['examples_per_run']:,} pairs), so "
               f"larger batches saw more pairs")
   else:
-    ends = [sizes[0]] + ([sizes[-1]] if len(sizes) > 1 else [])  # The smallest and largest.
-    taken = [f"{meta['steps'][bs]} ({meta['steps'][bs] * bs:,} pairs)" for bs in ends]
+    pairs = lambda bs: "({:,} pairs)".format(meta["steps"][bs] * bs)
     length = (f"Every run was given {meta['examples_per_run']:,} training pairs and saw whole "
-              f"batches of them: batch {ends[0]} took {taken[0].replace(' (', ' steps (', 1)}"
-              + (f", batch {ends[1]} {taken[1]}" if len(ends) > 1 else ""))
+              f"batches of them: batch {sizes[0]} took {meta['steps'][sizes[0]]} steps "
+              f"{pairs(sizes[0])}" + (f", batch {sizes[-1]} {meta['steps'][sizes[-1]]} "
+                                      f"{pairs(sizes[-1])}" if len(sizes) > 1 else ""))
   lines = [f"# CTTP batch-size sweep ({meta['preset']} preset)", "",
            *([common.provenance_markdown(meta["provenance"]), ""] if "provenance" in meta else []),
            f"Dataset: `{meta['dataset']}` ({meta['source']} data); training config "

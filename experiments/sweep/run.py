@@ -13,7 +13,8 @@ Resumable: finished runs are not retrained; an interrupted one resumes from
 its checkpoint. Without --data-dir the preset's simulated dataset is built
 into WORKDIR/data first. The main preset took 33 min 9 s on a quiet 2-core AMD EPYC
 (2026-12-23, peak 3.5 GB; docs/reports/main/report.md, whose batch-128 figures an earlier
-run of the same training code gave to the digit), the demo preset 15 min 18 s
+run in a fresh workdir, at commit 8f87cdb with uncommitted changes, gave to the digit), the
+demo preset 15 min 18 s
 (2026-12-18, peak 2.6 GB; a second fresh clone reproduced every figure of
 docs/reports/sweep_demo/report.md: docs/results.md). --jobs N trains N runs side by
 side (measured no faster on 2 cores: docs/performance.md). The presets
