@@ -294,7 +294,7 @@ def is_trained(run_dir: str, config, num_train: int) -> bool:
   return bool(steps) and max(steps) >= config_checks.total_steps(config, num_train)
 
 
-def run_variant(study, variant, seeds: Sequence[int], ds, workdir: str,
+def run_variant(prog: str, study, variant, seeds: Sequence[int], ds, workdir: str,
                 sweep_dir: str | None = None, report_only: bool = False, heldout: str = "test"
                 ) -> tuple[list[dict[str, float]], list[str], list[int]]:
   """Trains (or reuses) every seed's run of one variant (as one program with
@@ -303,11 +303,12 @@ def run_variant(study, variant, seeds: Sequence[int], ds, workdir: str,
   study.other_mode_evals; figures prefixed by the mode): (their flat figures with
   their compute, their dirs, their seeds). A variant without fields reuses the sweep's
   run in `sweep_dir` where it is this run (reusable_sweep_run). With `report_only`
-  nothing is trained and a seed whose run has not reached its end is left out."""
+  nothing is trained and a seed whose run has not reached its end is left out. `prog`
+  (the console command) prefixes its errors."""
   num_train = ds.num_examples("train")
   configs = [variant_config(study, variant, seed, ds.directory, num_train) for seed in seeds]
   if configs[0].train.global_batch_size > num_train:
-    raise SystemExit(f"cttp-ablation: error: batch {configs[0].train.global_batch_size} exceeds "
+    raise SystemExit(f"{prog}: error: batch {configs[0].train.global_batch_size} exceeds "
                      f"the {num_train} train pairs")
   run_dirs = [(reusable_sweep_run(sweep_dir, config, seed) if not variant[3] else None)
               or os.path.join(workdir, "runs", f"{variant[0]}_seed{seed}")

@@ -171,3 +171,13 @@ def test_transfer_diagnostics_on_a_tiny_run(tiny_trained_run, tmp_path):
   assert ends[0]["unseen_grasps/across"] == pytest.approx(found["shared"]["unseen_grasps/across"])
   assert len(found["layers"]) == n and set(found["tools_train_share"]["own"]) == {"0.25", "0.5", "1"}
   assert "## `" in open(tmp_path / "td" / "transfer_report.md").read()
+
+
+def test_a_batch_over_the_train_pairs_is_named_by_the_studys_command(tiny_dataset_dir, tmp_path):
+  """common.run_variant serves several studies: its error names the one that called it."""
+  study = common.load_preset("identity", "tiny", "cttp-identity")
+  ds = common.ensure_dataset(tiny_dataset_dir, str(tmp_path), study.dataset)
+  too_big = ds.num_examples("train") + 1
+  with pytest.raises(SystemExit, match=rf"^cttp-identity: error: batch {too_big} exceeds"):
+    common.run_variant("cttp-identity", study, ("huge", too_big, "steps", ()), [42], ds,
+                       str(tmp_path))

@@ -139,8 +139,8 @@ def combined_variant(study, confirmed: Sequence[str]):
 def _train(study, variant, seeds, ds, workdir, summaries, run_dirs, heldout: str = "val"):
   """Trains and evaluates `variant` at `seeds` into workdir/runs on `heldout` data; sets
   its figures in `summaries` and its run dirs in `run_dirs` (one stage's), under its name."""
-  found, dirs, _ = common.run_variant(study, variant, seeds, ds, workdir, None,
-                                      heldout=heldout)
+  found, dirs, _ = common.run_variant("cttp-identity", study, variant, seeds, ds, workdir,
+                                      None, heldout=heldout)
   num_train = ds.num_examples("train")
   for summary, seed, run_dir in zip(found, seeds, dirs):
     config = common.variant_config(study, variant, seed, ds.directory, num_train)

@@ -83,7 +83,7 @@ def main(argv=None) -> None:
   for name in dict.fromkeys(n for _, _, names in questions for n in names):
     seeds = seeds_of(ablation, name)
     summaries[name], run_dirs[name], done = common.run_variant(
-        ablation, by_name[name], seeds, ds, workdir, args.reuse_sweep, args.report_only)
+        "cttp-ablation", ablation, by_name[name], seeds, ds, workdir, args.reuse_sweep, args.report_only)
     not_run += [f"{name} seed {seed}" for seed in seeds if seed not in done]
     for seed, summary in zip(done, summaries[name]):
       print(f"[ablation] {name} seed {seed}: across (unseen grasps) "
