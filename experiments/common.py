@@ -117,6 +117,16 @@ def ensure_dataset(data_dir: str | None, workdir: str, dataset_config: str,
   return dataset_lib.open_dataset(str(builder.data_path))  # The build wrote cttp_stats.json.
 
 
+def open_study(workdir: str, data_dir: str | None, dataset_config: str
+               ) -> tuple[float, float, str, dataset_lib.PairedDataset]:
+  """A study's start: (its timer, its wall-clock start, `workdir` made absolute and
+  created, its dataset by `ensure_dataset`)."""
+  start, started = time.perf_counter(), time.time()
+  workdir = os.path.abspath(workdir)
+  os.makedirs(workdir, exist_ok=True)
+  return start, started, workdir, ensure_dataset(data_dir, workdir, dataset_config)
+
+
 def train_run(config: ml_collections.ConfigDict, run_dir: str, reuse_stale: bool = False,
               trainer=None) -> None:
   """Trains (or resumes, or skips a finished) run; the checkpoints tell which. A stale

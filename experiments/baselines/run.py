@@ -150,10 +150,7 @@ def main(argv=None) -> None:
   preset = common.load_preset("baselines", args.preset, "cttp-baselines")
   preset.reuse_stale = args.reuse_stale
 
-  start, started = time.perf_counter(), time.time()
-  workdir = os.path.abspath(args.workdir)
-  os.makedirs(workdir, exist_ok=True)
-  ds = common.ensure_dataset(args.data_dir, workdir, preset.dataset)
+  start, started, workdir, ds = common.open_study(args.workdir, args.data_dir, preset.dataset)
   seeds = preset.seeds[:1] if args.cttp_run else preset.seeds
   per_seed, panels = {}, []
   for seed in seeds:

@@ -205,10 +205,7 @@ def main(argv=None) -> None:
   reached = lambda stage: STAGES.index(args.stage) >= STAGES.index(stage)
   variants = [v for v in study.variants
               if v[0] == study.baseline or not args.only or v[0] in args.only.split(",")]
-  start, started = time.perf_counter(), time.time()
-  workdir = os.path.abspath(args.workdir)
-  os.makedirs(workdir, exist_ok=True)
-  ds = common.ensure_dataset(args.data_dir, workdir, study.dataset)
+  start, started, workdir, ds = common.open_study(args.workdir, args.data_dir, study.dataset)
   stages = {s: {} for s in STAGES}  # stage -> {variant: [figures per seed]}
   run_dirs = {s: {} for s in STAGES}  # stage -> {variant: [run dir per seed]}
   for variant in variants:  # The screen.

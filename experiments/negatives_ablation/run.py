@@ -68,10 +68,7 @@ def main(argv=None) -> None:
                if not args.only or q[0] in args.only.split(",")]
   if not questions:
     parser.error(f"--only {args.only!r} names none of {[q[0] for q in ablation.questions]}")
-  start, started = time.perf_counter(), time.time()
-  workdir = os.path.abspath(args.workdir)
-  os.makedirs(workdir, exist_ok=True)
-  ds = common.ensure_dataset(args.data_dir, workdir, ablation.dataset)
+  start, started, workdir, ds = common.open_study(args.workdir, args.data_dir, ablation.dataset)
   by_name = {v[0]: v for v in ablation.variants}
   if args.variants:
     unknown = set(args.variants.split(",")) - set(by_name)

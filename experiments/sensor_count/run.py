@@ -94,10 +94,7 @@ def main(argv=None) -> None:
   models = [m for m in study.models if not args.only or m[0] in args.only.split(",")]
   if not models:
     parser.error(f"--only {args.only!r} names none of {[m[0] for m in study.models]}")
-  start, started = time.perf_counter(), time.time()
-  workdir = os.path.abspath(args.workdir)
-  os.makedirs(workdir, exist_ok=True)
-  ds = common.ensure_dataset(args.data_dir, workdir, study.dataset)
+  start, started, workdir, ds = common.open_study(args.workdir, args.data_dir, study.dataset)
   needed = {s for _, sensors, _ in models for s in sensors}
   if not needed <= set(ds.sensor_names):
     raise SystemExit(f"cttp-sensors: error: {ds.directory} holds the sensors {ds.sensor_names}; "
