@@ -37,16 +37,36 @@ class SensorError(ValueError):
 
 @dataclasses.dataclass(frozen=True)
 class SensorSpec:
-  """One sensor: its name (the dataset's feature key), title, kind and mounting."""
+  """One sensor: its name (the dataset's feature key), title, kind and mounting, and
+  every other fact the library needs about it (tests/test_sensor_names.py keeps
+  sensor names out of other modules, so a new sensor is one entry here)."""
   name: str
   title: str
   kind: str
   rotate_k: int  # Quarter turns (np.rot90, axes (0, 1)) into the Bubble's image frame.
   description: str
+  short_title: str = ""
+  """What prose calls the sensor once introduced ('Bubble' for the Soft Bubble);
+  empty: its title."""
+  record_fields: tuple[str, ...] = ()
+  """The fields of a Touch2Touch `.pt` record (data_prep/touch2touch_layout.py) that
+  `cttp-embed` reads: the frame, then its reference for an RGB sensor. Empty: the
+  lab recorded no such files of it, so its frames come as .png or .npy."""
+  plot_style: tuple[str, str] | None = None
+  """(colour, marker) of its points in the t-SNE plots (cttp_jax/evaluation/tsne.py);
+  None: the next of tsne.OTHER_STYLES."""
+  max_imprint_m: float | None = None
+  """A depth sensor's deepest plausible imprint (m): a deeper one given to
+  `cttp-embed` is a unit mistake (millimetres) and refused. None: unchecked."""
 
   def __post_init__(self):
     if self.kind not in KINDS:
       raise SensorError(f"sensor {self.name!r}: kind {self.kind!r} is not one of {KINDS}")
+    if self.record_fields and len(self.record_fields) != (1 if self.kind == "depth" else 2):
+      raise SensorError(f"sensor {self.name!r}: record_fields {self.record_fields} must be the "
+                        "frame alone (depth) or the frame and its reference (RGB)")
+    if not self.short_title:
+      object.__setattr__(self, "short_title", self.title)  # Frozen: set once, here.
 
   @property
   def reference_key(self) -> str:
@@ -61,14 +81,20 @@ class SensorSpec:
 REGISTRY = {
     "bubble": SensorSpec(
         "bubble", "Soft Bubble", "depth", 0,
-        "Soft Bubble imprint: reference minus contact depth (m)."),
+        "Soft Bubble imprint: reference minus contact depth (m).",
+        short_title="Bubble", record_fields=("bubble_imprint",),
+        plot_style=("#FFCB05", "o"),  # Michigan maize, as the paper's Fig. 5.
+        max_imprint_m=0.1),  # The membrane is a few cm deep.
     "gelslim": SensorSpec(
         "gelslim", "GelSlim", "rgb_difference", 2,
-        "GelSlim RGB frame, recorded turned 180 degrees relative to the Bubble."),
+        "GelSlim RGB frame, recorded turned 180 degrees relative to the Bubble.",
+        record_fields=("gelslim", "gelslim_ref"),
+        plot_style=("#00274C", "o")),  # Michigan blue, as the paper's Fig. 5.
     "digit": SensorSpec(
         "digit", "DIGIT", "rgb_difference", 1,
         "DIGIT-like RGB frame (simulated only), mounted in portrait: one counter-clockwise "
-        "quarter turn brings it into the Bubble's frame."),
+        "quarter turn brings it into the Bubble's frame.",
+        plot_style=("#D86018", "^")),
 }
 # Touch2Touch's two sensors, in the order of every table and plot; also what a dataset
 # built before sensors were listed in its metadata holds.
@@ -97,6 +123,13 @@ def directions(sensors: Sequence[str]) -> dict[str, list[tuple[str, str]]]:
                       f"({', '.join(labels)}) would not tell them apart")
   return {"within": [(s, s) for s in sensors],
           "across": [(s, d) for s in sensors for d in sensors if d != s]}
+
+
+def direction_labels(sensors: Sequence[str]) -> dict[str, list[str]]:
+  """`directions(sensors)` by their labels: {'within': ['B->B', 'G->G'], 'across':
+  ['B->G', 'G->B']} for Touch2Touch, the order of the paper's tables."""
+  return {kind: [direction(*pair) for pair in pairs]
+          for kind, pairs in directions(sensors).items()}
 
 
 def get(name: str) -> SensorSpec:
