@@ -17,6 +17,7 @@ import numpy as np
 
 from cttp_jax.data import dataset, preprocess, stats
 from cttp_jax.evaluation import probes
+from data_prep import sensors as sensors_lib
 
 IMAGE_SIZE = 32
 
@@ -43,7 +44,8 @@ def pixels(ds, split: str, norm, swap_reference: bool) -> tuple[np.ndarray, np.n
     if swap_reference:
       tools = sorted(t for f, t in refs if f == finger)
       reference = refs[(finger, tools[(tools.index(tool) + 1) % len(tools)])]
-    x.append(preprocess.preprocess_gelslim(e["gelslim"], reference, IMAGE_SIZE, norm).reshape(-1))
+    x.append(preprocess.preprocess_sensor(sensors_lib.get("gelslim"), e["gelslim"], reference,
+                                          IMAGE_SIZE, norm).reshape(-1))
     y.append(tool)
   return np.stack(x), np.array(y)
 

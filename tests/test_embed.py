@@ -137,7 +137,7 @@ def test_cttp_embed_png_npy_and_skip_bad(reference, tiny_trained_run, tmp_path, 
 def test_bad_frames_name_the_argument_and_the_expected_shape(reference):
   encoder, ds, _, rows = reference
   frame, ref = rows[0]["gelslim"], rows[0]["gelslim_ref"]
-  h, w = ds.gelslim_shape
+  h, w = ds.sensor("gelslim").shape
   with pytest.raises(frames_lib.FrameError, match=r"reference: GelSlim frames need"):
     encoder.embed("gelslim", frame)
   with pytest.raises(frames_lib.FrameError, match=rf"frames: shape \(3, {h}, {w}\).*channels first"):

@@ -13,6 +13,7 @@ from cttp_jax.data import dataset as dataset_lib
 from cttp_jax.data import pipeline
 from cttp_jax.data import preprocess
 from cttp_jax.data import stats as stats_lib
+from data_prep import sensors as sensors_lib
 from data_prep.simulator import bubble as bubble_lib
 from data_prep.simulator import contact as contact_lib
 from data_prep.simulator import gelslim as gelslim_lib
@@ -100,8 +101,10 @@ def test_gelslim_is_rotated_into_the_bubble_frame():
                            np.random.default_rng(1), full.gelslim)
   identity = preprocess.Normalisation.of(bubble=(0.0, 1.0), gelslim=((0.0,) * 3, (1.0,) * 3))
   size = 64
-  b = preprocess.preprocess_bubble(imprint, size, identity)[..., 0]
-  g = np.abs(preprocess.preprocess_gelslim(frame, ref, size, identity)).sum(-1)
+  b = preprocess.preprocess_sensor(sensors_lib.get("bubble"), imprint, None, size,
+                                    identity)[..., 0]
+  g = np.abs(preprocess.preprocess_sensor(sensors_lib.get("gelslim"), frame, ref, size,
+                                        identity)).sum(-1)
   cols = np.arange(size) - (size - 1) / 2
   b_col = (b * (b > 0.6 * b.max())).sum(0) @ cols / (b * (b > 0.6 * b.max())).sum()
   g_col = (g * (g > 0.15)).sum(0) @ cols / (g * (g > 0.15)).sum()

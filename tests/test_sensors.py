@@ -122,12 +122,13 @@ def test_legacy_sensors_preprocess_as_before():
   # Written out: (frame - ref) / 255, rotated 180 degrees, then per-channel z-scores.
   want = ((frame.astype(np.float32) - ref) / 255)[::-1, ::-1]
   want = (want - np.array([0.1, 0.2, 0.3])) / np.array([1, 2, 4])
-  got = preprocess.preprocess_gelslim(frame, ref, 12, norm)  # 12 < 16: resized, so compare
-  assert got.shape == (12, 12, 3)                           # the unresized path below.
-  square = preprocess.preprocess_gelslim(frame[:, :12], ref[:, :12], 12, norm)
+  gelslim, bubble = sensors_lib.get("gelslim"), sensors_lib.get("bubble")
+  got = preprocess.preprocess_sensor(gelslim, frame, ref, 12, norm)  # 12 < 16: resized, so
+  assert got.shape == (12, 12, 3)                       # compare the unresized path below.
+  square = preprocess.preprocess_sensor(gelslim, frame[:, :12], ref[:, :12], 12, norm)
   np.testing.assert_allclose(square, want[:, 4:], rtol=1e-5, atol=1e-6)
   imprint = rng.normal(size=(10, 10)).astype(np.float32)
-  np.testing.assert_allclose(preprocess.preprocess_bubble(imprint, 10, norm),
+  np.testing.assert_allclose(preprocess.preprocess_sensor(bubble, imprint, None, 10, norm),
                              np.repeat(((imprint - 0.5) / 2.0)[..., None], 3, -1), rtol=1e-6)
 
 

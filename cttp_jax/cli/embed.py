@@ -48,7 +48,8 @@ def embed_files(encoder, paths, sensor: str, reference, batch_size: int, skip_ba
   from cttp_jax.data import frames as frames_lib  # pylint: disable=g-import-not-at-top
   out = {"h": [], "z": [], "names": [], "skipped": [], "other_sensor": 0}
   pending, pending_names = [], []
-  trained = encoder.preprocessing.get("sensors", ("bubble", "gelslim"))
+  # A record without a sensor list (version 1) is of the two Touch2Touch sensors.
+  trained = encoder.preprocessing.get("sensors", sensors_lib.TOUCH2TOUCH)
   if sensor not in trained:  # The run's fault, not a file's: said once, before any file.
     raise ValueError(f"--sensor {sensor}: the run was trained on {', '.join(trained)}; "
                      "embed one of those, or use a run trained with this sensor")
@@ -98,6 +99,14 @@ def write_npz(path: str, result: dict, sensor: str, identity: dict) -> None:
   io_util.write_atomic(path, write)
 
 
+def _reference_help() -> str:
+  """--reference's help, naming the registry's sensors of each kind."""
+  of_kind = lambda kind: " / ".join(s.short_title for s in sensors_lib.REGISTRY.values()
+                                    if s.kind == kind)
+  return (f"reference frame for PNG/.npy input: the unpressed {of_kind('rgb_difference')} "
+          f"frame, or the {of_kind('depth')}'s reference depth (then --input is depth)")
+
+
 def main(argv=None) -> dict:
   """Embeds the frames; returns embed_files' result."""
   parser = common.ArgumentParser(PROG, __doc__)
@@ -106,8 +115,7 @@ def main(argv=None) -> dict:
                       help="one of the run's sensors (data_prep/sensors.py)")
   parser.add_argument("--input", required=True, help="a frame file or a folder of them")
   parser.add_argument("--out", required=True, help="the .npz to write")
-  parser.add_argument("--reference", help="reference frame for PNG/.npy input: the unpressed "
-                      "GelSlim frame, or the Bubble's reference depth (then --input is depth)")
+  parser.add_argument("--reference", help=_reference_help())
   parser.add_argument("--step", type=int, help="checkpoint step of a run (default: the latest)")
   parser.add_argument("--batch-size", type=int, default=64)
   parser.add_argument("--skip-bad", action="store_true",

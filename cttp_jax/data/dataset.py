@@ -126,14 +126,6 @@ class PairedDataset:
     raise DatasetError(f"{self.directory}: dataset has no sensor {name!r}; it has "
                        f"{', '.join(self.sensor_names)}")
 
-  @property
-  def bubble_shape(self) -> tuple[int, int]:
-    return self.sensor("bubble").shape
-
-  @property
-  def gelslim_shape(self) -> tuple[int, int]:
-    return self.sensor("gelslim").shape
-
   def num_examples(self, split: str) -> int:
     self._check_split(split)
     return self.info.splits[split].num_examples

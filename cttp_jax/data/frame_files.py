@@ -1,10 +1,10 @@
 """Reading raw sensor frames from files for `cttp-embed`.
 
-  * `.pt`: a Touch2Touch record (data_prep/touch2touch_layout.py): a GelSlim
-    file holds `gelslim` and `gelslim_ref` [2, 3, H, W], a Bubble file
-    `bubble_imprint` [2, 1, H, W]; each gives one row per finger
-    (`<file>#right`, `<file>#left`). A file of the other sensor is passed over,
-    so a whole raw tree can be the input.
+  * `.pt`: a Touch2Touch record (data_prep/touch2touch_layout.py) holding the
+    sensor's `SensorSpec.record_fields`: a GelSlim file `gelslim` and
+    `gelslim_ref` [2, 3, H, W], a Bubble file `bubble_imprint` [2, 1, H, W];
+    each gives one row per finger (`<file>#right`, `<file>#left`). A file of
+    another sensor is passed over, so a whole raw tree can be the input.
   * `.png`: one RGB frame (8-bit; the GelSlim's or the DIGIT's); the
     reference comes from --reference.
   * `.npy`: one frame or a stack [N, ...] (`<file>#<i>`): RGB frames with
@@ -24,7 +24,6 @@ from data_prep import sensors as sensors_lib
 from data_prep import touch2touch_layout as layout
 
 SUFFIXES = (".pt", ".png", ".npy")
-_PT_FIELDS = {"gelslim": ("gelslim", "gelslim_ref"), "bubble": ("bubble_imprint",)}
 
 
 class FrameFileError(ValueError):
@@ -32,7 +31,7 @@ class FrameFileError(ValueError):
 
 
 class OtherSensor(Exception):
-  """A .pt record of the other sensor (not an error: the input may be a whole tree)."""
+  """A .pt record of another sensor (not an error: the input may be a whole tree)."""
 
 
 @dataclasses.dataclass(frozen=True)
@@ -81,35 +80,44 @@ def read_array(path: str) -> np.ndarray:
     raise FrameFileError(f"{path}: not a readable .npy array ({e})") from e
 
 
+def _recorded() -> list[sensors_lib.SensorSpec]:
+  """The sensors Touch2Touch .pt records hold, in registry order."""
+  return [spec for spec in sensors_lib.REGISTRY.values() if spec.record_fields]
+
+
 def _read_pt(path: str, sensor: str) -> Frames:
-  if sensor not in _PT_FIELDS:
-    raise FrameFileError(f"{path}: Touch2Touch .pt records hold the Bubble and the GelSlim, "
+  spec = sensors_lib.get(sensor)
+  fields = spec.record_fields
+  if not fields:
+    held = " and ".join(f"the {s.short_title}" for s in _recorded())
+    raise FrameFileError(f"{path}: Touch2Touch .pt records hold {held}, "
                          f"not the {sensor}; give its frames as .png or .npy")
   record = layout.load_record(path)  # PairError (a RecordError) names the file.
-  fields = _PT_FIELDS[sensor]
   if not isinstance(record, dict) or not all(k in record for k in fields):
-    other = _PT_FIELDS["bubble" if sensor == "gelslim" else "gelslim"]
-    if isinstance(record, dict) and all(k in record for k in other):
+    if isinstance(record, dict) and any(all(k in record for k in s.record_fields)
+                                        for s in _recorded() if s.name != sensor):
       raise OtherSensor(path)
     raise FrameFileError(f"{path}: a {sensor} record needs field(s) {', '.join(fields)}")
   first = records._as_numpy(record[fields[0]])  # pylint: disable=protected-access
   shape = (len(records.FINGER_NAMES),) + tuple(first.shape[1:])
   checked = records.validate_record(record, {k: shape for k in fields}, path)
   names = [f"{path}#{finger}" for finger in records.FINGER_NAMES]
-  if sensor == "gelslim":
-    return Frames(names, np.moveaxis(checked["gelslim"], 1, -1),
-                  np.moveaxis(checked["gelslim_ref"], 1, -1))
-  return Frames(names, checked["bubble_imprint"][:, 0], None)
+  if spec.kind == "rgb_difference":  # [2, 3, H, W] frame and reference, channels last.
+    frame, reference = (np.moveaxis(checked[k], 1, -1) for k in fields)
+    return Frames(names, frame, reference)
+  return Frames(names, checked[fields[0]][:, 0], None)  # [2, 1, H, W]: the imprint.
 
 
 def read(path: str, sensor: str, reference: np.ndarray | None) -> Frames:
-  """The frames of one file. Raises OtherSensor for the other sensor's .pt,
+  """The frames of one file. Raises OtherSensor for another sensor's .pt,
   FrameFileError / records.RecordError for an unusable file."""
   if path.endswith(".pt"):
     return _read_pt(path, sensor)
   rgb = sensors_lib.get(sensor).kind == "rgb_difference"
   if not rgb and path.endswith(".png"):
-    raise FrameFileError(f"{path}: PNG holds RGB frames (GelSlim, DIGIT); give {sensor} "
+    rgb_titles = ", ".join(s.title for s in sensors_lib.REGISTRY.values()
+                           if s.kind == "rgb_difference")
+    raise FrameFileError(f"{path}: PNG holds RGB frames ({rgb_titles}); give {sensor} "
                          "imprints (metres) as .npy or .pt")
   array = read_array(path)
   single = array.ndim == (3 if rgb else 2)
@@ -119,7 +127,7 @@ def read(path: str, sensor: str, reference: np.ndarray | None) -> Frames:
 
 def iter_frames(paths: list[str], sensor: str, reference: np.ndarray | None
                 ) -> Iterator[tuple[str, Frames | None, Exception | None]]:
-  """(path, frames or None, error or None) for each file; the other sensor's
+  """(path, frames or None, error or None) for each file; another sensor's
   .pt files give (path, None, None)."""
   for path in paths:
     try:

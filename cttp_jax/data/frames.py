@@ -22,9 +22,6 @@ import numpy as np
 from cttp_jax.data import preprocess as preprocess_lib
 
 
-MAX_IMPRINT_M = 0.1  # A Soft Bubble membrane is a few cm deep; more is a unit mistake.
-
-
 class FrameError(ValueError):
   """Frames of the wrong shape, dtype or range; the message names the argument."""
 
@@ -98,7 +95,7 @@ def prepare(sensor: str, frames: Any, reference: Any, description: Mapping[str, 
     _check_pairing(frames, reference)
     frames = reference.astype(np.float32) - frames.astype(np.float32)  # The imprint.
   deepest = float(np.abs(frames).max())
-  if deepest > MAX_IMPRINT_M:
+  if spec.max_imprint_m is not None and deepest > spec.max_imprint_m:
     raise FrameError(f"frames: an imprint of {deepest:g} m; expected metres (a touch presses a "
                      "few mm, e.g. 0.005). Millimetres? Divide by 1000")
   return np.stack([preprocess_lib.preprocess_sensor(spec, f, None, size, norm) for f in frames])

@@ -142,15 +142,6 @@ def preprocess_sensor(spec: sensors_lib.SensorSpec, frame: np.ndarray,
   return preprocess_rgb_difference(frame, reference, size, norm[spec.name], spec.rotate_k)
 
 
-def preprocess_bubble(imprint: np.ndarray, size: int, norm: Normalisation) -> np.ndarray:
-  return preprocess_sensor(sensors_lib.get("bubble"), imprint, None, size, norm)
-
-
-def preprocess_gelslim(frame: np.ndarray, reference: np.ndarray, size: int,
-                       norm: Normalisation) -> np.ndarray:
-  return preprocess_sensor(sensors_lib.get("gelslim"), frame, reference, size, norm)
-
-
 @dataclasses.dataclass(frozen=True)
 class Preprocess(grain.transforms.Map):
   """Decoded TFDS example -> model inputs (one per sensor of `sensors`) and labels."""

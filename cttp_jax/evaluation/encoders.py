@@ -15,7 +15,7 @@ from __future__ import annotations
 
 import dataclasses
 import functools
-from typing import Any, Callable, Mapping
+from typing import Any, Callable, Mapping, Sequence
 
 import jax
 import jax.numpy as jnp
@@ -29,6 +29,7 @@ from cttp_jax.models import resnet
 from cttp_jax.models import t3 as t3_lib
 from cttp_jax.rundir import config_io
 from cttp_jax.training import state as state_lib
+from data_prep import sensors as sensors_lib
 
 # How normalised sensor tensors become ImageNet-model inputs (see imagenet_input).
 INPUT_MAPS = ("standardised", "clip")
@@ -147,23 +148,27 @@ def _hashable(value):
 
 
 def imagenet_from_variables(model: resnet.ResNet, params, batch_stats, meta: Mapping[str, Any],
-                            image_size: int, input_map: str = "standardised") -> JaxEncoder:
-  """The ImageNet baseline from in-memory weights and conversion metadata."""
+                            image_size: int, input_map: str = "standardised",
+                            sensors: Sequence[str] = sensors_lib.TOUCH2TOUCH) -> JaxEncoder:
+  """The ImageNet baseline from in-memory weights and conversion metadata; one set
+  of BatchNorm statistics, ImageNet's, for each of `sensors`."""
   if input_map not in INPUT_MAPS:
     raise ValueError(f"Unknown input_map {input_map!r}; expected one of {INPUT_MAPS}.")
   norm = tuple(sorted((k, _hashable(v)) for k, v in meta["input_normalisation"].items()))
   forward = ImageNetForward(model, norm, input_map)
   return _batch_norm_encoder("imagenet_pt", image_size, forward, params,
-                             {"bubble": batch_stats, "gelslim": batch_stats},
+                             {s: batch_stats for s in sensors},
                              {"converted": dict(meta), "input_map": input_map})
 
 
-def imagenet(converted_dir: str, image_size: int, input_map: str = "standardised") -> JaxEncoder:
-  """A converted ImageNet ResNet-50 (cttp-convert-weights); h = z = its 2048-d
-  pooled feature. Inputs are mapped by `imagenet_input`."""
+def imagenet(converted_dir: str, image_size: int, input_map: str = "standardised",
+             sensors: Sequence[str] = sensors_lib.TOUCH2TOUCH) -> JaxEncoder:
+  """A converted ImageNet ResNet-50 (cttp-convert-weights) for `sensors`; h = z = its
+  2048-d pooled feature. Inputs are mapped by `imagenet_input`."""
   params, batch_stats, meta = convert.load_converted(converted_dir)
   model = resnet.make_resnet("resnet50", **convert.MODEL_KWARGS[meta["source"]])
-  return imagenet_from_variables(model, params, batch_stats, meta, image_size, input_map)
+  return imagenet_from_variables(model, params, batch_stats, meta, image_size, input_map,
+                                 sensors)
 
 
 def t3(backbone_params, model_cfg: dict, mode: str, ident: dict) -> JaxEncoder:

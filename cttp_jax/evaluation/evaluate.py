@@ -30,6 +30,7 @@ from cttp_jax.evaluation import tables
 from cttp_jax.evaluation.evaluators import base
 from cttp_jax.rundir import io_util
 from cttp_jax.rundir import provenance
+from data_prep import sensors as sensors_lib
 
 
 def evaluate_encoder(encoder: features_lib.Encoder, ds: dataset_lib.PairedDataset, out_dir: str,
@@ -143,7 +144,8 @@ def summary_line(results: Mapping[str, Any]) -> str:
         f"{100 * c['unseen_tools']['across']:.1f}%")
   if "alignment" in results:
     r = results["alignment"]["unseen_grasps"]["z"]["retrieval"]
-    parts.append(f"retrieval z B->G R@1 {100 * r['B->G']['R@1']:.1f}% (gallery "
+    across = sensors_lib.direction(*sensors_lib.TOUCH2TOUCH)  # The paper's first direction.
+    parts.append(f"retrieval z {across} R@1 {100 * r[across]['R@1']:.1f}% (gallery "
                  f"{r['gallery_size']}, chance {100 / r['gallery_size']:.1f}%)")
   elif isinstance((results.get("retrieval") or {}).get("z"), Mapping):
     r = results["retrieval"]["z"]

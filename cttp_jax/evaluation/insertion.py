@@ -16,11 +16,16 @@ from typing import Any, Mapping
 import numpy as np
 
 from cttp_jax.evaluation import probes
+from data_prep import sensors as sensors_lib
 
-NOTE = ('offline proxy for the robot insertion trials: heads trained on Bubble features of '
-        'unseen_tools_val, run on GelSlim features of unseen_tools_test; a trial succeeds when '
-        'the tool class is right and the pose error is within the tolerances. Not a robot '
-        'success rate.')
+
+def note(sensors: tuple[str, str] = sensors_lib.TOUCH2TOUCH) -> str:
+  """The result's label: what the proxy is, for heads trained on sensors[0], run on sensors[1]."""
+  trained, run_on = (sensors_lib.get(s).short_title for s in sensors)
+  return (f'offline proxy for the robot insertion trials: heads trained on {trained} features '
+          f'of unseen_tools_val, run on {run_on} features of unseen_tools_test; a trial succeeds '
+          'when the tool class is right and the pose error is within the tolerances. Not a '
+          'robot success rate.')
 
 
 def insertion_success(pred_class, true_class, pose_err, *, theta_tol_deg: float = 5.0,
@@ -49,38 +54,39 @@ def stratified_trials(tool, num_trials: int = 30, seed: int = 0) -> np.ndarray:
   return np.sort(np.asarray(chosen, np.int64))
 
 
-def insertion_proxy(train_bubble: Mapping, test_gelslim: Mapping, key: str = 'h', *,
+def insertion_proxy(train: Mapping, test: Mapping, key: str = 'h', *,
                     num_trials: int = 30, theta_tol_deg: float = 5.0, yz_tol_mm: float = 2.0,
                     seed: int = 0, probe_kw: Mapping | None = None,
-                    pose_kw: Mapping | None = None) -> dict[str, Any]:
-  """Class head + per-finger pose heads fitted on Bubble (train_bubble, normally
-  unseen_tools_val), scored on GelSlim (test_gelslim, unseen_tools_test).
+                    pose_kw: Mapping | None = None,
+                    sensors: tuple[str, str] = sensors_lib.TOUCH2TOUCH) -> dict[str, Any]:
+  """Class head + per-finger pose heads fitted on one sensor's features (`train`, normally
+  the Bubble's of unseen_tools_val), scored on another's (`test`, normally the GelSlim's
+  of unseen_tools_test); `sensors` names the two in the result's note.
 
   Returns successes out of `num_trials` stratified trials (the paper's 30), the
   same on every test example, and the class / pose parts separately.
   """
   probe_kw = {'seed': seed, **(probe_kw or {})}
   pose_kw = {'seed': seed, **(pose_kw or {})}
-  train_idx, test_idx, classes = probes.remap_labels(train_bubble['tool'], test_gelslim['tool'])
-  params, predict = probes.fit_linear_probe(train_bubble[key], train_idx, len(classes), **probe_kw)
-  pred_class = np.asarray(predict(params, test_gelslim[key])).argmax(-1)
-  heads = probes.fit_pose_per_finger(train_bubble, key, **pose_kw)
-  pose_err = probes.predict_pose_per_finger(heads, test_gelslim, key) - np.asarray(
-      test_gelslim['pose'])
+  train_idx, test_idx, classes = probes.remap_labels(train['tool'], test['tool'])
+  params, predict = probes.fit_linear_probe(train[key], train_idx, len(classes), **probe_kw)
+  pred_class = np.asarray(predict(params, test[key])).argmax(-1)
+  heads = probes.fit_pose_per_finger(train, key, **pose_kw)
+  pose_err = probes.predict_pose_per_finger(heads, test, key) - np.asarray(test['pose'])
 
   success = insertion_success(pred_class, test_idx, pose_err, theta_tol_deg=theta_tol_deg,
                               yz_tol_mm=yz_tol_mm)
   class_ok = pred_class == test_idx
   pose_ok = insertion_success(test_idx, test_idx, pose_err, theta_tol_deg=theta_tol_deg,
                               yz_tol_mm=yz_tol_mm)
-  trials = stratified_trials(test_gelslim['tool'], num_trials, seed)
+  trials = stratified_trials(test['tool'], num_trials, seed)
   return {
-      'note': NOTE,
+      'note': note(sensors),
       'successes': int(success[trials].sum()),
       'num_trials': int(len(trials)),
       'class_correct_trials': int(class_ok[trials].sum()),
       'trial_indices': trials.tolist(),
-      'trial_tools': np.asarray(test_gelslim['tool'])[trials].tolist(),
+      'trial_tools': np.asarray(test['tool'])[trials].tolist(),
       'success_rate_trials': float(success[trials].mean()),
       'success_rate_all': float(success.mean()),
       'class_accuracy_all': float(class_ok.mean()),

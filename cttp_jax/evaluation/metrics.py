@@ -45,23 +45,23 @@ def subsample_indices(n: int, size: int | None, seed: int = 0) -> np.ndarray:
   return np.sort(np.random.default_rng(seed).choice(n, size, replace=False))
 
 
-def check_paired(bubble: Mapping[str, Any], gelslim: Mapping[str, Any], key: str = 'h',
-                 sensors: tuple[str, str] = ('bubble', 'gelslim')) -> int:
-  """Raises unless the two sensors' feature dicts are row-aligned; returns N.
+def check_paired(a: Mapping[str, Any], b: Mapping[str, Any], key: str = 'h',
+                 sensors: tuple[str, str] = sensors_lib.TOUCH2TOUCH) -> int:
+  """Raises unless two sensors' feature dicts are row-aligned; returns N.
 
   `sensors` names the two dicts in the errors (any pair of sensors)."""
-  for name, feats in zip(sensors, (bubble, gelslim)):
+  for name, feats in zip(sensors, (a, b)):
     if key not in feats:
       raise KeyError(f'{name} features have no {key!r} (keys: {sorted(feats)})')
-  n_b, n_g = len(bubble[key]), len(gelslim[key])
+  n_a, n_b = len(a[key]), len(b[key])
   first, second = (sensors_lib.title(s) for s in sensors)
-  if n_b != n_g:
-    raise ValueError(f'{first} and {second} features are not paired: {n_b} vs {n_g} rows.')
+  if n_a != n_b:
+    raise ValueError(f'{first} and {second} features are not paired: {n_a} vs {n_b} rows.')
   for label in ('tool', 'finger', 'grasp_id'):
-    if label in bubble and label in gelslim and not np.array_equal(bubble[label], gelslim[label]):
+    if label in a and label in b and not np.array_equal(a[label], b[label]):
       raise ValueError(f'{first} and {second} rows disagree on {label!r}: features are not '
                        'row-aligned.')
-  return n_b
+  return n_a
 
 
 # ---- kNN on the pooled set: sensor mixing and tool purity ----

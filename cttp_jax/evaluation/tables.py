@@ -19,6 +19,7 @@ from __future__ import annotations
 from typing import Any, Mapping, Sequence
 
 from data_prep import pose as pose_lib
+from data_prep import sensors as sensors_lib
 
 SETTINGS = ('unseen_grasps', 'unseen_tools')
 SETTING_TITLES = {'unseen_grasps': 'Unseen Grasps', 'unseen_tools': 'Unseen Tools'}
@@ -154,6 +155,8 @@ def _intervals(result: Mapping) -> list[tuple[float, float] | None]:
 
 
 # Marks a mean of directions in which a probe predicted one class for every test row.
+# The directions each mean is over: within, then across, of the paper's two sensors.
+_PAPER_DIRECTIONS = sensors_lib.direction_labels(sensors_lib.TOUCH2TOUCH)
 _COLLAPSED = {'markdown': ' (one class predicted)', 'latex': r'$^\dagger$'}
 
 
@@ -162,7 +165,7 @@ def _collapsed(result: Mapping) -> list[bool]:
   out = []
   for setting in SETTINGS:
     r = result.get(setting) or {}
-    for pair in (('B->B', 'G->G'), ('B->G', 'G->B')):
+    for pair in _PAPER_DIRECTIONS.values():
       out.append(any(isinstance(r.get(d), Mapping) and r[d].get('predicted_classes') == 1
                      for d in pair))
   return out

@@ -1,12 +1,14 @@
 """t-SNE of the sensors' embeddings, as in the paper's Fig. 5.
 
 Two views of one 2-D map: points coloured by tool (are tools separated?) and
-by sensor (do the sensors overlap?), Bubble and GelSlim in Michigan maize and
-blue like the paper, further sensors (K > 2: `embed_sensors`,
-`plot_tsne_sensors`) in their own colour and marker. t-SNE runs on the pooled
-rows of all sensors so they share one map; rows are a seeded subsample of at
-most `max_points` paired rows, taking the same examples from each sensor. Raw features (no L2 normalisation) by default,
-like sklearn's TSNE on the encoder output; a 50-d PCA first for speed.
+by sensor (do the sensors overlap?), each sensor in its registry colour and
+marker (`SensorSpec.plot_style`: the Bubble and the GelSlim in Michigan maize
+and blue like the paper), K sensors at once (`embed_sensors`,
+`plot_tsne_sensors`). t-SNE runs on the pooled rows of all sensors so they
+share one map; rows are a seeded subsample of at most `max_points` paired
+rows, taking the same examples from each sensor. Raw features (no L2
+normalisation) by default, like sklearn's TSNE on the encoder output; a 50-d
+PCA first for speed.
 """
 
 from __future__ import annotations
@@ -24,18 +26,20 @@ from sklearn.manifold import TSNE  # pylint: disable=g-import-not-at-top
 from data_prep import sensors as sensors_lib
 from cttp_jax.evaluation import metrics
 
-SENSOR_NAMES = ('Soft Bubble', 'GelSlim')
-SENSOR_COLORS = ('#FFCB05', '#00274C')  # Michigan maize, Michigan blue.
-# Sensor -> (colour, marker); others take OTHER_STYLES in turn.
-SENSOR_STYLES = {'bubble': (SENSOR_COLORS[0], 'o'), 'gelslim': (SENSOR_COLORS[1], 'o'),
-                 'digit': ('#D86018', '^')}
+# (colour, marker) of the sensors without a registry `plot_style`, in turn.
 OTHER_STYLES = (('#75988D', 's'), ('#A5A508', 'D'), ('#702082', 'v'), ('#575294', 'P'))
 
 
+def _plot_style(sensor: str) -> tuple[str, str] | None:
+  spec = sensors_lib.REGISTRY.get(sensor)
+  return spec.plot_style if spec else None
+
+
 def sensor_styles(sensors: Sequence[str]) -> list[tuple[str, str]]:
-  """(colour, marker) per sensor, distinct for up to 3 + len(OTHER_STYLES) sensors."""
+  """(colour, marker) per sensor, distinct for the registry's styled sensors and
+  len(OTHER_STYLES) more."""
   others = iter(OTHER_STYLES * len(sensors))
-  return [SENSOR_STYLES.get(s) or next(others) for s in sensors]
+  return [_plot_style(s) or next(others) for s in sensors]
 
 
 def embed_sensors(feats: Mapping[str, Mapping[str, Any]], key: str = 'h', *,
@@ -83,7 +87,7 @@ def _tool_label(tool: int, tool_names: Sequence[str] | None) -> str:
 def _scatter(ax_tool, ax_sensor, emb, tool_names, colors, point_size):
   order = np.random.default_rng(0).permutation(len(emb['xy']))  # No sensor drawn on top.
   xy, sensor, tool = emb['xy'][order], emb['sensor'][order], emb['tool'][order]
-  styles = sensor_styles(emb.get('sensors', ['bubble', 'gelslim']))
+  styles = sensor_styles(emb.get('sensors', sensors_lib.TOUCH2TOUCH))
   for t, color in colors.items():
     mask = tool == t
     if mask.any():
@@ -99,7 +103,7 @@ def _scatter(ax_tool, ax_sensor, emb, tool_names, colors, point_size):
     ax.set_yticks([])
 
 
-def _sensor_handles(sensors: Sequence[str] = ('bubble', 'gelslim')):
+def _sensor_handles(sensors: Sequence[str]):
   return [plt.Line2D([], [], marker=m, linestyle='', color=c, markersize=6,
                      label=sensors_lib.title(s)) for s, (c, m) in zip(sensors, sensor_styles(sensors))]
 
@@ -131,17 +135,18 @@ def plot_tsne_sensors(feats: Mapping[str, Mapping[str, Any]], path: str, *, key:
 
 
 def _panel_sensors(panel) -> tuple[str, Mapping[str, Mapping[str, Any]]]:
-  """(title, {sensor: feats}) of a tsne_grid panel: (title, bubble, gelslim) or (title, feats)."""
-  if len(panel) == 3:
-    return panel[0], {'bubble': panel[1], 'gelslim': panel[2]}
+  """(title, {sensor: feats}) of a tsne_grid panel: (title, feats), or (title, *one per
+  Touch2Touch sensor, in registry order)."""
+  if len(panel) == 1 + len(sensors_lib.TOUCH2TOUCH):
+    return panel[0], dict(zip(sensors_lib.TOUCH2TOUCH, panel[1:]))
   return panel[0], panel[1]
 
 
 def tsne_grid(panels: Sequence[tuple], path: str, *, key: str = 'h',
               tool_names: Sequence[str] | None = None, point_size: float = 4.0,
               **embed_kw) -> str:
-  """One column per panel, (title, bubble_feats, gelslim_feats) or (title, {sensor:
-  feats}), e.g. per model or batch size; top row coloured by tool, bottom row by
+  """One column per panel, (title, {sensor: feats}) or (title, bubble_feats,
+  gelslim_feats), e.g. per model or batch size; top row coloured by tool, bottom row by
   sensor, shared legends. Returns `path`."""
   panels = [_panel_sensors(p) for p in panels]
   embs = [embed_sensors(feats, key, **embed_kw) for _, feats in panels]
