@@ -154,11 +154,12 @@ def _prepare(make_builder, **kwargs):
 def _finish_build(builder) -> None:
   """Summary of a finished build; the builder has written cttp_stats.json."""
   from data_prep import norm_stats  # pylint: disable=g-import-not-at-top
+  from data_prep import sensors as sensors_lib  # pylint: disable=g-import-not-at-top
   _print_summary(builder)
   stats, _ = norm_stats.ensure_stats(builder.data_path)
   if stats:
-    sensors = [e["name"] for e in (builder.info.metadata or {}).get("sensors", [])] or [
-        "bubble", "gelslim"]
+    sensors = [e["name"] for e in (builder.info.metadata or {}).get("sensors", [])] or list(
+        sensors_lib.TOUCH2TOUCH)
     parts = [f"{name} mean {_channels(stats[f'{name}_mean'])} std "
              f"{_channels(stats[f'{name}_std'])}" for name in sensors if f"{name}_mean" in stats]
     print(f"normalisation (train): {'; '.join(parts)}")

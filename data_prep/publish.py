@@ -27,13 +27,12 @@ from typing import Any
 import numpy as np
 
 from data_prep import croissant
+from data_prep import sensors as sensors_lib
 from data_prep import verify as verify_lib
 
 CHECKSUMS = "SHA256SUMS"
 CARD, CITATIONS, LABELS, SHEET = "README.md", "CITATIONS.bib", "labels.csv", "contact_sheet.png"
 STATS_FILE = "cttp_stats.json"  # Written beside the shards by the builders (norm_stats.py).
-SENSOR_FEATURES = {"bubble": "Soft Bubble imprint (reference depth - depth), float32 metres",
-                   "gelslim": "GelSlim RGB frame, uint8 (with gelslim_ref, the unpressed frame)"}
 _BUILDERS = os.path.join(os.path.dirname(os.path.abspath(__file__)), "builders")
 
 
@@ -86,8 +85,26 @@ def _write_labels(path: str, rows: list[dict[str, Any]]) -> None:
     writer.writerows(rows)
 
 
+def _sensors(info) -> tuple[sensors_lib.DatasetSensor, ...]:
+  """The dataset's sensors: its metadata's list, or the two Touch2Touch sensors of a
+  dataset built before that list existed."""
+  legacy = {n: info.features[n].shape[:2] for n in sensors_lib.TOUCH2TOUCH if n in info.features}
+  return sensors_lib.from_metadata((info.metadata or {}).get("sensors"), info.name, legacy)
+
+
+def _panels(spec: sensors_lib.SensorSpec, ex) -> list[tuple[np.ndarray, str]]:
+  """(image, title) of one sensor's contact-sheet panels: a depth sensor's imprint in
+  mm; an RGB sensor's frame and its difference from the unpressed frame (x3)."""
+  if spec.kind == "depth":
+    return [(ex[spec.name] * 1e3, "imprint (mm)")]
+  diff = (ex[spec.name].astype(np.float32) - ex[spec.reference_key]) / 255
+  return [(ex[spec.name], spec.short_title),
+          (np.clip(0.5 + 3 * diff, 0, 1), f"{spec.short_title} - ref (x3)")]
+
+
 def _write_sheet(builder, path: str, max_tools: int = 6) -> None:
-  """One example of each of the first tools: Bubble imprint, GelSlim frame and difference."""
+  """One example of each of the first tools: each sensor's panels, in the dataset's
+  sensor order; the row's first panel names the tool."""
   import matplotlib  # pylint: disable=g-import-not-at-top
   matplotlib.use("Agg")
   import matplotlib.pyplot as plt  # pylint: disable=g-import-not-at-top
@@ -99,12 +116,14 @@ def _write_sheet(builder, path: str, max_tools: int = 6) -> None:
     shown.setdefault(int(ex["tool"]), ex)
     if len(shown) == max_tools:
       break
-  fig, axes = plt.subplots(len(shown), 3, figsize=(7.5, 2.2 * len(shown)), squeeze=False)
+  specs = [s.spec for s in _sensors(builder.info)]
+  columns = sum(2 if s.kind == "rgb_difference" else 1 for s in specs)
+  fig, axes = plt.subplots(len(shown), columns, figsize=(2.5 * columns, 2.2 * len(shown)),
+                           squeeze=False)
   for row, (tool, ex) in zip(axes, sorted(shown.items())):
-    diff = (ex["gelslim"].astype(np.float32) - ex["gelslim_ref"]) / 255
-    for ax, image, title in zip(row, (ex["bubble"] * 1e3, ex["gelslim"],
-                                      np.clip(0.5 + 3 * diff, 0, 1)),
-                                (f"{names[tool]}: imprint (mm)", "GelSlim", "GelSlim - ref (x3)")):
+    panels = [panel for spec in specs for panel in _panels(spec, ex)]
+    for i, (ax, (image, title)) in enumerate(zip(row, panels)):
+      title = f"{names[tool]}: {title}" if i == 0 else title
       ax.imshow(image)
       ax.set_title(title, fontsize=8)
       ax.axis("off")
@@ -127,21 +146,33 @@ def _card(builder, version_dir: str, rel: str, rows: list[dict[str, Any]]) -> st
                  f"{len({(r['tool'], r['grasp_id']) for r in mine})} |")
   parts += ["", f"Tools ({len(info.features['tool'].names)}): "
             f"{', '.join(info.features['tool'].names)}.", "", "Sensors:"]
-  parts += [f"- `{k}` {tuple(info.features[k].shape)}: {v}" for k, v in SENSOR_FEATURES.items()]
+  specs = [s.spec for s in _sensors(info)]
+  parts += [f"- `{s.name}` {tuple(info.features[s.name].shape)} "
+            f"{np.dtype(info.features[s.name].np_dtype).name}: {s.description} "
+            f"Unpressed: `{s.reference_key}`." for s in specs]
   stats_path = os.path.join(version_dir, STATS_FILE)
   if os.path.exists(stats_path):
     with open(stats_path) as f:
       stats = json.load(f)
     parts += ["", f"Measured normalisation statistics ({stats.get('split', 'train')} split): "
-              f"Bubble mean {stats['bubble_mean']:.6g} m, std {stats['bubble_std']:.6g} m; "
-              f"GelSlim difference mean {[round(v, 5) for v in stats['gelslim_mean']]}, std "
-              f"{[round(v, 5) for v in stats['gelslim_std']]}."]
+              + "; ".join(_stats_text(s, stats) for s in specs if f"{s.name}_mean" in stats)
+              + "."]
   notes = info.release_notes or {}
   parts += ["", "## Release notes", ""] + [f"- {v}: {n}" for v, n in sorted(notes.items())]
   parts += ["", f"## Examples\n\n![contact sheet]({SHEET})", "",
             f"Files: `{LABELS}` (labels of every example), `croissant.json` (Croissant "
             f"metadata), `{CITATIONS}`, `{CHECKSUMS}` (`sha256sum -c {CHECKSUMS}`).", ""]
   return "\n".join(parts)
+
+
+def _stats_text(spec: sensors_lib.SensorSpec, stats) -> str:
+  """A sensor's measured statistics: a depth sensor's in metres, an RGB sensor's of
+  the difference (frame - reference) / 255, per channel."""
+  mean, std = stats[f"{spec.name}_mean"], stats[f"{spec.name}_std"]
+  if spec.kind == "depth":
+    return f"{spec.short_title} mean {mean:.6g} m, std {std:.6g} m"
+  return (f"{spec.short_title} difference mean {[round(v, 5) for v in mean]}, std "
+          f"{[round(v, 5) for v in std]}")
 
 
 def write_checksums(release: str) -> None:
