@@ -34,9 +34,13 @@ from cttp_jax.evaluation.bn_stats import available_modes, bn_stats_mode
 from cttp_jax.evaluation import features as features_lib
 from cttp_jax.evaluation import registry
 from cttp_jax.evaluation.evaluators import tsne as tsne_evaluator
+from data_prep import sensors as sensors_lib
 from experiments import presets as presets_lib
 
 STUDIES_DIR = os.path.dirname(os.path.abspath(__file__))  # experiments/<study>/config.py
+# The paper's four directions (B->B, G->G, B->G, G->B): within, then across sensors.
+PAPER_DIRECTIONS = tuple(d for labels in sensors_lib.direction_labels(
+    sensors_lib.TOUCH2TOUCH).values() for d in labels)
 
 
 def make_parser(prog: str, doc: str, presets: Sequence[str] = tuple(presets_lib.PRESETS),
@@ -87,12 +91,12 @@ def set_fields(config: ml_collections.ConfigDict, fields: Sequence[tuple[str, An
   return config
 
 
-def tsne_panel(title: str, eval_dir: str) -> tuple[str, dict, dict]:
-  """(title, Bubble features, GelSlim features) of the t-SNE's splits cached in eval_dir."""
+def tsne_panel(title: str, eval_dir: str) -> tuple[str, dict]:
+  """(title, {sensor: features}) of the t-SNE's splits cached in eval_dir, for
+  tsne.tsne_grid: every sensor the cache holds, as the t-SNE evaluator plots them."""
   feats = {s: features_lib.load_cached(os.path.join(eval_dir, "features"), s)[0]
            for s in tsne_evaluator.SPLITS}
-  both = tsne_evaluator.panel_features(feats)
-  return title, both["bubble"], both["gelslim"]
+  return title, tsne_evaluator.panel_features(feats)
 
 
 def ensure_dataset(data_dir: str | None, workdir: str, dataset_config: str,

@@ -35,6 +35,7 @@ from cttp_jax.evaluation import tables
 from cttp_jax.evaluation import tsne
 from cttp_jax.rundir import io_util
 from cttp_jax.training import t3
+from data_prep import sensors as sensors_lib
 from experiments import claims
 from experiments import common
 
@@ -204,6 +205,8 @@ def write_outputs(workdir: str, ds, preset, per_seed: Mapping[int, Mapping], pan
 def _report(ds, preset, per_seed, written, figure, grid, skipped, head=None) -> str:
   source = ds.metadata.get("source", "real")
   seeds = ", ".join(str(s) for s in per_seed)
+  # The insertion proxy's heads train on the paper's first sensor, run on its second.
+  trained, run_on = (sensors_lib.get(s).short_title for s in sensors_lib.TOUCH2TOUCH)
   lines = [f"# CTTP vs baselines ({preset.preset} preset, {source} data)", "",
            *([common.provenance_markdown(head), ""] if head else []),
            f"All numbers below are measured on **{source}** data (`{ds.directory}`) unless a "
@@ -220,7 +223,7 @@ def _report(ds, preset, per_seed, written, figure, grid, skipped, head=None) -> 
            "## In-hand pose, unseen tools", "", written.get("pose_unseen_tools.md", ""), "",
            "Pose cells: signed error, mean ± std (averaged over seeds) [95% interval of the mean "
            "error].", "",
-           "## Offline insertion proxy (Bubble-trained heads on GelSlim, unseen tools)", ""]
+           f"## Offline insertion proxy ({trained}-trained heads on {run_on}, unseen tools)", ""]
   first = next(iter(per_seed.values()))
   for variant in first:
     counts = [r[variant]["insertion_proxy"]["successes"] for r in per_seed.values()]

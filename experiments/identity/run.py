@@ -48,11 +48,14 @@ from cttp_jax.rundir import metrics_writer
 from cttp_jax.evaluation import evaluate
 from cttp_jax.evaluation import features as features_lib
 from cttp_jax.evaluation import plots
+from data_prep import sensors as sensors_lib
 from experiments import claims
 from experiments import common
 from experiments import reports
 
-DIRECTIONS = ("B->B", "G->G", "B->G", "G->B")
+DIRECTIONS = common.PAPER_DIRECTIONS
+# Each sensor's probe on itself (B->B, G->G): which branch is the weak one.
+WITHIN = tuple(sensors_lib.direction_labels(sensors_lib.TOUCH2TOUCH)["within"])
 STAGES = ("screen", "confirm", "combine", "final", "axes")
 # Where each stage's figures come from (evaluation/evaluators/base.py HELDOUT).
 STAGE_HELDOUT = {"screen": "val", "confirm": "val", "combine": "val", "final": "test",
@@ -71,7 +74,7 @@ def heldout_loss(run_dir: str, temperature: float, batch: int, split: str,
     feats, _ = features_lib.load_cached(cache, split)
   except (FileNotFoundError, OSError, ValueError):
     return None
-  sensors = [s for s in ("bubble", "gelslim") if s in feats]
+  sensors = [s for s in sensors_lib.TOUCH2TOUCH if s in feats]
   z = np.stack([feats[s]["z"] for s in sensors], axis=1)
   batch = min(batch, len(z))
   order = np.random.default_rng(0).permutation(len(z))
@@ -328,15 +331,16 @@ def axes_report(axes, study, figure: str, curves: str | None = None) -> str:
            "retuned. Unseen grasps, linear probe on h, %: one seed, [its 95% bootstrap interval "
            "over test grasps]; more, mean ± standard deviation [95% interval of the mean]. "
            "'Data effect': the variant on this data against itself on the reference data.", "",
-           "| data | train pairs | variant | within | across | B->B | G->G | R@1 | "
-           "pose theta<=5 across | NT-Xent train | NT-Xent held-out | data effect (across) |",
+           "| data | train pairs | variant | within | across | " + " | ".join(WITHIN)
+           + " | R@1 | pose theta<=5 across | NT-Xent train | NT-Xent held-out | "
+           "data effect (across) |",
            "|" + "---|" * 12]
   for preset, a in axes.items():
     for n in a["per_run"]:
       effect = a["data"].get(n)
       cells = [_cell(a["per_run"], n, k, f) for k, f in (
           ("unseen_grasps/within", "{:.1f}"), ("unseen_grasps/across", "{:.1f}"),
-          ("unseen_grasps/B->B", "{:.1f}"), ("unseen_grasps/G->G", "{:.1f}"),
+          *((f"unseen_grasps/{d}", "{:.1f}") for d in WITHIN),
           ("unseen_grasps/retrieval_R@1", "{:.1f}"), ("unseen_grasps/pose_theta5_across", "{:.1f}"),
           ("train_loss_eval", "{:.2f}"), ("heldout_loss", "{:.2f}"))]
       effect_text = (f"{effect['difference']:+.1f} (s.e. {effect['standard_error']:.1f}): "
@@ -387,8 +391,9 @@ def _stage_tables(name: str, summaries, meta) -> list[str]:
            "both sensors (the authors' single encoder), or, for a normalisation without running "
            "statistics (GroupNorm), its own figures.", "",
            "| variant | seeds | grasps within | grasps across | tools within | tools across | "
-           "B->B | G->G | B->G | G->B |" + (" shared: grasps within | shared: grasps across | "
-                                            "shared: tools across |" if shared else ""),
+           + " | ".join(DIRECTIONS) + " |"
+           + (" shared: grasps within | shared: grasps across | shared: tools across |"
+              if shared else ""),
            "|" + "---|" * (13 if shared else 10)]
   keys = ["unseen_grasps/within", "unseen_grasps/across", "unseen_tools/within",
           "unseen_tools/across", *(f"unseen_grasps/{d}" for d in DIRECTIONS)]
@@ -471,14 +476,16 @@ def standing(summaries, baseline: str, stage: str = "final") -> list[str]:
            f"({len(summaries[best])} seed(s)), against the target of {TARGET_ACROSS:.0f} %: "
            + ("**reached**." if across >= TARGET_ACROSS else
               f"**not reached** ({TARGET_ACROSS - across:.1f} points short).")]
+  first, second = (sensors_lib.get(s).short_title for s in sensors_lib.TOUCH2TOUCH)
   for n in dict.fromkeys((baseline, best)):
     train, held = mean(n, "train_loss_eval"), mean(n, "heldout_loss")
-    bb, gg = mean(n, "unseen_grasps/B->B"), mean(n, "unseen_grasps/G->G")
+    bb, gg = (mean(n, f"unseen_grasps/{d}") for d in WITHIN)
     if None not in (train, held, bb, gg):
       lines.append(f"- `{n}`: NT-Xent {train:.2f} on train pairs against {held:.2f} on held-out "
                    f"grasps (a gap of {held - train:.2f}: "
                    + ("the training pairs are memorised" if held - train > 0.5 else "little memorised")
-                   + f"); the Bubble's probe B->B {bb:.1f} % against the GelSlim's G->G {gg:.1f} %.")
+                   + f"); the {first}'s probe {WITHIN[0]} {bb:.1f} % against the {second}'s "
+                   f"{WITHIN[1]} {gg:.1f} %.")
   return lines + [""]
 
 

@@ -31,7 +31,7 @@ from cttp_jax.rundir import metrics_writer
 from cttp_jax.training import config_checks
 from experiments import common
 
-DIRECTIONS = ("B->B", "G->G", "B->G", "G->B")
+DIRECTIONS = common.PAPER_DIRECTIONS
 
 
 def curve(metrics: Sequence[Mapping[str, float]], key: str) -> tuple[np.ndarray, np.ndarray]:
@@ -144,8 +144,8 @@ def _num(value, fmt: str = "{:.1f}") -> str:
 
 def markdown_table(rows: Sequence[Mapping[str, Any]]) -> str:
   head = ("| variant | objective | train pairs | px | width | epochs | lr | steps | pairs seen "
-          "| train s | curve eval s | within [95% CI] | across [95% CI] | B->B | G->G | B->G "
-          "| G->B | R@1 | mixing z | NN same tool | NN near pose, other tool "
+          "| train s | curve eval s | within [95% CI] | across [95% CI] | "
+          + " | ".join(DIRECTIONS) + " | R@1 | mixing z | NN same tool | NN near pose, other tool "
           "| curves flat (kNN w/a, R@1, mixing) |")
   lines = [head, "|" + "---|" * (head.count("|") - 1)]
   for r in rows:

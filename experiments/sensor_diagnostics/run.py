@@ -108,7 +108,7 @@ def train_cnn(x, y, num_classes: int, *, epochs: int, seed: int, batch: int = 64
 
 
 def _flat(images: np.ndarray) -> np.ndarray:
-  """Pixels as features; the Bubble's three channels are one repeated."""
+  """Pixels as features; a depth sensor's three channels are one repeated."""
   if np.array_equal(images[..., 0], images[..., 1]):
     images = images[..., :1]
   return images.reshape(len(images), -1)
