@@ -87,6 +87,11 @@ def direction(src: str, dst: str) -> str:
   return f"{src[0].upper()}->{dst[0].upper()}"
 
 
+def pair_label(a: str, b: str) -> str:
+  """An unordered pair by initials, for a figure of both sensors alike: 'B-D'."""
+  return f"{a[0].upper()}-{b[0].upper()}"
+
+
 def directions(sensors: Sequence[str]) -> dict[str, list[tuple[str, str]]]:
   """Every ordered pair of `sensors`, as 'within' (a sensor with itself: the diagonal,
   in sensor order) and 'across' (the others, train-major). Two sensors give

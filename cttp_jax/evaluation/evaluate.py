@@ -143,7 +143,8 @@ def summary_line(results: Mapping[str, Any]) -> str:
         f"{100 * c['unseen_tools']['across']:.1f}%")
   if "alignment" in results:
     r = results["alignment"]["unseen_grasps"]["z"]["retrieval"]
-    parts.append(f"retrieval z B->G R@1 {100 * r['B->G']['R@1']:.1f}% (gallery "
+    first = base.pooled_labels(r)[0]  # B->G: the headline pair's first direction.
+    parts.append(f"retrieval z {first} R@1 {100 * r[first]['R@1']:.1f}% (gallery "
                  f"{r['gallery_size']}, chance {100 / r['gallery_size']:.1f}%)")
   elif isinstance((results.get("retrieval") or {}).get("z"), Mapping):
     r = results["retrieval"]["z"]

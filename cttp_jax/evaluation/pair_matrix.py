@@ -10,8 +10,8 @@ with None where a cell does not apply (retrieval and alignment of a sensor
 with itself). `scale` multiplies stored values for display (100: fractions
 shown as percent). Inputs are the per-pair results of
 pairwise_classification / pairwise_pose ({(src, dst): ...}, evaluators/linear_probe.py,
-pose.py), cross_sensor_retrieval and pair_alignment (per unordered, retrieval.py, alignment.py
-pair {(a, b): ...}).
+pose.py), retrieval_directions ({'B->G': ...}, retrieval.py) and pair_alignment (per
+unordered pair {(a, b): ...}, alignment.py).
 """
 
 from __future__ import annotations
@@ -81,17 +81,15 @@ def pose_matrices(pairs: Mapping[tuple[str, str], Mapping]) -> dict[str, Matrix]
           for axis in pose_lib.POSE_FIELDS}
 
 
-def retrieval_matrix(results: Mapping[tuple[str, str], Mapping], sensors: Sequence[str],
+def retrieval_matrix(result: Mapping[str, Any], sensors: Sequence[str],
                      metric: str = "R@1") -> Matrix:
   """Retrieval `metric` [row: query sensor, column: gallery sensor]; diagonal None.
 
-  results[a, b] = cross_sensor_retrieval(feats[a], feats[b], sensors=(a, b)):
-  its direction a->b is a querying b's gallery.
+  result: retrieval.retrieval_directions of the sensors (its direction a->b is a
+  querying b's gallery); a direction it lacks is None too.
   """
-  cells = {}
-  for (a, b), result in results.items():
-    cells[a, b] = result[sensors_lib.direction(a, b)][metric]
-    cells[b, a] = result[sensors_lib.direction(b, a)][metric]
+  cells = {(a, b): result[sensors_lib.direction(a, b)][metric] for a in sensors for b in sensors
+           if a != b and sensors_lib.direction(a, b) in result}
   return matrix(cells, sensors, sensors, name=metric, label=f"retrieval {metric} (%)",
                 value=lambda v: v, scale=100.0)
 

@@ -13,6 +13,7 @@ results.json. Features are embedded once per split that any of them reads.
 
 from __future__ import annotations
 
+import dataclasses
 from typing import Any, Iterable, Mapping
 
 import ml_collections
@@ -85,8 +86,10 @@ def required_splits(evals: Mapping[str, Any]) -> tuple[str, ...]:
 
 def evaluate_features(features: Mapping[str, Mapping], evals: Mapping[str, Any],
                       context: base.Context = base.Context()) -> dict[str, Any]:
-  """Every evaluator of `evals` on features {split: {sensor: feats}}; merged results."""
+  """Every evaluator of `evals` on features {split: {sensor: feats}}; merged results.
+  A figure several of them read (base.once) is computed once, for these features only."""
   check(evals)
+  context = dataclasses.replace(context, shared={})
   results: dict[str, Any] = {}
   for name, settings in evals.items():
     with timing.phase(f"eval {name}"):

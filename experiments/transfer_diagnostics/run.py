@@ -45,6 +45,7 @@ from cttp_jax.evaluation import probes
 from cttp_jax.evaluation.evaluators import base
 from cttp_jax.evaluation.evaluators import linear_probe
 from cttp_jax.evaluation.evaluators import partners
+from data_prep import sensors as sensors_lib
 from experiments import common
 from experiments.transfer_diagnostics import report as report_lib
 
@@ -56,7 +57,7 @@ TRAIN_SHARES = (0.25, 0.5, 1.0)  # Of the unseen-tools probe's training half.
 
 def layer_gaps(net, image_shape) -> list[dict[str, Any]]:
   """Per BatchNorm layer of the first sensor's call order: the sensors' statistics gap."""
-  first, second = base.PAPER_SENSORS
+  first, second = sensors_lib.TOUCH2TOUCH
   flat = {s: traverse_util.flatten_dict(net.sensor_stats[s]) for s in (first, second)}
   out = []
   for path in bn_stats_lib.layer_paths(net, first, image_shape):
@@ -107,7 +108,7 @@ def affine_mapped(view: Mapping[str, Mapping], key: str) -> dict[str, dict]:
   trained on sensor A then meets sensor B's frames mapped into A's space. Returned as
   {split: {sensor: feats}} where the test sensor's rows are the mapped ones: the
   'across' figures of a probe on it are A's probe on B mapped to A."""
-  first, second = base.PAPER_SENSORS
+  first, second = sensors_lib.TOUCH2TOUCH
   maps = {}
   for src, dst in ((second, first), (first, second)):
     x, y = view["train"][src][key].astype(np.float64), view["train"][dst][key].astype(np.float64)
@@ -130,15 +131,15 @@ def per_tool_accuracy(view: Mapping[str, Mapping], settings) -> dict[str, dict[s
   view's training half (unseen_tools_val) and tested on its other half."""
   train, test = view["unseen_tools_val"], view["unseen_tools_test"]
   out = {}
-  for src in base.PAPER_SENSORS:
+  for src in sensors_lib.TOUCH2TOUCH:
     labels, _, classes = probes.remap_labels(train[src]["tool"])
     params, predict = probes.fit_linear_probe(train[src][settings.feature], labels, len(classes),
                                               **base.head_kwargs(settings, settings.seed))
-    for dst in base.PAPER_SENSORS:
+    for dst in sensors_lib.TOUCH2TOUCH:
       _, test_idx, _ = probes.remap_labels(train[src]["tool"], test[dst]["tool"])
       correct = probes.correct_rows(predict, params, test[dst][settings.feature], test_idx)
       tools = np.asarray(test[dst]["tool"])
-      out[f"{src[0].upper()}->{dst[0].upper()}"] = {
+      out[sensors_lib.direction(src, dst)] = {
           str(int(t)): float(100 * correct[tools == t].mean()) for t in np.unique(tools)}
   return out
 
@@ -188,7 +189,7 @@ def diagnose(run_dir: str, ds: dataset_lib.PairedDataset, cuts: Sequence[float] 
     return out
   shape = (encoder.image_size, encoder.image_size, 3)
   out["layers"] = layer_gaps(net, shape)
-  paths = bn_stats_lib.layer_paths(net, base.PAPER_SENSORS[0], shape)
+  paths = bn_stats_lib.layer_paths(net, sensors_lib.TOUCH2TOUCH[0], shape)
   out["partial"] = []
   for cut in cuts:
     k = int(round(cut * len(paths)))

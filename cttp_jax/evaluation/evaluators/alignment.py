@@ -1,6 +1,9 @@
-"""Alignment of the two sensors on each test split, on h and on z (alignment_report below):
+"""Alignment of the sensors on each test split, on h and on z (alignment_report below):
 retrieval, alignment / uniformity, modality gap, sensor mixing, tool purity.
 
+The report is on the pooled pair (base.pooled_pair: the Bubble and the GelSlim),
+its retrieval on every direction of the features' sensors, and with more sensors
+each other pair's alignment, modality gap and mixing are under 'pairs'.
 Settings: gallery_size (retrieval), k (neighbours for mixing and purity), seed.
 Writes results['alignment'][setting][key].
 """
@@ -13,9 +16,10 @@ import numpy as np
 
 from cttp_jax.evaluation import bootstrap
 from cttp_jax.evaluation import metrics
+from cttp_jax.evaluation import pair_matrix
 from cttp_jax.evaluation.evaluators import base
 from cttp_jax.evaluation.evaluators import knn
-from cttp_jax.evaluation.evaluators import retrieval
+from cttp_jax.evaluation.evaluators import retrieval as retrieval_eval
 from data_prep import sensors as sensors_lib
 
 RESULT_KEY = "alignment"
@@ -151,8 +155,9 @@ def pair_alignment(x_feats: Mapping[str, Any], y_feats: Mapping[str, Any], key: 
 def alignment_report(x_feats: Mapping[str, Any], y_feats: Mapping[str, Any], key: str = 'h', *,
                      gallery_size: int | None = 256, num_galleries: int = 1,
                      max_points: int | None = 2048, k_mixing: int = 10, k_tool: int = 10,
-                     seed: int = 0, sensors: Sequence[str] = sensors_lib.TOUCH2TOUCH
-                     ) -> dict[str, Any]:
+                     seed: int = 0, sensors: Sequence[str] = sensors_lib.TOUCH2TOUCH,
+                     retrieval: Mapping[str, Any] | None = None,
+                     core: Mapping[str, Any] | None = None) -> dict[str, Any]:
   """All alignment metrics of two sensors (`sensors` names x and y) for one encoder,
   split and feature key; JSON-safe: pair_alignment's figures, retrieval, uniformity
   and tool purity.
@@ -164,11 +169,14 @@ def alignment_report(x_feats: Mapping[str, Any], y_feats: Mapping[str, Any], key
   both sensors (the spread of the shared space) and per sensor. When the
   features carry 'tool' and 'grasp_id', mixing and purity leave each point's
   own grasp out of its neighbours (sensor_mixing); k is capped by the
-  candidates left.
+  candidates left. `retrieval` and `core`, where given, are this call's
+  cross_sensor_retrieval and pair_alignment already computed (an evaluation
+  computes each once: the evaluator below); they may hold other sensors' too.
   """
   sensors = tuple(sensors)
-  core = pair_alignment(x_feats, y_feats, key, max_points=max_points, k_mixing=k_mixing,
-                        seed=seed, sensors=sensors)
+  if core is None:
+    core = pair_alignment(x_feats, y_feats, key, max_points=max_points, k_mixing=k_mixing,
+                          seed=seed, sensors=sensors)
   x = np.asarray(x_feats[key], np.float64)
   y = np.asarray(y_feats[key], np.float64)
   idx, grasp, largest = _subsample_grasps(x_feats, len(x), max_points, seed)
@@ -177,8 +185,9 @@ def alignment_report(x_feats: Mapping[str, Any], y_feats: Mapping[str, Any], key
       'key': key,
       'num_pairs': int(len(x)),
       'num_pairs_subsample': int(len(idx)),
-      'retrieval': retrieval.cross_sensor_retrieval(x, y, gallery_size=gallery_size, seed=seed,
-                                                    num_galleries=num_galleries, sensors=sensors),
+      'retrieval': retrieval if retrieval is not None else retrieval_eval.cross_sensor_retrieval(
+          x, y, gallery_size=gallery_size, seed=seed, num_galleries=num_galleries,
+          sensors=sensors),
       'alignment': core['alignment'],
       'uniformity': {'pooled': uniformity(np.concatenate([x_sub, y_sub])),
                      sensors[0]: uniformity(x_sub), sensors[1]: uniformity(y_sub)},
@@ -192,30 +201,60 @@ def alignment_report(x_feats: Mapping[str, Any], y_feats: Mapping[str, Any], key
   return report
 
 
+def split_pairs(features: Mapping, split: str, key: str, *, k_mixing: int, seed: int,
+                context: base.Context | None) -> dict[tuple[str, str], dict[str, Any]]:
+  """pair_alignment of every unordered pair (a, b) of `split`'s sensors (a first in
+  the features' order) on `key`, once per evaluation (sensor_pairs reads the same)."""
+  feats = features[split]
+  return {(a, b): base.once(
+      context, ("pair_alignment", split, key, a, b, k_mixing, seed),
+      lambda a=a, b=b: pair_alignment(feats[a], feats[b], key, k_mixing=k_mixing, seed=seed,
+                                      sensors=(a, b)))
+          for a, b in pair_matrix.unordered_pairs(base.sensors_of(features, (split,)))}
+
+
+def split_report(features: Mapping, split: str, key: str, config,
+                 context: base.Context | None) -> dict[str, Any]:
+  """alignment_report of `split`'s pooled pair (base.pooled_pair) on `key`, its
+  retrieval every direction of the split's sensors (retrieval.split_retrieval) and,
+  with more than two sensors, 'pairs': every other pair's pair_alignment by label
+  ('B-D')."""
+  sensors = base.sensors_of(features, (split,))
+  first, second = base.pooled_pair(sensors)
+  pairs = split_pairs(features, split, key, k_mixing=config.k, seed=config.seed, context=context)
+  found = retrieval_eval.split_retrieval(features, split, key, gallery_size=config.gallery_size,
+                                         seed=config.seed, context=context)
+  test = features[split]
+  report = alignment_report(test[first], test[second], key, gallery_size=config.gallery_size,
+                            k_mixing=config.k, k_tool=config.k, seed=config.seed,
+                            sensors=(first, second), retrieval=found, core=pairs[first, second])
+  others = {sensors_lib.pair_label(a, b): v for (a, b), v in pairs.items()
+            if (a, b) != (first, second)}
+  if others:  # None with two sensors: their results.json is as it always was.
+    report['pairs'] = others
+  return report
+
+
 def splits(config) -> tuple[str, ...]:
   del config
   return tuple(test for _, test in base.SETTINGS.values())
 
 
 def evaluate(features: Mapping, config, context: base.Context) -> dict[str, Any]:
-  del context
   out = {}
-  first, second = base.PAPER_SENSORS
   for setting, (_, test_split) in base.SETTINGS.items():
-    test = features[test_split]
-    out[setting] = {key: alignment_report(
-        test[first], test[second], key, gallery_size=config.gallery_size,
-        k_mixing=config.k, k_tool=config.k, seed=config.seed) for key in KEYS}
+    out[setting] = {key: split_report(features, test_split, key, config, context) for key in KEYS}
   return {RESULT_KEY: out}
 
 
 def summarise(results: Mapping[str, Any]) -> dict[str, float]:
+  """Per setting: the pooled pair's figures; retrieval_R@1 the mean over its two
+  directions (base.pooled_mean)."""
   out = {}
   for setting, report in results[RESULT_KEY].items():
     h, z = report["h"], report["z"]
     retrieval = z["retrieval"]
-    out[f"{setting}/retrieval_R@1"] = 100 * 0.5 * (retrieval["B->G"]["R@1"] +
-                                                   retrieval["G->B"]["R@1"])
+    out[f"{setting}/retrieval_R@1"] = 100 * base.pooled_mean(retrieval, lambda d: d["R@1"])
     out[f"{setting}/gallery_size"] = retrieval["gallery_size"]
     out[f"{setting}/mixing_z"] = z["sensor_mixing"]["normalised"]
     out[f"{setting}/mixing_h"] = h["sensor_mixing"]["normalised"]

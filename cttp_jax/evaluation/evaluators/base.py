@@ -10,12 +10,19 @@ An evaluator is a module of this package with
     (cttp_jax/evaluation/features.py) and its settings `config`;
   * optionally `summarise(results) -> {name: float}`: flat figures (percent for
     accuracies) read back from results.json, for sweeps and bar plots.
+
+Every evaluator reads every sensor the features hold: its per-direction figures
+cover each ordered pair of them, named by the registry (data_prep/sensors.py
+`direction`, 'B->G'); pooled figures (within / across, a summary's means, a
+one-pair report) are over `pooled_sensors`. What several evaluators read (the
+heads of each training sensor, retrieval, each pair's alignment) is computed once
+per evaluation (`once`), so the sensor_pairs evaluator only writes matrices.
 """
 
 from __future__ import annotations
 
 import dataclasses
-from typing import Any, Mapping, Sequence
+from typing import Any, Callable, Hashable, Iterable, Mapping, Sequence, TypeVar
 
 import numpy as np
 
@@ -34,9 +41,8 @@ VALIDATION_SPLITS = {"unseen_grasps_test": "unseen_grasps_val",
                      "unseen_tools_test": "unseen_tools_val:b"}
 # Held-out data an evaluation reads: the test splits (final figures) or validation.
 HELDOUT = {"test": {}, "val": VALIDATION_SPLITS}
-HEAD_FIELDS = ("learning_rate", "epochs", "batch_size")
-# The paper's two sensors: what the two-sensor evaluators read (any K: sensor_pairs).
-PAPER_SENSORS = sensors_lib.TOUCH2TOUCH  # Adam on a head: probe or pose MLP.
+HEAD_FIELDS = ("learning_rate", "epochs", "batch_size")  # Adam on a head: probe or pose MLP.
+T = TypeVar("T")
 
 
 @dataclasses.dataclass(frozen=True)
@@ -48,6 +54,70 @@ class Context:
   # The dataset's metadata (tool lists, split seed and permutation: the paper protocol
   # rebuilds the authors' row order from it).
   dataset_metadata: Mapping[str, Any] | None = None
+  # What evaluators computed for these features, by `once`'s keys: registry.evaluate_features
+  # gives each evaluation its own; None (an evaluator called alone) keeps nothing.
+  shared: dict | None = dataclasses.field(default=None, compare=False, repr=False)
+
+
+def once(context: Context | None, key: Hashable, compute: Callable[[], T]) -> T:
+  """compute(), or what it gave for `key` earlier in this evaluation (context.shared):
+  a figure several evaluators read is computed once. `key` names the computation and
+  every setting it depends on; the features are the evaluation's. Callers only read
+  the value (it is shared)."""
+  shared = getattr(context, "shared", None)
+  if shared is None:
+    return compute()
+  if key not in shared:
+    shared[key] = compute()
+  return shared[key]
+
+
+def sensors_of(features: Mapping[str, Mapping], split_names: Sequence[str]) -> list[str]:
+  """The sensors every split holds, in the first split's order; raises if they differ."""
+  first = list(features[split_names[0]])
+  for split in split_names[1:]:
+    if set(features[split]) != set(first):
+      raise ValueError(f"split {split!r} has sensors {sorted(features[split])}, "
+                       f"{split_names[0]!r} has {sorted(first)}; every split needs the same.")
+  return first
+
+
+def pooled_sensors(sensors: Sequence[str]) -> list[str]:
+  """The sensors whose directions pooled figures are over: Touch2Touch's pair where
+  `sensors` holds it (a three-sensor run's within / across then compare with a
+  two-sensor run's, as the sensor-count study compares them), else all of `sensors`."""
+  if set(sensors_lib.TOUCH2TOUCH) <= set(sensors):
+    return list(sensors_lib.TOUCH2TOUCH)
+  return list(sensors)
+
+
+def pooled_pair(sensors: Sequence[str]) -> tuple[str, str]:
+  """The two sensors of a one-pair figure (the alignment report, the insertion proxy,
+  partners' chance): the first two of pooled_sensors."""
+  pooled = pooled_sensors(sensors)
+  if len(pooled) < 2:
+    raise ValueError(f"a figure of two sensors needs two, the features hold {list(sensors)}")
+  return pooled[0], pooled[1]
+
+
+def _is_across(label: Any) -> bool:
+  parts = label.split("->") if isinstance(label, str) else []
+  return len(parts) == 2 and parts[0] != parts[1]
+
+
+def pooled_labels(found: Iterable[str]) -> list[str]:
+  """The across-sensor directions among a result's keys ('B->G', ...) that a summary
+  averages: pooled_sensors' rule on the labels (results name directions, not sensors)."""
+  labels = [k for k in found if _is_across(k)]
+  pair = [sensors_lib.direction(*p)
+          for p in sensors_lib.directions(sensors_lib.TOUCH2TOUCH)["across"]]
+  return pair if set(pair) <= set(labels) else labels
+
+
+def pooled_mean(found: Mapping[str, Any], read: Callable[[Any], float]) -> float:
+  """The mean of read(found[direction]) over found's pooled_labels (a summary's figure)."""
+  values = [read(found[d]) for d in pooled_labels(found)]
+  return sum(values) / len(values)
 
 
 def grasps_of(feats: Mapping, name: str) -> tuple[np.ndarray, np.ndarray]:
@@ -65,9 +135,10 @@ def check_sensors(train: Mapping, test: Mapping) -> None:
                      f'train {list(train)} and test {list(test)}.')
 
 
-def train_major(train: Mapping) -> list[tuple[str, str]]:
+def train_major(train: Iterable[str]) -> list[tuple[str, str]]:
   """Each training sensor with itself first, then the others: the order results.json has
   always had (B->B, B->G, G->G, G->B)."""
+  train = list(train)
   return [(s, d) for s in train for d in [s] + [x for x in train if x != s]]
 
 
@@ -76,19 +147,22 @@ def head_kwargs(head: Mapping[str, Any], seed: int) -> dict[str, Any]:
   return {**{k: head[k] for k in HEAD_FIELDS}, "seed": seed}
 
 
-
-def per_setting_heads(features: Mapping, config, fit_and_score,
-                      sensors: Sequence[str] = PAPER_SENSORS) -> dict[str, Any]:
-  """{setting: fit_and_score(train, test, key=..., **head settings)}, train / test being
-  {sensor: feats} of `sensors` (the paper's two: a three-sensor run's K x K figures
-  are the sensor_pairs evaluator's): heads trained on each setting's training split,
-  scored on its test split (linear_probe.classification_directions, pose_directions)."""
-  out = {}
-  for setting, (train_split, test_split) in SETTINGS.items():
-    train, test = features[train_split], features[test_split]
-    out[setting] = fit_and_score({s: train[s] for s in sensors}, {s: test[s] for s in sensors},
-                                 key=config.feature, **head_kwargs(config, config.seed))
-  return out
+def setting_heads(features: Mapping, setting: str, pairwise, feature: str,
+                  head: Mapping[str, Any], seed: int, context: Context | None
+                  ) -> tuple[Any, dict[str, Mapping], list[str]]:
+  """(found, test features, sensors) of one setting (SETTINGS): found =
+  pairwise(train, test, feature, **head_kwargs(head, seed)), heads trained on the
+  setting's training split and scored on its test split, every sensor of both
+  (linear_probe.pairwise_classification, pose.pairwise_pose); once per evaluation,
+  so linear_probe / pose and sensor_pairs read the same heads."""
+  train_split, test_split = SETTINGS[setting]
+  sensors = sensors_of(features, (train_split, test_split))
+  train = {s: features[train_split][s] for s in sensors}
+  test = {s: features[test_split][s] for s in sensors}
+  kw = head_kwargs(head, seed)
+  found = once(context, (pairwise, setting, tuple(sensors), feature, tuple(sorted(kw.items()))),
+               lambda: pairwise(train, test, feature, **kw))
+  return found, test, sensors
 
 
 def head_splits(config) -> tuple[str, ...]:

@@ -1,5 +1,6 @@
 """The offline insertion proxy (cttp_jax/evaluation/insertion.py): class and pose heads
-trained on Bubble features of unseen_tools_val, run on GelSlim features of unseen_tools_test.
+trained on Bubble features of unseen_tools_val, run on GelSlim features of unseen_tools_test
+(base.pooled_pair's first and second sensor).
 
 Settings: feature, seed, num_trials, theta_tol_deg, yz_tol_mm, and the heads'
 settings `probe` and `pose` (learning_rate / epochs / batch_size each).
@@ -25,9 +26,10 @@ def splits(config) -> tuple[str, ...]:
 
 def evaluate(features: Mapping, config, context: base.Context) -> dict[str, Any]:
   del context
+  # One direction, as the robot's: heads on the pooled pair's first sensor, run on its second.
+  src, dst = base.pooled_pair(base.sensors_of(features, (TRAIN_SPLIT, TEST_SPLIT)))
   return {RESULT_KEY: insertion_lib.insertion_proxy(
-      features[TRAIN_SPLIT][base.PAPER_SENSORS[0]], features[TEST_SPLIT][base.PAPER_SENSORS[1]],
-      config.feature,
+      features[TRAIN_SPLIT][src], features[TEST_SPLIT][dst], config.feature,
       num_trials=config.num_trials, theta_tol_deg=config.theta_tol_deg,
       yz_tol_mm=config.yz_tol_mm, seed=config.seed,
       probe_kw=base.head_kwargs(config.probe, config.seed),

@@ -1,8 +1,10 @@
 """kNN tool accuracy within and across sensors: no head is trained.
 
 For each setting, every test feature takes the majority tool of its k nearest
-(cosine) training features, of the same sensor (B->B, G->G) or of the other
-(B->G: Bubble train features, GelSlim queries). Settings: feature, k.
+(cosine) training features, of the same sensor (B->B, G->G) or of another
+(B->G: Bubble train features, GelSlim queries), for every direction of the
+features' sensors; within / across pool those of base.pooled_sensors.
+Settings: feature, k.
 Writes results['knn'][setting].
 """
 
@@ -60,13 +62,15 @@ def evaluate(features: Mapping, config, context: base.Context) -> dict[str, Any]
   out = {}
   for setting, (train_split, test_split) in base.SETTINGS.items():
     train, test = features[train_split], features[test_split]
-    k = min(config.k, len(train[base.PAPER_SENSORS[0]][key]))  # A tiny split has fewer than k rows.
-    groups = sensors_lib.directions(base.PAPER_SENSORS)
+    sensors = base.sensors_of(features, (train_split, test_split))
+    k = min(config.k, len(train[sensors[0]][key]))  # A tiny split has fewer than k rows.
+    every = sensors_lib.directions(sensors)
     acc = {sensors_lib.direction(src, dst): knn_accuracy(
         test[dst][key], test[dst]["tool"], train[src][key], train[src]["tool"], k=k)
-           for src, dst in groups["within"] + groups["across"]}
+           for src, dst in every["within"] + every["across"]}
     means = {name: sum(acc[sensors_lib.direction(*p)] for p in pairs) / len(pairs)
-             for name, pairs in groups.items()}
+             for name, pairs in sensors_lib.directions(base.pooled_sensors(sensors)).items()
+             if pairs}
     out[setting] = {**acc, **means, "k": int(k), "feature": key}
   return {RESULT_KEY: out}
 

@@ -1,13 +1,15 @@
 """Tool classification with a linear probe on frozen features, within and across sensors.
 
+One probe per training sensor, scored on every sensor (every direction of the
+features' sensors); within / across pool the directions of base.pooled_sensors.
 Settings: feature ('h'), the probe's learning_rate / epochs / batch_size, seed.
-Writes results['classification'][setting] (classification_directions).
+Writes results['classification'][setting] (classification_figures).
 """
 
 from __future__ import annotations
 
 import warnings
-from typing import Any, Mapping
+from typing import Any, Mapping, Sequence
 
 import numpy as np
 
@@ -70,22 +72,35 @@ def pairwise_classification(train: Mapping[str, Mapping], test: Mapping[str, Map
 def classification_directions(train: Mapping[str, Mapping], test: Mapping[str, Mapping],
                               key: str = 'h', num_classes: int | None = None, *,
                               bootstrap_samples: int = bootstrap.NUM_SAMPLES, seed: int = 0,
-                              **probe_kw) -> dict[str, Any]:
+                              pooled: Sequence[str] | None = None, **probe_kw) -> dict[str, Any]:
   """Tool accuracy per direction ('B->G': trained on one sensor, tested on another)
   with `within` (the mean of the diagonal) and `across` (the mean off it).
 
   pairwise_classification on train / test ({sensor: feats}, the same sensors):
-  one probe per training sensor, scored on every sensor's test features. Each
-  direction carries `ci95`, and `within_ci95` / `across_ci95` go with the means:
-  95% percentile intervals from `bootstrap_samples` resamples of the test grasps
-  (bootstrap.py; a mean's directions share the draws). `seed` seeds the probes
-  and the bootstrap. Two sensors are the paper's B->B, B->G, G->G, G->B.
+  one probe per training sensor, scored on every sensor's test features; then
+  classification_figures, within and across over the directions of `pooled`
+  (default: every sensor). `seed` seeds the probes and the bootstrap. Two sensors
+  are the paper's B->B, B->G, G->G, G->B.
   """
   found = pairwise_classification(train, test, key, num_classes,
                                   bootstrap_samples=bootstrap_samples, seed=seed, **probe_kw)
-  groups = sensors_lib.directions(list(train))
-  out: dict[str, Any] = {sensors_lib.direction(*p): found['pairs'][p] for p in base.train_major(train)}
-  for name, pairs in groups.items():
+  return classification_figures(found, test, list(train), pooled,
+                                bootstrap_samples=bootstrap_samples, seed=seed)
+
+
+def classification_figures(found: Mapping[str, Any], test: Mapping[str, Mapping],
+                           sensors: Sequence[str], pooled: Sequence[str] | None = None, *,
+                           bootstrap_samples: int = bootstrap.NUM_SAMPLES,
+                           seed: int = 0) -> dict[str, Any]:
+  """pairwise_classification's `found` on `sensors` as results.json has it: each
+  direction ('B->G') in train-major order, then `within` and `across`, the means over
+  the diagonal and off-diagonal directions of `pooled` (default: `sensors`), with
+  `within_ci95` / `across_ci95`: 95% percentile intervals from `bootstrap_samples`
+  resamples of the test grasps (bootstrap.py; a mean's directions share the draws,
+  seeded by `seed`), then the chance levels and classes."""
+  out: dict[str, Any] = {sensors_lib.direction(*p): found['pairs'][p]
+                         for p in base.train_major(sensors)}
+  for name, pairs in sensors_lib.directions(list(pooled or sensors)).items():
     if pairs:
       out[name] = sum(found['pairs'][p]['accuracy'] for p in pairs) / len(pairs)
       out[f'{name}_ci95'] = _pair_accuracy_ci(test, found['correct'], pairs,
@@ -98,8 +113,13 @@ splits = base.head_splits
 
 
 def evaluate(features: Mapping, config, context: base.Context) -> dict[str, Any]:
-  del context
-  return {"feature": config.feature, RESULT_KEY: base.per_setting_heads(features, config, classification_directions)}
+  out = {}
+  for setting in base.SETTINGS:
+    found, test, sensors = base.setting_heads(features, setting, pairwise_classification,
+                                              config.feature, config, config.seed, context)
+    out[setting] = classification_figures(found, test, sensors, base.pooled_sensors(sensors),
+                                          seed=config.seed)
+  return {"feature": config.feature, RESULT_KEY: out}
 
 
 def summarise(results: Mapping[str, Any]) -> dict[str, float]:

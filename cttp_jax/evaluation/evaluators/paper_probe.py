@@ -21,7 +21,8 @@ What the authors do, and what this evaluator does the same way:
     +-1/sqrt(D)), Adam at `learning_rate`, cross-entropy, batches of `batch_size` in
     order (no shuffle), the last partial batch dropped, `epochs` epochs.
   * Accuracy: the mean of per-batch accuracies over whole batches (a partial last
-    batch dropped); "within" is the mean of B->B and G->G, "across" of B->G and G->B.
+    batch dropped); "within" is the mean of B->B and G->G, "across" of B->G and G->B
+    (base.pooled_sensors; every other direction of the features' sensors is reported too).
 Beside each figure: a 95 % bootstrap interval over the grasps of the rows scored.
 
 Settings: feature, seed (the train draw and the init), learning_rate, epochs,
@@ -145,8 +146,9 @@ def in_authors_order(feats: Mapping[str, Mapping], rows: Sequence[tuple[int, int
 
 def _directions(train: Mapping[str, Mapping], test: Mapping[str, Mapping], config,
                 num_classes_of: Sequence[int]) -> dict[str, Any]:
-  """One probe per training sensor, scored on every test sensor: the four directions,
-  within and across, each with its bootstrap interval over the scored rows' grasps."""
+  """One probe per training sensor, scored on every test sensor: every direction, then
+  within and across over base.pooled_sensors' directions, each with its bootstrap
+  interval over the scored rows' grasps."""
   classes = np.asarray(num_classes_of)
   out, correct = {}, {}
   for i, (src, train_feats) in enumerate(train.items()):
@@ -162,7 +164,7 @@ def _directions(train: Mapping[str, Mapping], test: Mapping[str, Mapping], confi
           np.searchsorted(classes, test_feats["tool"]), config.batch_size)
       out[sensors_lib.direction(src, dst)] = {"accuracy": accuracy,
                                               "num_test": int(len(correct[src, dst]))}
-  for name, pairs in sensors_lib.directions(list(train)).items():
+  for name, pairs in sensors_lib.directions(base.pooled_sensors(list(train))).items():
     values = [out[sensors_lib.direction(*p)]["accuracy"] for p in pairs]
     if not pairs or None in values:
       out[name] = None
@@ -198,7 +200,7 @@ def evaluate(features: Mapping, config, context: base.Context) -> dict[str, Any]
   if context.dataset_metadata is None or context.tool_names is None:
     raise ValueError("the paper protocol needs the dataset's metadata and tool names")
   rows = authors_rows(context.dataset_metadata, context.tool_names)
-  sensors = list(base.PAPER_SENSORS)
+  sensors = base.sensors_of(features, SPLITS)
   bs = config.batch_size
   train = {s: features["train"][s] for s in sensors}
   draws = {}

@@ -1,14 +1,15 @@
 """What a frame's nearest neighbour from the other sensor shares with it.
 
 CTTP aligns whatever both sensors see. On one split, each Bubble frame's
-nearest GelSlim frame (cosine, whole split) and the reverse are sorted by what
-they share with the query: the same grasp (its partner, or the grasp's other
-finger), the same tool, a near pose (y and z within `pose_tolerance_mm`, theta
-within `pose_tolerance_deg`) whatever the tool, and a near pose of another
-tool. A representation aligned on contact geometry finds near-pose neighbours
-of other tools; one aligned on the tool finds same-tool ones. Settings: split,
+nearest GelSlim frame (cosine, whole split) and the reverse (every direction
+between the features' sensors) are sorted by what they share with the query:
+the same grasp (its partner, or the grasp's other finger), the same tool, a
+near pose (y and z within `pose_tolerance_mm`, theta within
+`pose_tolerance_deg`) whatever the tool, and a near pose of another tool. A
+representation aligned on contact geometry finds near-pose neighbours of other
+tools; one aligned on the tool finds same-tool ones. Settings: split,
 key ('h' or 'z'), pose_tolerance_mm, pose_tolerance_deg. Writes
-results['partners'] = {'split', 'key', 'B->G', 'G->B', 'chance'}, shares in
+results['partners'] = {'split', 'key', 'B->G', 'G->B', ..., 'chance'}, shares in
 [0, 1]; 'chance' is what a uniformly random neighbour gives.
 """
 
@@ -53,13 +54,14 @@ def kind_shares(query: Mapping, gallery: Mapping, query_rows, gallery_rows, tol)
 def evaluate(features: Mapping, config, context) -> dict[str, Any]:
   del context
   feats, tol = features[config.split], _tolerance(config)
+  sensors = base.sensors_of(features, (config.split,))
   out: dict[str, Any] = {"split": config.split, "key": config.key}
-  first, second = base.PAPER_SENSORS
-  for src, dst in ((first, second), (second, first)):
+  for src, dst in sensors_lib.directions(sensors)["across"]:
     match = np.argmax(metrics.cosine_similarity(feats[src][config.key], feats[dst][config.key]), axis=1)
     out[sensors_lib.direction(src, dst)] = kind_shares(feats[src], feats[dst],
                                                        np.arange(len(match)), match, tol)
-  out["chance"] = _chance(feats[first], feats[second], tol)
+  # Rows are paired, so every pair of sensors has the same labels and the same chance.
+  out["chance"] = _chance(*(feats[s] for s in base.pooled_pair(sensors)), tol)
   return {RESULT_KEY: out}
 
 
@@ -76,7 +78,10 @@ def _chance(query: Mapping, gallery: Mapping, tol, chunk: int = 256) -> dict[str
 
 
 def summarise(results: Mapping[str, Any]) -> dict[str, float]:
+  """Per kind, the mean share (percent) over the pooled directions (base.pooled_mean:
+  B->G and G->B), and chance's."""
   r = results[RESULT_KEY]
-  out = {f"partners/{kind}": 100 * 0.5 * (r["B->G"][kind] + r["G->B"][kind]) for kind in KINDS}
+  out = {f"partners/{kind}": 100 * base.pooled_mean(r, lambda d, kind=kind: d[kind])
+         for kind in KINDS}
   out.update({f"partners/chance_{kind}": 100 * r["chance"][kind] for kind in KINDS})
   return out

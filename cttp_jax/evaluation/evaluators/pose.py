@@ -1,12 +1,14 @@
 """In-hand pose with per-finger MLP heads on frozen features, within and across sensors.
 
-Settings: feature ('h'), the head's learning_rate / epochs / batch_size, seed.
-Writes results['pose'][setting] (pose_directions).
+One set of heads per training sensor, run on every sensor; within / across pool
+the directions of base.pooled_sensors. Settings: feature ('h'), the head's
+learning_rate / epochs / batch_size, seed.
+Writes results['pose'][setting] (pose_figures).
 """
 
 from __future__ import annotations
 
-from typing import Any, Mapping
+from typing import Any, Mapping, Sequence
 
 import numpy as np
 
@@ -69,23 +71,34 @@ def pairwise_pose(train: Mapping[str, Mapping], test: Mapping[str, Mapping], key
 
 def pose_directions(train: Mapping[str, Mapping], test: Mapping[str, Mapping], key: str = 'h',
                     *, bootstrap_samples: int = bootstrap.NUM_SAMPLES, seed: int = 0,
-                    **pose_kw) -> dict[str, Any]:
+                    pooled: Sequence[str] | None = None, **pose_kw) -> dict[str, Any]:
   """Pose errors per direction; `within` and `across` pool the signed errors of their
   directions (both fingers) before the stats.
 
-  pairwise_pose on train / test ({sensor: feats}, the same sensors). Each figure
-  carries `ci95`: 95% percentile intervals (bootstrap.pose_intervals) from
-  `bootstrap_samples` resamples of the test grasps; a pooled figure brings a
-  grasp's rows of all its directions together. `seed` seeds the heads and the
-  bootstrap.
+  pairwise_pose on train / test ({sensor: feats}, the same sensors), then
+  pose_figures (within and across over the directions of `pooled`, default every
+  sensor). `seed` seeds the heads and the bootstrap.
   """
-  boot_kw = dict(num_samples=bootstrap_samples, seed=seed)
   found = pairwise_pose(train, test, key, bootstrap_samples=bootstrap_samples, seed=seed,
                         **pose_kw)
+  return pose_figures(found, test, list(train), pooled, bootstrap_samples=bootstrap_samples,
+                      seed=seed)
+
+
+def pose_figures(found: Mapping[str, Any], test: Mapping[str, Mapping], sensors: Sequence[str],
+                 pooled: Sequence[str] | None = None, *,
+                 bootstrap_samples: int = bootstrap.NUM_SAMPLES, seed: int = 0) -> dict[str, Any]:
+  """pairwise_pose's `found` on `sensors` as results.json has it: each direction in
+  train-major order (less the per-field absolute errors), then `within` and `across`
+  over the directions of `pooled` (default: `sensors`), their signed errors pooled.
+  Each figure carries `ci95`: 95% percentile intervals (bootstrap.pose_intervals) from
+  `bootstrap_samples` resamples of the test grasps, seeded by `seed`; a pooled figure
+  brings a grasp's rows of all its directions together."""
+  boot_kw = dict(num_samples=bootstrap_samples, seed=seed)
   out: dict[str, Any] = {}
-  for p in base.train_major(train):
+  for p in base.train_major(sensors):
     out[sensors_lib.direction(*p)] = {k: v for k, v in found['pairs'][p].items() if k != 'abs_error'}
-  for name, pairs in sensors_lib.directions(list(train)).items():
+  for name, pairs in sensors_lib.directions(list(pooled or sensors)).items():
     if not pairs:
       continue
     err = np.concatenate([found['errors'][p] for p in pairs])
@@ -100,5 +113,10 @@ splits = base.head_splits
 
 
 def evaluate(features: Mapping, config, context: base.Context) -> dict[str, Any]:
-  del context
-  return {RESULT_KEY: base.per_setting_heads(features, config, pose_directions)}
+  out = {}
+  for setting in base.SETTINGS:
+    found, test, sensors = base.setting_heads(features, setting, pairwise_pose, config.feature,
+                                              config, config.seed, context)
+    out[setting] = pose_figures(found, test, sensors, base.pooled_sensors(sensors),
+                                seed=config.seed)
+  return {RESULT_KEY: out}

@@ -2,7 +2,8 @@
 
 cttp-train's end-of-training check. Settings: split, gallery_size (fixed, so
 runs compare), seed. Writes results['retrieval'] = {'split', 'h', 'z'}, each
-key with R@k, ranks and 'chance_R@1'.
+key with 'gallery_size', 'num_galleries', R@k and ranks per direction (every
+ordered pair of the features' sensors: 'B->G', 'G->B', ...) and 'chance_R@1'.
 """
 
 from __future__ import annotations
@@ -75,24 +76,43 @@ def pairwise_retrieval(feats: Mapping[str, Any], **retrieval_kw) -> dict[tuple[s
           for i, a in enumerate(names) for b in names[i + 1:]}
 
 
+def retrieval_directions(feats: Mapping[str, Any], **retrieval_kw) -> dict[str, Any]:
+  """pairwise_retrieval merged: {'gallery_size', 'num_galleries', and every ordered
+  pair's direction ('B->G', 'G->B', 'B->D', ...)}; the pairs agree on the first two
+  (paired rows: every sensor has as many). Two sensors: cross_sensor_retrieval's."""
+  out: dict[str, Any] = {}
+  for result in pairwise_retrieval(feats, **retrieval_kw).values():
+    out.update(result)
+  return out
+
+
+def split_retrieval(features: Mapping, split: str, key: str, *, gallery_size: int | None,
+                    seed: int, context: base.Context | None) -> dict[str, Any]:
+  """retrieval_directions of `split`'s sensors on `key` (one gallery), once per
+  evaluation: this evaluator, alignment and sensor_pairs read the same."""
+  sensors = base.sensors_of(features, (split,))
+  return base.once(
+      context, ("retrieval", split, key, tuple(sensors), gallery_size, seed),
+      lambda: retrieval_directions({s: features[split][s][key] for s in sensors},
+                                   gallery_size=gallery_size, seed=seed))
+
+
 def splits(config) -> tuple[str, ...]:
   return (config.split,)
 
 
 def evaluate(features: Mapping, config, context: base.Context) -> dict[str, Any]:
-  del context
-  feats = features[config.split]
   out: dict[str, Any] = {"split": config.split}
   for key in KEYS:
-    first, second = base.PAPER_SENSORS
-    result = cross_sensor_retrieval(feats[first][key], feats[second][key],
-                                    gallery_size=config.gallery_size, seed=config.seed)
-    result["chance_R@1"] = 1.0 / result["gallery_size"]
-    out[key] = result
+    result = split_retrieval(features, config.split, key, gallery_size=config.gallery_size,
+                             seed=config.seed, context=context)
+    out[key] = {**result, "chance_R@1": 1.0 / result["gallery_size"]}
   return {RESULT_KEY: out}
 
 
 def summarise(results: Mapping[str, Any]) -> dict[str, float]:
+  """retrieval/<key>_R@1: the mean R@1 (percent) of the pooled directions
+  (base.pooled_labels: B->G and G->B)."""
   r = results[RESULT_KEY]
-  return {f"retrieval/{key}_R@1": 100 * 0.5 * (r[key]["B->G"]["R@1"] + r[key]["G->B"]["R@1"])
+  return {f"retrieval/{key}_R@1": 100 * base.pooled_mean(r[key], lambda d: d["R@1"])
           for key in KEYS}

@@ -1,14 +1,16 @@
 """Every ordered pair of the dataset's K sensors, as K x K matrices (pair_matrix.py).
 
-For each setting (base.SETTINGS): one linear probe and one set of per-finger
-pose heads per training sensor (linear_probe.pairwise_classification /
-pairwise_pose), scored on every test sensor; cross-sensor retrieval R@1 of
-every (query, gallery) pair of distinct sensors; and alignment, modality gap
-and sensor mixing of every unordered pair (alignment.pair_alignment). Heads
-read `feature`; retrieval and alignment read z, the contrastive space, as the
-alignment evaluator's summary does. With two sensors the figures are those of
-the linear_probe, pose, retrieval (z, on unseen_grasps_test) and alignment (z)
-evaluators given the same settings.
+A writer: the matrices are of the figures the other evaluators compute, read
+where they were computed in this evaluation (base.once) and computed once here
+otherwise. For each setting (base.SETTINGS): the linear probe and the per-finger
+pose heads of each training sensor scored on every test sensor
+(base.setting_heads: linear_probe.pairwise_classification, pose.pairwise_pose);
+cross-sensor retrieval R@1 of every (query, gallery) pair of distinct sensors
+(retrieval.split_retrieval); and alignment, modality gap and sensor mixing of
+every unordered pair (alignment.split_pairs). Heads read `feature`; retrieval
+and alignment read z, the contrastive space, as the alignment evaluator's summary
+does. With the settings of the linear_probe, pose and alignment evaluators
+(configs.common.add_sensor_pairs_eval) its cells are their figures.
 
 Settings: feature, seed, the heads' `probe` and `pose` settings
 (learning_rate / epochs / batch_size each), gallery_size (retrieval), k
@@ -37,31 +39,22 @@ ALIGNMENT_KEY = "z"
 splits = base.head_splits
 
 
-def sensors_of(features: Mapping[str, Mapping], split_names) -> list[str]:
-  """The sensors every split holds, in the first split's order; raises if they differ."""
-  first = list(features[split_names[0]])
-  for split in split_names[1:]:
-    if set(features[split]) != set(first):
-      raise ValueError(f"sensor_pairs: split {split!r} has sensors {sorted(features[split])}, "
-                       f"{split_names[0]!r} has {sorted(first)}; every split needs the same.")
-  return first
-
-
-def setting_report(train: Mapping, test: Mapping, sensors, config) -> dict[str, Any]:
-  """The four kinds of matrices of one setting (heads on train, scored on test)."""
-  train = {s: train[s] for s in sensors}
-  test = {s: test[s] for s in sensors}
-  classification = linear_probe_eval.pairwise_classification(
-      train, test, config.feature, **base.head_kwargs(config.probe, config.seed))
-  pose = pose_eval.pairwise_pose(train, test, config.feature,
-                              **base.head_kwargs(config.pose, config.seed))
-  pairs = pair_matrix.unordered_pairs(sensors)
-  retrieval = retrieval_eval.pairwise_retrieval({s: test[s][ALIGNMENT_KEY] for s in sensors},
-                                         gallery_size=config.gallery_size, seed=config.seed)
-  alignment = {(a, b): alignment_eval.pair_alignment(test[a], test[b], ALIGNMENT_KEY,
-                                              k_mixing=config.k, seed=config.seed,
-                                              sensors=(a, b)) for a, b in pairs}
-  gallery = min((r["gallery_size"] for r in retrieval.values()), default=None)
+def setting_report(features: Mapping, setting: str, config,
+                   context: base.Context | None = None) -> dict[str, Any]:
+  """The four kinds of matrices of one setting (heads on its training split, scored on
+  its test split), from the figures this evaluation holds (`context`) or computes."""
+  classification, _, sensors = base.setting_heads(
+      features, setting, linear_probe_eval.pairwise_classification, config.feature,
+      config.probe, config.seed, context)
+  pose, _, _ = base.setting_heads(features, setting, pose_eval.pairwise_pose, config.feature,
+                                  config.pose, config.seed, context)
+  test_split = base.SETTINGS[setting][1]
+  retrieval = retrieval_eval.split_retrieval(features, test_split, ALIGNMENT_KEY,
+                                             gallery_size=config.gallery_size, seed=config.seed,
+                                             context=context)
+  alignment = alignment_eval.split_pairs(features, test_split, ALIGNMENT_KEY, k_mixing=config.k,
+                                         seed=config.seed, context=context)
+  gallery = retrieval.get("gallery_size")  # None with one sensor: no pair to retrieve.
   return {
       "sensors": list(sensors),
       "feature": config.feature,
@@ -102,10 +95,10 @@ def write_files(report: Mapping, out_dir: str, setting: str, method: str) -> tup
 
 
 def evaluate(features: Mapping, config, context: base.Context) -> dict[str, Any]:
-  sensors = sensors_of(features, splits(config))
+  base.sensors_of(features, splits(config))  # Every split the same sensors, or a clear error.
   out = {}
-  for setting, (train_split, test_split) in base.SETTINGS.items():
-    out[setting] = setting_report(features[train_split], features[test_split], sensors, config)
+  for setting in base.SETTINGS:
+    out[setting] = setting_report(features, setting, config, context)
     if context.out_dir:
       write_files(out[setting], context.out_dir, setting, context.name)
   return {RESULT_KEY: out}
