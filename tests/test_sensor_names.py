@@ -22,7 +22,6 @@ SCANNED = ("cttp_jax", "data_prep")
 # Where sensor names stay, each with its reason (paths relative to ROOT; a folder ends in /).
 EXEMPT = {
     "data_prep/sensors.py": "the registry itself",
-    "cttp_jax/evaluation/evaluators/": "being made K-sensor in branch house3-k",
     "data_prep/simulator/": "one simulator module per sensor, by design (docs/sensors.md)",
     # The Touch2Touch raw format: its .pt files' fields and folders are the lab's, per
     # sensor, and the simulator that writes them has one config per sensor.
