@@ -174,18 +174,17 @@ def test_three_sensor_run_reports_retrieval_of_every_sensor_pair(tiny3_dataset_d
 
 
 def test_retrieval_line_names_every_pair_of_three_sensors():
-  """The summary's retrieval line from pair_retrieval on three sensors' features: all six
+  """The summary's retrieval line from pair_retrieval on three sensors' retrieval: all six
   directions, the Bubble-GelSlim pair equal to cross_sensor_retrieval's."""
-  import ml_collections  # pylint: disable=g-import-not-at-top
   import numpy as np  # pylint: disable=g-import-not-at-top
   from cttp_jax.evaluation.evaluators import retrieval as retrieval_eval  # pylint: disable=g-import-not-at-top
   rng = np.random.default_rng(0)
   shared = rng.normal(size=(40, 8))
   feats = {s: {"z": shared + rng.normal(scale=1.0, size=shared.shape)}
            for s in ("bubble", "gelslim", "digit")}
-  settings = ml_collections.ConfigDict({"split": "unseen_grasps_test", "gallery_size": 32,
-                                        "seed": 0})
-  pairs = cttp_train.pair_retrieval(feats, settings)
+  z = retrieval_eval.retrieval_directions({s: f["z"] for s, f in feats.items()},
+                                          gallery_size=32, seed=0)
+  pairs = cttp_train.pair_retrieval(z, list(feats))
   assert pairs["sensors"] == ["bubble", "gelslim", "digit"] and pairs["gallery_size"] == 32
   assert list(pairs["R@1"]) == ["bubble->gelslim", "gelslim->bubble", "bubble->digit",
                                 "digit->bubble", "gelslim->digit", "digit->gelslim"]
@@ -204,7 +203,7 @@ def test_retrieval_line_names_every_pair_of_three_sensors():
       f"    {f['bubble->digit']}, {f['digit->bubble']}",
       f"    {f['gelslim->digit']}, {f['digit->gelslim']}"], text
   two = dict(summary, retrieval=dict(summary["retrieval"], pairs=cttp_train.pair_retrieval(
-      {s: feats[s] for s in ("bubble", "gelslim")}, settings)))
+      z, ["bubble", "gelslim"])))
   assert (f"  cross-sensor retrieval on z (unseen grasps): {f['bubble->gelslim']}, "
           f"{f['gelslim->bubble']}") in cttp_train.summary_text("cttp-train", two).splitlines()
 

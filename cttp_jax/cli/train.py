@@ -192,21 +192,19 @@ def retrieval_lines(retrieval: dict) -> list[str]:
   return [f"{title}: {rows[0]}"] if len(rows) == 1 else [f"{title}:"] + [f"    {r}" for r in rows]
 
 
-def pair_retrieval(feats: dict, settings) -> dict:
-  """Retrieval on z between every two of the sensors in `feats` ({sensor: features}), with
-  the retrieval evaluator's settings: {'sensors', 'gallery_size', 'chance_R@1', 'R@1':
-  {'query->gallery': fraction}}, each unordered pair's two directions together."""
-  from cttp_jax.evaluation.evaluators import retrieval as retrieval_eval  # pylint: disable=g-import-not-at-top
+def pair_retrieval(retrieval_z: dict, sensors) -> dict:
+  """R@1 on z between every two of `sensors`, read from the retrieval evaluator's result on
+  z (`retrieval_z`, which holds every ordered direction: computed once): {'sensors',
+  'gallery_size', 'chance_R@1', 'R@1': {'query->gallery': fraction}}, each unordered pair's
+  two directions together."""
+  import itertools  # pylint: disable=g-import-not-at-top
   from data_prep import sensors as sensors_lib  # pylint: disable=g-import-not-at-top
-  sensors = list(feats)
-  results = retrieval_eval.pairwise_retrieval({s: feats[s]["z"] for s in sensors},
-                                       gallery_size=settings.gallery_size, seed=settings.seed)
   found = {}
-  for (a, b), result in results.items():
-    found[f"{a}->{b}"] = result[sensors_lib.direction(a, b)]["R@1"]
-    found[f"{b}->{a}"] = result[sensors_lib.direction(b, a)]["R@1"]
-  gallery = min((r["gallery_size"] for r in results.values()), default=None)
-  return {"sensors": sensors, "gallery_size": gallery,
+  for a, b in itertools.combinations(sensors, 2):
+    found[f"{a}->{b}"] = retrieval_z[sensors_lib.direction(a, b)]["R@1"]
+    found[f"{b}->{a}"] = retrieval_z[sensors_lib.direction(b, a)]["R@1"]
+  gallery = retrieval_z["gallery_size"] if found else None
+  return {"sensors": list(sensors), "gallery_size": gallery,
           "chance_R@1": None if gallery is None else 1.0 / gallery, "R@1": found}
 
 
@@ -225,7 +223,7 @@ def _final_retrieval(config, workdir: str, summary: dict) -> None:
   feats = features_lib.compute_features(encoder, ds, settings.split, config.eval_batch_size)
   checked = registry.evaluate_features({settings.split: feats}, evals)
   summary["retrieval"] = {"step": encoder.step, **checked["retrieval"],
-                          "pairs": pair_retrieval(feats, settings)}
+                          "pairs": pair_retrieval(checked["retrieval"]["z"], list(feats))}
 
 
 def _train(config, workdir: str) -> dict:
