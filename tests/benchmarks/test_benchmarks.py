@@ -1,4 +1,4 @@
-"""The benchmarks compare like with like, and their scripts run (no timing asserted)."""
+"""The benchmarks compare like with like (the train-step script runs: test_benchmarks_slow.py)."""
 
 import os
 import sys
@@ -46,13 +46,3 @@ def test_nt_xent_of_the_reference_matches_a_numpy_formula():
   expected = -log_softmax[np.arange(12), partner].mean()
   got = torch_reference.nt_xent(torch.from_numpy(za), torch.from_numpy(zb), temperature=0.5)
   assert float(got) == pytest.approx(expected, rel=1e-5)
-
-
-@pytest.mark.slow
-def test_train_step_benchmark_runs_both_frameworks():
-  table = train_step.main(["--model", "demo", "--image", "16", "--batch", "4", "--steps", "1",
-                           "--warmup", "0", "--repeats", "1", "--variants", "jax,torch-cl"])
-  rows = {row["variant"]: row for row in table}
-  assert set(rows) == {"jax", "torch-cl"}
-  assert rows["torch-cl"]["ratio"] == 1.0 and rows["jax"]["ratio"] > 0
-  assert all(row["page_faults"] >= 0 and row["step_ms"] > 0 for row in rows.values())

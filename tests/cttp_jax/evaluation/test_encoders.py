@@ -1,12 +1,13 @@
 """The ImageNet baseline's input map, written out here with the published
-ImageNet constants, and its code path with converted random ResNet-50 weights."""
+ImageNet constants (its code path with converted random ResNet-50 weights:
+test_encoders_slow.py), and the random-init encoder."""
 
-import jax
 import numpy as np
 import pytest
 
-from cttp_jax.evaluation import bn_stats, encoders
-from cttp_jax.models import convert, resnet
+from cttp_jax.configs import tiny
+from cttp_jax.evaluation import encoders
+from cttp_jax.models import convert
 
 IMAGENET_MEAN = np.array([0.485, 0.456, 0.406])  # RGB, pixels in [0, 1].
 IMAGENET_STD = np.array([0.229, 0.224, 0.225])
@@ -36,25 +37,12 @@ def test_clip_map_saturates_beyond_two_sd():
     encoders.imagenet_input(X, tv, 'minmax')
 
 
-@pytest.mark.slow
-def test_imagenet_encoder_from_converted_random_weights(tmp_path):
-  model = resnet.make_resnet('resnet50', **convert.MODEL_KWARGS['torchvision'])
-  x = np.random.default_rng(0).normal(scale=4.0, size=(3, 32, 32, 3)).astype(np.float32)
-  variables = jax.jit(lambda x: model.init(jax.random.key(0, impl='rbg'), x, train=False))(x[:1])
-  path = str(tmp_path / 'converted')
-  convert.save_converted(path, variables['params'], variables['batch_stats'],
-                         convert.metadata_for('torchvision', 'random.pth'))
-  encoder = encoders.imagenet(path, image_size=32)
-  assert encoder.identity()['input_map'] == 'standardised'
-  assert encoder.identity()['converted']['source'] == 'torchvision'
-  h, z = encoder.embed(x, 'gelslim', batch_size=2)
-  # torchvision weights see the z-scores themselves.
-  want = np.asarray(jax.jit(lambda v, x: model.apply(v, x, train=False))(variables, x))
-  assert np.abs(want).mean() > 1e-3
-  np.testing.assert_allclose(h, want, rtol=1e-4, atol=1e-4 * np.abs(want).mean())
-  np.testing.assert_array_equal(h, z)
-  clipped = encoders.imagenet(path, image_size=32, input_map='clip')
-  assert clipped.identity() != encoder.identity()
-  assert not np.allclose(clipped.embed(x, 'gelslim', 2)[0], h, rtol=1e-3)
-  assert bn_stats.bn_stats_mode(encoder) == 'shared'
-  assert bn_stats.available_modes(encoder) == ('shared', 'recalibrated')
+def test_random_init_encoder_is_deterministic_and_named():
+  a = encoders.random_init(tiny.get_config(), seed=3)
+  b = encoders.random_init(tiny.get_config(), seed=3)
+  c = encoders.random_init(tiny.get_config(), seed=4)
+  x = np.random.default_rng(0).normal(size=(6, 16, 16, 3)).astype(np.float32)
+  np.testing.assert_array_equal(a.embed(x, "bubble", 4)[0], b.embed(x, "bubble", 4)[0])
+  assert not np.allclose(a.embed(x, "bubble", 4)[0], c.embed(x, "bubble", 4)[0])
+  assert a.identity() == b.identity() != c.identity()
+  assert a.identity()["name"] == "resnet_ri"

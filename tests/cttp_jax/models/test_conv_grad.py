@@ -39,22 +39,6 @@ def test_gradients_match_numpy_and_xla(k, stride):
   np.testing.assert_allclose(dx, dx_ref, rtol=1e-5, atol=1e-5)
 
 
-@pytest.mark.slow
-def test_resnet_with_dot_weight_grads_has_the_same_gradients():
-  x = jax.random.normal(jax.random.key(0), (4, 16, 16, 3))
-  kw = dict(width=4, small_input_stem=True, stage_sizes=(1, 1))
-  nets = [resnet.make_resnet("resnet18", conv_weight_grad=g, **kw) for g in ("xla", "dots")]
-  variables = nets[0].init(jax.random.key(1), x, train=False)
-
-  def grads(net):
-    f = lambda p: jnp.sum(net.apply({**variables, "params": p}, x, train=True,
-                                    mutable=["batch_stats"])[0] ** 2)
-    return jax.grad(f)(variables["params"])
-
-  for a, b in zip(jax.tree.leaves(grads(nets[0])), jax.tree.leaves(grads(nets[1]))):
-    np.testing.assert_allclose(a, b, rtol=2e-4, atol=1e-5)
-
-
 def test_unknown_weight_grad_is_named():
   net = resnet.make_resnet("resnet18", width=4, stage_sizes=(1,), conv_weight_grad="fft")
   with pytest.raises(ValueError, match="conv_weight_grad"):

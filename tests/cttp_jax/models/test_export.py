@@ -97,10 +97,7 @@ def check_export(encoder, path, fmt) -> float:
   return worst
 
 
-@pytest.mark.parametrize("fmt", FORMATS)
-@pytest.mark.parametrize("bn_running", ["shared", "per_sensor"])
-@pytest.mark.parametrize("arch", ["resnet18", pytest.param("resnet50", marks=pytest.mark.slow)])
-def test_export_matches_jax_and_round_trips(arch, bn_running, fmt, tmp_path):
+def check_round_trip(arch, bn_running, fmt, tmp_path):
   # torchvision's layout at a small width (8): the same keys, fewer channels.
   encoder = make_encoder({"name": arch, "width": 8}, bn_running)
   path = str(tmp_path / f"enc{export_lib.SUFFIX[fmt]}")
@@ -115,38 +112,17 @@ def test_export_matches_jax_and_round_trips(arch, bn_running, fmt, tmp_path):
   assert meta["architecture"]["torchvision_builder"] is None  # width 8 is not torchvision's
 
 
+@pytest.mark.parametrize("fmt", FORMATS)
+@pytest.mark.parametrize("bn_running", ["shared", "per_sensor"])
+@pytest.mark.parametrize("arch", ["resnet18"])  # resnet50: test_export_slow.py.
+def test_export_matches_jax_and_round_trips(arch, bn_running, fmt, tmp_path):
+  check_round_trip(arch, bn_running, fmt, tmp_path)
+
+
 def test_tiny_config_stem_exports(tmp_path):
   # The tiny config's 3x3 stride-1 stem and 2 stages: torch_resnet builds it.
   encoder = make_encoder(tiny.get_config().model.encoder, "per_sensor")
   check_export(encoder, str(tmp_path / "tiny.pt"), "torch")
-
-
-def _torchvision():
-  try:
-    import torchvision  # pylint: disable=g-import-not-at-top
-    return torchvision
-  except Exception:  # pylint: disable=broad-except
-    return None  # Not installed, or a build that does not match this torch.
-
-
-@pytest.mark.slow
-@pytest.mark.parametrize("arch", ["resnet18", "resnet50"])
-def test_full_size_export_loads_into_torchvision_layout(arch, tmp_path):
-  encoder = make_encoder({"name": arch}, "per_sensor")
-  path = str(tmp_path / "full.pt")
-  check_export(encoder, path, "torch")
-  meta, encoders, _ = torch_resnet.read_export(path)
-  assert meta["architecture"]["torchvision_builder"] == f"torchvision.models.{arch}"
-  tv = _torchvision()
-  if tv is not None:  # torchvision itself, with fc replaced as the docs say.
-    net = getattr(tv.models, arch)()
-    net.fc = torch.nn.Identity()
-    net.load_state_dict(encoders["gelslim"], strict=True)
-    x = images()
-    h, _ = encoder.embed(x, "gelslim", batch_size=len(x))
-    with torch.no_grad():
-      got = net.eval()(torch.from_numpy(x.transpose(0, 3, 1, 2))).numpy()
-    assert np.abs(got - h).max() < TOL
 
 
 def test_strict_load_rejects_a_missing_key(tmp_path):

@@ -1,13 +1,9 @@
 """GradCache (cttp_jax/training/gradcache.py) against plain steps written out here: the whole
 batch as one chunk is the plain step; smaller chunks are a plain step whose
-BatchNorm runs chunk by chunk; sharded over 8 devices it is the 1-device result."""
+BatchNorm runs chunk by chunk; sharded over 8 devices it is the 1-device result (that, and
+the scanned and sigmoid chunks: test_gradcache_slow.py)."""
 
 from __future__ import annotations
-
-import json
-import os
-import subprocess
-import sys
 
 import jax
 import jax.numpy as jnp
@@ -24,8 +20,6 @@ from cttp_jax.training import gradcache
 from cttp_jax.training import state as state_lib
 from cttp_jax.training import step as step_lib
 
-SCRIPTS = os.path.join(os.path.dirname(__file__), "scripts")
-REPO = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
 M = 16
 
 # The plain loss: every NT-Xent variant off (losses.HARD_NEGATIVE_DEFAULTS).
@@ -94,11 +88,7 @@ def test_one_chunk_of_the_whole_batch_is_the_plain_step():
   _assert_trees_close(got[2], want[2])
 
 
-@pytest.mark.parametrize("loss_name,chunk_size,num_negatives,loop", [
-    ("nt_xent", 4, 0, "unroll"), pytest.param("nt_xent", 4, 0, "scan", marks=pytest.mark.slow),
-    pytest.param("sigmoid", 8, 3, "auto", marks=pytest.mark.slow)])
-def test_chunks_are_a_plain_step_with_batchnorm_per_chunk(loss_name, chunk_size, num_negatives,
-                                                          loop):
+def check_chunks_against_the_per_chunk_reference(loss_name, chunk_size, num_negatives, loop):
   """The sigmoid case learns its temperature and bias, whose gradient is the loss's own."""
   _, model, _, state, batch = _setup(loss_name, learnable_temperature=loss_name == "sigmoid")
   rng = jax.random.key(3)
@@ -112,6 +102,13 @@ def test_chunks_are_a_plain_step_with_batchnorm_per_chunk(loss_name, chunk_size,
   whole = _gradcache(model, state, batch, loss_name, 0, num_negatives, rng)
   assert _max_diff(whole[1], want[1]) > 1e-3 * max(float(np.max(np.abs(x)))
                                                    for x in jax.tree.leaves(want[1]))
+
+
+# The scanned chunks and the sigmoid loss: test_gradcache_slow.py.
+@pytest.mark.parametrize("loss_name,chunk_size,num_negatives,loop", [("nt_xent", 4, 0, "unroll")])
+def test_chunks_are_a_plain_step_with_batchnorm_per_chunk(loss_name, chunk_size, num_negatives,
+                                                          loop):
+  check_chunks_against_the_per_chunk_reference(loss_name, chunk_size, num_negatives, loop)
 
 
 def test_scanned_chunks_plan_memory_for_one_chunk():
@@ -183,17 +180,3 @@ def test_runs_saved_before_the_new_fields_still_resume():
   chunked.train.chunk_size = 8
   with pytest.raises(checkpointing.ConfigMismatch, match="train.chunk_size: 0 -> 8"):
     checkpointing.check_same_config("/run", saved, chunked)
-
-
-@pytest.mark.slow
-def test_eight_devices_match_one_device_with_chunks():
-  env = dict(os.environ, XLA_FLAGS="--xla_force_host_platform_device_count=8",
-             JAX_PLATFORMS="cpu")
-  result = subprocess.run([sys.executable, os.path.join(SCRIPTS, "gradcache_multidevice_check.py")],
-                          cwd=REPO, env=env, capture_output=True, text=True, timeout=900)
-  assert result.returncode == 0, result.stderr[-3000:]
-  out = json.loads(result.stdout.strip().splitlines()[-1])
-  assert out["loss_8"] == pytest.approx(out["loss_1"], rel=1e-5)
-  assert out["grad_max_diff"] < 1e-5 * out["grad_max_abs"]
-  assert out["batch_stats_max_diff"] < 1e-5
-  assert out["nan_step_nonfinite"] and out["nan_step_unchanged"]

@@ -172,7 +172,6 @@ def test_configs_must_differ_in_seed_only(tiny_dataset_dir, tmp_path):
     seeds_lib.train_seeds([a, _config(tiny_dataset_dir, 43)], [str(tmp_path / "a")] * 2)
 
 
-@pytest.mark.slow
 def test_killed_seeds_run_resumes(alone, tiny_dataset_dir, tmp_path):
   steps = 60
   root = str(tmp_path / "killed")

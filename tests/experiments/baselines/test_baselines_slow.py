@@ -1,31 +1,18 @@
-"""The baselines experiment end to end on the tiny preset, and the encoders."""
+"""The baselines experiment end to end on the tiny preset (the slow tier)."""
 
 from __future__ import annotations
 
 import json
 import os
 
-import numpy as np
 import pytest
 
 from tests import golden
-from cttp_jax.configs import tiny
-from cttp_jax.evaluation import encoders
 from experiments.baselines import run as baselines
 
-
-def test_random_init_encoder_is_deterministic_and_named():
-  a = encoders.random_init(tiny.get_config(), seed=3)
-  b = encoders.random_init(tiny.get_config(), seed=3)
-  c = encoders.random_init(tiny.get_config(), seed=4)
-  x = np.random.default_rng(0).normal(size=(6, 16, 16, 3)).astype(np.float32)
-  np.testing.assert_array_equal(a.embed(x, "bubble", 4)[0], b.embed(x, "bubble", 4)[0])
-  assert not np.allclose(a.embed(x, "bubble", 4)[0], c.embed(x, "bubble", 4)[0])
-  assert a.identity() == b.identity() != c.identity()
-  assert a.identity()["name"] == "resnet_ri"
+pytestmark = pytest.mark.slow
 
 
-@pytest.mark.slow
 def test_tiny_baselines_report(tiny_dataset_dir, tmp_path):
   workdir = str(tmp_path / "baselines")
   baselines.main(["--preset", "tiny", "--workdir", workdir, "--data-dir", tiny_dataset_dir])

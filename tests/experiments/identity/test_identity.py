@@ -1,16 +1,14 @@
-"""The identity study (cttp-identity): its verdict rule, the combined lever, and (slow)
-the tiny preset end to end against its golden."""
+"""The identity study (cttp-identity): its verdict rule, the combined lever, its flags and
+named configs (the tiny preset end to end against its golden: test_identity_slow.py)."""
 
 from __future__ import annotations
 
-import json
 import os
 
 import pytest
 
 from experiments import common
 from experiments.identity import run as identity
-from tests import golden
 
 
 def _runs(values, halfwidth=2.0):
@@ -59,71 +57,6 @@ def test_choices_are_made_on_other_seeds_than_the_figures():
   assert {s: h for s, h in identity.STAGE_HELDOUT.items() if h == "test"} == {"final": "test"}
 
 
-@pytest.mark.slow
-def test_tiny_identity_study_end_to_end(tiny_dataset_dir, tmp_path):
-  """Screen on validation data, then the named variant's final figures on the test
-  splits at fresh seeds; both BatchNorm modes; the golden figures."""
-  workdir = str(tmp_path / "identity")
-  identity.main(["--preset", "tiny", "--workdir", workdir, "--data-dir", tiny_dataset_dir,
-                 "--only", "pose_grouped,hard_negatives", "--stage", "final",
-                 "--final", "pose_grouped"])
-  with open(os.path.join(workdir, "identity_results.json")) as f:
-    found = json.load(f)
-  per_run = found["per_run"]
-  assert set(per_run["screen"]) == {"authors", "pose_grouped", "hard_negatives"}
-  assert set(per_run["final"]) == {"authors", "pose_grouped"}
-  assert [r["seed"] for r in per_run["final"]["pose_grouped"]] == [44]
-  run = per_run["screen"]["pose_grouped"][0]
-  for key in ("unseen_grasps/B->G", "unseen_grasps/pose_theta5_across", "heldout_loss",
-              "train_loss_eval", "final_train_loss", "partners/same_tool",
-              "shared/unseen_grasps/across"):
-    assert key in run, key
-  assert set(found["screen"]) == {"pose_grouped", "hard_negatives"}
-  assert set(found["final"]) == {"pose_grouped"}
-  runs = found["meta"]["runs"]
-  for screened in runs["screen"]["pose_grouped"]:  # Chosen on validation: no test split read.
-    assert os.path.exists(os.path.join(screened, "eval_val", "results.json"))
-    assert not os.path.exists(os.path.join(screened, "eval"))
-  for final in runs["final"]["pose_grouped"]:
-    results = json.load(open(os.path.join(final, "eval", "results.json")))
-    assert {r["inputs"]["heldout"] for r in results.values()} == {"test"}
-  golden.check("tiny_identity", golden.figures(
-      per_run, [d for stage in runs.values() for dirs in stage.values() for d in dirs]))
-  text = open(os.path.join(workdir, "identity_report.md")).read()
-  assert "How this was made" in text and "## Verdicts" in text
-  assert "## Final figures (test splits" in text and "shared: grasps across" in text
-  assert os.path.getsize(os.path.join(workdir, "identity_across.png")) > 1000
-
-
-@pytest.mark.slow
-def test_tiny_identity_data_side(tiny_dataset_dir, tmp_path):
-  """Stage 'axes': the baseline and the best lever on the reference data (the screen's
-  seed) and on each sensitivity dataset (tiny: twice the relief) at --axis-seeds, built
-  into WORKDIR/axes/<preset>."""
-  workdir = str(tmp_path / "identity")
-  identity.main(["--preset", "tiny", "--workdir", workdir, "--data-dir", tiny_dataset_dir,
-                 "--only", "none", "--axis-seeds", "42,43"])
-  with open(os.path.join(workdir, "identity_results.json")) as f:
-    axes = json.load(f)["axes"]
-  assert list(axes) == ["tiny", "tiny_relief2"]
-  relief = axes["tiny_relief2"]
-  assert relief["dataset"]["config"] == "tiny_relief2"
-  assert relief["dataset"]["dir"].startswith(os.path.join(workdir, "axes", "tiny_relief2"))
-  assert set(relief["per_run"]) == {"authors", "grouped_t0.1"}
-  assert set(relief["data"]) == {"authors", "grouped_t0.1"}
-  assert [r["seed"] for r in relief["per_run"]["grouped_t0.1"]] == [42, 43]
-  assert relief["lever"]["seeds"] == 2 and "verdict" in relief["lever"]
-  assert axes["tiny"]["lever"]["seeds"] == 1
-  # Same grasps, other images: the relief changed the data, not the split.
-  assert relief["train_pairs"] == axes["tiny"]["train_pairs"]
-  text = open(os.path.join(workdir, "identity_report.md")).read()
-  assert "## The data side" in text and "| tiny_relief2 | " in text
-  assert os.path.getsize(os.path.join(workdir, "identity_axes.png")) > 1000
-  # The tiny config logs no learning curves (no train_evals), so the report links none.
-  assert "learning curves of the data side" not in text
-  assert not os.path.exists(os.path.join(workdir, "identity_axes_curves.png"))
-
-
 @pytest.mark.parametrize("flag, value", [("--axis-seeds", "42,x"), ("--data-axes", "huge")])
 def test_bad_data_side_flags_are_named_before_any_work(flag, value, tmp_path, capsys):
   with pytest.raises(SystemExit):
@@ -149,28 +82,6 @@ def test_the_named_configs_are_the_screened_variants(name, variant):
   # 10 epochs of whole batches (370 steps) against 10 x 4,836 pairs (377): within 2 %.
   named_steps, measured_steps = named.train.num_epochs * (4836 // 128), measured.train.num_examples // 128
   assert named.loss.temperature == 0.1 and (named_steps, measured_steps) == (370, 377)
-
-
-@pytest.mark.slow
-def test_transfer_diagnostics_on_a_tiny_run(tiny_trained_run, tmp_path):
-  """experiments/transfer_diagnostics: every diagnostic runs on a tiny run, reads no test
-  split, and mixing statistics at the two ends equals the run's own and the shared set."""
-  from experiments.transfer_diagnostics import run as transfer  # pylint: disable=g-import-not-at-top
-  from cttp_jax.evaluation import features as features_lib  # pylint: disable=g-import-not-at-top
-  read = []
-  real = features_lib.compute_features
-  with pytest.MonkeyPatch.context() as mp:
-    mp.setattr(features_lib, "compute_features",
-               lambda enc, ds, split, *a, **k: read.append(split) or real(enc, ds, split, *a, **k))
-    transfer.main(["--runs", tiny_trained_run, "--workdir", str(tmp_path / "td")])
-  assert not [s for s in read if s.endswith("_test")]
-  found = json.load(open(tmp_path / "td" / "transfer_results.json"))["runs"][0]
-  ends = {p["layers"]: p for p in found["partial"] if p["order"] == "per-sensor first"}
-  n = max(ends)
-  assert ends[n]["unseen_grasps/across"] == pytest.approx(found["own"]["unseen_grasps/across"])
-  assert ends[0]["unseen_grasps/across"] == pytest.approx(found["shared"]["unseen_grasps/across"])
-  assert len(found["layers"]) == n and set(found["tools_train_share"]["own"]) == {"0.25", "0.5", "1"}
-  assert "## `" in open(tmp_path / "td" / "transfer_report.md").read()
 
 
 def test_a_batch_over_the_train_pairs_is_named_by_the_studys_command(tiny_dataset_dir, tmp_path):
