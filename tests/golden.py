@@ -9,8 +9,10 @@ coarse (COARSE_*) and says so, until that kind's entry is added.
 
 A change that moves a figure updates the golden in the same commit:
 
-    CTTP_UPDATE_GOLDEN=1 python -m pytest -q tests/test_golden.py      # the sweep
-    CTTP_UPDATE_GOLDEN=1 python -m pytest -q -m slow -k golden          # the studies
+    # The sweep:
+    CTTP_UPDATE_GOLDEN=1 python -m pytest -q tests/experiments/sweep/test_sweep.py -k golden
+    # The studies:
+    CTTP_UPDATE_GOLDEN=1 python -m pytest -q -m slow -k "tiny and (ablation or study or baselines)"
 
 and its commit message names the committed reports it invalidates (docs/results.md).
 """

@@ -1,5 +1,5 @@
 """Kill a training command midway with SIGKILL, then rerun it to completion (the
-resume tests of tests/test_train.py and tests/test_t3_train.py)."""
+resume tests of tests/cttp_jax/training/test_cttp_slow.py and test_t3_slow.py)."""
 
 from __future__ import annotations
 

@@ -7,8 +7,10 @@ import jax
 import numpy as np
 import pytest
 
+from tests import paths
+
 torch = pytest.importorskip("torch")  # The touch2touch / benchmarks extra.
-sys.path.insert(0, os.path.join(os.path.dirname(os.path.dirname(__file__)), "benchmarks"))
+sys.path.insert(0, os.path.join(paths.REPO, "benchmarks"))
 import torch_reference  # pylint: disable=g-import-not-at-top,wrong-import-position
 import train_step  # pylint: disable=g-import-not-at-top,wrong-import-position
 

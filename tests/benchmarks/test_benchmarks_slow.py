@@ -5,8 +5,10 @@ import sys
 
 import pytest
 
+from tests import paths
+
 pytest.importorskip("torch")  # The touch2touch / benchmarks extra.
-sys.path.insert(0, os.path.join(os.path.dirname(os.path.dirname(__file__)), "benchmarks"))
+sys.path.insert(0, os.path.join(paths.REPO, "benchmarks"))
 import train_step  # pylint: disable=g-import-not-at-top,wrong-import-position
 
 pytestmark = pytest.mark.slow

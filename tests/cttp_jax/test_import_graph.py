@@ -13,7 +13,9 @@ import os
 
 import pytest
 
-ROOT = os.path.join(os.path.dirname(__file__), os.pardir)
+from tests import paths
+
+ROOT = paths.REPO
 PACKAGE = "cttp_jax"
 
 

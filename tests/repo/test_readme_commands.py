@@ -22,10 +22,12 @@ import subprocess
 import sys
 import tomllib
 
+from tests import paths
 
-REPO = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
+
+REPO = paths.REPO
 DOCS = ("README.md", os.path.join("docs", "using_outside.md"))
-HELP_SCRIPT = os.path.join(REPO, "tests", "scripts", "command_help.py")
+HELP_SCRIPT = os.path.join(paths.SCRIPTS, "command_help.py")
 # Paths into the repository that a line may name: they must exist.
 REPO_DIRS = ("cttp_jax/", "data_prep/", "experiments/", "notebooks/", "docs/", "benchmarks/",
              "tests/")

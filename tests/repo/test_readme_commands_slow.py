@@ -17,11 +17,11 @@ pytestmark = pytest.mark.slow
 # README Step-by-step commands not run here, and why (each has its own tiny test).
 NOT_RUN = {
     "pip": "installs; its extras are checked by the fast test",
-    "jupyter": "interactive; the notebook runs in tests/test_evaluation.py",
-    "cttp-baselines": "tests/test_baselines.py runs its tiny preset",
-    "cttp-scaling": "tests/test_scaling.py runs its tiny preset",
-    "cttp-sweep": "tests/test_sweep.py runs its tiny preset against a golden",
-    "cttp-sensors": "tests/test_sensor_count.py runs its tiny preset",
+    "jupyter": "interactive; the notebook runs in tests/cttp_jax/cli/test_evaluate_slow.py",
+    "cttp-baselines": "tests/experiments/baselines/test_baselines_slow.py runs its tiny preset",
+    "cttp-scaling": "tests/experiments/scaling/test_scaling_slow.py runs its tiny preset",
+    "cttp-sweep": "tests/experiments/sweep/test_sweep.py runs its tiny preset against a golden",
+    "cttp-sensors": "tests/experiments/sensor_count/test_sensor_count_slow.py runs its tiny preset",
 }
 
 

@@ -8,8 +8,9 @@ import os
 import re
 
 from tests import golden
+from tests import paths
 
-REPO = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
+REPO = paths.REPO
 DOCS = os.path.join(REPO, "docs")
 REPORTS = os.path.join(DOCS, "reports")
 INDEX = os.path.join(DOCS, "results.md")

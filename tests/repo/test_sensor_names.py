@@ -16,8 +16,9 @@ import re
 import tokenize
 
 from data_prep import sensors as sensors_lib
+from tests import paths
 
-ROOT = os.path.abspath(os.path.join(os.path.dirname(__file__), os.pardir))
+ROOT = paths.REPO
 SCANNED = ("cttp_jax", "data_prep")
 # Where sensor names stay, each with its reason (paths relative to ROOT; a folder ends in /).
 EXEMPT = {

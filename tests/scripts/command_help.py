@@ -1,4 +1,5 @@
-"""The --help text of console commands, all in this one process (by test_readme_commands.py).
+"""The --help text of console commands, all in this one process (by
+tests/repo/test_readme_commands.py).
 
   python tests/scripts/command_help.py LINES.json OUT.json
 

@@ -1,4 +1,5 @@
-"""Run with XLA_FLAGS=--xla_force_host_platform_device_count=8 (by test_gradcache.py).
+"""Run with XLA_FLAGS=--xla_force_host_platform_device_count=8 (by
+tests/cttp_jax/training/test_gradcache_slow.py).
 
 The GradCache step (batch 16, chunks of 8, 4 random negatives per anchor) on a
 mesh of 8 CPU devices against the same on 1 device: loss, gradients, running

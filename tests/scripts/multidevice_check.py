@@ -1,4 +1,5 @@
-"""Run with XLA_FLAGS=--xla_force_host_platform_device_count=8 (by test_train.py).
+"""Run with XLA_FLAGS=--xla_force_host_platform_device_count=8 (by
+tests/cttp_jax/training/test_cttp_slow.py).
 
 Compares one sharded train step (loss, gradients, updated parameters; the
 step of two seeds trained together; a three-sensor step) on a

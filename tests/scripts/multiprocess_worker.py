@@ -1,4 +1,5 @@
-"""One JAX process of a CPU multi-process training run (started by test_train.py).
+"""One JAX process of a CPU multi-process training run (started by
+tests/cttp_jax/training/test_cttp_slow.py).
 
   python multiprocess_worker.py PROCESS_ID NUM_PROCESSES PORT DATA_DIR WORKDIR
 

@@ -1,4 +1,5 @@
-"""seeds_lib.train_seeds over tiny configs, for tests/test_train_seeds.py's kill-and-resume.
+"""seeds_lib.train_seeds over tiny configs, for the kill-and-resume of
+tests/cttp_jax/training/test_seeds_slow.py.
 
   python tests/scripts/train_seeds_worker.py DATA_DIR ROOT STEPS 42,43,44
 

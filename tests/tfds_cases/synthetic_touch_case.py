@@ -1,7 +1,8 @@
 """TFDS's own DatasetBuilderTestCase for synthetic_touch.
 
-Run in a separate process by test_synthetic_builder.py, because it imports
-TensorFlow, which would change how TFDS behaves for every other test.
+Run in a separate process by tests/data_prep/builders/test_synthetic_touch_slow.py,
+because it imports TensorFlow, which would change how TFDS behaves for every other
+test.
 DatasetBuilderTestCase reads back through tf.data, which array_record does not
 support, so the case writes TFRecord; everything else is the real builder.
 """

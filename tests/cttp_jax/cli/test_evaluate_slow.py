@@ -18,11 +18,10 @@ from cttp_jax.evaluation import features as features_lib
 from cttp_jax.evaluation import registry
 from cttp_jax.rundir import provenance
 from cttp_jax.training import cttp
+from tests import paths
 
 pytestmark = pytest.mark.slow
-
-
-REPO = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
+REPO = paths.REPO
 
 
 @pytest.fixture(scope="module")

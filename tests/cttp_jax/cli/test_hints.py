@@ -17,7 +17,7 @@ from cttp_jax.cli import train as train_cli
 from cttp_jax.configs import loader
 from cttp_jax.data import dataset as dataset_lib
 from data_prep import cli as data_cli
-from tests.test_faults import copy_dataset
+from tests.cttp_jax.training.test_faults import copy_dataset
 
 TINY = loader.config_path("tiny")
 COMMANDS = {"cttp-train": train_cli.main, "cttp-t3-train": t3_cli.main,

@@ -11,8 +11,9 @@ import pytest
 
 from cttp_jax.cli import train as cttp_train
 from cttp_jax.configs import loader
+from tests import paths
 
-REPO = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
+REPO = paths.REPO
 TINY = loader.config_path("tiny")
 
 # The tiny config behind a file that takes an argument, as load_config passes it.

@@ -36,7 +36,7 @@ def test_three_sensor_run_reports_retrieval_of_every_sensor_pair(tiny3_dataset_d
 def test_extend_continues_a_finished_run_and_records_it(tiny_dataset_dir, tmp_path, capsys):
   """--extend: the same config with more examples resumes the finished run; without it a
   changed length is refused in one line and the run kept (an extended run is never set
-  aside for its length: tests/test_hints.py runs the line's command); another run whose
+  aside for its length: tests/cttp_jax/cli/test_hints_slow.py runs the line's command); another run whose
   length alone changed is set aside and trained afresh, the message naming --extend."""
   workdir = str(tmp_path / "run")
   base = [f"--config={TINY}", f"--data-dir={tiny_dataset_dir}", f"--workdir={workdir}"]

@@ -15,6 +15,7 @@ from cttp_jax.rundir import io_util
 from cttp_jax.rundir import provenance
 from cttp_jax.rundir import run_record
 from tests import golden
+from tests import paths
 
 
 def _tree(tmp_path, files):
@@ -39,7 +40,7 @@ def test_source_hash_against_hashlib_written_out(tmp_path):
 
 
 def test_the_source_hash_covers_the_three_packages_of_this_checkout():
-  root = os.path.abspath(os.path.join(os.path.dirname(__file__), os.pardir))
+  root = paths.REPO
   assert provenance.repo_root() == root
   assert provenance.package_dirs() == {name: os.path.join(root, name)
                                        for name in ("cttp_jax", "data_prep", "experiments")}

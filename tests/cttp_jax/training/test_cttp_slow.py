@@ -14,15 +14,12 @@ import pytest
 from cttp_jax.rundir import metrics_writer
 from cttp_jax.training import cttp
 from tests import kill_resume
+from tests import paths
 from tests.cttp_jax.training.test_cttp import _tiny_config
 
 pytestmark = pytest.mark.slow
-
-
-SCRIPTS = os.path.join(os.path.dirname(__file__), "scripts")
-
-
-REPO = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
+SCRIPTS = paths.SCRIPTS
+REPO = paths.REPO
 
 
 def test_killed_run_resumes_identically(tiny_dataset_dir, tmp_path):

@@ -27,8 +27,9 @@ from cttp_jax.rundir import metrics_writer
 from cttp_jax.rundir import workdir_lock
 from cttp_jax.training import cttp
 from data_prep import cli as data_cli
+from tests import paths
 
-REPO = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
+REPO = paths.REPO
 TINY = os.path.join(REPO, "cttp_jax", "configs", "tiny.py")
 
 
@@ -271,7 +272,7 @@ def test_a_halved_shard_is_named_before_training(damaged_dataset, tmp_path, caps
                          [f"--config={TINY}", f"--data-dir={data_dir}", f"--workdir={workdir}"])
   assert f"damaged dataset: split 'train' shard {shard}: unreadable array_record file" in line
   assert line.endswith(f"rebuild it: cttp-data build synthetic --config tiny --data-dir "
-                       f"{data_dir}")  # How to rebuild it (tests/test_hints.py runs it).
+                       f"{data_dir}")  # How to rebuild it (tests/cttp_jax/cli/test_hints.py runs it).
   assert not os.path.exists(workdir)  # Nothing written.
 
 

@@ -10,9 +10,12 @@ import sys
 
 import pytest
 
+from tests import paths
 from tests.cttp_jax.training.test_gradcache import check_chunks_against_the_per_chunk_reference
 
 pytestmark = pytest.mark.slow
+SCRIPTS = paths.SCRIPTS
+REPO = paths.REPO
 
 
 @pytest.mark.parametrize("loss_name,chunk_size,num_negatives,loop", [
@@ -20,12 +23,6 @@ pytestmark = pytest.mark.slow
 def test_chunks_are_a_plain_step_with_batchnorm_per_chunk(loss_name, chunk_size, num_negatives,
                                                           loop):
   check_chunks_against_the_per_chunk_reference(loss_name, chunk_size, num_negatives, loop)
-
-
-SCRIPTS = os.path.join(os.path.dirname(__file__), "scripts")
-
-
-REPO = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
 
 
 def test_eight_devices_match_one_device_with_chunks():

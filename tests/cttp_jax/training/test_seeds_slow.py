@@ -22,13 +22,14 @@ from cttp_jax.training import seeds as seeds_lib
 from cttp_jax.training import state as state_lib
 from experiments import common
 from tests import kill_resume
+from tests import paths
 
 # Every test here trains seeds together (an option, off by default): the slow tier.
 pytestmark = pytest.mark.slow
 
 SEEDS = (42, 43)
 STEPS = 10
-REPO = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
+REPO = paths.REPO
 # vmap batches the convolutions differently from the lone step: equal up to
 # float32 rounding, grown through a few Adam steps.
 RTOL, ATOL = 1e-4, 2e-5
@@ -175,7 +176,7 @@ def test_configs_must_differ_in_seed_only(tiny_dataset_dir, tmp_path):
 def test_killed_seeds_run_resumes(alone, tiny_dataset_dir, tmp_path):
   steps = 60
   root = str(tmp_path / "killed")
-  cmd = [sys.executable, os.path.join(REPO, "tests", "scripts", "train_seeds_worker.py"),
+  cmd = [sys.executable, os.path.join(paths.SCRIPTS, "train_seeds_worker.py"),
          tiny_dataset_dir, root, str(steps), ",".join(map(str, SEEDS))]
   kill_resume.kill_midway_and_resume(cmd, os.path.join(root, "seed42"), 20, steps)
   for seed in SEEDS:

@@ -18,12 +18,11 @@ from cttp_jax.models import t3_pretrainer
 from cttp_jax.training import state as state_lib
 from cttp_jax.training import t3
 from tests import kill_resume
+from tests import paths
 from tests.cttp_jax.training.test_t3 import CONFIG_ARG, _config
 
 pytestmark = pytest.mark.slow
-
-
-REPO = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
+REPO = paths.REPO
 
 
 def test_run_checkpoints_pose_statistics_and_backbone(tiny_dataset_dir, tmp_path):

@@ -95,7 +95,7 @@ def test_synthetic_tiny_has_no_grasp_in_two_splits(tiny_dataset_dir):
 def test_touch2touch_has_no_grasp_in_two_splits(tmp_path):
   pytest.importorskip("torch")
   from data_prep import touch2touch_layout as layout  # pylint: disable=g-import-not-at-top
-  from tests import test_touch2touch as t2t  # pylint: disable=g-import-not-at-top
+  from tests.data_prep.builders import test_touch2touch as t2t  # pylint: disable=g-import-not-at-top
   # Uneven tool sizes, not multiples of 3, so that subsets of the concatenation
   # differ from subsets taken per tool.
   grasps_per_tool = {"pattern_01_2_lines_angle_1": 13, "pattern_32": 8, "pattern_37": 10,

@@ -20,6 +20,7 @@ from data_prep.builders.synthetic_touch import synthetic_touch_dataset_builder a
 from data_prep.simulator import presets
 from data_prep.simulator import simulate
 from data_prep.simulator import tools as tools_lib
+from tests import paths
 
 TINY = presets.get_preset("tiny")
 SPLIT_NAMES = ("train", "unseen_grasps_val", "unseen_grasps_test", "unseen_tools_val",
@@ -86,7 +87,7 @@ def test_build_writes_the_statistics_of_its_train_split(tiny_dataset_dir):
 
 
 def test_data_prep_does_not_import_cttp_jax():
-  root = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
+  root = paths.REPO
   offenders = []
   for folder, _, names in os.walk(os.path.join(root, "data_prep")):
     for name in (n for n in names if n.endswith(".py")):

@@ -11,6 +11,7 @@ import textwrap
 import pytest
 
 from cttp_jax.data import dataset as dataset_lib
+from tests import paths
 from tests.data_prep.builders.test_synthetic_touch import _expected_counts
 
 pytestmark = pytest.mark.slow
@@ -53,7 +54,7 @@ def test_builds_without_tensorflow(tmp_path):
 def test_tfds_dataset_builder_test_case():
   """TFDS's own builder test, in its own process (it needs TensorFlow)."""
   pytest.importorskip("tensorflow")
-  case = os.path.join(os.path.dirname(__file__), "tfds_cases", "synthetic_touch_case.py")
+  case = os.path.join(paths.TFDS_CASES, "synthetic_touch_case.py")
   from tests.tfds_cases import synthetic_touch_case  # pylint: disable=g-import-not-at-top
   assert synthetic_touch_case.SPLITS == _expected_counts()
   result = subprocess.run([sys.executable, "-m", "pytest", case, "-q", "-p", "no:cacheprovider"],

@@ -35,7 +35,7 @@ from data_prep import touch2touch_layout as layout
 from data_prep.builders.touch2touch import touch2touch_dataset_builder as builder_lib
 from data_prep.simulator import presets
 from data_prep.simulator import simulate
-from tests.test_synthetic_builder import assert_stats_match_numpy
+from tests.data_prep.builders.test_synthetic_touch import assert_stats_match_numpy
 
 torch = pytest.importorskip("torch")
 tfds = pytest.importorskip("tensorflow_datasets")
