@@ -38,7 +38,7 @@ class SensorError(ValueError):
 @dataclasses.dataclass(frozen=True)
 class SensorSpec:
   """One sensor: its name (the dataset's feature key), title, kind and mounting, and
-  every other fact the library needs about it (tests/test_sensor_names.py keeps
+  every other fact the library needs about it (tests/repo/test_sensor_names.py keeps
   sensor names out of other modules, so a new sensor is one entry here)."""
   name: str
   title: str

@@ -132,7 +132,7 @@ def base_config() -> ml_collections.ConfigDict:
   return c
 
 
-# The encoder's settings: models/resnet.py's ResNet fields and its `name` (tests/test_cli.py
+# The encoder's settings: models/resnet.py's ResNet fields and its `name` (tests/cttp_jax/cli/test_train.py
 # keeps them equal). Its dtype is config.model.dtype's.
 ENCODER_FIELDS = ("name", "stage_sizes", "block", "width", "norm", "groups", "variant",
                   "small_input_stem", "zero_init_residual", "bn_momentum", "norm_epsilon",

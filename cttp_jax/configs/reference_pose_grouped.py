@@ -17,9 +17,9 @@ Everything is `reference.py`'s (its arguments too) but two fields:
     negatives carry little gradient (the screen: pose-grouped at 0.5 did nothing).
 Tool-blind: the sampler reads the pairs' finger, pose (theta, y, z: the real Touch2Touch
 data carries them too) and grasp id, never the tool (cttp_jax/data/samplers.py LABELS;
-tests/test_samplers.py pretrains with every tool label removed). The figures below were
+tests/cttp_jax/data/test_samplers.py pretrains with every tool label removed). The figures below were
 made with the earlier sampler, which also read the tool label; on the simulator's grid
-of poses its batches are bit-identical to this one's (tests/test_samplers.py
+of poses its batches are bit-identical to this one's (tests/cttp_jax/data/test_samplers.py
 test_tool_blind_grouping_equals_the_tool_reading_one_on_grid_poses).
 Expected (docs/reports/identity/report.md, `large`, batch 128, 10 epochs; 370 steps here, 377 in
 the study, which counts 10 x 4,836 pairs; 4-8 minutes on 2 cores), 3 seeds: a linear

@@ -20,7 +20,7 @@ is what the baselines evaluate (cttp_jax/training/t3.py's `load_backbone`), and 
 `cttp-eval --workdir RUN` evaluates with config.evals (the evaluators of the CTTP
 config of the same size: tiny, demo or paper). The class loss
 starts at log 12 (zero-initialised head); every mode's loss falls during
-training (tests/test_t3.py). size=tiny,image_size=16 (the tiny baselines
+training (tests/cttp_jax/models/test_t3_slow.py). size=tiny,image_size=16 (the tiny baselines
 preset) runs its 10 steps in about 20 s on 2 CPU cores, most of it start-up and compiling.
 """
 

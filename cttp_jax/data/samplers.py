@@ -38,7 +38,7 @@ import grain
 import numpy as np
 
 SAMPLERS = ("random", "pose_grouped", "one_finger", "authors")
-# The only labels a sampler may read: no sampler sees the tool (tests/test_samplers.py).
+# The only labels a sampler may read: no sampler sees the tool (tests/cttp_jax/data/test_samplers.py).
 LABELS = ("finger", "pose", "grasp_id")
 AUTHORS_SUBSETS = 3  # The authors' num_angles_skip (data_prep/splits.py NUM_SUBSETS).
 BIN_KEYS = ("bin_y_mm", "bin_z_mm", "bin_theta_deg")  # In the order of data_prep/pose.py POSE_FIELDS.

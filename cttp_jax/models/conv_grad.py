@@ -11,7 +11,7 @@ remaining gap is"). Written out, the weight gradient of a k x k conv with stride
 k*k matrix products that contract the batch and spatial dimensions of NHWC
 tensors in place: no layout change. `conv` below uses them for dW under a
 custom VJP and keeps XLA's own input gradient. The values equal XLA's
-gradients to float rounding (tests/test_conv_grad.py); whether it is faster is
+gradients to float rounding (tests/cttp_jax/models/test_conv_grad.py); whether it is faster is
 measured by benchmarks/train_step.py's `jax-dotwgrad` variant.
 """
 

@@ -10,5 +10,5 @@
 
 Layout of a run: checkpoints/, config.json, metrics.jsonl, tensorboard/,
 provenance.json, preprocessing.json, .lock (docs/training.md). Nothing here
-imports the trainers or the evaluation (tests/test_import_graph.py).
+imports the trainers or the evaluation (tests/cttp_jax/test_import_graph.py).
 """

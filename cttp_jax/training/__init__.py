@@ -14,5 +14,5 @@
 
 The loss itself is cttp_jax/losses.py; what a run leaves on disk (checkpoints,
 config.json, metrics, the lock, provenance) is cttp_jax/rundir/. The step and
-what it is built from never import the loop (tests/test_import_graph.py).
+what it is built from never import the loop (tests/cttp_jax/test_import_graph.py).
 """

@@ -16,7 +16,7 @@ With the chunks in a while loop (`scan`), activations are held for one chunk
 at a time, so memory grows with c, not M: a large contrastive batch at a fixed
 BatchNorm batch. Unrolled (the CPU default, `resolve_loop`), the result is the
 same and faster on XLA CPU, but without the memory saving. The result equals a
-plain step whose BatchNorm is computed per chunk (tests/test_gradcache.py).
+plain step whose BatchNorm is computed per chunk (tests/cttp_jax/training/test_gradcache.py).
 
 Chunk i holds rows i, i + n, i + 2n, ... (n = M / c chunks). A batch sharded
 over D devices lies in contiguous blocks, so every chunk then takes c / D rows

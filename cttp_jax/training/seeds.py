@@ -8,7 +8,7 @@ leading seed axis and one jitted `jax.vmap` of the CTTP step updates them all
 (`jit_seeds_step`); each seed is initialised from its own seed
 and reads its own input stream, the batches it would read trained alone, so
 each seed's parameters equal (to float rounding) those of its lone run
-(tests/test_train_seeds.py). A shared stream would save host work but change
+(tests/cttp_jax/training/test_seeds_slow.py). A shared stream would save host work but change
 every seed but one's run, so it is not offered.
 
 Every workdir ends up exactly as `cttp.train` leaves it (checkpoints/,
