@@ -17,11 +17,10 @@ import pytest
 from cttp_jax.configs import common
 from cttp_jax.evaluation import probes, registry
 from cttp_jax.evaluation.evaluators import alignment, base, retrieval
+from tests.cttp_jax.evaluation.evaluators import planted as planted_lib
 
-TOOLS = np.array([3, 5, 8])
 SENSORS = ("bubble", "gelslim", "digit")
 SHIFT = {"bubble": 0, "gelslim": 0, "digit": 1}  # Where each sensor puts the one-hot.
-W_POSE = np.random.default_rng(0).normal(size=(3, 3)) * [2.0, 1.0, 8.0]
 Z_SCALE = np.array([1.0, 1.0, 1.0, 0.5, 0.5, 0.5])  # z: another geometry than h.
 # Every ordered pair of the three, by initials, written out.
 DIRECTIONS = {"B->B": ("bubble", "bubble"), "G->G": ("gelslim", "gelslim"),
@@ -34,13 +33,8 @@ EVALS = ("linear_probe", "pose", "knn", "retrieval", "alignment", "partners", "s
 
 
 def _split(num_grasps, rng):
-  grasp_id = np.repeat(np.arange(num_grasps), 2).astype(np.int32)
-  tool = TOOLS[grasp_id % 3].astype(np.int32)
-  n = len(tool)
-  latent = rng.normal(size=(n, 3))
-  labels = {"tool": tool, "finger": np.tile([0, 1], num_grasps).astype(np.int32),
-            "grasp_id": grasp_id, "pose": (latent @ W_POSE).astype(np.float32)}
-  onehot = 4.0 * (tool[:, None] == TOOLS[None])
+  labels, latent, onehot = planted_lib.planted_labels(num_grasps, rng)
+  n = len(labels["tool"])
   out = {}
   for sensor in SENSORS:
     h = np.c_[np.roll(onehot, SHIFT[sensor], axis=1), latent] + 0.3 * rng.normal(size=(n, 6))

@@ -18,6 +18,7 @@ from cttp_jax.configs import common
 from cttp_jax.evaluation import pair_matrix, probes, registry, tsne
 from cttp_jax.evaluation.evaluators import alignment, base, linear_probe, retrieval, sensor_pairs
 from cttp_jax.evaluation.evaluators import pose as pose_eval
+from tests.cttp_jax.evaluation.evaluators import planted as planted_lib
 
 
 # The paper's four directions, written out (not the code's own list).
@@ -29,25 +30,18 @@ def _two_sensors(fn, train_b, train_g, test_b, test_g, **kw):
   """fn (probes.*_directions) on the paper's two sensors."""
   return fn({"bubble": train_b, "gelslim": train_g}, {"bubble": test_b, "gelslim": test_g}, **kw)
 
-TOOLS = np.array([3, 5, 8])
 SENSORS = ("bubble", "gelslim", "digit")
-W_POSE = np.random.default_rng(0).normal(size=(3, 3)) * [2.0, 1.0, 8.0]
 BOOT = 200  # Resamples: the evaluator's default is 1000; the numpy check uses the same.
 
 
 def _split(num_grasps, rng, displaced_grasps=0):
   """{sensor: feats}: two fingers per grasp, tools balanced; GelSlim's first
   `displaced_grasps` tool-8 grasps carry tool 3's one-hot."""
-  grasp_id = np.repeat(np.arange(num_grasps), 2).astype(np.int32)
-  tool = TOOLS[grasp_id % 3].astype(np.int32)
-  n = len(tool)
-  latent = rng.normal(size=(n, 3))
-  labels = {"tool": tool, "finger": np.tile([0, 1], num_grasps).astype(np.int32),
-            "grasp_id": grasp_id, "pose": (latent @ W_POSE).astype(np.float32)}
-  onehot = 4.0 * (tool[:, None] == TOOLS[None])
+  labels, latent, onehot = planted_lib.planted_labels(num_grasps, rng)
+  tool, grasp_id, n = labels["tool"], labels["grasp_id"], len(labels["tool"])
   shown = onehot.copy()
   bad = (tool == 8) & (grasp_id < 3 * displaced_grasps)
-  shown[bad] = 4.0 * (TOOLS == 3)
+  shown[bad] = 4.0 * (planted_lib.TOOLS == 3)
   out = {}
   for sensor, planted in (("bubble", onehot), ("gelslim", shown), ("digit", None)):
     h = (rng.normal(size=(n, 6)) if planted is None else
