@@ -109,8 +109,7 @@ def pooled_labels(found: Iterable[str]) -> list[str]:
   """The across-sensor directions among a result's keys ('B->G', ...) that a summary
   averages: pooled_sensors' rule on the labels (results name directions, not sensors)."""
   labels = [k for k in found if _is_across(k)]
-  pair = [sensors_lib.direction(*p)
-          for p in sensors_lib.directions(sensors_lib.TOUCH2TOUCH)["across"]]
+  pair = sensors_lib.direction_labels(sensors_lib.TOUCH2TOUCH)["across"]
   return pair if set(pair) <= set(labels) else labels
 
 

@@ -33,7 +33,7 @@ def evaluate(features: Mapping, config, context: base.Context) -> dict[str, Any]
       num_trials=config.num_trials, theta_tol_deg=config.theta_tol_deg,
       yz_tol_mm=config.yz_tol_mm, seed=config.seed,
       probe_kw=base.head_kwargs(config.probe, config.seed),
-      pose_kw=base.head_kwargs(config.pose, config.seed))}
+      pose_kw=base.head_kwargs(config.pose, config.seed), sensors=(src, dst))}
 
 
 def summarise(results: Mapping[str, Any]) -> dict[str, float]:

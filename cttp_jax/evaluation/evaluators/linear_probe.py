@@ -72,19 +72,18 @@ def pairwise_classification(train: Mapping[str, Mapping], test: Mapping[str, Map
 def classification_directions(train: Mapping[str, Mapping], test: Mapping[str, Mapping],
                               key: str = 'h', num_classes: int | None = None, *,
                               bootstrap_samples: int = bootstrap.NUM_SAMPLES, seed: int = 0,
-                              pooled: Sequence[str] | None = None, **probe_kw) -> dict[str, Any]:
+                              **probe_kw) -> dict[str, Any]:
   """Tool accuracy per direction ('B->G': trained on one sensor, tested on another)
   with `within` (the mean of the diagonal) and `across` (the mean off it).
 
   pairwise_classification on train / test ({sensor: feats}, the same sensors):
   one probe per training sensor, scored on every sensor's test features; then
-  classification_figures, within and across over the directions of `pooled`
-  (default: every sensor). `seed` seeds the probes and the bootstrap. Two sensors
-  are the paper's B->B, B->G, G->G, G->B.
+  classification_figures, within and across over every sensor's directions. `seed`
+  seeds the probes and the bootstrap. Two sensors are the paper's B->B, B->G, G->G, G->B.
   """
   found = pairwise_classification(train, test, key, num_classes,
                                   bootstrap_samples=bootstrap_samples, seed=seed, **probe_kw)
-  return classification_figures(found, test, list(train), pooled,
+  return classification_figures(found, test, list(train),
                                 bootstrap_samples=bootstrap_samples, seed=seed)
 
 

@@ -71,17 +71,16 @@ def pairwise_pose(train: Mapping[str, Mapping], test: Mapping[str, Mapping], key
 
 def pose_directions(train: Mapping[str, Mapping], test: Mapping[str, Mapping], key: str = 'h',
                     *, bootstrap_samples: int = bootstrap.NUM_SAMPLES, seed: int = 0,
-                    pooled: Sequence[str] | None = None, **pose_kw) -> dict[str, Any]:
+                    **pose_kw) -> dict[str, Any]:
   """Pose errors per direction; `within` and `across` pool the signed errors of their
   directions (both fingers) before the stats.
 
   pairwise_pose on train / test ({sensor: feats}, the same sensors), then
-  pose_figures (within and across over the directions of `pooled`, default every
-  sensor). `seed` seeds the heads and the bootstrap.
+  pose_figures (within and across over every sensor's directions). `seed` seeds the heads and the bootstrap.
   """
   found = pairwise_pose(train, test, key, bootstrap_samples=bootstrap_samples, seed=seed,
                         **pose_kw)
-  return pose_figures(found, test, list(train), pooled, bootstrap_samples=bootstrap_samples,
+  return pose_figures(found, test, list(train), bootstrap_samples=bootstrap_samples,
                       seed=seed)
 
 
