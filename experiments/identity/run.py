@@ -18,8 +18,9 @@ the test splits are read by stage `final` alone. Stages, in one resumable call:
            grasps moved by more than twice its standard error, at `seeds`, which
            differ from the screen's (validation);
   combine  the fields of every confirmed lever that raised it, together, at `seeds`;
-  final    the baseline and the best variant of the last stage run (--final names
-           another) at `final_seeds`, fresh seeds, on the test splits: the figures to quote;
+  final    the best variant of the last stage run (--final names another), then the
+           baseline, at `final_seeds`, fresh seeds, on the test splits: the figures to
+           quote (--straight-to-final: from the screen, confirm and combine not run);
   axes     the data side: `axis_variants` (the baseline and the best lever) at
            `axis_seeds` (default: the screen's) on each simulator sensitivity preset of `data_axes`
            (data_prep/simulator/presets.py: more grasps, taller or lower relief,
@@ -167,6 +168,9 @@ def _parse_args(argv):
                       "the screen found moving); the report lists the others as unconfirmed")
   parser.add_argument("--final", help="the variant of stage final (default: the best of the "
                       "last stage before it, on validation)")
+  parser.add_argument("--straight-to-final", action="store_true",
+                      help="from the screen straight to stage final: confirm and combine are "
+                      "not run (when the cores allow only the final's runs); the report says so")
   parser.add_argument("--data-axes", help="comma-separated sensitivity datasets for the data "
                       "side (default: the preset's data_axes); the report covers these")
   parser.add_argument("--axis-seeds", help="comma-separated seeds for the data side's "
@@ -187,7 +191,16 @@ def _parse_args(argv):
   names = [v[0] for v in study.variants] + ["combined"]
   if args.final and args.final not in names:
     parser.error(f"--final: {args.final!r} is not a variant; they are {', '.join(names)}")
+  if args.straight_to_final and STAGES.index(args.stage) < STAGES.index("final"):
+    parser.error(f"--straight-to-final: needs --stage final or axes, not {args.stage!r}")
   return args, study
+
+
+def stages_to_run(last: str, straight_to_final: bool = False) -> list[str]:
+  """The stages up to `last`, in order; without confirm and combine when going
+  straight from the screen to the final stage."""
+  skipped = ("confirm", "combine") if straight_to_final else ()
+  return [s for s in STAGES[:STAGES.index(last) + 1] if s not in skipped]
 
 
 def best_variant(effects: Mapping[str, Mapping[str, Any]], summaries, baseline: str) -> str:
@@ -205,7 +218,8 @@ def main(argv=None) -> None:
   sensitivity dataset; the across-sensor plot; identity_results.json, then
   identity_report.md (with the data side's section and plots when stage axes ran)."""
   args, study = _parse_args(argv)
-  reached = lambda stage: STAGES.index(args.stage) >= STAGES.index(stage)
+  to_run = stages_to_run(args.stage, args.straight_to_final)
+  reached = lambda stage: stage in to_run
   variants = [v for v in study.variants
               if v[0] == study.baseline or not args.only or v[0] in args.only.split(",")]
   start, started, workdir, ds = common.open_study(args.workdir, args.data_dir, study.dataset)
@@ -239,9 +253,12 @@ def main(argv=None) -> None:
   final, best = {}, args.final or best_variant(effects, stages[chosen_from], study.baseline)
   if reached("final"):
     by_name = {v[0]: v for v in study.variants + ((combined,) if combined else ())}
-    for name in dict.fromkeys((study.baseline, best)):
+    for name in dict.fromkeys((best, study.baseline)):  # The figure to quote first.
       _train(study, by_name[name], study.final_seeds, ds, workdir, stages["final"],
              run_dirs["final"], heldout="test")
+    for found in (stages["final"], run_dirs["final"]):  # Reported baseline first.
+      for name in [n for n in found if n != study.baseline]:
+        found[name] = found.pop(name)
     if best != study.baseline:
       final = {best: lever_effect(stages["final"], best, study.baseline)}
   axes = {}
@@ -261,7 +278,8 @@ def main(argv=None) -> None:
           "variants": {v[0]: [v[1], v[2], [list(f) for f in v[3]]] for v in
                        variants + ([combined] if combined else [])},
           "unconfirmed": [n for n in moved if n not in confirm] if confirm else [],
-          "stages_run": [s for s in STAGES if reached(s)], "runs": run_dirs}
+          "stages_run": to_run, "straight_to_final": args.straight_to_final,
+          "runs": run_dirs}
 
   def report() -> str:  # Made once the results are written; the data side's plots too.
     text = markdown_report(stages, {"screen": screen, "confirm": confirm, "final": final},
@@ -444,7 +462,11 @@ def markdown_report(stages, verdicts, meta, head, figure: str) -> str:
                    f"{e['standard_error']:.1f}, {e['seeds']} seed(s)): **{e['verdict']}**.")
     lines.append("")
   not_run = [s for s in ("confirm", "combine", "final") if s not in meta["stages_run"]]
-  if not_run:
+  if meta.get("straight_to_final"):
+    lines += ["Straight from the screen to the final stage (--straight-to-final): the final "
+              "variant was chosen on the screen's one seed (validation); confirm and combine "
+              "were not run.", ""]
+  elif not_run:
     lines += [f"Stages not run in this invocation (--stage {meta['stages_run'][-1]}): "
               f"{', '.join(not_run)}.", ""]
   last = next(s for s in ("final", "confirm", "screen") if stages.get(s))

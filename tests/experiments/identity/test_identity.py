@@ -64,6 +64,16 @@ def test_bad_data_side_flags_are_named_before_any_work(flag, value, tmp_path, ca
   assert flag in capsys.readouterr().err and not os.path.exists(tmp_path / "w")
 
 
+def test_straight_to_final_skips_only_confirm_and_combine(tmp_path, capsys):
+  assert identity.stages_to_run("final") == ["screen", "confirm", "combine", "final"]
+  assert identity.stages_to_run("final", straight_to_final=True) == ["screen", "final"]
+  assert identity.stages_to_run("axes", straight_to_final=True) == ["screen", "final", "axes"]
+  with pytest.raises(SystemExit):  # Nothing to go straight to before the final stage.
+    identity.main(["--preset", "tiny", "--workdir", str(tmp_path / "w"), "--stage", "confirm",
+                   "--straight-to-final"])
+  assert "--straight-to-final" in capsys.readouterr().err and not os.path.exists(tmp_path / "w")
+
+
 @pytest.mark.parametrize("name, variant", [("reference_low_temperature", "temperature_0.1"),
                                            ("reference_pose_grouped", "grouped_t0.1"),
                                            ("reference_pose_grouped_own_encoders",

@@ -49,6 +49,23 @@ def test_tiny_identity_study_end_to_end(tiny_dataset_dir, tmp_path):
   assert os.path.getsize(os.path.join(workdir, "identity_across.png")) > 1000
 
 
+def test_tiny_identity_straight_to_final(tiny_dataset_dir, tmp_path):
+  """--straight-to-final: the screen, then the final stage's two variants at the fresh
+  seeds; no confirm or combine run; the report says the choice rests on the screen."""
+  workdir = str(tmp_path / "identity")
+  identity.main(["--preset", "tiny", "--workdir", workdir, "--data-dir", tiny_dataset_dir,
+                 "--only", "pose_grouped", "--stage", "final", "--final", "pose_grouped",
+                 "--straight-to-final"])
+  with open(os.path.join(workdir, "identity_results.json")) as f:
+    found = json.load(f)
+  per_run = found["per_run"]
+  assert per_run["confirm"] == {} and per_run["combine"] == {}
+  assert list(per_run["final"]) == ["authors", "pose_grouped"]  # The baseline reported first.
+  assert found["meta"]["stages_run"] == ["screen", "final"]
+  assert not os.path.exists(os.path.join(workdir, "runs", "pose_grouped_seed43"))
+  assert "(--straight-to-final)" in open(os.path.join(workdir, "identity_report.md")).read()
+
+
 def test_tiny_identity_data_side(tiny_dataset_dir, tmp_path):
   """Stage 'axes': the baseline and the best lever on the reference data (the screen's
   seed) and on each sensitivity dataset (tiny: twice the relief) at --axis-seeds, built
