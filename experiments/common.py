@@ -8,11 +8,14 @@ run's results are read back instead of recomputed.
 from __future__ import annotations
 
 import argparse
+import gc
+import multiprocessing
 import os
 import sys
 import time
 from typing import Any, Callable, Mapping, Sequence
 
+import jax
 import ml_collections
 
 from cttp_jax import inference
@@ -115,10 +118,27 @@ def ensure_dataset(data_dir: str | None, workdir: str, dataset_config: str,
     print(f"[data] rebuilding {ds.directory}: its builder version is outdated", flush=True)
   except dataset_lib.DatasetError:
     pass
+  # In a child process, so that what the build holds (TFDS, the simulator's buffers) is
+  # handed back before training starts (docs/performance.md, the main job's memory).
+  context = multiprocessing.get_context("spawn")
+  built = context.SimpleQueue()
+  build = context.Process(target=_build_dataset, name="cttp-data-build",
+                          args=(dataset_config, data_dir, num_workers, built))
+  build.start()
+  build.join()
+  if build.exitcode != 0 or built.empty():
+    raise SystemExit(f"building the simulated dataset {dataset_config!r} into {data_dir} failed "
+                     f"(exit code {build.exitcode}; its error is above)")
+  return dataset_lib.open_dataset(built.get())  # The build wrote cttp_stats.json.
+
+
+def _build_dataset(dataset_config: str, data_dir: str, num_workers: int | None, built) -> None:
+  """ensure_dataset's build, through the same builder as `cttp-data build`; puts the
+  built version's directory on the queue `built`."""
   from data_prep.builders.synthetic_touch import synthetic_touch_dataset_builder as b  # pylint: disable=g-import-not-at-top
   builder = b.Builder(config=dataset_config, data_dir=data_dir, num_workers=num_workers)
   builder.download_and_prepare()
-  return dataset_lib.open_dataset(str(builder.data_path))  # The build wrote cttp_stats.json.
+  built.put(str(builder.data_path))
 
 
 def open_study(workdir: str, data_dir: str | None, dataset_config: str
@@ -228,7 +248,16 @@ def evaluate_run(run_dir: str, ds: dataset_lib.PairedDataset, config: ml_collect
                                        batch_size=config.eval_batch_size,
                                        other_mode_evals=other_mode_evals, heldout=heldout)
   evaluate.write_report(results, out)
+  release_compiled()
   return results
+
+
+def release_compiled() -> None:
+  """Drops every compiled function (the run's train step, its evaluators'): a study
+  trains the next run with another model, and without this each run's programs and
+  the buffers they pin stay resident (docs/performance.md, the main job's memory)."""
+  jax.clear_caches()
+  gc.collect()
 
 
 def variants_summary(variants: Mapping[str, Mapping[str, Any]]) -> dict[str, float]:
