@@ -77,7 +77,9 @@ def test_straight_to_final_skips_only_confirm_and_combine(tmp_path, capsys):
 @pytest.mark.parametrize("name, variant", [("reference_low_temperature", "temperature_0.1"),
                                            ("reference_pose_grouped", "grouped_t0.1"),
                                            ("reference_pose_grouped_own_encoders",
-                                            "grouped_t0.1_own_encoders")])
+                                            "grouped_t0.1_own_encoders"),
+                                           ("reference_pose_grouped_joint_bn",
+                                            "grouped_t0.1_joint_bn")])
 def test_the_named_configs_are_the_screened_variants(name, variant):
   """cttp_jax/configs/<name>.py trains what the study measured as `variant` (10 epochs
   of the large train split, 4,836 pairs)."""
