@@ -8,9 +8,9 @@ Runs: the main preset's runs (experiments/sweep/config.py `main`), each trained 
 `--steps` steps (the step's memory does not grow with the steps) and evaluated with the
 preset's evaluators and BatchNorm modes, one after the other in one process, the way
 the sweep does. "name:batch" is a run of the preset's arm `name` (authors: the authors'
-setting). The sequence runs twice, each in a fresh process: once as the code does it
-(`common.release_compiled` after each evaluation) and once keeping the compiled programs
-(the reference: the code before it). A thread samples the process's resident memory
+setting). The sequence runs twice, each in a fresh process: once as the sweep does it
+(`common.release_compiled` after each batch size's runs: here after each run) and once
+keeping the compiled programs (the reference: the code before it). A thread samples the process's resident memory
 every 0.1 s; printed per phase (train / evaluate per run, and after each), the peak of
 each mode and their ratio.
 
@@ -89,6 +89,7 @@ def _worker(args) -> None:
     common.evaluate_run(run_dir, ds, config, bn_modes=study.bn_modes,
                         other_mode_evals=study.other_mode_evals,
                         evals=sweep_run.sweep_evals(study, config))
+    common.release_compiled()  # As the sweep does after each batch size's runs.
     sampler.enter(f"{i} after {spec}")
   sampler.enter("end")
   print("PEAKS " + json.dumps(sampler.peaks), flush=True)

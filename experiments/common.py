@@ -248,14 +248,15 @@ def evaluate_run(run_dir: str, ds: dataset_lib.PairedDataset, config: ml_collect
                                        batch_size=config.eval_batch_size,
                                        other_mode_evals=other_mode_evals, heldout=heldout)
   evaluate.write_report(results, out)
-  release_compiled()
   return results
 
 
 def release_compiled() -> None:
-  """Drops every compiled function (the run's train step, its evaluators'): a study
-  trains the next run with another model, and without this each run's programs and
-  the buffers they pin stay resident (docs/performance.md, the main job's memory)."""
+  """Drops every compiled function (train steps, evaluators): for a study whose next
+  runs have another model (the sweep's next batch size), whose programs would never be
+  reused and would stay resident with the buffers they pin (docs/performance.md, the
+  main job's memory). Not after every run: the seeds of one setting reuse them, and the
+  tests' tiny runs would spend more time compiling than training."""
   jax.clear_caches()
   gc.collect()
 

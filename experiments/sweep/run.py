@@ -156,6 +156,7 @@ def _train_and_evaluate(sweep, ds, workdir: str, bs: int, seeds, start: float, l
     summaries.append(common.variants_summary(variants))
     print(f"[sweep]{' ' + label if label else ''} batch {bs} seed {seed}: {evaluate.summary_line(next(iter(variants.values())))} "
           f"({time.perf_counter() - start:.0f} s)", flush=True)
+  common.release_compiled()  # The next batch size compiles its own programs.
   return summaries, run_dirs, train_config.total_steps(configs[0], num_train)
 
 
