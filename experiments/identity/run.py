@@ -464,8 +464,8 @@ def markdown_report(stages, verdicts, meta, head, figure: str) -> str:
   not_run = [s for s in ("confirm", "combine", "final") if s not in meta["stages_run"]]
   if meta.get("straight_to_final"):
     lines += ["Straight from the screen to the final stage (--straight-to-final): the final "
-              "variant was chosen on the screen's one seed (validation); confirm and combine "
-              "were not run.", ""]
+              "variant is --final's or the screen's best (validation, its seeds alone); "
+              "confirm and combine were not run.", ""]
   elif not_run:
     lines += [f"Stages not run in this invocation (--stage {meta['stages_run'][-1]}): "
               f"{', '.join(not_run)}.", ""]
