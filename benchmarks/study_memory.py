@@ -10,9 +10,9 @@ preset's evaluators and BatchNorm modes, one after the other in one process, the
 the sweep does. "name:batch" is a run of the preset's arm `name` (authors: the authors'
 setting). The sequence runs twice, each in a fresh process: once as the sweep does it
 (`common.release_compiled` after each batch size's runs: here after each run) and once
-keeping the compiled programs (the reference: the code before it). A thread samples the process's resident memory
-every 0.1 s; printed per phase (train / evaluate per run, and after each), the peak of
-each mode and their ratio.
+keeping the compiled programs (the reference: the code before it). A thread samples the
+process's resident memory every 0.1 s; printed per phase (train / evaluate per run, and
+after each), the peak of each mode and their ratio.
 
 --build CONFIG builds the simulated dataset CONFIG twice into temporary directories,
 in this process (the reference) and through `common.ensure_dataset` (a child
@@ -25,6 +25,7 @@ from __future__ import annotations
 import argparse
 import json
 import os
+import queue
 import subprocess
 import sys
 import tempfile
@@ -101,9 +102,7 @@ def _build(config: str) -> None:
   from experiments import common  # pylint: disable=g-import-not-at-top
   start = _rss_mb()
   with tempfile.TemporaryDirectory() as here, tempfile.TemporaryDirectory() as child:
-    class Queue(list):
-      put = list.append
-    common._build_dataset(config, here, None, Queue())  # pylint: disable=protected-access
+    common._build_dataset(config, here, None, queue.SimpleQueue())  # pylint: disable=protected-access
     in_process = _rss_mb()
     common.ensure_dataset(None, child, config)
     after_child = _rss_mb()

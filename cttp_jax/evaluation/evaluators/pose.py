@@ -76,7 +76,8 @@ def pose_directions(train: Mapping[str, Mapping], test: Mapping[str, Mapping], k
   directions (both fingers) before the stats.
 
   pairwise_pose on train / test ({sensor: feats}, the same sensors), then
-  pose_figures (within and across over every sensor's directions). `seed` seeds the heads and the bootstrap.
+  pose_figures (within and across over every sensor's directions). `seed` seeds the
+  heads and the bootstrap.
   """
   found = pairwise_pose(train, test, key, bootstrap_samples=bootstrap_samples, seed=seed,
                         **pose_kw)
