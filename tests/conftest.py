@@ -41,6 +41,13 @@ def tiny3_dataset_dir(tmp_path_factory) -> str:
 
 
 @pytest.fixture(scope="session")
+def tiny_tools_dataset_dir(tmp_path_factory) -> str:
+  """`tiny_tools`: the tiny dataset's splits bit for bit, plus the pretraining-only tools'
+  split extra_tools_train."""
+  return _build("tiny_tools", tmp_path_factory)
+
+
+@pytest.fixture(scope="session")
 def tiny_trained_run(tiny_dataset_dir, tmp_path_factory) -> str:
   """A 2-step `tiny` run on the tiny dataset (for the export and embedding tests)."""
   from cttp_jax.configs import tiny

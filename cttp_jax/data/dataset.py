@@ -131,9 +131,13 @@ class PairedDataset:
     return self.info.splits[split].num_examples
 
   def _check_split(self, split: str) -> None:
-    if split not in self.info.splits:
-      raise DatasetError(f"{self.directory}: dataset has no split {split!r}; "
-                         f"it has {', '.join(self.splits)}")
+    """`split` is one split or several joined by '+' (read one after the other, as TFDS
+    reads them: e.g. a config's data.train_split "train+extra_tools_train")."""
+    missing = [part for part in split.split("+") if part not in self.info.splits]
+    if missing:
+      raise DatasetError(f"{self.directory}: dataset has no split {missing[0]!r}"
+                         + (f" (in {split!r})" if "+" in split else "")
+                         + f"; it has {', '.join(self.splits)}")
 
   def source(self, split: str):
     """A random-access source of decoded examples (numpy), as grain wants."""

@@ -21,6 +21,12 @@ matched to the real frames (docs/simulator.md).
   large_pose0.5: grasp poses half as spread (theta within 15 degrees instead of
     30, y and z within 2.5 mm instead of 5): how diverse the poses are.
   tiny_relief2: the tiny preset with twice the relief (tests).
+
+More tools for pretraining (the one-encoder issue's tool-diversity lever):
+  xlarge_tools, tiny_tools: xlarge / tiny, the same twelve tools' images and splits
+    bit for bit, plus a split `extra_tools_train` of nine more tools
+    (tools.EXTRA_TOOLS), every grasp of each, that only pretraining reads (a
+    config's data.train_split "train+extra_tools_train"); the probes never see them.
 """
 
 from __future__ import annotations
@@ -32,6 +38,7 @@ from data_prep.simulator import contact as contact_lib
 from data_prep.simulator import digit as digit_lib
 from data_prep.simulator import gelslim as gelslim_lib
 from data_prep.simulator import simulate
+from data_prep.simulator import tools as tools_lib
 
 _FULL_BUBBLE = bubble_lib.BubbleParams().grid
 _FULL_GELSLIM = gelslim_lib.GelSlimParams().grid
@@ -74,15 +81,26 @@ _SENSITIVITY = {
     "tiny_relief2": dataclasses.replace(_TWO_SENSORS["tiny"], relief_scale=2.0),
 }
 
+# Presets with the extra tools, each rendering exactly as the preset it names.
+WITH_EXTRA_TOOLS = {"xlarge_tools": "xlarge", "tiny_tools": "tiny"}
+EXTRA_TOOLS_SPLIT = "extra_tools_train"
+
 PRESETS = {
     **_TWO_SENSORS,
     **{f"{name}3": _with_digit(config, _DIGIT_SHAPES[name])
        for name, config in _TWO_SENSORS.items()},
     **_SENSITIVITY,
 }
+PRESETS.update({name: PRESETS[base] for name, base in WITH_EXTRA_TOOLS.items()})
 
 
 def get_preset(name: str) -> simulate.SimConfig:
   if name not in PRESETS:
     raise ValueError(f"Unknown simulator config {name!r}; choose one of {', '.join(PRESETS)}")
   return PRESETS[name]
+
+
+def extra_tools(name: str) -> tuple[str, ...]:
+  """The pretraining-only tools of preset `name` (none for most)."""
+  get_preset(name)
+  return tools_lib.EXTRA_TOOL_NAMES if name in WITH_EXTRA_TOOLS else ()

@@ -182,7 +182,7 @@ def render_finger(config: SimConfig, tool_name: str, grasp_index: int, finger: i
   The references are the session's (shared, read-only arrays).
   """
   tool = dataclasses.replace(tools_lib.get_tool(tool_name), relief_scale=config.relief_scale)
-  tool_index = tools_lib.TOOL_NAMES.index(tool_name)
+  tool_index = tools_lib.tool_index(tool_name)
   pose = commanded_pose(config, grasp_index)
   out = {}
   out["depth_ref"], out["frame_ref"] = _session_references(config, tool_index, finger)

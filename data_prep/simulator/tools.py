@@ -40,7 +40,8 @@ ROD_RADIUS = 8.0  # mm, for the round rod.
 @dataclasses.dataclass(frozen=True)
 class Tool:
   name: str
-  family: str  # "lines", "rod", "curve", "cross", "dots", "ring", "chevron".
+  # "lines", "rod", "curve", "cross", "dots", "ring", "chevron"; "polyline" (EXTRA_TOOLS).
+  family: str
   kind: str = "ridge"  # "ridge" (protrudes) or "groove" (cut in).
   num_lines: int = 0
   angle_deg: float = 0.0  # Line angle relative to the peg axis.
@@ -48,6 +49,8 @@ class Tool:
   # Ridge height and groove depth times this: 1 for the printed tools; other
   # values only in the simulator's sensitivity presets (presets.py, *_relief*).
   relief_scale: float = 1.0
+  # "polyline": the ridge's centre-line through these (s, t) points (mm), in order.
+  points: tuple[tuple[float, float], ...] = ()
 
 
 TOOLS: tuple[Tool, ...] = (
@@ -71,12 +74,44 @@ UNSEEN_TOOLS: tuple[str, ...] = layout.UNSEEN_TOOLS
 SEEN_TOOLS: tuple[str, ...] = tuple(
     n for n in TOOL_NAMES if n not in UNSEEN_TOOLS)
 
+# Pretraining-only tools (the `*_tools` presets' extra_tools_train split): more patterns
+# for pretraining to see, printed like the others (same relief, face and grasp; physics
+# unchanged). None has a real counterpart, and none is a variant of an unseen tool's family
+# (3 grooves, dots, ring), so that no unseen tool has a near twin among them: ridges in 2
+# lines at new angles and in 4 lines, and ridges along polylines of new shapes.
+EXTRA_TOOLS: tuple[Tool, ...] = (
+    Tool("extra_01_2_lines_angle_30", "lines", "ridge", 2, 30.0, 9.0),
+    Tool("extra_02_2_lines_angle_60", "lines", "ridge", 2, 60.0, 9.0),
+    Tool("extra_03_4_lines_angle_1", "lines", "ridge", 4, 0.0, 6.5),
+    Tool("extra_04_4_lines_angle_3", "lines", "ridge", 4, 90.0, 6.5),
+    Tool("extra_05_zigzag", "polyline",
+         points=((0.0, -15.0), (4.0, -9.0), (-4.0, -3.0), (4.0, 3.0), (-4.0, 9.0), (0.0, 15.0))),
+    Tool("extra_06_square", "polyline",
+         points=((-5.0, -5.0), (5.0, -5.0), (5.0, 5.0), (-5.0, 5.0), (-5.0, -5.0))),
+    Tool("extra_07_triangle", "polyline",
+         points=((-6.0, -5.0), (6.0, -5.0), (0.0, 6.0), (-6.0, -5.0))),
+    Tool("extra_08_t_bar", "polyline",
+         points=((-7.0, 5.0), (7.0, 5.0), (0.0, 5.0), (0.0, -9.0))),
+    Tool("extra_09_x_cross", "polyline",
+         points=((-7.0, -7.0), (7.0, 7.0), (0.0, 0.0), (-7.0, 7.0), (7.0, -7.0))),
+)
+EXTRA_TOOL_NAMES: tuple[str, ...] = tuple(t.name for t in EXTRA_TOOLS)
+
 
 def get_tool(name: str) -> Tool:
-  for tool in TOOLS:
+  for tool in TOOLS + EXTRA_TOOLS:
     if tool.name == name:
       return tool
-  raise ValueError(f"Unknown tool {name!r}; known tools: {', '.join(TOOL_NAMES)}")
+  raise ValueError(f"Unknown tool {name!r}; known tools: {', '.join(TOOL_NAMES + EXTRA_TOOL_NAMES)}")
+
+
+def tool_index(name: str) -> int:
+  """The tool's place among TOOLS then EXTRA_TOOLS: its render seed and its label (a
+  dataset with extra tools lists them after the twelve, so theirs keep their labels)."""
+  names = TOOL_NAMES + EXTRA_TOOL_NAMES
+  if name not in names:
+    get_tool(name)  # Raises, naming the known tools.
+  return names.index(name)
 
 
 def _ridge_profile(dist: np.ndarray, half_width: float, height: float) -> np.ndarray:
@@ -90,6 +125,17 @@ def _nearest_line_distance(q: np.ndarray, num_lines: int, spacing: float) -> np.
   centre = (num_lines - 1) / 2.0
   index = np.clip(np.rint(q / spacing + centre), 0, num_lines - 1)
   return np.abs(q - (index - centre) * spacing)
+
+
+def _polyline_distance(s: np.ndarray, t: np.ndarray,
+                       points: tuple[tuple[float, float], ...]) -> np.ndarray:
+  """Distance from each point to the nearest segment of the polyline through `points`."""
+  best = np.full(np.broadcast(s, t).shape, np.inf, np.float32)
+  for (s0, t0), (s1, t1) in zip(points[:-1], points[1:]):
+    ds, dt = s1 - s0, t1 - t0
+    u = np.clip(((s - s0) * ds + (t - t0) * dt) / (ds * ds + dt * dt), 0.0, 1.0)
+    best = np.minimum(best, np.hypot(s - s0 - u * ds, t - t0 - u * dt))
+  return best
 
 
 def _pattern_distance(tool: Tool, s: np.ndarray, t: np.ndarray) -> np.ndarray:
@@ -116,6 +162,10 @@ def _pattern_distance(tool: Tool, s: np.ndarray, t: np.ndarray) -> np.ndarray:
   if tool.family == "chevron":
     b = np.radians(35.0)
     return np.abs(t - 3.0 - np.abs(s) * np.tan(b)) * np.cos(b)
+  if tool.family == "polyline":
+    if len(tool.points) < 2:
+      raise ValueError(f"Tool {tool.name!r}: a polyline needs 2 or more points, got {tool.points}")
+    return _polyline_distance(s, t, tool.points)
   raise ValueError(f"Tool {tool.name!r} has an unknown family {tool.family!r}")
 
 

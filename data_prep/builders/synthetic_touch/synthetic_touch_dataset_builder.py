@@ -63,6 +63,10 @@ class Builder(builders.Announced, tfds.core.GeneratorBasedBuilder):
       SyntheticTouchConfig(name="large_relief2", description="large with ridges and grooves twice as tall / deep."),
       SyntheticTouchConfig(name="large_pose0.5", description="large with grasp poses half as spread (theta, y, z)."),
       SyntheticTouchConfig(name="tiny_relief2", description="tiny with twice the relief (tests)."),
+      # More tools for pretraining: the same twelve tools' splits, plus nine more in a split
+      # of their own (extra_tools_train) that only pretraining reads.
+      SyntheticTouchConfig(name="xlarge_tools", description="xlarge plus 9 pretraining-only tools x 1344 grasps."),
+      SyntheticTouchConfig(name="tiny_tools", description="tiny plus 9 pretraining-only tools (tests)."),
   ]
   DEFAULT_CONFIG_NAME = "demo"
 
@@ -78,13 +82,17 @@ class Builder(builders.Announced, tfds.core.GeneratorBasedBuilder):
   def _info(self) -> tfds.core.DatasetInfo:
     sim = self.sim_config
     shapes = synthetic_examples.sensor_shapes(sim)
+    extra = presets.extra_tools(self.builder_config.name)
     return self.dataset_info_from_configs(
-        features=schema.features(tools_lib.TOOL_NAMES, shapes),
+        # Extra tools after the twelve, so that those keep their labels.
+        features=schema.features(tools_lib.TOOL_NAMES + extra, shapes),
         supervised_keys=None,
         homepage="https://www.mmintlab.com/research/cttp/",
         metadata=tfds.core.MetadataDict(
             seen_tools=list(tools_lib.SEEN_TOOLS),
             unseen_tools=list(tools_lib.UNSEEN_TOOLS),
+            **({"extra_tools": list(extra), "extra_tools_split": presets.EXTRA_TOOLS_SPLIT}
+               if extra else {}),
             bubble_pitch_mm=sim.bubble.grid.pitch_mm,
             gelslim_pitch_mm=sim.gelslim.grid.pitch_mm,
             num_grasps_per_tool=sim.num_grasps,
@@ -106,6 +114,9 @@ class Builder(builders.Announced, tfds.core.GeneratorBasedBuilder):
     if empty:
       raise ValueError(f"Config {self.builder_config.name!r} has too few grasps: split(s) "
                        f"{', '.join(empty)} would be empty")
+    extra = presets.extra_tools(self.builder_config.name)
+    if extra:  # Every grasp of each, in a split of their own: the twelve's splits are unchanged.
+      assignment[presets.EXTRA_TOOLS_SPLIT] = [(tool, g) for tool in extra for g in grasps]
     return {split: self._generate_examples(grasps) for split, grasps in assignment.items()}
 
   def _generate_examples(self, grasps):
