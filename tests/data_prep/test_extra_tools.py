@@ -104,3 +104,30 @@ def test_a_union_naming_a_missing_split_is_a_clear_error(tiny_dataset_dir):
   ds = dataset_lib.open_dataset(tiny_dataset_dir)
   with pytest.raises(dataset_lib.DatasetError, match="no split 'extra_tools_train'.*in 'train\\+extra"):
     ds.num_examples("train+extra_tools_train")
+
+
+def test_the_union_of_splits_reads_train_then_the_extra_tools(tiny_tools_dataset_dir):
+  from cttp_jax.data import dataset as dataset_lib
+  from cttp_jax.data import pipeline
+  ds = dataset_lib.open_dataset(tiny_tools_dataset_dir)
+  union = f"train+{presets.EXTRA_TOOLS_SPLIT}"
+  both = pipeline.split_labels(ds, union, 16, keys=("tool", "grasp_id"))
+  train = pipeline.split_labels(ds, "train", 16, keys=("tool", "grasp_id"))
+  extra = pipeline.split_labels(ds, presets.EXTRA_TOOLS_SPLIT, 16, keys=("tool", "grasp_id"))
+  for key in ("tool", "grasp_id"):
+    np.testing.assert_array_equal(both[key], np.concatenate([train[key], extra[key]]))
+  assert set(np.unique(train["tool"])) <= set(range(12)) and set(np.unique(extra["tool"])) == set(range(12, 21))
+
+
+def test_the_named_config_is_joint_bn_on_both_splits_for_the_nine_tool_pairs():
+  from cttp_jax.configs import loader  # pylint: disable=g-import-not-at-top
+  from cttp_jax.rundir import config_io  # pylint: disable=g-import-not-at-top
+  tools = loader.load_config(loader.config_path("reference_pose_grouped_joint_bn_tools"), [])
+  nine = loader.load_config(loader.config_path("reference_pose_grouped_joint_bn"), [])
+  assert tools.data.train_split == "train+extra_tools_train"
+  assert (tools.train.num_examples, tools.train.num_epochs) == (10 * 19_350, 0)
+  strip = lambda c: {k: v for k, v in config_io.config_to_dict(c).items() if k not in ("train", "data")}
+  assert strip(tools) == strip(nine)
+  drop = lambda d: {k: v for k, v in d.items() if k != "train_split"}
+  assert drop(config_io.config_to_dict(tools)["data"]) == drop(config_io.config_to_dict(nine)["data"])
+  assert tools.train.global_batch_size == nine.train.global_batch_size == 128

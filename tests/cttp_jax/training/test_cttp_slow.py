@@ -93,3 +93,15 @@ def test_two_processes_match_one_process(tiny_dataset_dir, tmp_path):
   assert set(a.files) == set(b.files)
   for key in a.files:
     np.testing.assert_allclose(a[key], b[key], rtol=1e-5, atol=1e-6, err_msg=key)
+
+
+def test_a_run_pretrains_on_the_union_of_train_and_the_extra_tools(tiny_tools_dataset_dir, tmp_path):
+  """data.train_split "train+extra_tools_train": the run counts and reads both splits."""
+  from cttp_jax.data import dataset as dataset_lib
+  config = _tiny_config(tiny_tools_dataset_dir, num_examples=32)
+  config.data.train_split = "train+extra_tools_train"
+  cttp.train(config, str(tmp_path / "run"))
+  ds = dataset_lib.open_dataset(tiny_tools_dataset_dir)
+  assert ds.num_examples(config.data.train_split) == (ds.num_examples("train")
+                                                      + ds.num_examples("extra_tools_train"))
+  assert metrics_writer.read_metrics(str(tmp_path / "run"))[-1]["step"] == 32 // config.train.global_batch_size
