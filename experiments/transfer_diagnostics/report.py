@@ -46,7 +46,7 @@ def run_section(found: Mapping[str, Any]) -> list[str]:
     for g in gaps[:8]:
       lines.append(f"| {g['layer']} ({order[g['layer']] + 1} of {len(order)}) | "
                    f"{g['mean_gap']:.2f} | {g['log_var_ratio']:.2f} |")
-    lines.append("")
+  lines.append("")  # After the last table, whichever (one set of statistics: the first).
   lines += ["Unseen tools, per tool and direction (%):", ""]
   names = found.get("tool_names") or []
   for mode, table in found["tools_per_tool"].items():
