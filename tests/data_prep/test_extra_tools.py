@@ -9,6 +9,7 @@ import pytest
 from data_prep import touch2touch_layout as layout
 from data_prep.simulator import presets
 from data_prep.simulator import tools as tools_lib
+from data_prep.validation import same_splits
 
 
 def test_extra_tools_are_new_and_keep_the_twelve_labels():
@@ -65,17 +66,6 @@ def test_presets_with_extra_tools_render_as_their_base():
     assert presets.extra_tools(base) == ()
 
 
-def _flat(example, prefix=""):
-  """{'a/b': array} of a decoded example's nested fields."""
-  out = {}
-  for key, value in example.items():
-    if isinstance(value, dict):
-      out.update(_flat(value, f"{prefix}{key}/"))
-    else:
-      out[f"{prefix}{key}"] = np.asarray(value)
-  return out
-
-
 def test_tiny_tools_keeps_tinys_splits_bit_for_bit(tiny_dataset_dir, tiny_tools_dataset_dir):
   from cttp_jax.data import dataset as dataset_lib
   tiny = dataset_lib.open_dataset(tiny_dataset_dir)
@@ -86,17 +76,29 @@ def test_tiny_tools_keeps_tinys_splits_bit_for_bit(tiny_dataset_dir, tiny_tools_
   for split in tiny.splits:
     a, b = tiny.source(split), tools.source(split)
     assert len(a) == len(b), split
-    for i in range(0, len(a), max(1, len(a) // 7)):  # A spread of rows, every field.
-      found, expected = _flat(b[i]), _flat(a[i])
-      assert found.keys() == expected.keys()
-      for key, value in expected.items():
-        np.testing.assert_array_equal(found[key], value, err_msg=f"{split}/{key}")
+    assert same_splits.first_difference(a, b, split) is None
+    for i in (0, len(a) - 1):  # And directly: images and labels of its first and last rows.
+      for key in ("bubble", "gelslim", "tool", "grasp_id"):
+        np.testing.assert_array_equal(np.asarray(a[i][key]), np.asarray(b[i][key]))
   rows = tools.source(extra)
   grasps = presets.get_preset("tiny").num_grasps
   assert len(rows) == 2 * 9 * grasps  # Every grasp of each extra tool, both fingers.
   labels = {int(rows[i]["tool"]) for i in range(len(rows))}
   assert labels == set(range(12, 21))
   assert tools.num_examples(f"train+{extra}") == tiny.num_examples("train") + len(rows)
+
+
+def test_same_splits_names_the_first_difference(tiny_dataset_dir, tiny_tools_dataset_dir, capsys):
+  assert same_splits.main([tiny_dataset_dir, tiny_tools_dataset_dir, "--splits", "unseen_tools_val"]) == 0
+  assert "same      unseen_tools_val: 126 rows" in capsys.readouterr().out
+  from cttp_jax.data import dataset as dataset_lib
+  ds = dataset_lib.open_dataset(tiny_dataset_dir)
+  found = same_splits.first_difference(ds.source("unseen_tools_val"), ds.source("unseen_tools_test"),
+                                       "unseen_tools")
+  assert found and found.startswith("unseen_tools row 0: field")
+  with pytest.raises(SystemExit):
+    same_splits.main([tiny_dataset_dir, tiny_tools_dataset_dir, "--splits", "extra_tools_train"])
+  assert "extra_tools_train not in both datasets" in capsys.readouterr().err
 
 
 def test_a_union_naming_a_missing_split_is_a_clear_error(tiny_dataset_dir):
