@@ -133,7 +133,8 @@ def _polyline_distance(s: np.ndarray, t: np.ndarray,
   best = np.full(np.broadcast(s, t).shape, np.inf, np.float32)
   for (s0, t0), (s1, t1) in zip(points[:-1], points[1:]):
     ds, dt = s1 - s0, t1 - t0
-    u = np.clip(((s - s0) * ds + (t - t0) * dt) / (ds * ds + dt * dt), 0.0, 1.0)
+    # A repeated point (a segment of length 0) is its own nearest point: u = 0.
+    u = np.clip(((s - s0) * ds + (t - t0) * dt) / max(ds * ds + dt * dt, 1e-12), 0.0, 1.0)
     best = np.minimum(best, np.hypot(s - s0 - u * ds, t - t0 - u * dt))
   return best
 

@@ -133,3 +133,9 @@ def test_the_named_config_is_joint_bn_on_both_splits_for_the_nine_tool_pairs():
   drop = lambda d: {k: v for k, v in d.items() if k != "train_split"}
   assert drop(config_io.config_to_dict(tools)["data"]) == drop(config_io.config_to_dict(nine)["data"])
   assert tools.train.global_batch_size == nine.train.global_batch_size == 128
+
+
+def test_a_repeated_polyline_point_measures_from_that_point():
+  s, t = np.float32([3.0, 0.0]), np.float32([4.0, 2.0])
+  got = tools_lib._polyline_distance(s, t, ((0.0, 0.0), (0.0, 0.0), (0.0, 2.0)))  # pylint: disable=protected-access
+  np.testing.assert_allclose(got, [np.hypot(3.0, 2.0), 0.0], atol=1e-6)
