@@ -379,12 +379,14 @@ def run_variant(prog: str, study, variant, seeds: Sequence[int], ds, workdir: st
   return summaries, run_dirs, list(seeds)
 
 
-def report_provenance(run_dirs, started: float, ds: dataset_lib.PairedDataset | None = None
+def report_provenance(run_dirs, started: float,
+                      ds: dataset_lib.PairedDataset | Sequence[dataset_lib.PairedDataset] | None = None
                       ) -> dict[str, Any]:
   """What a study's results JSON and report carry at the top (cttp_jax/rundir/provenance.py):
-  the code, machine and command, this invocation's wall time, the data, and the runs
-  kept though stale (--reuse-stale). `run_dirs`: any nesting of lists / dicts of paths;
-  `started`: time.time() at the command's start."""
+  the code, machine and command, this invocation's wall time, the data (each dataset, where
+  the runs read more than one), and the runs kept though stale (--reuse-stale).
+  `run_dirs`: any nesting of lists / dicts of paths; `started`: time.time() at the command's
+  start."""
   flat: list[str] = []
 
   def collect(x):
@@ -401,7 +403,8 @@ def report_provenance(run_dirs, started: float, ds: dataset_lib.PairedDataset | 
   out = dict(provenance.header(started=started), wall_s=round(time.time() - started, 1),
              stale_runs=stale_runs(flat))
   if ds is not None:
-    out["data"] = (f"{ds.metadata.get('source', 'real')} data, {ds.directory}")
+    out["data"] = "; ".join(f"{d.metadata.get('source', 'real')} data, {d.directory}"
+                            for d in (ds if isinstance(ds, (list, tuple)) else [ds]))
   return out
 
 

@@ -246,7 +246,7 @@ def main(argv=None) -> None:
     print(f"[transfer] {run_dir}: own across {found[-1]['own']['unseen_grasps/across']:.1f}"
           + (f", shared {found[-1]['shared']['unseen_grasps/across']:.1f}" if "shared" in found[-1]
              else ""), flush=True)
-  head = common.report_provenance(runs, started, next(iter(datasets.values())))
+  head = common.report_provenance(runs, started, list(datasets.values()))
   io_util.write_json_atomic(os.path.join(workdir, "transfer_results.json"),
                             {"provenance": head, "runs": found})
   io_util.write_text_atomic(os.path.join(workdir, "transfer_report.md"),

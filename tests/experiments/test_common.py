@@ -18,3 +18,19 @@ def test_a_failed_data_build_is_named_and_leaves_no_dataset(tmp_path, capfd):
   assert "'no_such_preset'" in str(e.value) and str(tmp_path / "data") in str(e.value)
   assert "no_such_preset" in capfd.readouterr().err  # The child's own error, above it.
   assert not any(f == "dataset_info.json" for _, _, fs in os.walk(tmp_path) for f in fs)
+
+
+def test_provenance_names_every_dataset_the_runs_read(tmp_path):
+  """A study over runs of two datasets (e.g. xlarge and xlarge_tools) names both, not the
+  first alone."""
+
+  class Dataset:  # The two attributes report_provenance reads from a PairedDataset.
+    def __init__(self, directory, source):
+      self.directory, self.metadata = directory, {"source": source}
+
+  one = common.report_provenance([], 0.0, Dataset("/d/xlarge", "simulator"))
+  assert one["data"] == "simulator data, /d/xlarge"
+  two = common.report_provenance([], 0.0, [Dataset("/d/xlarge", "simulator"),
+                                           Dataset("/d/xlarge_tools", "simulator")])
+  assert two["data"] == "simulator data, /d/xlarge; simulator data, /d/xlarge_tools"
+  assert "data" not in common.report_provenance([], 0.0)
