@@ -72,6 +72,22 @@ def run_section(found: Mapping[str, Any]) -> list[str]:
   for mode, curve in found["tools_train_share"].items():
     lines.append(f"| {mode} | " + " | ".join(f"{v['within']:.1f} / {v['across']:.1f}"
                                              for v in curve.values()) + " |")
+  return lines + [""] + curves_section(found.get("curves") or {})
+
+
+def curves_section(curves: Mapping[str, Sequence[Sequence[float]]]) -> list[str]:
+  """The logged validation curves at their first, middle and last step; empty if none."""
+  if not curves:
+    return []
+  lines = ["Over training (the validation subset logged in training, metrics.jsonl; alignment: "
+           "mean squared distance between the sensors' unit-length z of one touch, 0 = paired, "
+           "2 = orthogonal), value at step:", "", "| curve | first | middle | last |",
+           "|---|---|---|---|"]
+  for key, points in curves.items():
+    picks = [points[0], points[len(points) // 2], points[-1]]
+    fmt = "{:.2f}" if key.endswith("alignment_z") else "{:.1f}"
+    lines.append(f"| {key} | " + " | ".join(f"{fmt.format(v)} ({int(s)})" for s, v in picks)
+                 + " |")
   return lines + [""]
 
 
@@ -82,4 +98,6 @@ def markdown_report(found: Sequence[Mapping[str, Any]], head: Mapping[str, Any])
            "trained on one half of unseen_tools_val's grasps and tested on the other).", ""]
   for f in found:
     lines += run_section(f)
+  if len({f.get("batch_size") for f in found}) == 1 and all(f.get("curves") for f in found):
+    lines += ["![Learning curves per run](transfer_curves.png)", ""]
   return "\n".join(lines) + "\n"

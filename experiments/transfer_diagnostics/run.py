@@ -20,9 +20,13 @@ settings of its config.evals.linear_probe and the validation view of every split
              shared-statistics features differ from each other by more than an affine map;
   tools      unseen tools, per direction and per tool, in both BatchNorm modes; what each
              frame's nearest other-sensor frame is (same tool, another at a near pose, other);
-             and the probe trained on a quarter, a half and all of its training half.
+             and the probe trained on a quarter, a half and all of its training half;
+  curves     the run's validation curves logged in training (config.train_evals, on a fixed
+             subset of the validation splits, metrics.jsonl): across-sensor kNN, retrieval and
+             the pair alignment on unseen grasps and unseen tools, over the steps.
 
-WORKDIR gets transfer_results.json and transfer_report.md. Nothing here reads a test split.
+WORKDIR gets transfer_results.json, transfer_report.md and (runs of one batch size)
+transfer_curves.png. Nothing here reads a test split.
 """
 
 from __future__ import annotations
@@ -38,6 +42,7 @@ import numpy as np
 
 from cttp_jax import inference
 from cttp_jax.rundir import io_util
+from cttp_jax.rundir import metrics_writer
 from cttp_jax.data import dataset as dataset_lib
 from cttp_jax.evaluation import bn_stats as bn_stats_lib
 from cttp_jax.evaluation import features as features_lib
@@ -47,6 +52,7 @@ from cttp_jax.evaluation.evaluators import linear_probe
 from cttp_jax.evaluation.evaluators import partners
 from data_prep import sensors as sensors_lib
 from experiments import common
+from experiments import reports
 from experiments.transfer_diagnostics import report as report_lib
 
 CUTS = (0.0, 0.25, 0.5, 0.75, 1.0)  # Shares of the BatchNorm layers, in call order.
@@ -170,6 +176,19 @@ def tools_partners(view: Mapping[str, Mapping], config) -> dict[str, float]:
   return partners.summarise(partners.evaluate(found, settings, base.Context()))
 
 
+# The logged validation curves the report follows over training (evaluators' keys, no prefix).
+CURVE_KEYS = tuple(f"{setting}/{key}" for setting in ("unseen_grasps", "unseen_tools")
+                   for key in ("knn_across", "retrieval_R@1", "alignment_z"))
+
+
+def learning_curves(run_dir: str, keys: Sequence[str] = CURVE_KEYS) -> dict[str, list]:
+  """{key: [[step, value], ...]} from the run's metrics.jsonl (keys it never logged left out)."""
+  metrics = metrics_writer.read_metrics(run_dir)
+  found = {k: [[m["step"], float(m[f"eval/{k}"])] for m in metrics if f"eval/{k}" in m]
+           for k in keys}
+  return {k: v for k, v in found.items() if v}
+
+
 def diagnose(run_dir: str, ds: dataset_lib.PairedDataset, cuts: Sequence[float] = CUTS
              ) -> dict[str, Any]:
   """Every diagnostic of the module docstring for one run."""
@@ -185,6 +204,8 @@ def diagnose(run_dir: str, ds: dataset_lib.PairedDataset, cuts: Sequence[float] 
   out["tools_per_tool"] = {"own": per_tool_accuracy(own_view, settings)}
   out["tools_partners"] = {"own": tools_partners(own_view, config)}
   out["tools_train_share"] = {"own": train_share_curve(own_view, settings)}
+  out["curves"] = learning_curves(run_dir)
+  out["batch_size"] = int(config.batch_size)
   if net is None or net.mode != "per_sensor":  # One set already (or none): nothing to mix.
     return out
   shape = (encoder.image_size, encoder.image_size, 3)
@@ -247,6 +268,11 @@ def main(argv=None) -> None:
           + (f", shared {found[-1]['shared']['unseen_grasps/across']:.1f}" if "shared" in found[-1]
              else ""), flush=True)
   head = common.report_provenance(runs, started, list(datasets.values()))
+  sizes = {f["batch_size"] for f in found}
+  if len(sizes) == 1 and all(f["curves"] for f in found):  # Pairs seen share one axis.
+    reports.plot_learning_curves({os.path.basename(r): [r] for r in runs},
+                                 os.path.join(workdir, "transfer_curves.png"), CURVE_KEYS,
+                                 batch_size=sizes.pop(), title="Learning curves per run")
   io_util.write_json_atomic(os.path.join(workdir, "transfer_results.json"),
                             {"provenance": head, "runs": found})
   io_util.write_text_atomic(os.path.join(workdir, "transfer_report.md"),
