@@ -205,7 +205,7 @@ def diagnose(run_dir: str, ds: dataset_lib.PairedDataset, cuts: Sequence[float] 
   out["tools_partners"] = {"own": tools_partners(own_view, config)}
   out["tools_train_share"] = {"own": train_share_curve(own_view, settings)}
   out["curves"] = learning_curves(run_dir)
-  out["batch_size"] = int(config.batch_size)
+  out["batch_size"] = int(config.train.global_batch_size)
   if net is None or net.mode != "per_sensor":  # One set already (or none): nothing to mix.
     return out
   shape = (encoder.image_size, encoder.image_size, 3)
