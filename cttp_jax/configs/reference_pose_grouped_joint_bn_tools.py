@@ -21,8 +21,11 @@ Everything is `reference_pose_grouped_joint_bn.py`'s (its arguments too) but:
 The `xlarge_tools` dataset's twelve tools render and split exactly as `xlarge`'s (the
 same validation and test frames; tests/data_prep/test_extra_tools.py checks it at tiny
 scale), so the figures stand beside the nine-tool run's.
-Expected: not yet measured (screen it on validation at one seed first, then three fresh
-seeds); the nine-tool run's figures are in reference_pose_grouped_joint_bn.py.
+Expected (simulated `xlarge_tools`, seed 42, validation, one set of statistics; the
+run was killed once and resumed, so it gives no timing): 91.0 % within / 77.3 % across on unseen
+grasps, 91.2 / 63.2 on unseen tools; the nine-tool run at the same seed 89.2 / 82.5 and
+89.4 / 62.4 (docs/reports/transfer_diagnostics_tools/report.md). 193,500 pairs are 4.4
+passes over the two splits' 43,542, against ten over train alone.
 """
 
 from typing import Any, Mapping
