@@ -91,6 +91,12 @@ def curves_section(curves: Mapping[str, Sequence[Sequence[float]]]) -> list[str]
   return lines + [""]
 
 
+def has_curve_plot(found: Sequence[Mapping[str, Any]]) -> bool:
+  """Whether the runs get transfer_curves.png: each logged curves, and all at one batch size
+  (their pairs seen then share one axis)."""
+  return len({f.get("batch_size") for f in found}) == 1 and all(f.get("curves") for f in found)
+
+
 def markdown_report(found: Sequence[Mapping[str, Any]], head: Mapping[str, Any]) -> str:
   lines = ["# Transfer diagnostics: one set of statistics, and unseen tools", "",
            common.provenance_markdown(head), "",
@@ -98,6 +104,6 @@ def markdown_report(found: Sequence[Mapping[str, Any]], head: Mapping[str, Any])
            "trained on one half of unseen_tools_val's grasps and tested on the other).", ""]
   for f in found:
     lines += run_section(f)
-  if len({f.get("batch_size") for f in found}) == 1 and all(f.get("curves") for f in found):
+  if has_curve_plot(found):
     lines += ["![Learning curves per run](transfer_curves.png)", ""]
   return "\n".join(lines) + "\n"

@@ -268,13 +268,12 @@ def main(argv=None) -> None:
           + (f", shared {found[-1]['shared']['unseen_grasps/across']:.1f}" if "shared" in found[-1]
              else ""), flush=True)
   head = common.report_provenance(runs, started, list(datasets.values()))
-  sizes = {f["batch_size"] for f in found}
-  if len(sizes) == 1 and all(f["curves"] for f in found):  # Pairs seen share one axis.
+  if report_lib.has_curve_plot(found):
     labels = [os.path.basename(r) for r in runs]
     labels = labels if len(set(labels)) == len(labels) else runs  # Two runs' names may match.
     reports.plot_learning_curves({label: [r] for label, r in zip(labels, runs)},
                                  os.path.join(workdir, "transfer_curves.png"), CURVE_KEYS,
-                                 batch_size=sizes.pop(), title="Learning curves per run")
+                                 batch_size=found[0]["batch_size"], title="Learning curves per run")
   io_util.write_json_atomic(os.path.join(workdir, "transfer_results.json"),
                             {"provenance": head, "runs": found})
   io_util.write_text_atomic(os.path.join(workdir, "transfer_report.md"),
