@@ -11,6 +11,12 @@ keeps k negatives drawn uniformly, per step, from its own candidates (other
 examples); its positives are always kept. A batch of 256 then trains against
 the negatives of a smaller batch while BatchNorm and the steps stay those of
 256. k = all is the full loss exactly.
+
+Negative blocks (`negative_block` B > 0): each anchor's negatives are the other
+examples of its own block of B consecutive examples only, so a batch of N made of
+N/B batches of B trains each anchor against exactly the negatives batch B gives it
+(their number and their make-up, e.g. a pose-grouped batch's share of same-pose
+negatives), while BatchNorm and the steps stay those of N. B = N is the full loss.
 """
 
 import jax
@@ -324,15 +330,42 @@ def negatives_kept(name: str, rng, n: int, k: int, num_negatives: int):
   return negatives & (rank < num_negatives)
 
 
+def check_negative_block(negative_block, batch_size: int, num_negatives: int = 0) -> None:
+  """Raises ValueError naming config.loss.negative_block unless 0 (the whole batch) or a
+  divisor >= 2 of the batch, and not combined with num_negatives."""
+  if isinstance(negative_block, bool) or not isinstance(negative_block, int) or negative_block < 0:
+    raise ValueError('config.loss.negative_block must be an integer >= 0 (0: the whole batch), '
+                     f'got {negative_block!r}')
+  if negative_block and (negative_block < 2 or batch_size % negative_block):
+    raise ValueError(f'config.loss.negative_block is {negative_block}, but it must be >= 2 and '
+                     f'divide the batch of {batch_size} pairs into whole blocks')
+  if negative_block and num_negatives:
+    raise ValueError('config.loss.negative_block and config.loss.num_negatives cannot be '
+                     'combined: choose the negatives by block or at random, not both')
+
+
+def negatives_in_blocks(name: str, n: int, k: int, block: int):
+  """Which negatives each anchor keeps: those of the other examples of its own block
+  (examples b*block ... (b+1)*block - 1). Laid out as `negatives_kept`."""
+  if name == 'nt_xent':
+    example = jnp.repeat(jnp.arange(n), k)
+    same_block = (example // block)[:, None] == (example // block)[None, :]
+    return same_block & (example[:, None] != example[None, :])
+  examples = jnp.arange(n)
+  same_block = ((examples // block)[:, None] == (examples // block)[None, :]) & ~jnp.eye(n, dtype=bool)
+  return jnp.broadcast_to(same_block, (k, k, n, n))
+
+
 def _check_name(name: str) -> None:
   if name not in LOSSES:
     raise ValueError(f'Unknown contrastive loss {name!r}; expected one of {LOSSES}.')
 
 
 def contrastive_loss(name: str, z, temperature, *, bias=0.0, num_negatives: int = 0, rng=None,
-                     pairs=None, pose=None, finger=None, **hard_negatives):
+                     pairs=None, pose=None, finger=None, negative_block: int = 0, **hard_negatives):
   """Dispatch by config name; z is [N, K, D]. `bias` is the sigmoid loss's logit bias.
-  num_negatives > 0 keeps that many random negatives per anchor (drawn with `rng`).
+  num_negatives > 0 keeps that many random negatives per anchor (drawn with `rng`);
+  negative_block > 0 keeps the negatives of the anchor's own block of that many examples.
   `pairs` ([K, K] bool, `pair_mask`; None: all) restricts the sensor pairs aligned.
   `hard_negatives`: NT-Xent's variants (HARD_NEGATIVE_DEFAULTS' keys); the pose
   kernel's need the batch's `pose` [N, 3] and `finger` [N]."""
@@ -353,6 +386,9 @@ def contrastive_loss(name: str, z, temperature, *, bias=0.0, num_negatives: int 
     if rng is None:
       raise ValueError('negative subsampling (num_negatives > 0) needs an rng')
     keep = negatives_kept(name, rng, n, k, num_negatives)
+  if negative_block:
+    check_negative_block(negative_block, n, num_negatives)
+    keep = negatives_in_blocks(name, n, k, negative_block)
   if name == 'nt_xent':
     return multi_sensor_nt_xent(z, temperature, keep, pairs, **hard_negatives)
   if name == 'clip_infonce':

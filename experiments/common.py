@@ -9,6 +9,7 @@ from __future__ import annotations
 
 import argparse
 import gc
+import glob
 import multiprocessing
 import os
 import sys
@@ -312,23 +313,32 @@ def variant_config(study, variant, seed: int, data_dir: str, num_train: int
 
 
 def negatives_per_anchor(config) -> int:
-  """The negatives each anchor's loss sees: loss.num_negatives, or all of the batch's."""
+  """The negatives each anchor's loss sees: loss.num_negatives, or all of its block's
+  (loss.negative_block), or all of the batch's."""
   return config.loss.get("num_negatives", 0) or losses.available_negatives(
-      config.loss.name, config.train.global_batch_size, len(config.model.sensors))
+      config.loss.name, config.loss.get("negative_block", 0) or config.train.global_batch_size,
+      len(config.model.sensors))
 
 
 def reusable_sweep_run(sweep_dir: str | None, config, seed: int) -> str | None:
-  """The sweep's run at this batch and seed, if it holds checkpoints of `config`."""
+  """The sweep's run at this batch and seed that holds checkpoints of `config`: its main
+  arm's (DIR/runs/bs<B>_seed<S>) or a further arm's (DIR/arms/<arm>/runs/bs<B>_seed<S>*,
+  e.g. the fixed-steps arm's bs256_seed45_steps)."""
   if not sweep_dir:
     return None
-  run_dir = os.path.join(os.path.abspath(sweep_dir), "runs",
-                         f"bs{config.train.global_batch_size}_seed{seed}")
-  try:
-    saved = config_io.config_to_dict(config_io.read_config(run_dir))
-    checkpointing.check_same_config(run_dir, saved, config)
-  except (OSError, ValueError):
-    return None
-  return run_dir
+  sweep_dir = os.path.abspath(sweep_dir)
+  name = f"bs{config.train.global_batch_size}_seed{seed}"
+  candidates = [os.path.join(sweep_dir, "runs", name)] + sorted(
+      glob.glob(os.path.join(sweep_dir, "arms", "*", "runs", name))
+      + glob.glob(os.path.join(sweep_dir, "arms", "*", "runs", f"{name}_*")))
+  for run_dir in candidates:
+    try:
+      saved = config_io.config_to_dict(config_io.read_config(run_dir))
+      checkpointing.check_same_config(run_dir, saved, config)
+    except (OSError, ValueError):
+      continue
+    return run_dir
+  return None
 
 
 def is_trained(run_dir: str, config, num_train: int) -> bool:

@@ -16,7 +16,7 @@ from cttp_jax.configs import loader
 
 # The identity levers' settings when off (the paper's): every run made before them had these.
 SAMPLER_DEFAULTS = {"name": "random", "group_size": 8, "mix": 0.0, "bin_y_mm": 1.0,
-                    "bin_z_mm": 1.0, "bin_theta_deg": 1.0}
+                    "bin_z_mm": 1.0, "bin_theta_deg": 1.0, "batch_block": 0}
 VIEW_AUGMENT_DEFAULTS = {"shift": 0.0, "rotate_deg": 0.0, "scale": 0.0}
 # Pose-conditioned negatives as the identity study runs them: groups of up to 8 pairs
 # at one pose bin (1 degree, 1 mm: finer than the simulator's grid, whose theta steps
@@ -77,6 +77,9 @@ def base_config() -> ml_collections.ConfigDict:
   c.loss.temperature = 0.5
   # Negatives per anchor, drawn at random each step from the batch (0: all of them).
   c.loss.num_negatives = 0
+  # Negatives from the anchor's own block of this many consecutive pairs only (0: the
+  # whole batch; losses.py): a batch made of smaller batches, each contrasted alone.
+  c.loss.negative_block = 0
   # The sensor pairs aligned: '' every pair of config.model.sensors, or 'a-b,c-d'
   # (losses.pair_mask; e.g. 'bubble-digit,gelslim-digit', the DIGIT as a bridge).
   c.loss.pairs = ""

@@ -14,7 +14,10 @@
     no tool label reaches pretraining. On the simulator's grid of commanded
     poses a bin holds at most one pair per tool, so every group is of different
     tools anyway. A share `mix` of the pairs is left out of the grouping and
-    fills ordinary random batches, so pose is still learnt.
+    fills ordinary random batches, so pose is still learnt. With `batch_block`
+    B > 0 the batches are made at B and each global batch is N/B of them in a
+    row (with config.loss.negative_block = B, each anchor then sees batch B's
+    negatives exactly: the negatives ablation's share of same-pose negatives).
   * "one_finger": batches of one finger only, shuffled across fingers.
   * "authors": the authors' six loaders run in turn (MMintLab/CTTP training.py):
     one per finger and per interleaved third of the grasps (`num_angles_skip: 3`,
@@ -56,6 +59,7 @@ class SamplerConfig:
   bin_y_mm: float = 1.0
   bin_z_mm: float = 1.0
   bin_theta_deg: float = 1.0
+  batch_block: int = 0  # pose_grouped: batches made at this size, N / block to a batch (0: N).
 
   @classmethod
   def from_config(cls, c: Mapping | None) -> "SamplerConfig":
@@ -82,6 +86,22 @@ class SamplerConfig:
     for key in BIN_KEYS:
       if not float(getattr(self, key)) > 0:
         raise SamplerError(f"config.data.sampler.{key} must be > 0, got {getattr(self, key)!r}")
+    if isinstance(self.batch_block, bool) or not isinstance(self.batch_block, int) or \
+        self.batch_block < 0:
+      raise SamplerError(f"config.data.sampler.batch_block must be an integer >= 0 (0: the "
+                         f"whole batch), got {self.batch_block!r}")
+    if self.batch_block and self.name != "pose_grouped":
+      raise SamplerError(f"config.data.sampler.batch_block is {self.batch_block}, but only the "
+                         f"pose_grouped sampler builds its batches from blocks (this is "
+                         f"{self.name!r}); leave it 0")
+
+  def block_size(self, batch_size: int) -> int:
+    """The size the batches are made at: batch_block, or the batch when 0; raises
+    SamplerError unless it divides `batch_size`."""
+    if self.batch_block and batch_size % self.batch_block:
+      raise SamplerError(f"config.data.sampler.batch_block is {self.batch_block}, which does not "
+                         f"divide the global batch of {batch_size} pairs")
+    return self.batch_block or batch_size
 
 
 def pose_bins(labels: Mapping[str, np.ndarray], sampler: SamplerConfig) -> np.ndarray:
@@ -163,6 +183,7 @@ def epoch_order(labels: Mapping[str, np.ndarray], batch_size: int, sampler: Samp
     for finger in np.unique(fingers):
       batches += _whole_batches(rng.permutation(np.flatnonzero(fingers == finger)), batch_size)
   elif sampler.name == "pose_grouped":
+    block = sampler.block_size(batch_size)
     order = rng.permutation(n)
     num_mixed = int(round(sampler.mix * n))
     mixed, grouped = order[:num_mixed], order[num_mixed:]
@@ -171,14 +192,17 @@ def epoch_order(labels: Mapping[str, np.ndarray], batch_size: int, sampler: Samp
     for b in np.unique(bins[grouped]):
       groups += _deal_groups(grouped[bins[grouped] == b], sampler.group_size, rng)
     groups = [groups[i] for i in rng.permutation(len(groups))]
-    batches = _fill_batches(groups, batch_size)
-    batches += _whole_batches(mixed, batch_size)
+    batches = _fill_batches(groups, block)
+    batches += _whole_batches(mixed, block)
   else:
     raise SamplerError(f"epoch_order: sampler {sampler.name!r} has no order of its own")
+  per_batch = batch_size // len(batches[0]) if batches else 1  # Blocks to a global batch.
+  batches = [batches[i] for i in rng.permutation(len(batches))]
+  batches = batches[:len(batches) - len(batches) % per_batch]
   if not batches:
     raise SamplerError(f"the {sampler.name} sampler makes no whole batch of {batch_size} "
                        f"from {n} pairs")
-  return np.concatenate([batches[i] for i in rng.permutation(len(batches))])
+  return np.concatenate(batches)
 
 
 def group_stats(labels: Mapping[str, np.ndarray], sampler: SamplerConfig) -> dict[str, float]:

@@ -12,6 +12,7 @@ from __future__ import annotations
 
 import contextlib
 import contextvars
+import copy
 import os
 from typing import Any, Callable
 import warnings
@@ -35,7 +36,8 @@ ADDED_FIELDS = {"loss.num_negatives": 0, "loss.init_bias": -10.0, "train.chunk_s
                 "loss.ifm_epsilon": 0.0, "loss.ifm_alpha": 1.0, "loss.pose_kernel_deg": 0.0,
                 "loss.pose_kernel_mm": 0.0, "loss.pose_kernel_mix": 0.25,
                 "data.sampler": config_defaults.SAMPLER_DEFAULTS,
-                "data.view_augment": config_defaults.VIEW_AUGMENT_DEFAULTS}
+                "data.view_augment": config_defaults.VIEW_AUGMENT_DEFAULTS,
+                "loss.negative_block": 0, "data.sampler.batch_block": 0}
 # What every saved checkpoint holds (orbax 0.12): its commit marker and step
 # metadata, each item's commit marker, and the state's tree metadata and index.
 COMMIT_FILE = "commit_success.txt"
@@ -134,13 +136,18 @@ def diff_keys(a, b, prefix=""):
 
 def _with_added_fields(saved: dict, current: dict) -> dict:
   """`saved` with the ADDED_FIELDS it lacks and `current` has (a T3 config has
-  none of them), at their values."""
-  saved = dict(saved)
+  none of them), at their values. A field's key is its dotted path, at any depth."""
+  saved = copy.deepcopy(saved)
   for key, value in ADDED_FIELDS.items():
-    section, field = key.split(".")
-    if (isinstance(saved.get(section), dict) and field not in saved[section]
-        and field in (current.get(section) or {})):
-      saved[section] = {**saved[section], field: value}
+    *sections, field = key.split(".")
+    into, have = saved, current
+    for section in sections:
+      into, have = into.get(section), (have or {}).get(section)
+      if not isinstance(into, dict):
+        break
+    else:
+      if field not in into and isinstance(have, dict) and field in have:
+        into[field] = copy.deepcopy(value)
   return saved
 
 

@@ -150,7 +150,8 @@ def check_config(config: ml_collections.ConfigDict) -> None:
     raise ValueError(f"config.model.encoder.name must be one of "
                      f"{', '.join(resnet_lib.ARCHITECTURES)}, got {model.encoder.get('name')!r}")
   state_lib.compute_dtype(model.get("dtype", "float32"))
-  samplers.SamplerConfig.from_config(config.data.get("sampler"))  # Errors name the key.
+  sampler = samplers.SamplerConfig.from_config(config.data.get("sampler"))  # Errors name the key.
+  sampler.block_size(config.train.global_batch_size)
   preprocess_lib.check_view_augment(config.data.get("view_augment"))
   losses.check_hard_negatives(loss.name, **hard_negative_options(config))
   options = step_options(config)
@@ -162,6 +163,8 @@ def check_config(config: ml_collections.ConfigDict) -> None:
                        "none, its loss is 0 whatever the encoder)")
     losses.check_num_negatives(loss.name, options["num_negatives"],
                                config.train.global_batch_size, len(model.sensors))
+    losses.check_negative_block(options["negative_block"], config.train.global_batch_size,
+                                options["num_negatives"])
     if losses.pair_mask(tuple(model.sensors), options["pairs"]) is not None and \
         options["num_negatives"]:
       raise ValueError("config.loss.num_negatives and config.loss.pairs cannot be combined: "
@@ -202,4 +205,5 @@ def step_options(config: ml_collections.ConfigDict) -> dict[str, Any]:
           "chunk_size": config.train.get("chunk_size", 0),
           "chunk_loop": config.train.get("chunk_loop", "auto"),
           "pairs": config.loss.get("pairs", ""),
+          "negative_block": config.loss.get("negative_block", 0),
           "hard_negatives": tuple(sorted(hard_negative_options(config).items()))}

@@ -29,12 +29,13 @@ def loss_and_grads(state: TrainState, batch: Mapping[str, jax.Array], rng: jax.A
                    model: cttp_lib.CTTPModel, loss_name: str,
                    supervised_sensors: tuple[str, ...] = (), num_negatives: int = 0,
                    chunk_size: int = 0, chunk_loop: str = "auto", pairs: str = "",
-                   hard_negatives: tuple = ()):
+                   hard_negatives: tuple = (), negative_block: int = 0):
   """((loss, temperature, z, new batch_stats), gradient w.r.t. the parameters) of a step.
 
   Contrastive, or with loss_name losses.SUPERVISED the head's outputs are tool
   logits against batch['tool'], on the sensors `supervised_sensors` only.
-  num_negatives > 0 keeps that many random negatives per anchor (from `rng`);
+  num_negatives > 0 keeps that many random negatives per anchor (from `rng`), and
+  negative_block > 0 those of the anchor's block of that many pairs (losses.py);
   chunk_size > 0 runs the encoder in chunks of that many pairs (BatchNorm per
   chunk) with the full loss's exact gradient (cttp_jax/training/gradcache.py), the chunks
   in a while loop or unrolled (`chunk_loop`, gradcache.resolve_loop). `pairs`
@@ -56,7 +57,7 @@ def loss_and_grads(state: TrainState, batch: Mapping[str, jax.Array], rng: jax.A
       return losses.tool_cross_entropy(z, batch["tool"], weights), temperature
     return losses.contrastive_loss(loss_name, z, temperature, bias=bias,
                                    num_negatives=num_negatives, rng=rng,
-                                   pairs=pair_mask, pose=batch.get("pose"),
+                                   negative_block=negative_block, pairs=pair_mask, pose=batch.get("pose"),
                                    finger=batch.get("finger"), **dict(hard_negatives)), temperature
 
   if chunk_size:

@@ -41,6 +41,10 @@ def causes(s: int) -> tuple:
                             [f"gradcache_{2 * s}_bn_{s}"], [large])]),
       ("steps", [(f"steps of {s} at {2 * s} - plain {2 * s}", [f"steps_of_{s}_at_{2 * s}"],
                   [large])]),
+      # Batch S's negatives in number and make-up, against batch S's number alone.
+      ("same-pose share of negatives", [(f"blocks of {s} at {2 * s} - {2 * s - 2} negatives "
+                                         f"at {2 * s}", [f"blocks_{s}_at_{2 * s}"],
+                                         [f"negatives_{2 * s - 2}_at_{2 * s}"])]),
       ("same-sensor negatives", [("drop under clip_infonce - drop under nt_xent",
                                   *change_of_drop(f"clip_infonce_{s}", f"clip_infonce_{2 * s}"))]),
       ("temperature", [(f"drop at t={t} - drop at t=0.5",
@@ -106,7 +110,8 @@ def recommendation(summaries, s: int) -> list[str]:
   if base not in summaries:
     return [f"Highest mean across-sensor accuracy: {best} ({score[best]:.1f}%)."]
   lines = [f"Highest mean across-sensor accuracy (unseen grasps and tools): `{best}` "
-           f"({score[best]:.1f}%), against `{base}` ({score[base]:.1f}%), the authors' setting."]
+           f"({score[best]:.1f}%), against `{base}` ({score[base]:.1f}%), the training "
+           "config at the small batch."]
   if best != base:
     words = []
     for setting in SETTINGS:
@@ -114,7 +119,7 @@ def recommendation(summaries, s: int) -> list[str]:
       d, se = claims.contrast([_group(summaries, best, key)], [_group(summaries, base, key)])
       words.append(f"{setting.replace('_', ' ')} {d:+.1f} ± {2 * se:.1f} points")
     lines.append(f"Difference (± 2 standard errors): {'; '.join(words)}. A difference within "
-                 "its ± is no evidence for leaving the authors' setting.")
+                 "its ± is no evidence for leaving it.")
   return lines
 
 

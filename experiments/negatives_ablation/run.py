@@ -46,7 +46,7 @@ def main(argv=None) -> None:
   and their variants (--variants); gets the dataset; trains and evaluates every variant
   at its seeds (common.run_variant; --reuse-sweep, --report-only); draws a plot per
   question; writes ablation_results.json, then ablation_report.md with the verdicts."""
-  parser = common.make_parser("cttp-ablation", __doc__, ("reference", "demo", "tiny"))
+  parser = common.make_parser("cttp-ablation", __doc__, ("reference", "xlarge", "demo", "tiny"))
   parser.set_defaults(preset="reference")
   parser.add_argument("--reuse-sweep", help="a batch-size sweep's workdir whose plain runs "
                       "(same config) are reused instead of retrained")

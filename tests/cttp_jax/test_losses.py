@@ -356,6 +356,37 @@ def test_num_negatives_is_checked():
     losses.contrastive_loss('nt_xent', _random((5, 2, 3), 0), 0.5, num_negatives=2)
 
 
+blocked_loss = jax.jit(losses.contrastive_loss, static_argnums=0,
+                       static_argnames='negative_block')
+
+
+@pytest.mark.parametrize('name', losses.LOSSES)
+@pytest.mark.parametrize('n,k,block', [(6, 2, 3), (8, 3, 4), (4, 2, 2)])
+def test_negative_blocks_are_the_blocks_losses_averaged(name, n, k, block):
+  """A batch of n in blocks of `block`: each block's own loss (the numpy reference on that
+  block alone), averaged; a block of the whole batch is the full loss."""
+  z = _random((n, k, 5), 7 * n + k)
+  got = blocked_loss(name, z, 0.3, bias=-1.0, negative_block=block)
+  per_block = [_ref_loss(name, z[s:s + block], 0.3, -1.0) for s in range(0, n, block)]
+  np.testing.assert_allclose(got, np.mean(per_block), rtol=2e-5, atol=1e-6)
+  assert abs(float(got) - _ref_loss(name, z, 0.3, -1.0)) > 1e-4  # Not the full loss.
+  np.testing.assert_allclose(blocked_loss(name, z, 0.3, bias=-1.0, negative_block=n),
+                             _ref_loss(name, z, 0.3, -1.0), rtol=2e-5, atol=1e-6)
+
+
+def test_negative_block_is_checked():
+  with pytest.raises(ValueError, match='negative_block is 4, but it must be >= 2 and divide the batch of 6'):
+    losses.check_negative_block(4, 6)
+  with pytest.raises(ValueError, match='negative_block is 1'):
+    losses.check_negative_block(1, 6)
+  with pytest.raises(ValueError, match='integer >= 0'):
+    losses.check_negative_block(-2, 6)
+  with pytest.raises(ValueError, match='negative_block and config.loss.num_negatives cannot'):
+    losses.check_negative_block(3, 6, num_negatives=2)
+  losses.check_negative_block(0, 6)
+  losses.check_negative_block(3, 6)
+
+
 @pytest.mark.parametrize('name', losses.LOSSES)
 def test_temperature_and_bias_gradients_match_numpy_finite_differences(name):
   """What a learnable temperature (and the sigmoid loss's bias) is trained by."""

@@ -156,6 +156,26 @@ def test_orders_are_deterministic_per_seed_and_epoch():
   assert not np.array_equal(a, samplers.epoch_order(labels, 16, GROUPED, seed=4, epoch=2))
 
 
+def test_batch_blocks_are_the_small_batchs_batches_in_a_row():
+  """batch_block 16 at batch 48: the epoch is batch 16's epoch (the same draws), cut to
+  whole batches of 48, so every global batch is three of batch 16's batches."""
+  labels = _labels()
+  blocked = samplers.SamplerConfig(name="pose_grouped", group_size=4, mix=0.25, batch_block=16)
+  small = samplers.epoch_order(labels, 16, GROUPED, seed=5, epoch=1)
+  order = samplers.epoch_order(labels, 48, blocked, seed=5, epoch=1)
+  assert len(order) == len(small) - len(small) % 48 and len(order) % 48 == 0
+  np.testing.assert_array_equal(order, small[:len(order)])
+  # Without blocks, batch 48 packs its own groups: another order.
+  assert not np.array_equal(samplers.epoch_order(labels, 48, GROUPED, seed=5, epoch=1)[:48],
+                            order[:48])
+  with pytest.raises(samplers.SamplerError, match="batch_block is 16, which does not divide .* 40"):
+    samplers.epoch_order(labels, 40, blocked, seed=5, epoch=1)
+  with pytest.raises(samplers.SamplerError, match="only the pose_grouped sampler"):
+    samplers.SamplerConfig.from_config({"name": "random", "batch_block": 16})
+  with pytest.raises(samplers.SamplerError, match="batch_block must be an integer >= 0"):
+    samplers.SamplerConfig.from_config({"name": "pose_grouped", "batch_block": -1})
+
+
 def test_one_finger_batches_are_one_finger_each():
   labels = _labels()
   order = samplers.epoch_order(labels, 16, samplers.SamplerConfig(name="one_finger"), 0, 0)

@@ -111,6 +111,28 @@ def test_chunks_are_a_plain_step_with_batchnorm_per_chunk(loss_name, chunk_size,
   check_chunks_against_the_per_chunk_reference(loss_name, chunk_size, num_negatives, loop)
 
 
+def test_negative_blocks_in_the_step_are_each_halfs_own_loss():
+  """negative_block 8 at batch 16: BatchNorm over all 16 (one encoder pass), the loss the
+  mean of each half's own NT-Xent; gradient and statistics are that loss's."""
+  _, model, _, state, batch = _setup()
+
+  def halves(params):
+    out, stats = cttp_lib.apply_model(model, params, state.batch_stats, batch, train=True)
+    z = cttp_lib.stack_embeddings(out["z"], model.sensors)
+    return 0.5 * sum(losses.contrastive_loss("nt_xent", z[s:s + 8], out["temperature"])
+                     for s in (0, 8)), stats
+
+  (want, want_stats), want_grads = jax.jit(jax.value_and_grad(halves, has_aux=True))(state.params)
+  fn = jax.jit(lambda st, b: step_lib.loss_and_grads(st, b, jax.random.key(0), model=model,
+                                                  loss_name="nt_xent", negative_block=8))
+  (loss, _, _, stats), grads = fn(state, batch)
+  np.testing.assert_allclose(loss, want, rtol=1e-5)
+  _assert_trees_close(grads, want_grads)
+  _assert_trees_close(stats, want_stats)
+  whole = _gradcache(model, state, batch, "nt_xent", chunk_size=0)
+  assert abs(float(whole[0]) - float(want)) > 1e-4  # Not the whole batch's loss.
+
+
 def test_scanned_chunks_plan_memory_for_one_chunk():
   """XLA's buffer plan of the gradient: with the chunks scanned it holds about one
   chunk's activations, so 4 chunks need well under the plain step's temporaries."""
@@ -160,11 +182,21 @@ def test_chunk_layout_and_config_checks(tiny_dataset_dir):
   config.loss.num_negatives = 30
   config_checks.check_config(config)
   assert config_checks.step_options(config) == {"num_negatives": 30, "chunk_size": 8,
-                                        "chunk_loop": "auto", "pairs": "",
+                                        "chunk_loop": "auto", "pairs": "", "negative_block": 0,
       "hard_negatives": PLAIN_NT_XENT}
   assert config_checks.step_options(tiny.get_config()) == {"num_negatives": 0, "chunk_size": 0,
-                                                   "chunk_loop": "auto", "pairs": "",
+                                                   "chunk_loop": "auto", "pairs": "", "negative_block": 0,
       "hard_negatives": PLAIN_NT_XENT}
+  config.loss.num_negatives, config.loss.negative_block = 0, 6
+  with pytest.raises(ValueError, match="negative_block is 6, but it must be >= 2 and divide the batch of 16"):
+    config_checks.check_config(config)
+  config.loss.negative_block = 8
+  config.data.sampler = dict(config.data.sampler, name="pose_grouped", batch_block=6)
+  with pytest.raises(ValueError, match="batch_block is 6, which does not divide the global batch of 16"):
+    config_checks.check_config(config)
+  config.data.sampler.batch_block = 8
+  config_checks.check_config(config)
+  assert config_checks.step_options(config)["negative_block"] == 8
   config.train.chunk_loop = "while"
   with pytest.raises(ValueError, match="config.train.chunk_loop must be one of"):
     config_checks.check_config(config)
@@ -180,3 +212,12 @@ def test_runs_saved_before_the_new_fields_still_resume():
   chunked.train.chunk_size = 8
   with pytest.raises(checkpointing.ConfigMismatch, match="train.chunk_size: 0 -> 8"):
     checkpointing.check_same_config("/run", saved, chunked)
+  # A field one section deeper (the sampler's): a pose-grouped run saved without it.
+  grouped = tiny.get_config()
+  grouped.data.sampler.name = "pose_grouped"
+  saved = config_io.config_to_dict(grouped)
+  del saved["data"]["sampler"]["batch_block"], saved["loss"]["negative_block"]
+  checkpointing.check_same_config("/run", saved, grouped)
+  grouped.data.sampler.batch_block = 8
+  with pytest.raises(checkpointing.ConfigMismatch, match="data.sampler.batch_block: 0 -> 8"):
+    checkpointing.check_same_config("/run", saved, grouped)

@@ -28,12 +28,12 @@ def test_each_variant_moves_one_thing():
   plain = config("plain_32")
   assert (plain.train.global_batch_size, plain.train.num_examples, plain.seed) == (32, 594, 43)
   assert common.negatives_per_anchor(plain) == 62 and config_checks.step_options(plain) == {
-      "num_negatives": 0, "chunk_size": 0, "chunk_loop": "auto", "pairs": "",
+      "num_negatives": 0, "chunk_size": 0, "chunk_loop": "auto", "pairs": "", "negative_block": 0,
       "hard_negatives": PLAIN_NT_XENT}
   fewer = config("negatives_30_at_32")
   assert common.negatives_per_anchor(fewer) == 30 == common.negatives_per_anchor(config("plain_16"))
   assert config_checks.step_options(fewer) == {"num_negatives": 30, "chunk_size": 0,
-                                       "chunk_loop": "auto", "pairs": "",
+                                       "chunk_loop": "auto", "pairs": "", "negative_block": 0,
       "hard_negatives": PLAIN_NT_XENT}
   assert config_checks.step_options(config("gradcache_64_bn_16"))["chunk_size"] == 16
   steps = config("steps_of_16_at_32")
@@ -46,8 +46,28 @@ def test_each_variant_moves_one_thing():
     config_checks.check_config(common.set_fields(config(name), [("data.dir", "/data")]))
   assert ablation_lib.seeds_of(_preset("reference"), "gradcache_512_bn_128") == (42, 43, 44)
   assert ablation_lib.seeds_of(_preset("reference"), "sigmoid_256") == (42,)
-  with pytest.raises(SystemExit, match="presets reference, demo and tiny"):
+  with pytest.raises(SystemExit, match="presets reference, xlarge, demo and tiny"):
     _preset("paper")
+
+
+def test_the_xlarge_preset_asks_the_sweeps_drop_its_causes():
+  """S = 128 on the sweep's setting and seeds; blocks: two batches of 128 in a row, each
+  anchor contrasted within its own, so its 254 negatives are batch 128's."""
+  ablation = _preset("xlarge")
+  assert (ablation.train_config, ablation.small, tuple(ablation.seeds)) == (
+      "reference_pose_grouped", 128, (45, 46, 47))
+  assert [q[0] for q in ablation.questions] == ["negatives", "bn_batch", "steps", "blocks"]
+  names = {v[0] for v in ablation.variants}
+  assert {n for _, _, q in ablation.questions for n in q} == names
+  assert not any("512" in n for n in names)
+  assert all(ablation_lib.seeds_of(ablation, n) == (45, 46, 47) for n in names)
+  by_name = {v[0]: v for v in ablation.variants}
+  blocks = common.variant_config(ablation, by_name["blocks_128_at_256"], 45, "/data", 19350)
+  assert (blocks.train.global_batch_size, blocks.train.num_examples) == (256, 193500)
+  assert (blocks.data.sampler.name, blocks.data.sampler.batch_block,
+          blocks.loss.negative_block) == ("pose_grouped", 128, 128)
+  assert common.negatives_per_anchor(blocks) == 254
+  config_checks.check_config(blocks)
 
 
 def _runs(across, seeds=3, spread=1.0, halfwidth=2.0):
@@ -96,3 +116,11 @@ def test_a_sweep_run_is_reused_only_with_the_same_config(tmp_path):
   assert common.reusable_sweep_run(str(tmp_path), other, 42) is None
   assert common.reusable_sweep_run(str(tmp_path), plain, 43) is None
   assert common.reusable_sweep_run(None, plain, 42) is None
+  # A further arm's run (the fixed-steps arm's), found by its config.
+  steps = common.variant_config(ablation, {v[0]: v for v in ablation.variants}["steps_of_16_at_32"],
+                                42, "/data", 594)
+  assert common.reusable_sweep_run(str(tmp_path), steps, 42) is None
+  config_io.write_config(str(tmp_path / "arms" / "steps" / "runs" / "bs32_seed42_steps"), steps)
+  config_io.write_config(str(tmp_path / "arms" / "other" / "runs" / "bs32_seed42"), plain)
+  assert common.reusable_sweep_run(str(tmp_path), steps, 42) == str(
+      tmp_path / "arms" / "steps" / "runs" / "bs32_seed42_steps")
