@@ -5,8 +5,11 @@ from __future__ import annotations
 import json
 import os
 
+import jax
+import numpy as np
 import pytest
 
+from cttp_jax import inference
 from cttp_jax.cli import train as cttp_train
 from tests.cttp_jax.cli.test_train import TINY
 
@@ -48,6 +51,14 @@ def test_extend_continues_a_finished_run_and_records_it(tiny_dataset_dir, tmp_pa
   with open(os.path.join(workdir, "provenance.json")) as f:
     extended = json.load(f)["extended"]
   assert [(e["from_step"], e["to_step"]) for e in extended] == [(2, 4)]
+  # Under the constant learning rate the continued run is the longer run, step for step
+  # (the xlarge sweep's fixed-steps arm and convergence check rely on it).
+  fresh = str(tmp_path / "fresh")
+  cttp_train.main([*base[:2], f"--workdir={fresh}", "--config.train.num_examples=64"])
+  continued, afresh = inference.load_run(workdir), inference.load_run(fresh)
+  assert continued.step == afresh.step == 4
+  for a, b in zip(*(jax.tree.leaves(e.variables) for e in (continued, afresh)), strict=True):
+    np.testing.assert_array_equal(a, b)
   with pytest.raises(SystemExit):
     cttp_train.main(base + ["--config.train.num_examples=96"])  # No --extend.
   assert "add --extend" in capsys.readouterr().err and not os.path.exists(workdir + ".stale")
