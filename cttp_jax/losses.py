@@ -351,8 +351,8 @@ def negatives_in_blocks(name: str, n: int, k: int, block: int):
     example = jnp.repeat(jnp.arange(n), k)
     same_block = (example // block)[:, None] == (example // block)[None, :]
     return same_block & (example[:, None] != example[None, :])
-  examples = jnp.arange(n)
-  same_block = ((examples // block)[:, None] == (examples // block)[None, :]) & ~jnp.eye(n, dtype=bool)
+  block_of = jnp.arange(n) // block
+  same_block = (block_of[:, None] == block_of[None, :]) & ~jnp.eye(n, dtype=bool)
   return jnp.broadcast_to(same_block, (k, k, n, n))
 
 

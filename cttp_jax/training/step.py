@@ -57,8 +57,9 @@ def loss_and_grads(state: TrainState, batch: Mapping[str, jax.Array], rng: jax.A
       return losses.tool_cross_entropy(z, batch["tool"], weights), temperature
     return losses.contrastive_loss(loss_name, z, temperature, bias=bias,
                                    num_negatives=num_negatives, rng=rng,
-                                   negative_block=negative_block, pairs=pair_mask, pose=batch.get("pose"),
-                                   finger=batch.get("finger"), **dict(hard_negatives)), temperature
+                                   negative_block=negative_block, pairs=pair_mask,
+                                   pose=batch.get("pose"), finger=batch.get("finger"),
+                                   **dict(hard_negatives)), temperature
 
   if chunk_size:
     return gradcache.value_and_grad(embed, loss_of, state.params, state.batch_stats, inputs,

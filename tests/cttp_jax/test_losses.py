@@ -375,7 +375,7 @@ def test_negative_blocks_are_the_blocks_losses_averaged(name, n, k, block):
 
 
 def test_negative_block_is_checked():
-  with pytest.raises(ValueError, match='negative_block is 4, but it must be >= 2 and divide the batch of 6'):
+  with pytest.raises(ValueError, match='negative_block is 4, but it must be >= 2 and divide the batch of 6 '):
     losses.check_negative_block(4, 6)
   with pytest.raises(ValueError, match='negative_block is 1'):
     losses.check_negative_block(1, 6)

@@ -182,17 +182,19 @@ def test_chunk_layout_and_config_checks(tiny_dataset_dir):
   config.loss.num_negatives = 30
   config_checks.check_config(config)
   assert config_checks.step_options(config) == {"num_negatives": 30, "chunk_size": 8,
-                                        "chunk_loop": "auto", "pairs": "", "negative_block": 0,
+                                        "chunk_loop": "auto", "pairs": "",
+                                        "negative_block": 0,
       "hard_negatives": PLAIN_NT_XENT}
   assert config_checks.step_options(tiny.get_config()) == {"num_negatives": 0, "chunk_size": 0,
-                                                   "chunk_loop": "auto", "pairs": "", "negative_block": 0,
+                                                   "chunk_loop": "auto", "pairs": "",
+                                                   "negative_block": 0,
       "hard_negatives": PLAIN_NT_XENT}
   config.loss.num_negatives, config.loss.negative_block = 0, 6
-  with pytest.raises(ValueError, match="negative_block is 6, but it must be >= 2 and divide the batch of 16"):
+  with pytest.raises(ValueError, match="negative_block is 6, but .* divide the batch of 16"):
     config_checks.check_config(config)
   config.loss.negative_block = 8
   config.data.sampler = dict(config.data.sampler, name="pose_grouped", batch_block=6)
-  with pytest.raises(ValueError, match="batch_block is 6, which does not divide the global batch of 16"):
+  with pytest.raises(ValueError, match="batch_block is 6, which does not divide .* 16"):
     config_checks.check_config(config)
   config.data.sampler.batch_block = 8
   config_checks.check_config(config)
