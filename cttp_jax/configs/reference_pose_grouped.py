@@ -58,6 +58,22 @@ about 16 min of training per run on 2 cores):
 Expected on unseen grasps: 90.4 +- 3.4 % across sensors and 94.6 +- 2.2 % within
 (the authors' settings on the same data: 26.0 / 47.0), cross-sensor pose 97.1 %
 (authors 98.0), retrieval R@1 86 %, NT-Xent 0.43 on train against 0.59 held out.
+On seeds no choice was made with (45-47, test) the same gives 83.5 +- 6.6 / 92.7 +- 3.9
+(docs/reports/sweep_xlarge/report.md).
+
+The headline setting: the same ten epochs at batch 32 (6,046 steps; about 19 min of
+steps per run on 2 cores), chosen on seeds 45-47's validation curves and measured on
+fresh seeds 49-51 (docs/reports/sweep_xlarge_confirm/report.md):
+
+  cttp-train --config cttp_jax/configs/reference_pose_grouped.py:batch_size=32 \
+      --data-dir data_xlarge/synthetic_touch/xlarge/2.0.0 --workdir runs/xlarge_grouped_bs32
+  cttp-eval --workdir runs/xlarge_grouped_bs32
+
+Expected on unseen grasps: 97.0 +- 0.8 % across and 99.3 +- 0.3 % within with each
+sensor's own BatchNorm statistics (the run's own, kept in training), 32.2 +- 1.5 %
+across with one shared set (cttp-eval's `shared` rows, made by default); unseen tools
+across 54.0 +- 12.0 %. At batch 128's 1,511 steps batch 32 is no better than batch 128:
+what it buys is the steps.
 """
 
 import ml_collections
