@@ -12,8 +12,9 @@ unseen grasps and tools, retrieval, alignment) and then WORKDIR holds
 ablation_results.json, ablation_report.md (a table per question with 95%
 intervals, a verdict per candidate cause) and a plot per question
 (ablation_<question>.png). Resumable: finished runs are not retrained, an
-interrupted one resumes. --reuse-sweep DIR takes a plain run from the batch-size
-sweep in DIR (DIR/runs/bs<B>_seed<S>) when its config is this run's.
+interrupted one resumes. --reuse-sweep DIR takes a run from the batch-size sweep in
+DIR (DIR/runs/bs<B>_seed<S>, or a further arm's DIR/arms/<arm>/runs/bs<B>_seed<S>*)
+when its config is this run's.
 """
 
 from __future__ import annotations
@@ -48,8 +49,9 @@ def main(argv=None) -> None:
   question; writes ablation_results.json, then ablation_report.md with the verdicts."""
   parser = common.make_parser("cttp-ablation", __doc__, ("reference", "xlarge", "demo", "tiny"))
   parser.set_defaults(preset="reference")
-  parser.add_argument("--reuse-sweep", help="a batch-size sweep's workdir whose plain runs "
-                      "(same config) are reused instead of retrained")
+  parser.add_argument("--reuse-sweep", help="a batch-size sweep's workdir whose runs (its "
+                      "main arm's or a further arm's, of the same config) are reused instead "
+                      "of retrained")
   parser.add_argument("--only", help="comma-separated questions to run (default: all)")
   parser.add_argument("--variants", help="comma-separated variants to run, of those the "
                       "questions name (default: all; e.g. to run the cheapest first)")

@@ -90,12 +90,16 @@ def test_verdicts_follow_the_rule():
   summaries = {"plain_16": _runs(80), "plain_32": _runs(60),
                "negatives_30_at_32": _runs(79),         # Recovers the drop: supported.
                "gradcache_32_bn_16": _runs(61),         # At most 1 + 2.3 < 10: ruled out.
-               "steps_of_16_at_32": _runs(66, seeds=1, halfwidth=15.0)}  # Too noisy to say.
+               "steps_of_16_at_32": _runs(66, seeds=1, halfwidth=15.0),  # Too noisy to say.
+               "blocks_16_at_32": _runs(78)}  # 78 - 79 (negatives): the share ruled out.
   found = report.verdicts(summaries, 16)["unseen_grasps"]
   assert found["drop"]["difference"] == pytest.approx(-20.0)
   assert found["negatives per positive"]["verdict"] == report.SUPPORTED
   assert found["BatchNorm batch"]["verdict"] == report.RULED_OUT
   assert found["steps"]["verdict"] == report.NOT_RESOLVED
+  share = found["same-pose share of negatives"]
+  assert share["verdict"] == report.RULED_OUT
+  assert share["contrasts"][0]["difference"] == pytest.approx(-1.0)
   assert "same-sensor negatives" not in found  # Its runs are missing.
   no_drop = report.verdicts({"plain_16": _runs(60), "plain_32": _runs(60),
                              "negatives_30_at_32": _runs(79)}, 16)
