@@ -31,7 +31,7 @@ def grouped_accuracy_bars(series: Mapping[str, Mapping[str, tuple]], path: str, 
   labels = list(series)
   width = 0.8 / len(labels)
   colors = plt.cm.viridis(np.linspace(0.15, 0.85, len(labels)))
-  fig, ax = plt.subplots(figsize=(9, 4.2))
+  fig, ax = plt.subplots(figsize=(10.5, 4.2))
   for g, (_, key, chance_key) in enumerate(ACCURACY_GROUPS):
     for i, label in enumerate(labels):
       mean, std, n = series[label][key]
@@ -43,7 +43,8 @@ def grouped_accuracy_bars(series: Mapping[str, Mapping[str, tuple]], path: str, 
   ax.set_xticks(range(len(ACCURACY_GROUPS)), [g[0] for g in ACCURACY_GROUPS])
   ax.set_ylabel("tool classification top-1 (%)")
   ax.set_ylim(0, 100)
-  ax.legend(ncol=3, fontsize=8, frameon=False)
+  # Beside the axes: inside, a legend lands on some group's bars.
+  ax.legend(fontsize=8, frameon=False, loc="upper left", bbox_to_anchor=(1.01, 1.0))
   ax.set_title(title)
   fig.tight_layout()
   return io_util.save_figure(fig, path, dpi=120, tight=False)
