@@ -4,6 +4,8 @@ from __future__ import annotations
 
 import os
 
+from matplotlib.backends import backend_agg
+
 from cttp_jax.evaluation import plots
 
 # Every figure a run with the identity study's train_evals logs (knn, retrieval,
@@ -62,3 +64,27 @@ def test_panels_that_were_logged_only(monkeypatch, tmp_path):
   assert [ax.get_title() for ax in axes] == [plots.CURVE_PANELS[0][0], plots.CURVE_PANELS[3][0]]
   assert plots.learning_curves([{"step": 1, "eval/retrieval/z_R@1": 1.0}],
                                str(tmp_path / "none.png")) is None
+
+
+def test_the_accuracy_bars_legend_covers_no_bar(monkeypatch, tmp_path):
+  """Six series near 95 % in every group: the legend still lies clear of every bar."""
+  figures = []
+  real = plots.io_util.save_figure
+  monkeypatch.setattr(plots.io_util, "save_figure",
+                      lambda fig, path, **kw: (figures.append(fig), real(fig, path, **kw))[1])
+  kinds = [key for _, key, _ in plots.ACCURACY_GROUPS]
+  series = {f"batch {b}": {**{k: (95.0, 2.0, 3) for k in kinds},
+                           "unseen_grasps/chance": (11.1, 0.0, 3),
+                           "unseen_tools/chance": (33.3, 0.0, 3)}
+            for b in (16, 32, 64, 128, 256, 512)}
+  plots.grouped_accuracy_bars(series, str(tmp_path / "bars.png"), "bars")
+  fig = figures[0]
+  canvas = backend_agg.FigureCanvasAgg(fig)
+  canvas.draw()
+  renderer = canvas.get_renderer()
+  ax = fig.axes[0]
+  legend = ax.get_legend().get_window_extent(renderer)
+  bars = [patch.get_window_extent(renderer) for patch in ax.patches]
+  assert len(bars) == 6 * len(kinds)
+  assert not any(legend.overlaps(bar) for bar in bars)
+  assert legend.x1 <= fig.bbox.x1  # ... and inside the saved figure.
