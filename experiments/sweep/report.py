@@ -182,9 +182,46 @@ def paper_protocol_section(summaries: Mapping[int, Sequence[Mapping[str, float]]
   return lines + [""]
 
 
+def _difference_text(plus, minus, key: str) -> str:
+  """'+4.9 (s.e. 4.4, higher)': one run group's mean minus another's on `key`, with the
+  words of claims: a difference counts beyond twice its standard error."""
+  group = lambda runs: ([r[key] for r in runs], reports.halfwidths_of({0: runs}, key).get(0, []))
+  d, se = claims.contrast([group(plus)], [group(minus)])
+  word = "higher" if d > 2 * se else "lower" if d < -2 * se else "no difference detected"
+  return f"{d:+.1f} (s.e. {se:.1f}, {word})"
+
+
+def equal_steps_lines(arm: Mapping[int, Sequence[Mapping[str, float]]],
+                      main: Mapping[int, Sequence[Mapping[str, float]]],
+                      info: Mapping[str, Any], meta: Mapping[str, Any]) -> list[str]:
+  """For an arm under batch R's steps beside a main arm under fixed examples: each of its
+  batches against R at the same steps (is it the batch?), and against the same batch in
+  the main arm (what the steps alone change), per-sensor statistics. Empty otherwise."""
+  ref = meta.get("reference_batch")
+  if (info.get("schedule") != "steps" or meta.get("schedule", "examples") != "examples"
+      or ref not in main or any(info["steps"][bs] != meta["steps"][ref] for bs in arm)):
+    return []
+  keys = [f"{setting}/{kind}" for setting in SETTINGS for kind in ("across", "within")]
+  text = lambda plus, minus: "; ".join(
+      f"{key.replace('/', ' ').replace('_', ' ')} {_difference_text(plus, minus, key)}"
+      for key in keys)
+  lines = []
+  for bs in sorted(arm):
+    if bs == ref:
+      continue
+    lines.append(f"Batch {bs} against batch {ref} at the same {meta['steps'][ref]} steps: "
+                 f"{text(arm[bs], main[ref])}.")
+    if bs in main:
+      lines.append(f"Batch {bs} at {info['steps'][bs]} steps against its own "
+                   f"{meta['steps'][bs]} in the main arm: {text(arm[bs], main[bs])}.")
+  return lines
+
+
 def arm_section(name: str, summaries: Mapping[int, Sequence[Mapping[str, float]]],
-                meta: Mapping[str, Any]) -> list[str]:
-  """A further arm of the sweep (another setting or schedule) beside the main one."""
+                meta: Mapping[str, Any],
+                main: Mapping[int, Sequence[Mapping[str, float]]] | None = None) -> list[str]:
+  """A further arm of the sweep (another setting or schedule) beside the main one
+  (`main`: its summaries, for the equal-steps contrasts of a 'steps' arm)."""
   info = meta["arms"][name]
   length = ", ".join(f"batch {bs}: {info['steps'][bs]} steps, {info['examples_per_run'][bs]:,} "
                      "pairs" for bs in sorted(info["steps"]))
@@ -192,6 +229,10 @@ def arm_section(name: str, summaries: Mapping[int, Sequence[Mapping[str, float]]
            f"{length}; the same seeds and evaluation as the main arm.", ""]
   lines += accuracy_table(summaries)
   lines += [""] + [f"- {line}" for line in verdict(summaries)]
+  steps = equal_steps_lines(summaries, main or {}, info, meta)
+  if steps:
+    lines += ["", "At equal steps (per-sensor BN; difference in points, its standard error, "
+              "and whether it is beyond twice that):", ""] + [f"- {line}" for line in steps]
   return lines + [""]
 
 
@@ -265,7 +306,7 @@ def markdown_report(summaries: Mapping[int, Sequence[Mapping[str, float]]], meta
             "are one set for both sensors, as the authors' single torch encoder has."]
   lines += [""] + paper_protocol_section(summaries)
   for name, arm in (arms or {}).items():
-    lines += arm_section(name, arm, meta)
+    lines += arm_section(name, arm, meta, summaries)
   lines += ["", "Caveats, in plain words:",
             f"- This is {meta['source']} data at {meta['preset']} scale: {meta['examples_per_run']:,} "
             "pairs per run, a small ResNet at low resolution (see the config), not the authors' "

@@ -7,6 +7,7 @@ import argparse
 import json
 import os
 
+import numpy as np
 import pytest
 
 from cttp_jax.configs import loader
@@ -248,3 +249,38 @@ def test_xlarge_preset_is_the_papers_sweep_on_fresh_seeds():
   steps = batch_size_sweep.arm_sweep(sweep, "reference_pose_grouped", "steps")
   assert batch_size_sweep.run_config(steps, "/d", 256, 45, 19350).train.num_examples == \
       (193500 // 128) * 256
+
+
+def _runs(values, halfwidth=2.0):
+  """Runs with unseen-grasps/tools across and within at `values`, each with a bootstrap
+  interval of +- halfwidth."""
+  keys = [f"{s}/{k}" for s in ("unseen_grasps", "unseen_tools") for k in ("across", "within")]
+  return [{**{key: v for key in keys}, **{f"{key}_ci_low": v - halfwidth for key in keys},
+           **{f"{key}_ci_high": v + halfwidth for key in keys}} for v in values]
+
+
+def test_equal_steps_contrasts_against_a_hand_computed_standard_error():
+  """A 'steps' arm beside a main arm under fixed examples: batch 256 at batch 128's steps
+  against 128 (the batch at equal steps) and against its own ten-epoch runs (the steps)."""
+  main = {128: _runs([80.0, 90.0, 78.0]), 256: _runs([68.0, 75.0, 84.0])}
+  arm = {256: _runs([84.0, 91.0, 90.0])}
+  meta = {"schedule": "examples", "reference_batch": 128, "steps": {128: 1511, 256: 755}}
+  info = {"schedule": "steps", "steps": {256: 1511}}
+  lines = sweep.equal_steps_lines(arm, main, info, meta)
+  assert len(lines) == 2 and lines[0].startswith("Batch 256 against batch 128 at the same 1511")
+
+  def expected(a, b):  # Written out: seed variance plus bootstrap variance, per group mean.
+    boot = (2.0 / 1.959964) ** 2
+    se = np.sqrt((np.var(a, ddof=1) + boot) / len(a) + (np.var(b, ddof=1) + boot) / len(b))
+    return np.mean(a) - np.mean(b), se
+
+  d, se = expected([84.0, 91.0, 90.0], [80.0, 90.0, 78.0])  # +5.67, s.e. 3.85
+  assert f"unseen grasps across {d:+.1f} (s.e. {se:.1f}, no difference detected)" in lines[0]
+  d, se = expected([84.0, 91.0, 90.0], [68.0, 75.0, 84.0])  # +12.67, s.e. 5.3
+  assert d > 2 * se
+  assert f"unseen grasps across {d:+.1f} (s.e. {se:.1f}, higher)" in lines[1]
+  assert lines[1].startswith("Batch 256 at 1511 steps against its own 755 in the main arm")
+  # Not a steps arm, or steps that are not the reference batch's: nothing to say.
+  assert sweep.equal_steps_lines(arm, main, {**info, "schedule": "examples"}, meta) == []
+  assert sweep.equal_steps_lines(arm, main, {**info, "steps": {256: 1000}}, meta) == []
+  assert sweep.equal_steps_lines(arm, {256: main[256]}, info, meta) == []
