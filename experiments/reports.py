@@ -71,6 +71,12 @@ def halfwidths_of(summaries, key):
           for bs, runs in summaries.items() if f"{key}_ci_low" in runs[0]}
 
 
+def contrast_group(runs: Sequence[Mapping[str, float]], key: str) -> tuple[list, list]:
+  """(values per run, 95% half-widths per run) of `runs` on `key`: one group of
+  claims.contrast or claims.mean_interval."""
+  return [r[key] for r in runs], halfwidths_of({0: runs}, key).get(0, [])
+
+
 def cell_text(summaries, bs: int, key: str, fmt: str = "{:.1f}") -> str:
   """`mean ± std` over seeds, then the 95% interval of the mean where the runs have
   bootstrap intervals (claims.mean_interval: seed spread plus test-grasp noise), within

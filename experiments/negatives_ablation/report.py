@@ -53,11 +53,6 @@ def causes(s: int) -> tuple:
   )
 
 
-def _group(summaries, name: str, key: str):
-  return ([r[key] for r in summaries[name]],
-          reports.halfwidths_of({name: summaries[name]}, key).get(name, []))
-
-
 def judge(drop: float, drop_se: float, recovery: float, se: float) -> str:
   if drop >= -2 * drop_se:
     return NOT_RESOLVED
@@ -84,16 +79,16 @@ def verdicts(summaries: Mapping[str, Sequence[Mapping[str, float]]], s: int) -> 
     return out
   for setting in SETTINGS:
     key = f"{setting}/across"
-    drop, drop_se = claims.contrast([_group(summaries, large, key)],
-                                    [_group(summaries, small, key)])
+    drop, drop_se = claims.contrast([reports.contrast_group(summaries[large], key)],
+                                    [reports.contrast_group(summaries[small], key)])
     found = {"drop": {"difference": drop, "standard_error": drop_se}}
     for cause, contrasts in causes(s):
       rows = []
       for label, plus, minus in contrasts:
         if not all(v in summaries for v in (*plus, *minus)):
           continue
-        r, se = claims.contrast([_group(summaries, v, key) for v in plus],
-                                [_group(summaries, v, key) for v in minus])
+        r, se = claims.contrast([reports.contrast_group(summaries[v], key) for v in plus],
+                                [reports.contrast_group(summaries[v], key) for v in minus])
         rows.append({"contrast": label, "difference": r, "standard_error": se,
                      "verdict": judge(drop, drop_se, r, se)})
       if rows:
@@ -116,7 +111,8 @@ def recommendation(summaries, s: int) -> list[str]:
     words = []
     for setting in SETTINGS:
       key = f"{setting}/across"
-      d, se = claims.contrast([_group(summaries, best, key)], [_group(summaries, base, key)])
+      d, se = claims.contrast([reports.contrast_group(summaries[best], key)],
+                              [reports.contrast_group(summaries[base], key)])
       words.append(f"{setting.replace('_', ' ')} {d:+.1f} ± {2 * se:.1f} points")
     lines.append(f"Difference (± 2 standard errors): {'; '.join(words)}. A difference within "
                  "its ± is no evidence for leaving it.")

@@ -36,14 +36,10 @@ TRANSFER, NO_TRANSFER = "transfer detected (above chance)", "not detected (not a
 BASE, ALL, BRIDGE = "bubble_gelslim", "all_three", "digit_bridge"
 
 
-def _group(summaries, name: str, key: str):
-  return ([r[key] for r in summaries[name]],
-          reports.halfwidths_of({name: summaries[name]}, key).get(name, []))
-
-
 def compare(summaries, plus: str, minus: str, key: str) -> dict[str, Any]:
   """plus - minus on figure `key`, its standard error and the word for it."""
-  difference, se = claims.contrast([_group(summaries, plus, key)], [_group(summaries, minus, key)])
+  difference, se = claims.contrast([reports.contrast_group(summaries[plus], key)],
+                                   [reports.contrast_group(summaries[minus], key)])
   word = NO_DIFFERENCE if abs(difference) <= 2 * se else (BETTER if difference > 0 else WORSE)
   return {"difference": difference, "standard_error": se, "verdict": word,
           "plus": plus, "minus": minus, "key": key}
@@ -51,7 +47,7 @@ def compare(summaries, plus: str, minus: str, key: str) -> dict[str, Any]:
 
 def above_chance(summaries, name: str, setting: str) -> dict[str, Any]:
   key = f"{setting}/across"
-  values, halfwidths = _group(summaries, name, key)
+  values, halfwidths = reports.contrast_group(summaries[name], key)
   low, high = claims.mean_interval(values, halfwidths, claims.PERCENT)
   chance = float(summaries[name][0][f"{setting}/chance"])
   return {"mean": float(np.mean(values)), "interval": [low, high], "chance": chance,
@@ -107,7 +103,7 @@ def mean_matrix(summaries, name: str, sensors: Sequence[str], setting: str,
       key = sensor_pairs.summary_key(setting, metric, src, dst)
       if key not in summaries[name][0]:
         continue
-      values, halfwidths = _group(summaries, name, key)
+      values, halfwidths = reports.contrast_group(summaries[name], key)
       interval = (list(claims.mean_interval(values, halfwidths, claims.PERCENT))
                   if halfwidths else None)  # Normal approximation, shown within 0-100%.
       cells[src, dst] = (float(np.mean(values)), interval)

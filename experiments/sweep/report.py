@@ -185,8 +185,8 @@ def paper_protocol_section(summaries: Mapping[int, Sequence[Mapping[str, float]]
 def _difference_text(plus, minus, key: str) -> str:
   """'+4.9 (s.e. 4.4, higher)': one run group's mean minus another's on `key`, with the
   words of claims: a difference counts beyond twice its standard error."""
-  group = lambda runs: ([r[key] for r in runs], reports.halfwidths_of({0: runs}, key).get(0, []))
-  d, se = claims.contrast([group(plus)], [group(minus)])
+  d, se = claims.contrast([reports.contrast_group(plus, key)],
+                          [reports.contrast_group(minus, key)])
   word = "higher" if d > 2 * se else "lower" if d < -2 * se else "no difference detected"
   return f"{d:+.1f} (s.e. {se:.1f}, {word})"
 
