@@ -72,8 +72,9 @@ fresh seeds 49-51 (docs/reports/sweep_xlarge_confirm/report.md):
 Expected on unseen grasps: 97.0 +- 0.8 % across and 99.3 +- 0.3 % within with each
 sensor's own BatchNorm statistics (the run's own, kept in training), 32.2 +- 1.5 %
 across with one shared set (cttp-eval's `shared` rows, made by default); unseen tools
-across 54.0 +- 12.0 %. At batch 128's 1,511 steps batch 32 is no better than batch 128:
-what it buys is the steps.
+across 54.0 +- 12.0 %. At batch 128's 1,511 steps batch 32 is no better than batch 128
+and batch 256 is level with it (88.4 +- 3.9 across; docs/reports/ablation_xlarge): what
+batch 32 buys under fixed epochs is the steps.
 """
 
 import ml_collections
