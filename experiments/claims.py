@@ -43,6 +43,14 @@ def mean_interval(values: Sequence[float], halfwidths: Sequence[float],
   return low, high
 
 
+def detected(difference: float, standard_error: float) -> int:
+  """+1 or -1 where a difference lies beyond twice its standard error (the sign of it), 0
+  where it does not: the one rule every verdict of the studies applies."""
+  if abs(difference) <= 2 * standard_error:
+    return 0
+  return 1 if difference > 0 else -1
+
+
 def compare_largest(values: Mapping[int, Sequence[float]], halfwidths: Mapping[int, Sequence[float]],
                     paper_sign: int) -> dict:
   """values: {batch: [figure per seed]}; halfwidths: {batch: [95% CI half-width per seed]}.
@@ -59,12 +67,8 @@ def compare_largest(values: Mapping[int, Sequence[float]], halfwidths: Mapping[i
   difference = float(np.mean(values[largest]) - np.mean(rest_values))
   se = math.sqrt(_variance_of_mean(values[largest], halfwidths.get(largest, []))
                  + _variance_of_mean(rest_values, rest_halfwidths))
-  if abs(difference) <= 2 * se:
-    word = NOT_DETECTED
-  elif np.sign(difference) == paper_sign:
-    word = REPRODUCED
-  else:
-    word = CONTRADICTED
+  sign = detected(difference, se)
+  word = NOT_DETECTED if sign == 0 else REPRODUCED if sign == paper_sign else CONTRADICTED
   return {"verdict": word, "largest_batch": largest, "difference": difference,
           "standard_error": se, "largest_mean": float(np.mean(values[largest])),
           "smaller_mean": float(np.mean(rest_values))}

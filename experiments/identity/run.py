@@ -116,11 +116,9 @@ def lever_effect(summaries, name: str, baseline: str, key: str = "unseen_grasps/
                  ) -> dict[str, Any]:
   """`name` against the baseline on `key`: difference, standard error (seed spread and
   bootstrap, claims.contrast) and the verdict (twice the standard error)."""
-  halves = lambda n: [(r[f"{key}_ci_high"] - r[f"{key}_ci_low"]) / 2 for r in summaries[n]]
-  values = lambda n: [r[key] for r in summaries[n]]
-  difference, se = claims.contrast([(values(name), halves(name))],
-                                   [(values(baseline), halves(baseline))])
-  verdict = NOT_DETECTED if abs(difference) <= 2 * se else (RAISED if difference > 0 else LOWERED)
+  difference, se = claims.contrast([reports.contrast_group(summaries[name], key)],
+                                   [reports.contrast_group(summaries[baseline], key)])
+  verdict = {1: RAISED, -1: LOWERED, 0: NOT_DETECTED}[claims.detected(difference, se)]
   return {"difference": difference, "standard_error": se, "verdict": verdict,
           "seeds": len(summaries[name])}
 

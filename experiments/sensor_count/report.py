@@ -40,7 +40,7 @@ def compare(summaries, plus: str, minus: str, key: str) -> dict[str, Any]:
   """plus - minus on figure `key`, its standard error and the word for it."""
   difference, se = claims.contrast([reports.contrast_group(summaries[plus], key)],
                                    [reports.contrast_group(summaries[minus], key)])
-  word = NO_DIFFERENCE if abs(difference) <= 2 * se else (BETTER if difference > 0 else WORSE)
+  word = {1: BETTER, -1: WORSE, 0: NO_DIFFERENCE}[claims.detected(difference, se)]
   return {"difference": difference, "standard_error": se, "verdict": word,
           "plus": plus, "minus": minus, "key": key}
 

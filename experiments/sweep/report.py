@@ -187,7 +187,7 @@ def _difference_text(plus, minus, key: str) -> str:
   words of claims: a difference counts beyond twice its standard error."""
   d, se = claims.contrast([reports.contrast_group(plus, key)],
                           [reports.contrast_group(minus, key)])
-  word = "higher" if d > 2 * se else "lower" if d < -2 * se else "no difference detected"
+  word = {1: "higher", -1: "lower", 0: "no difference detected"}[claims.detected(d, se)]
   return f"{d:+.1f} (s.e. {se:.1f}, {word})"
 
 

@@ -284,3 +284,12 @@ def test_equal_steps_contrasts_against_a_hand_computed_standard_error():
   assert sweep.equal_steps_lines(arm, main, {**info, "schedule": "examples"}, meta) == []
   assert sweep.equal_steps_lines(arm, main, {**info, "steps": {256: 1000}}, meta) == []
   assert sweep.equal_steps_lines(arm, {256: main[256]}, info, meta) == []
+
+
+def test_detected_is_twice_the_standard_error_either_way():
+  # The rule written out: beyond 2 s.e. counts, at 2 s.e. exactly it does not.
+  assert claims.detected(4.1, 2.0) == 1
+  assert claims.detected(-4.1, 2.0) == -1
+  assert claims.detected(4.0, 2.0) == 0
+  assert claims.detected(-3.9, 2.0) == 0
+  assert claims.detected(0.0, 0.0) == 0
