@@ -11,8 +11,8 @@ study and of the batch-size sweep's contrast arm.
 Everything is `reference.py`'s (its arguments too: batch_size, seed, num_examples,
 image_size, width, epochs, learning_rate) but config.data.sampler. Tool-blind, as every
 sampler. Expected (docs/reports/sweep_xlarge_authors/report.md, `xlarge`, seeds 45-47,
-10 epochs: batch 128 1,511 steps, 9-12 minutes of training on a 2-core
-AVX-512 EPYC, 13-18 on the AVX2 one; batch 256 755 steps):
+10 epochs: batch 128 1,511 steps, 11-13 minutes of training steps on a
+2-core AVX-512 EPYC, 13-18 on the AVX2 one; batch 256 755 steps):
 a linear probe on h far below the paper's chart and below the pose-grouped setting
 (reference_pose_grouped.py): 26.5 % across and 51.8 % within on unseen grasps at batch 128,
 25.7 / 52.7 at 256 (chance 11.1), unseen tools across at chance.
